@@ -1,0 +1,3 @@
+from nica_mission.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,319 @@
+"""Terrain: a GeoTIFF DTM seen from a local metric frame.
+
+The planner works in metres in a local projected frame (the UTM zone of the mission), while DTMs come in any
+CRS (the shipped ones are geographic, EPSG:4326). rasterio reads the raster and pyproj maps between the frames;
+nothing here re-implements a map projection.
+
+Height model
+------------
+Cell values are heights AMSL at cell centres. Between centres the terrain is the bilinear interpolant; the
+half-cell rim of the raster is extended flat (edge replication), so the whole raster footprint is flyable.
+A point outside the raster footprint, or whose bilinear support touches a nodata cell, has height NaN: it is
+not flyable.
+
+Conservative query
+------------------
+For clearance *proofs* a bilinear sample is not enough: a straight leg can cross a ridge between two samples.
+Every point of a quad (the square between four neighbouring cell centres) has a bilinear height no higher than
+the quad's highest corner, and also no lower than its nearest-cell value's quad corner, so the *quad maximum*
+bounds both the bilinear and the nearest-cell reading of the DTM. :meth:`Terrain.leg_clearance` enumerates every
+quad a straight segment (straight in the DTM's pixel space, which is affine in the DTM's CRS) crosses: a
+supercover walk with steps of at most half a cell in either axis, counting both corner-mixed quads of every
+step, so no crossed quad is missed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import TerrainError
+
+# Half a quad in either axis between walk samples: each step changes the quad index by at most one per axis.
+_WALK_STEP = 0.5
+_LOOKUP_NODES = 65
+
+
+@dataclass(frozen=True)
+class LocalBox:
+    """An axis-aligned rectangle in the local frame, metres."""
+
+    x_min_m: float
+    y_min_m: float
+    x_max_m: float
+    y_max_m: float
+
+    def intersect(self, other: "LocalBox") -> "LocalBox":
+        return LocalBox(max(self.x_min_m, other.x_min_m), max(self.y_min_m, other.y_min_m),
+                        min(self.x_max_m, other.x_max_m), min(self.y_max_m, other.y_max_m))
+
+    @property
+    def empty(self) -> bool:
+        return self.x_max_m <= self.x_min_m or self.y_max_m <= self.y_min_m
+
+
+def utm_crs_for(lat_deg: float, lon_deg: float):
+    """The WGS84 UTM CRS whose zone holds the point (pyproj's own zone table)."""
+    from pyproj import CRS
+    from pyproj.aoi import AreaOfInterest
+    from pyproj.database import query_utm_crs_info
+
+    infos = query_utm_crs_info(datum_name="WGS 84", area_of_interest=AreaOfInterest(
+        west_lon_degree=lon_deg, south_lat_degree=lat_deg, east_lon_degree=lon_deg, north_lat_degree=lat_deg))
+    if not infos:  # polar regions have no UTM zone
+        return CRS.from_proj4(f"+proj=aeqd +lat_0={lat_deg} +lon_0={lon_deg} +datum=WGS84 +units=m")
+    return CRS.from_epsg(int(infos[0].code))
+
+
+class Terrain:
+    """A DTM with bilinear and conservative height queries in a local metric frame.
+
+    Use :func:`open_terrain`. Arrays returned are float64; NaN (or +inf for the conservative query) marks
+    terrain that is not flyable.
+    """
+
+    def __init__(self, heights_m: np.ndarray, transform, crs, *, path: str = "", center_latlon=None):
+        from pyproj import CRS, Transformer
+
+        self.path = path
+        self.crs = CRS.from_user_input(crs)
+        self.transform = transform  # affine: (col, row) of pixel corners -> DTM CRS
+        self._inverse = ~transform
+        h = np.asarray(heights_m, dtype=np.float64)
+        self.shape = h.shape
+        self.heights_m = h
+        # Edge-replicated padding: padded[i + 1, j + 1] == h[i, j].
+        self._padded = np.pad(h, 1, mode="edge")
+        p = self._padded
+        q = np.maximum(np.maximum(p[:-1, :-1], p[:-1, 1:]), np.maximum(p[1:, :-1], p[1:, 1:]))
+        self._quad_max = np.where(np.isnan(q), np.inf, q)  # shape (H + 1, W + 1)
+        finite = h[np.isfinite(h)]
+        if finite.size == 0:
+            raise TerrainError(f"{path or 'dtm'}: the raster holds no valid height")
+        self.min_height_m = float(finite.min())
+        self.max_height_m = float(finite.max())
+
+        wgs84 = CRS.from_epsg(4326)
+        if center_latlon is None:
+            rows, cols = self.shape
+            cx, cy = transform * (cols / 2.0, rows / 2.0)
+            lon, lat = Transformer.from_crs(self.crs, wgs84, always_xy=True).transform(cx, cy)
+            center_latlon = (lat, lon)
+        self.local_crs = utm_crs_for(*center_latlon)
+        self._wgs_to_local = Transformer.from_crs(wgs84, self.local_crs, always_xy=True)
+        self._local_to_wgs = Transformer.from_crs(self.local_crs, wgs84, always_xy=True)
+        self._local_to_dtm = Transformer.from_crs(self.local_crs, self.crs, always_xy=True)
+        self._wgs_to_dtm = Transformer.from_crs(wgs84, self.crs, always_xy=True)
+        self.bounds_local = self._footprint_box()
+        self._build_lookup()
+        self.cell_size_m = self._cell_size()
+
+    # ----- frames ---------------------------------------------------------------------------------------
+    def local_from_latlon(self, lat_deg, lon_deg):
+        """WGS84 degrees -> local metres (x east, y north)."""
+        return self._wgs_to_local.transform(np.asarray(lon_deg, float), np.asarray(lat_deg, float))
+
+    def latlon_from_local(self, x_m, y_m):
+        """Local metres -> WGS84 (lat_deg, lon_deg)."""
+        lon, lat = self._local_to_wgs.transform(np.asarray(x_m, float), np.asarray(y_m, float))
+        return lat, lon
+
+    def pixel_from_latlon(self, lat_deg, lon_deg):
+        """WGS84 degrees -> fractional pixel-centre coordinates (u = column, v = row; 0 = first centre)."""
+        X, Y = self._wgs_to_dtm.transform(np.asarray(lon_deg, float), np.asarray(lat_deg, float))
+        return self._pixel_from_crs(X, Y)
+
+    def pixel_from_local(self, x_m, y_m, *, exact: bool = True):
+        """Local metres -> pixel-centre coordinates.
+
+        ``exact=False`` interpolates a pyproj-computed lookup table (65 x 65 nodes over the footprint; error
+        well under a centimetre of ground distance for the shipped DTMs): the optimiser's hot path.
+        """
+        x = np.asarray(x_m, float)
+        y = np.asarray(y_m, float)
+        if exact:
+            return self._pixel_from_crs(*self._local_to_dtm.transform(x, y))
+        b = self._lookup_box
+        fx = (x - b.x_min_m) / (b.x_max_m - b.x_min_m) * (_LOOKUP_NODES - 1)
+        fy = (y - b.y_min_m) / (b.y_max_m - b.y_min_m) * (_LOOKUP_NODES - 1)
+        return _bilinear(self._lookup_u, fx, fy), _bilinear(self._lookup_v, fx, fy)
+
+    def _pixel_from_crs(self, X, Y):
+        col, row = self._inverse * (np.asarray(X, float), np.asarray(Y, float))
+        return np.asarray(col) - 0.5, np.asarray(row) - 0.5
+
+    # ----- heights --------------------------------------------------------------------------------------
+    def height_at_pixel(self, u, v):
+        """Bilinear height AMSL at pixel-centre coordinates; NaN outside the footprint or next to nodata."""
+        u = np.asarray(u, float)
+        v = np.asarray(v, float)
+        rows, cols = self.shape
+        inside = (u >= -0.5) & (u <= cols - 0.5) & (v >= -0.5) & (v <= rows - 0.5)
+        h = _bilinear(self._padded, np.clip(u + 1.0, 0.5, cols + 0.5), np.clip(v + 1.0, 0.5, rows + 0.5))
+        return np.where(inside, h, np.nan)
+
+    def height_at_latlon(self, lat_deg, lon_deg):
+        return self.height_at_pixel(*self.pixel_from_latlon(lat_deg, lon_deg))
+
+    def height(self, x_m, y_m, *, exact: bool = True):
+        """Bilinear height AMSL at local coordinates (metres)."""
+        return self.height_at_pixel(*self.pixel_from_local(x_m, y_m, exact=exact))
+
+    def envelope(self, radius_quads: int) -> "Envelope":
+        """The highest terrain within ``radius_quads`` quads of a point: the optimiser's cheap upper bound."""
+        return Envelope(self, radius_quads)
+
+    def quad_max_at_pixel(self, u, v):
+        """Highest corner of the quad holding each point; +inf outside the footprint or next to nodata."""
+        return _lookup(self._quad_max, u, v)
+
+    def leg_clearance(self, u0, v0, z0, u1, v1, z1):
+        """Conservative clearance of straight legs, vectorised over legs.
+
+        Legs run straight in pixel space from (u0, v0) at altitude z0 (m AMSL) to (u1, v1) at z1, the altitude
+        varying linearly. Returns ``(clearance_m, t_worst, max_terrain_m)``: the smallest altitude above the
+        highest terrain any part of the leg can meet, the leg fraction where it occurs and that terrain height.
+        ``-inf`` clearance means the leg leaves the DTM or touches nodata.
+        """
+        u0, v0, z0, u1, v1, z1 = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, float))
+                                                       for a in (u0, v0, z0, u1, v1, z1)))
+        n_legs = u0.size
+        span = np.maximum(np.abs(u1 - u0), np.abs(v1 - v0))
+        steps = np.maximum(1, np.ceil(span / _WALK_STEP).astype(np.int64))
+        leg = np.repeat(np.arange(n_legs), steps)
+        start = np.concatenate(([0], np.cumsum(steps)[:-1]))
+        k = np.arange(leg.size) - start[leg]
+        ta = k / steps[leg]
+        tb = (k + 1) / steps[leg]
+        ua = u0[leg] + (u1 - u0)[leg] * ta
+        va = v0[leg] + (v1 - v0)[leg] * ta
+        ub = u0[leg] + (u1 - u0)[leg] * tb
+        vb = v0[leg] + (v1 - v0)[leg] * tb
+        step_max = np.maximum.reduce([_lookup(self._quad_max, ua, va), _lookup(self._quad_max, ub, vb),
+                                      _lookup(self._quad_max, ua, vb), _lookup(self._quad_max, ub, va)])
+        z_low = np.minimum(z0[leg] + (z1 - z0)[leg] * ta, z0[leg] + (z1 - z0)[leg] * tb)
+        margin = z_low - step_max
+        order = np.lexsort((margin, leg))
+        first = order[start]
+        return margin[first], ta[first], step_max[first]
+
+    # ----- internals ------------------------------------------------------------------------------------
+    def _footprint_box(self) -> LocalBox:
+        """The largest axis-aligned local rectangle inside the raster footprint (sampled edges)."""
+        rows, cols = self.shape
+        t = np.linspace(0.0, 1.0, 101)
+        edges = {
+            "west": (np.zeros_like(t), t * rows), "east": (np.full_like(t, cols), t * rows),
+            "north": (t * cols, np.zeros_like(t)), "south": (t * cols, np.full_like(t, rows)),
+        }
+        inv = self._local_to_dtm.__class__.from_crs(self.crs, self.local_crs, always_xy=True)
+        xy = {}
+        for name, (c, r) in edges.items():
+            X, Y = self.transform * (c, r)
+            xy[name] = inv.transform(X, Y)
+        self._lookup_box = LocalBox(
+            min(v[0].min() for v in xy.values()), min(v[1].min() for v in xy.values()),
+            max(v[0].max() for v in xy.values()), max(v[1].max() for v in xy.values()))
+        x_west = xy["west"][0].max()
+        x_east = xy["east"][0].min()
+        north_y = xy["north"][1]
+        south_y = xy["south"][1]
+        y_top, y_bottom = (north_y.min(), south_y.max()) if north_y.mean() > south_y.mean() else \
+            (south_y.min(), north_y.max())
+        return LocalBox(float(x_west), float(y_bottom), float(x_east), float(y_top))
+
+    def _build_lookup(self) -> None:
+        b = self._lookup_box
+        gx, gy = np.meshgrid(np.linspace(b.x_min_m, b.x_max_m, _LOOKUP_NODES),
+                             np.linspace(b.y_min_m, b.y_max_m, _LOOKUP_NODES))
+        u, v = self.pixel_from_local(gx, gy, exact=True)
+        self._lookup_u = np.asarray(u)
+        self._lookup_v = np.asarray(v)
+
+    def _cell_size(self) -> float:
+        rows, cols = self.shape
+        u = np.array([cols / 2 - 0.5, cols / 2 + 0.5, cols / 2 - 0.5])
+        v = np.array([rows / 2 - 0.5, rows / 2 - 0.5, rows / 2 + 0.5])
+        X, Y = self.transform * (u + 0.5, v + 0.5)
+        to_local = self._local_to_dtm.__class__.from_crs(self.crs, self.local_crs, always_xy=True)
+        x, y = to_local.transform(X, Y)
+        return float(min(math.hypot(x[1] - x[0], y[1] - y[0]), math.hypot(x[2] - x[0], y[2] - y[0])))
+
+
+class Envelope:
+    """Quad maxima dilated by a radius: an upper bound of the terrain near a point, looked up in O(1)."""
+
+    def __init__(self, terrain: Terrain, radius_quads: int):
+        q = terrain._quad_max
+        r = max(0, int(radius_quads))
+        padded = np.pad(q, r, mode="constant", constant_values=np.inf)
+        out = q.copy()
+        for di in range(-r, r + 1):
+            for dj in range(-r, r + 1):
+                out = np.maximum(out, padded[r + di:r + di + q.shape[0], r + dj:r + dj + q.shape[1]])
+        self.radius_quads = r
+        self._terrain = terrain
+        self._grid = out
+
+    def at_local(self, x_m, y_m):
+        """Upper bound of the terrain AMSL near local points (fast lookup-table transform); +inf if outside."""
+        u, v = self._terrain.pixel_from_local(x_m, y_m, exact=False)
+        return _lookup(self._grid, u, v)
+
+
+def _lookup(grid_q: np.ndarray, u, v):
+    """Value of the quad (padded-grid cell) holding pixel-centre point (u, v); +inf outside the grid."""
+    a = np.floor(np.asarray(v) + 1.0)
+    b = np.floor(np.asarray(u) + 1.0)
+    rows, cols = grid_q.shape
+    ok = (a >= 0) & (a < rows) & (b >= 0) & (b < cols)
+    ai = np.where(ok, a, 0).astype(np.intp)
+    bi = np.where(ok, b, 0).astype(np.intp)
+    return np.where(ok, grid_q[ai, bi], np.inf)
+
+
+def _bilinear(grid: np.ndarray, fx, fy):
+    """Bilinear interpolation of ``grid[row, col]`` at fractional (col=fx, row=fy), clamped to the grid."""
+    rows, cols = grid.shape
+    fx = np.clip(np.asarray(fx, float), 0.0, cols - 1.0)
+    fy = np.clip(np.asarray(fy, float), 0.0, rows - 1.0)
+    x0 = np.minimum(np.floor(fx).astype(np.intp), cols - 2)
+    y0 = np.minimum(np.floor(fy).astype(np.intp), rows - 2)
+    tx = fx - x0
+    ty = fy - y0
+    g00 = grid[y0, x0]
+    g01 = grid[y0, x0 + 1]
+    g10 = grid[y0 + 1, x0]
+    g11 = grid[y0 + 1, x0 + 1]
+    return (g00 * (1 - tx) + g01 * tx) * (1 - ty) + (g10 * (1 - tx) + g11 * tx) * ty
+
+
+def open_terrain(path, *, center_latlon=None) -> Terrain:
+    """Read a single-band GeoTIFF DTM (heights in metres AMSL) with rasterio.
+
+    ``center_latlon`` picks the local UTM frame (default: the raster's centre). Raises :class:`TerrainError`
+    with a one-line message for a missing file, a non-raster, a raster without CRS or without valid heights.
+    """
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise TerrainError(f"{path}: no such DTM file")
+    try:
+        with rasterio.open(path) as ds:
+            if ds.crs is None:
+                raise TerrainError(f"{path}: the DTM has no coordinate reference system")
+            if ds.count < 1:
+                raise TerrainError(f"{path}: the DTM has no band")
+            band = ds.read(1, masked=True).astype(np.float64)
+            heights = band.filled(np.nan)
+            transform, crs = ds.transform, ds.crs
+    except RasterioIOError as exc:
+        raise TerrainError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") from None
+    if abs(transform.b) > 1e-12 or abs(transform.d) > 1e-12:
+        raise TerrainError(f"{path}: rotated rasters are not supported")
+    return Terrain(heights, transform, crs.to_wkt(), path=path, center_latlon=center_latlon)
