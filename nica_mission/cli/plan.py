@@ -1,0 +1,116 @@
+"""``nica-mission plan [SPEC]``: optimise a trajectory and write the mission (.plan by default)."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+HELP = "plan a terrain-safe mission from a spec (default: the shipped north Tehran mission)"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plan", help=HELP, description=HELP)
+    p.add_argument("spec", nargs="?", help="mission spec (TOML); default missions/north_tehran.toml")
+    p.add_argument("-o", "--output", help="output file (.plan); default <mission name>.plan")
+    p.add_argument("--algorithm", help="optimizer: nica, ica, ...")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--population", type=int)
+    p.add_argument("--iterations", type=int)
+    p.add_argument("--max-evaluations", type=int, dest="max_evaluations")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="an algorithm option, e.g. --option zeta0=10 (repeatable)")
+    p.add_argument("--clearance", type=float, help="clearance above terrain S_d, metres")
+    p.add_argument("--frame", choices=["terrain", "amsl", "relative"])
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"])
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=run)
+
+
+def apply_overrides(spec, args):
+    """CLI flags over spec values; the result is validated like a spec file."""
+    from ._common import parse_option
+
+    planner = {k: getattr(args, k) for k in ("algorithm", "seed", "population", "iterations", "max_evaluations")
+               if getattr(args, k, None) is not None}
+    options = dict(parse_option(o) for o in getattr(args, "option", []) or [])
+    if planner or options:
+        if "algorithm" in planner and planner["algorithm"] != spec.planner.algorithm:
+            # Another algorithm's options do not carry over.
+            spec = spec.replace("planner", options={}, **planner)
+        else:
+            spec = spec.replace("planner", **planner)
+        if options:
+            spec = spec.replace("planner", options={**spec.planner.options, **options})
+    if getattr(args, "clearance", None) is not None:
+        spec = spec.replace("constraints", clearance_m=args.clearance)
+    output = {k: getattr(args, k) for k in ("frame", "autopilot") if getattr(args, k, None) is not None}
+    if output:
+        spec = spec.replace("output", **output)
+    return spec
+
+
+def run(args) -> int:
+    from ..errors import SpecError
+    from ..spec import load_spec
+    from ._common import Progress, default_spec_path, print_json
+
+    spec_path = args.spec or default_spec_path()
+    try:
+        spec = apply_overrides(load_spec(spec_path), args)
+    except SpecError as exc:
+        msg = str(exc)
+        raise SpecError(msg if msg.startswith(spec_path) else f"{spec_path}: {msg}") from None
+    out = args.output or f"{spec.mission.name}.plan"
+    out_dir = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(out_dir):
+        raise SpecError(f"-o {out}: folder {out_dir} does not exist")
+
+    from ..planner import plan
+
+    bar = Progress(spec.planner.iterations, f"{spec.planner.algorithm}")
+    result = plan(spec, callback=lambda it, best: bar(it, f"best {best:.0f}"))
+    bar.close()
+    summary = {"mission": spec.mission.name, "algorithm": spec.planner.algorithm, "seed": spec.planner.seed,
+               "evaluations": int(result.optimize.nfev), "iterations": int(result.optimize.nit)}
+    if not result.feasible:
+        summary.update(feasible=False, output=None, violations=result.violations,
+                       seconds=round(result.seconds, 3))
+        _report(summary, args.json, error="no feasible trajectory found; nothing written")
+        return 1
+
+    from ..errors import MissionError
+    from ..formats import write_mission
+    from ..mission import build_mission
+    from ..mission import summarize as mission_summary
+
+    try:
+        mission = build_mission(result)
+    except MissionError as exc:
+        summary.update(feasible=False, output=None, violations={"conversion": str(exc)},
+                       seconds=round(result.seconds, 3))
+        _report(summary, args.json, error=f"mission conversion failed: {exc}; nothing written")
+        return 1
+    figures = mission_summary(mission, spec)
+    summary.update(figures)
+    summary["seconds"] = round(result.seconds, 3)
+    if not figures["feasible"]:
+        summary["output"] = None
+        _report(summary, args.json, error="the emitted mission fails its own check; nothing written")
+        return 1
+    write_mission(out, mission)
+    summary["output"] = out
+    _report(summary, args.json)
+    return 0
+
+
+def _report(summary: dict, as_json: bool, error: str | None = None) -> None:
+    from ._common import print_json
+
+    if as_json:
+        print_json(summary)
+    else:
+        from .summary import format_summary
+
+        print(format_summary(summary))
+    if error:
+        print(f"nica-mission: {error}", file=sys.stderr)

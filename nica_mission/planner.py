@@ -1,0 +1,232 @@
+"""The planning problem (paper section 4) and :func:`plan`: spec + terrain -> optimizer -> trajectory.
+
+Decision vector
+---------------
+``u in [0, 1]^(3k)`` holds the k free control points of the Bezier curve (eq. 15); the end points are fixed at
+the launch and the landing station, each at ``takeoff_agl_m`` above its terrain. ``u`` decodes to local metres:
+x and y over the search box (the launch-landing rectangle grown by ``search_margin_m`` and cut to the DTM),
+z over [lowest terrain of the DTM, ceiling]. A unit box keeps every algorithm's step sizes comparable across
+missions.
+
+Objective and constraints (eq. 16, with the paper's stated goal of minimum mission time)
+--------------------------------------------------------------------------------------
+* objective: mission time in seconds: every sampled segment takes the longer of its horizontal length at cruise
+  speed and its vertical change at the climb or descent rate (trajectory.segment_times_s), plus the vertical
+  takeoff and landing legs;
+* ``clearance_m``: how far the curve dips below S_d over the terrain. During optimisation the terrain is the
+  quad-maximum envelope dilated by half the sample spacing (terrain.Envelope), an upper bound of the terrain
+  between samples, so an optimised curve is rarely refuted by the exact leg check of the mission conversion;
+* ``turn_deg``: turn angle theta_{i,i+1} beyond theta_s;
+* ``ceiling_m``: altitude beyond A^L;
+* ``outside``: share of samples off the DTM or over nodata;
+* ``gradient_deg`` (fixed wing only): climb or descent angle beyond what the vehicle's vertical rate allows at
+  cruise speed (a multirotor slows down instead, which the objective already charges).
+
+The scalar cost handed to the optimizers orders every feasible curve before every infeasible one:
+``cost = time`` when feasible, else ``INFEASIBLE_S + time + PENALTY_S * total_violation``; the violations are
+reported separately (:meth:`PlanningProblem.details`) so every result says whether it is feasible.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import trajectory as tr
+from .errors import SpecError, TerrainError
+from .spec import MissionSpec
+from .terrain import LocalBox, Terrain
+
+INFEASIBLE_S = 1.0e6
+PENALTY_S = 100.0
+MIN_SAMPLES, MAX_SAMPLES = 64, 256
+
+
+@dataclass(frozen=True)
+class Violations:
+    """Constraint violations of a population, each of shape (pop,); all zero means feasible."""
+
+    clearance_m: np.ndarray
+    turn_deg: np.ndarray
+    ceiling_m: np.ndarray
+    outside: np.ndarray
+    gradient_deg: np.ndarray
+
+    @property
+    def total(self) -> np.ndarray:
+        return (self.clearance_m + 10.0 * self.turn_deg + self.ceiling_m + 1.0e4 * self.outside
+                + 10.0 * self.gradient_deg)
+
+    @property
+    def feasible(self) -> np.ndarray:
+        return self.total <= 0.0
+
+    def row(self, i: int) -> dict:
+        return {k: float(getattr(self, k)[i]) for k in ("clearance_m", "turn_deg", "ceiling_m", "outside",
+                                                         "gradient_deg")}
+
+
+@dataclass(frozen=True)
+class Details:
+    time_s: np.ndarray
+    length_m: np.ndarray
+    violations: Violations
+    cost: np.ndarray
+
+
+class PlanningProblem:
+    """Bounds, decoding and whole-population cost of one mission (the optimizers' ``problem``)."""
+
+    def __init__(self, spec: MissionSpec, terrain: Terrain):
+        self.spec = spec
+        self.terrain = terrain
+        c, v = spec.constraints, spec.vehicle
+        self.clearance_m = c.clearance_m
+        self.max_turn_deg = c.max_turn_deg
+        self.ceiling_amsl_m = c.ceiling_amsl_m
+        self.launch_local, self.landing_local = (
+            self._endpoint(spec.mission.launch, "mission.launch"),
+            self._endpoint(spec.mission.landing, "mission.landing"))
+        for name, latlon, p in (("mission.launch", spec.mission.launch, self.launch_local),
+                                ("mission.landing", spec.mission.landing, self.landing_local)):
+            top = float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(*latlon)))
+            if p[2] - top < c.clearance_m - 1e-9:
+                need = math.ceil(top + c.clearance_m - (p[2] - c.takeoff_agl_m))
+                raise SpecError(f"constraints.takeoff_agl_m: {c.takeoff_agl_m:g} m at the {name[8:]} leaves "
+                                f"{p[2] - top:.0f} m above the highest terrain of its DTM cell neighbourhood "
+                                f"({top:.0f} m AMSL), below clearance_m {c.clearance_m:g}; use at least {need}")
+            if p[2] > c.ceiling_amsl_m:
+                raise SpecError(f"{name}: the takeoff altitude {p[2]:.0f} m AMSL there is above "
+                                f"constraints.ceiling_amsl_m {c.ceiling_amsl_m:g}")
+        self.box = self._search_box()
+        self.k = spec.planner.control_points
+        self.lower = np.zeros(3 * self.k)
+        self.upper = np.ones(3 * self.k)
+        self.z_low_m = terrain.min_height_m
+        if self.z_low_m >= c.ceiling_amsl_m:
+            raise SpecError(f"constraints.ceiling_amsl_m: {c.ceiling_amsl_m:g} m is below all terrain of the DTM")
+        straight = float(np.hypot(*(self.landing_local[:2] - self.launch_local[:2])))
+        cell = terrain.cell_size_m
+        self.n_samples = int(np.clip(math.ceil(1.5 * straight / cell), MIN_SAMPLES, MAX_SAMPLES))
+        spacing = 1.5 * max(straight, cell) / (self.n_samples - 1)
+        self.envelope = terrain.envelope(max(1, math.ceil(0.5 * spacing / cell)))
+        self._end_tops = tuple(float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(*ll)))
+                               for ll in (spec.mission.launch, spec.mission.landing))
+        self._basis = tr.bernstein_matrix(self.k + 1, np.linspace(0.0, 1.0, self.n_samples))
+        self._fixed_time_s = c.takeoff_agl_m / v.climb_rate_mps + c.takeoff_agl_m / v.descent_rate_mps
+        self.max_gradient_deg = (math.degrees(math.atan2(min(v.climb_rate_mps, v.descent_rate_mps),
+                                                         v.cruise_speed_mps))
+                                 if v.type == "fixed_wing" else None)
+
+    def _endpoint(self, latlon, key) -> np.ndarray:
+        lat, lon = latlon
+        h = float(self.terrain.height_at_latlon(lat, lon))
+        if not math.isfinite(h):
+            raise TerrainError(f"{key}: ({lat:g}, {lon:g}) is outside the DTM {self.terrain.path} or over nodata")
+        x, y = self.terrain.local_from_latlon(lat, lon)
+        return np.array([float(x), float(y), h + self.spec.constraints.takeoff_agl_m])
+
+    def _search_box(self) -> LocalBox:
+        a, b = self.launch_local, self.landing_local
+        margin = self.spec.mission.search_margin_m
+        if margin is None:
+            margin = max(0.5 * float(np.hypot(*(b[:2] - a[:2]))), 20.0 * self.terrain.cell_size_m)
+        box = LocalBox(min(a[0], b[0]) - margin, min(a[1], b[1]) - margin,
+                       max(a[0], b[0]) + margin, max(a[1], b[1]) + margin)
+        inset = self.terrain.cell_size_m
+        fp = self.terrain.bounds_local
+        box = box.intersect(LocalBox(fp.x_min_m + inset, fp.y_min_m + inset, fp.x_max_m - inset,
+                                     fp.y_max_m - inset))
+        if box.empty:
+            raise TerrainError(f"{self.terrain.path}: the DTM leaves no room to fly between launch and landing")
+        return box
+
+    # ----- decoding ------------------------------------------------------------------------------------
+    def control_points(self, U: np.ndarray) -> np.ndarray:
+        """Decision vectors (pop, 3k) -> control points (pop, k + 2, 3), local metres, z AMSL."""
+        U = np.asarray(U, dtype=np.float64).reshape(-1, self.k, 3)
+        b = self.box
+        inner = np.empty_like(U)
+        inner[..., 0] = b.x_min_m + U[..., 0] * (b.x_max_m - b.x_min_m)
+        inner[..., 1] = b.y_min_m + U[..., 1] * (b.y_max_m - b.y_min_m)
+        inner[..., 2] = self.z_low_m + U[..., 2] * (self.ceiling_amsl_m - self.z_low_m)
+        n = inner.shape[0]
+        start = np.broadcast_to(self.launch_local, (n, 1, 3))
+        end = np.broadcast_to(self.landing_local, (n, 1, 3))
+        return np.concatenate([start, inner, end], axis=1)
+
+    def trajectory(self, u: np.ndarray) -> tr.Trajectory:
+        return tr.Trajectory.from_control_points(self.control_points(u[None, :])[0])
+
+    # ----- cost ----------------------------------------------------------------------------------------
+    def details(self, U: np.ndarray) -> Details:
+        cp = self.control_points(U)
+        pts = np.einsum("sk,pkc->psc", self._basis, cp)               # (pop, S, 3)
+        seg_t = tr.segment_times_s(pts, self.spec.vehicle.cruise_speed_mps, self.spec.vehicle.climb_rate_mps,
+                                   self.spec.vehicle.descent_rate_mps)
+        time_s = seg_t.sum(axis=1) + self._fixed_time_s
+        length = tr.arc_length(pts)
+        terrain_top = self.envelope.at_local(pts[..., 0], pts[..., 1])   # (pop, S)
+        # The end points sit exactly at launch and landing: their own quad bounds them, not the dilation.
+        terrain_top[:, 0], terrain_top[:, -1] = self._end_tops
+        off = ~np.isfinite(terrain_top)
+        agl = pts[..., 2] - np.where(off, 0.0, terrain_top)
+        deficit = np.where(off, 0.0, np.maximum(0.0, self.clearance_m - agl))
+        clearance = deficit.max(axis=1) + deficit.mean(axis=1)
+        turn = np.maximum(0.0, tr.turn_angles_deg(pts) - self.max_turn_deg).max(axis=1)
+        ceiling = np.maximum(0.0, pts[..., 2] - self.ceiling_amsl_m).max(axis=1)
+        outside = off.mean(axis=1)
+        if self.max_gradient_deg is None:
+            gradient = np.zeros(pts.shape[0])
+        else:
+            gradient = np.maximum(0.0, np.abs(tr.climb_angles_deg(pts)) - self.max_gradient_deg).max(axis=1)
+        viol = Violations(clearance, turn, ceiling, outside, gradient)
+        total = viol.total
+        cost = np.where(total > 0, INFEASIBLE_S + time_s + PENALTY_S * total, time_s)
+        return Details(time_s, length, viol, cost)
+
+    def evaluate(self, U: np.ndarray) -> np.ndarray:
+        return self.details(U).cost
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """What :func:`plan` found: the best trajectory, its figures and the optimizer's result."""
+
+    spec: MissionSpec
+    terrain: Terrain
+    problem: PlanningProblem
+    trajectory: tr.Trajectory
+    optimize: dict
+    feasible: bool
+    time_s: float
+    violations: dict
+    seconds: float
+    extra: dict = field(default_factory=dict)
+
+
+def load_terrain_for(spec: MissionSpec) -> Terrain:
+    from .terrain import open_terrain
+
+    lat = (spec.mission.launch[0] + spec.mission.landing[0]) / 2.0
+    lon = (spec.mission.launch[1] + spec.mission.landing[1]) / 2.0
+    return open_terrain(spec.mission.dtm, center_latlon=(lat, lon))
+
+
+def plan(spec: MissionSpec, terrain: Terrain | None = None, *, callback=None) -> PlanResult:
+    """Optimise the mission's trajectory with the spec's algorithm, population, iterations and seed."""
+    from .optimizers import minimize
+
+    t0 = time.perf_counter()
+    terrain = terrain if terrain is not None else load_terrain_for(spec)
+    problem = PlanningProblem(spec, terrain)
+    p = spec.planner
+    res = minimize(problem, p.algorithm, rng=p.seed, max_iterations=p.iterations,
+                   max_evaluations=p.max_evaluations, callback=callback, population=p.population, **p.options)
+    d = problem.details(res.x[None, :])
+    return PlanResult(spec=spec, terrain=terrain, problem=problem, trajectory=problem.trajectory(res.x),
+                      optimize=res, feasible=bool(d.violations.feasible[0]), time_s=float(d.time_s[0]),
+                      violations=d.violations.row(0), seconds=time.perf_counter() - t0)
