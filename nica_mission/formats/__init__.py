@@ -30,18 +30,40 @@ def atomic_write(path, data: str | bytes) -> None:
         raise
 
 
+# Dispatch tables: extension (lower case) -> function. To add a format, add its module and one line here.
 def _writers():
-    from . import plan
+    from . import plan, wpl
 
-    return {".plan": plan.write_plan}
+    return {".plan": plan.write_plan, ".waypoints": wpl.write_wpl, ".txt": wpl.write_wpl}
+
+
+def _readers():
+    """Readers take ``(path, autopilot=None)``; ``autopilot`` matters only to formats that do not record it."""
+    from . import plan, wpl
+
+    return {".plan": lambda path, autopilot=None: plan.read_plan(path), ".waypoints": wpl.read_wpl,
+            ".txt": wpl.read_wpl}
+
+
+def _pick(table: dict, path, what: str):
+    from ..errors import FormatError
+
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext not in table:
+        raise FormatError(f"{path}: cannot {what} a {ext or 'file without extension'} mission file "
+                          f"(known: {', '.join(table)})")
+    return table[ext]
 
 
 def write_mission(path, mission) -> None:
     """Write a mission in the format its extension names (atomically)."""
-    from ..errors import FormatError
+    _pick(_writers(), path, "write")(path, mission)
 
-    ext = os.path.splitext(os.fspath(path))[1].lower()
-    writers = _writers()
-    if ext not in writers:
-        raise FormatError(f"{path}: unknown mission file type {ext or '(none)'} (known: {', '.join(writers)})")
-    writers[ext](path, mission)
+
+def read_mission(path, *, autopilot: str | None = None):
+    """Read a mission file in the format its extension names.
+
+    ``autopilot`` ("ardupilot", "px4") is used by formats that do not record it (QGC WPL: default ArduPilot);
+    a .plan's own ``firmwareType`` wins.
+    """
+    return _pick(_readers(), path, "read")(path, autopilot=autopilot)

@@ -81,3 +81,143 @@ def dumps_plan(mission: Mission) -> str:
 def write_plan(path, mission: Mission) -> None:
     """Write ``mission`` as a .plan file, atomically."""
     atomic_write(path, dumps_plan(mission))
+
+
+# ----- reading --------------------------------------------------------------------------------------------
+def read_plan(path) -> Mission:
+    """Read a .plan file (ours or QGC-made) into a :class:`Mission`.
+
+    Only ``SimpleItem`` entries are supported: a complex item (Survey, corridor or structure scan, landing
+    pattern) is refused with a :class:`~nica_mission.errors.FormatError` naming it, never dropped, as are
+    non-empty geofences and rally points. For an ArduPilot plan the items start with a home item at seq 0
+    built from ``plannedHomePosition`` (what QGC uploads), so writing and reading a Mission gives it back.
+    The mission's ``name`` is the file name without extension (a .plan has no name field).
+    """
+    import os
+
+    text = _read_text(path)
+    return loads_plan(text, where=os.fspath(path), name=os.path.splitext(os.path.basename(path))[0])
+
+
+def _read_text(path) -> str:
+    from ..errors import FormatError
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return fh.read()
+    except UnicodeDecodeError:
+        raise FormatError(f"{path}: not a text file (not UTF-8)") from None
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
+
+
+def _no_constant(token: str):
+    from ..errors import FormatError
+
+    raise FormatError(f"bare {token} literal, which is not JSON (NaN must be written as null)")
+
+
+def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
+    """Parse the text of a .plan file; see :func:`read_plan`. ``where`` prefixes every error message."""
+    from ..errors import FormatError
+    from ..mission import renumber
+    from ._fields import as_float, autopilot_name, check_latlon, fail, home_item, make_item, vehicle_name
+
+    if not text.strip():
+        fail(where, "empty file")
+    try:
+        doc = json.loads(text, parse_constant=_no_constant)
+    except FormatError as exc:
+        fail(where, f"not valid JSON: {exc}")
+    except json.JSONDecodeError as exc:
+        # A string left open can only end at the end of the file (JSON strings hold no raw newlines).
+        if exc.pos >= len(text.rstrip()) or exc.msg.startswith("Unterminated string"):
+            fail(where, f"truncated JSON (the file ends at line {exc.lineno} before the document is complete)")
+        fail(where, f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}")
+    except RecursionError:
+        fail(where, "not valid JSON: nested too deeply")
+    if not isinstance(doc, dict):
+        fail(where, "not a plan: the top level is not a JSON object")
+    if doc.get("fileType") != "Plan":
+        fail(where, f"not a QGC plan: fileType is {json.dumps(doc.get('fileType'))}, expected \"Plan\"")
+    _require(doc, where, "version", 1)
+    m = doc.get("mission")
+    if not isinstance(m, dict):
+        fail(where, "missing field mission (an object)")
+    _require(m, where, "mission.version", 2, key="version")
+    for key in ("firmwareType", "vehicleType", "plannedHomePosition", "items"):
+        if key not in m:
+            fail(where, f"missing field mission.{key}")
+    autopilot = autopilot_name(where, m["firmwareType"])
+    vehicle = vehicle_name(where, m["vehicleType"])
+    speeds = {}
+    for key, field in (("cruiseSpeed", "cruise_speed_mps"), ("hoverSpeed", "hover_speed_mps")):
+        if key in m:
+            value = as_float(where, f"mission.{key}", m[key], nan_ok=False)
+            if value <= 0:
+                fail(where, f"mission.{key} {value:g} must be positive")
+            speeds[field] = value
+    home = m["plannedHomePosition"]
+    if not isinstance(home, list) or len(home) != 3:
+        fail(where, "mission.plannedHomePosition must be [latitude, longitude, altitude AMSL]")
+    hw = f"{where}: mission.plannedHomePosition"
+    home = tuple(as_float(hw, n, v, nan_ok=False) for n, v in zip(("latitude", "longitude", "altitude"), home))
+    check_latlon(hw, home[0], home[1])
+    _no_fence(doc, where)
+
+    raw_items = m["items"]
+    if not isinstance(raw_items, list):
+        fail(where, "mission.items must be a list")
+    items = [home_item(home)] if autopilot == "ardupilot" else []
+    for n, entry in enumerate(raw_items, start=1):
+        iw = f"{where}: mission item {n}"
+        if not isinstance(entry, dict):
+            fail(iw, "not a JSON object")
+        kind = entry.get("type")
+        if kind == "ComplexItem":
+            fail(iw, f"complex item {entry.get('complexItemType', '?')!r} is unsupported (nica-mission reads "
+                     "simple items only; convert it to waypoints in QGC first)")
+        if kind != "SimpleItem":
+            fail(iw, f"unsupported item type {json.dumps(kind)} (expected \"SimpleItem\")")
+        for key in ("command", "frame", "params"):
+            if key not in entry:
+                fail(iw, f"missing field {key}")
+        params = entry["params"]
+        if not isinstance(params, list) or len(params) != 7:
+            fail(iw, "params must be a list of 7 numbers (null for NaN)")
+        auto = entry.get("autoContinue", True)
+        if not isinstance(auto, bool):
+            fail(iw, f"autoContinue must be true or false, not {json.dumps(auto)}")
+        items.append(make_item(iw, frame=entry["frame"], command=entry["command"], params=params[:4],
+                               x=params[4], y=params[5], z=params[6], autocontinue=auto))
+    if not items:
+        fail(where, "the mission has no items")
+    return Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
+                   **speeds)
+
+
+def _require(obj: dict, where: str, label: str, expected, key: str | None = None) -> None:
+    from ._fields import fail
+
+    key = key or label
+    if key not in obj:
+        fail(where, f"missing field {label}")
+    value = obj[key]
+    if isinstance(value, bool) or value != expected:
+        fail(where, f"unsupported {label} {json.dumps(value)} (expected {expected})")
+
+
+def _no_fence(doc: dict, where: str) -> None:
+    """A fence or rally points would be lost on conversion and upload: refuse them rather than drop them."""
+    from ._fields import fail
+
+    for key, lists in (("geoFence", ("polygons", "circles")), ("rallyPoints", ("points",))):
+        section = doc.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, dict):
+            fail(where, f"{key} must be a JSON object")
+        for name in lists:
+            if section.get(name):
+                fail(where, f"{key}.{name} is not empty: geofences and rally points are unsupported "
+                            "(remove them in QGC first)")

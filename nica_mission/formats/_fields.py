@@ -1,0 +1,138 @@
+"""Checks shared by the mission file readers: one MISSION_ITEM_INT's fields, validated with one-line errors.
+
+Every message starts with ``where`` (file and item) and names the field and the problem, so the CLI can show
+it as is.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..errors import FormatError
+from ..mission import (AUTOPILOT_CODES, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, NAN, VEHICLE_CODES,
+                       MissionItem, deg_e7)
+
+#: MAV_FRAME values a mission item may use: the global frames and MAV_FRAME_MISSION (commands with no position)
+FRAME_NAMES = {0: "GLOBAL", 2: "MISSION", 3: "GLOBAL_RELATIVE_ALT", 5: "GLOBAL_INT",
+               6: "GLOBAL_RELATIVE_ALT_INT", 10: "GLOBAL_TERRAIN_ALT", 11: "GLOBAL_TERRAIN_ALT_INT"}
+#: frames whose x/y are latitude/longitude
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+#: MAV_AUTOPILOT codes -> Mission.autopilot; 0 (GENERIC) is what QGC writes for a vehicle it does not know
+AUTOPILOT_NAMES = {**{v: k for k, v in AUTOPILOT_CODES.items()}, 0: "generic"}
+VEHICLE_NAMES = {v: k for k, v in VEHICLE_CODES.items()}
+# MAV_TYPE families QGC may write (MAV_TYPE enum, common.xml), read as the closest vehicle type we model.
+_MULTIROTOR_TYPES = {2, 3, 4, 13, 14, 15, 29}
+_FIXED_WING_TYPES = {1, 16, 19, 20, 21, 22, 23, 24, 25}  # VTOLs fly their missions as fixed wings
+
+
+def fail(where: str, problem: str):
+    raise FormatError(f"{where}: {problem}")
+
+
+def as_int(where: str, name: str, value, lo: int, hi: int, *, text: bool = False) -> int:
+    """An integer field within [lo, hi]: a JSON number, or with ``text`` a token of a text file."""
+    if isinstance(value, bool):
+        fail(where, f"{name} must be an integer, not {str(value).lower()}")
+    if isinstance(value, str) and text:
+        try:
+            value = int(value)
+        except ValueError:
+            fail(where, f"{name} {value!r} is not an integer")
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if not isinstance(value, int):
+        fail(where, f"{name} must be an integer, not {_show(value)}")
+    if not lo <= value <= hi:
+        fail(where, f"{name} {value} is out of range [{lo}, {hi}]")
+    return value
+
+
+def as_float(where: str, name: str, value, *, nan_ok: bool, text: bool = False) -> float:
+    """A number field; ``None`` (JSON null) and ``nan`` (text) mean NaN, allowed only where ``nan_ok``."""
+    if value is None:
+        value = math.nan
+    elif isinstance(value, str) and text:
+        try:
+            value = float(value)
+        except ValueError:
+            fail(where, f"{name} {value!r} is not a number")
+    elif isinstance(value, bool) or not isinstance(value, (int, float)):
+        fail(where, f"{name} must be a number, not {_show(value)}")
+    value = float(value)
+    if math.isinf(value):
+        fail(where, f"{name} is infinite")
+    if math.isnan(value):
+        if not nan_ok:
+            fail(where, f"{name} is missing (null or NaN)")
+        # The one NaN object mission.py uses: dataclass equality compares fields as tuples, which treat
+        # identical objects as equal, so a read-back Mission equals the one written.
+        return NAN
+    return value
+
+
+def _show(value) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, (list, dict)):
+        return type(value).__name__
+    return repr(value)
+
+
+def check_latlon(where: str, lat: float, lon: float) -> None:
+    if not -90.0 <= lat <= 90.0:
+        fail(where, f"latitude {lat:g} is outside [-90, 90]")
+    if not -180.0 <= lon <= 180.0:
+        fail(where, f"longitude {lon:g} is outside [-180, 180]")
+
+
+def make_item(where: str, *, frame, command, params, x, y, z, autocontinue, text: bool = False) -> MissionItem:
+    """Validated MissionItem (seq 0, not current: the reader renumbers the whole list).
+
+    ``params`` are param1..4 (NaN allowed, as MAVLink's "use the default"); ``x``/``y`` are degrees for the
+    global frames and raw param5/param6 values otherwise (scaled by 1e7 either way, as MISSION_ITEM_INT does).
+    ``text``: the values are tokens of a text file, not JSON values.
+    """
+    frame = as_int(where, "frame", frame, 0, 255, text=text)
+    if frame not in FRAME_NAMES:
+        fail(where, f"unknown or unsupported frame {frame} (supported: "
+                    + ", ".join(f"{k} {v}" for k, v in FRAME_NAMES.items()) + ")")
+    command = as_int(where, "command", command, 0, 65535, text=text)
+    p = [as_float(where, f"param{i + 1}", v, nan_ok=True, text=text) for i, v in enumerate(params)]
+    is_global = frame in GLOBAL_FRAMES
+    xf = as_float(where, "latitude" if is_global else "param5", x, nan_ok=not is_global, text=text)
+    yf = as_float(where, "longitude" if is_global else "param6", y, nan_ok=not is_global, text=text)
+    # MISSION_ITEM_INT's x/y are int32 and cannot hold NaN: "unused" is 0 there.
+    xf, yf = (0.0 if math.isnan(xf) else xf), (0.0 if math.isnan(yf) else yf)
+    if is_global:
+        check_latlon(where, xf, yf)
+    elif max(abs(xf), abs(yf)) * 1e7 > 2**31 - 1:
+        fail(where, "param5/param6 do not fit MISSION_ITEM_INT's int32 after scaling by 1e7")
+    zf = as_float(where, "altitude", z, nan_ok=not is_global, text=text)
+    if isinstance(autocontinue, bool):
+        autocontinue = int(autocontinue)
+    autocontinue = as_int(where, "autocontinue", autocontinue, 0, 1, text=text)
+    return MissionItem(0, frame, command, 0, autocontinue, p[0], p[1], p[2], p[3], deg_e7(xf), deg_e7(yf), zf)
+
+
+def home_item(home) -> MissionItem:
+    """ArduPilot's seq-0 item for a planned home (as :func:`nica_mission.mission.items_from_waypoints` makes)."""
+    return MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, x=deg_e7(home[0]), y=deg_e7(home[1]),
+                       z=float(home[2]))
+
+
+def autopilot_name(where: str, code) -> str:
+    code = as_int(where, "firmwareType", code, 0, 255)
+    if code not in AUTOPILOT_NAMES:
+        fail(where, f"firmwareType {code} is not supported (3 ArduPilot, 12 PX4, 0 generic)")
+    return AUTOPILOT_NAMES[code]
+
+
+def vehicle_name(where: str, code) -> str:
+    code = as_int(where, "vehicleType", code, 0, 255)
+    if code in VEHICLE_NAMES:
+        return VEHICLE_NAMES[code]
+    if code in _MULTIROTOR_TYPES:
+        return "multirotor"
+    if code in _FIXED_WING_TYPES:
+        return "fixed_wing"
+    fail(where, f"vehicleType {code} is not supported (1 fixed wing, 2 quadrotor, or another multirotor/VTOL)")
