@@ -205,7 +205,9 @@ def flown_legs(terrain: Terrain, lat, lon, alt_amsl, alt_agl, frame: str) -> Leg
     alt_amsl, alt_agl = np.asarray(alt_amsl, float), np.asarray(alt_agl, float)
     u, v = terrain.pixel_from_latlon(lat, lon)
     x, y = terrain.local_from_latlon(lat, lon)
-    pts = np.stack([x, y, alt_amsl], axis=1)
+    # Turns: in 3-D for straight legs; in the terrain frame the vertical motion is the terrain's, not the
+    # plan's, so only the horizontal turn is the plan's to respect.
+    pts = np.stack([x, y, np.zeros_like(x) if frame == "terrain" else alt_amsl], axis=1)
     turn = _turns_deg(pts)
     if frame == "terrain":
         top, _, _ = terrain.leg_clearance(u[:-1], v[:-1], 0.0, u[1:], v[1:], 0.0)
@@ -232,23 +234,30 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
     if not np.all(np.isfinite(ground)):
         raise MissionError("the trajectory leaves the DTM")
     alt = dense[:, 2].copy()
-    lifted = 0
+    adjusted = 0
     if frame == "terrain":
         low = alt - ground < clearance_m
-        lifted += int(low.sum())
+        adjusted += int(low.sum())
         alt = np.where(low, ground + clearance_m, alt)
     idx = list(rdp_indices(np.column_stack([dense[:, :2], alt]), tolerance_m))
     for _ in range(200):
-        pts = np.column_stack([dense[idx, :2], alt[idx]])
-        turns = _turns_deg(pts)
-        bad_turn = [k + 1 for k in np.flatnonzero(turns > max_turn_deg)]
         rep = flown_legs(terrain, lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], frame)
+        bad_turn = [k + 1 for k in np.flatnonzero(rep.turn_deg > max_turn_deg)]
         bad_leg = np.flatnonzero((rep.clearance_m < clearance_m) | (rep.max_amsl_m > ceiling_amsl_m))
         if not bad_turn and bad_leg.size == 0:
             break
         new_idx = _split(idx, bad_turn) if bad_turn else list(idx)
         for leg in bad_leg:
             a, b = idx[leg], idx[leg + 1]
+            if frame == "terrain" and rep.max_amsl_m[leg] > ceiling_amsl_m:
+                # Terrain following carries the vehicle over the leg's highest terrain at the interpolated
+                # AGL: lower the higher AGL target so terrain + AGL stays under the ceiling, while it keeps S_d.
+                end = a if alt[a] - ground[a] >= alt[b] - ground[b] else b
+                lowered = alt[end] - (rep.max_amsl_m[leg] - ceiling_amsl_m + 0.01)
+                if lowered - ground[end] >= clearance_m:
+                    alt[end] = lowered
+                    adjusted += 1
+                    continue
             if b - a > 1:
                 new_idx.append((a + b) // 2)
             elif frame != "terrain" and rep.clearance_m[leg] < clearance_m:
@@ -256,7 +265,10 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
                 lift = clearance_m - rep.clearance_m[leg] + 0.01
                 end = a if alt[a] <= alt[b] else b
                 alt[end] += lift
-                lifted += 1
+                adjusted += 1
+            elif frame == "terrain":
+                raise MissionError(f"leg {leg + 1}: the terrain under it leaves less than clearance "
+                                   f"{clearance_m:g} m below the ceiling {ceiling_amsl_m:g} m AMSL")
             else:
                 raise MissionError(f"leg {leg + 1} cannot meet the ceiling {ceiling_amsl_m:g} m AMSL")
         idx = sorted(set(new_idx))
@@ -264,7 +276,7 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
         raise MissionError("could not make every leg safe within 200 refinements")
     wps = [Waypoint(float(lat[i]), float(lon[i]), float(alt[i]), float(alt[i] - ground[i])) for i in idx]
     local = np.column_stack([dense[idx, :2], alt[idx]])
-    return wps, {"lifted_points": lifted, "report": rep, "local": local}
+    return wps, {"adjusted_points": adjusted, "report": rep, "local": local}
 
 
 def build_mission(plan_result) -> Mission:
@@ -345,4 +357,4 @@ def summarize(mission: Mission, spec) -> dict:
             "max_turn_deg": round(max_turn, 2), "max_turn_limit_deg": c.max_turn_deg,
             "max_alt_amsl_m": round(max_amsl, 1), "ceiling_amsl_m": c.ceiling_amsl_m,
             "waypoints": len(wps), "items": len(mission.items), "frame": spec.output.frame,
-            "autopilot": mission.autopilot, "lifted_points": int(mission.metadata.get("lifted_points", 0))}
+            "autopilot": mission.autopilot, "adjusted_points": int(mission.metadata.get("adjusted_points", 0))}

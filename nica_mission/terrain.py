@@ -99,7 +99,7 @@ class Terrain:
         wgs84 = CRS.from_epsg(4326)
         if center_latlon is None:
             rows, cols = self.shape
-            cx, cy = transform * (cols / 2.0, rows / 2.0)
+            cx, cy = transform @ (cols / 2.0, rows / 2.0)
             lon, lat = Transformer.from_crs(self.crs, wgs84, always_xy=True).transform(cx, cy)
             center_latlon = (lat, lon)
         self.local_crs = utm_crs_for(*center_latlon)
@@ -142,7 +142,7 @@ class Terrain:
         return _bilinear(self._lookup_u, fx, fy), _bilinear(self._lookup_v, fx, fy)
 
     def _pixel_from_crs(self, X, Y):
-        col, row = self._inverse * (np.asarray(X, float), np.asarray(Y, float))
+        col, row = self._inverse @ (np.asarray(X, float), np.asarray(Y, float))
         return np.asarray(col) - 0.5, np.asarray(row) - 0.5
 
     # ----- heights --------------------------------------------------------------------------------------
@@ -212,7 +212,7 @@ class Terrain:
         inv = self._local_to_dtm.__class__.from_crs(self.crs, self.local_crs, always_xy=True)
         xy = {}
         for name, (c, r) in edges.items():
-            X, Y = self.transform * (c, r)
+            X, Y = self.transform @ (c, r)
             xy[name] = inv.transform(X, Y)
         self._lookup_box = LocalBox(
             min(v[0].min() for v in xy.values()), min(v[1].min() for v in xy.values()),
@@ -237,7 +237,7 @@ class Terrain:
         rows, cols = self.shape
         u = np.array([cols / 2 - 0.5, cols / 2 + 0.5, cols / 2 - 0.5])
         v = np.array([rows / 2 - 0.5, rows / 2 - 0.5, rows / 2 + 0.5])
-        X, Y = self.transform * (u + 0.5, v + 0.5)
+        X, Y = self.transform @ (u + 0.5, v + 0.5)
         to_local = self._local_to_dtm.__class__.from_crs(self.crs, self.local_crs, always_xy=True)
         x, y = to_local.transform(X, Y)
         return float(min(math.hypot(x[1] - x[0], y[1] - y[0]), math.hypot(x[2] - x[0], y[2] - y[0])))
