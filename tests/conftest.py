@@ -59,3 +59,14 @@ def items_equal(a, b) -> bool:
             if not (u == v or (isinstance(u, float) and isinstance(v, float) and math.isnan(u) and math.isnan(v))):
                 return False
     return True
+
+
+# ----- the lead's: shipped specs, and the independent referee module beside this file -----------------------
+import sys  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+MISSIONS = os.path.join(REPO, "missions")
+
+
+def shipped_specs():
+    return sorted(os.path.join(MISSIONS, f) for f in os.listdir(MISSIONS) if f.endswith(".toml"))
