@@ -71,7 +71,8 @@ def run(args) -> int:
     result = plan(spec, callback=lambda it, best: bar(it, f"best {best:.0f}"))
     bar.close()
     summary = {"mission": spec.mission.name, "algorithm": spec.planner.algorithm, "seed": spec.planner.seed,
-               "evaluations": int(result.optimize.nfev), "iterations": int(result.optimize.nit)}
+               "evaluations": int(result.optimize.nfev), "iterations": int(result.optimize.nit),
+               "optimizer_seconds": round(float(result.optimize.seconds), 4)}
     if not result.feasible:
         summary.update(feasible=False, output=None, violations=result.violations,
                        seconds=round(result.seconds, 3))

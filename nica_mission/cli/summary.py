@@ -34,5 +34,12 @@ def format_summary(summary: dict) -> str:
             text += f" (ceiling {summary['ceiling_amsl_m']:,.0f})"
         lines.append(f"{label:>15}: {text}")
     for key, value in (summary.get("violations") or {}).items():
-        lines.append(f"{'violation':>15}: {key} {value}")
+        if isinstance(value, str):
+            lines.append(f"{'violation':>15}: {value}")
+        elif value > 0:
+            unit = {"clearance_m": "m below the clearance (max + mean over the path)",
+                    "turn_deg": "deg over the turn limit", "ceiling_m": "m over the ceiling",
+                    "outside": "of the path off the DTM", "gradient_deg": "deg over the gradient limit"}
+            text = f"{value:.1%}" if key == "outside" else f"{value:.1f}"
+            lines.append(f"{'violation':>15}: {text} {unit.get(key, key)}")
     return "\n".join(lines)
