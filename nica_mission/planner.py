@@ -164,7 +164,7 @@ class PlanningProblem:
     # ----- cost ----------------------------------------------------------------------------------------
     def details(self, U: np.ndarray) -> Details:
         cp = self.control_points(U)
-        pts = np.einsum("sk,pkc->psc", self._basis, cp)               # (pop, S, 3)
+        pts = self._basis @ cp                                         # (pop, S, 3), eq. (15)
         seg_t = tr.segment_times_s(pts, self.spec.vehicle.cruise_speed_mps, self.spec.vehicle.climb_rate_mps,
                                    self.spec.vehicle.descent_rate_mps)
         time_s = seg_t.sum(axis=1) + self._fixed_time_s

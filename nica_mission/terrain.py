@@ -129,17 +129,23 @@ class Terrain:
     def pixel_from_local(self, x_m, y_m, *, exact: bool = True):
         """Local metres -> pixel-centre coordinates.
 
-        ``exact=False`` interpolates a pyproj-computed lookup table (65 x 65 nodes over the footprint; error
-        well under a centimetre of ground distance for the shipped DTMs): the optimiser's hot path.
+        ``exact=False`` evaluates a bivariate cubic fitted by least squares to pyproj's exact mapping over the
+        footprint (checked on a finer grid at load: at most ``fast_error_px``, about 1e-3 of a cell on the
+        shipped 1 x 1 degree tile): the optimiser's hot path, several times faster than a pyproj call.
         """
         x = np.asarray(x_m, float)
         y = np.asarray(y_m, float)
         if exact:
             return self._pixel_from_crs(*self._local_to_dtm.transform(x, y))
-        b = self._lookup_box
-        fx = (x - b.x_min_m) / (b.x_max_m - b.x_min_m) * (_LOOKUP_NODES - 1)
-        fy = (y - b.y_min_m) / (b.y_max_m - b.y_min_m) * (_LOOKUP_NODES - 1)
-        return _bilinear(self._lookup_u, fx, fy), _bilinear(self._lookup_v, fx, fy)
+        X = (x - self._fit_centre[0]) * self._fit_scale
+        Y = (y - self._fit_centre[1]) * self._fit_scale
+        cu, cv = self._fit_u, self._fit_v
+        X2, Y2, XY = X * X, Y * Y, X * Y
+        u = cu[0] + cu[1] * X + cu[2] * Y + cu[3] * X2 + cu[4] * XY + cu[5] * Y2 + X2 * (cu[6] * X + cu[7] * Y) \
+            + Y2 * (cu[8] * X + cu[9] * Y)
+        v = cv[0] + cv[1] * X + cv[2] * Y + cv[3] * X2 + cv[4] * XY + cv[5] * Y2 + X2 * (cv[6] * X + cv[7] * Y) \
+            + Y2 * (cv[8] * X + cv[9] * Y)
+        return u, v
 
     def _pixel_from_crs(self, X, Y):
         col, row = self._inverse @ (np.asarray(X, float), np.asarray(Y, float))
@@ -227,11 +233,24 @@ class Terrain:
 
     def _build_lookup(self) -> None:
         b = self._lookup_box
-        gx, gy = np.meshgrid(np.linspace(b.x_min_m, b.x_max_m, _LOOKUP_NODES),
-                             np.linspace(b.y_min_m, b.y_max_m, _LOOKUP_NODES))
-        u, v = self.pixel_from_local(gx, gy, exact=True)
-        self._lookup_u = np.asarray(u)
-        self._lookup_v = np.asarray(v)
+        self._fit_centre = ((b.x_min_m + b.x_max_m) / 2.0, (b.y_min_m + b.y_max_m) / 2.0)
+        self._fit_scale = 2.0 / max(b.x_max_m - b.x_min_m, b.y_max_m - b.y_min_m)
+
+        def design(x, y):
+            X = (x - self._fit_centre[0]) * self._fit_scale
+            Y = (y - self._fit_centre[1]) * self._fit_scale
+            return np.stack([np.ones_like(X), X, Y, X * X, X * Y, Y * Y, X ** 3, X * X * Y, X * Y * Y, Y ** 3], 1)
+
+        def grid(n):
+            gx, gy = np.meshgrid(np.linspace(b.x_min_m, b.x_max_m, n), np.linspace(b.y_min_m, b.y_max_m, n))
+            u, v = self.pixel_from_local(gx.ravel(), gy.ravel(), exact=True)
+            return design(gx.ravel(), gy.ravel()), np.asarray(u), np.asarray(v)
+
+        A, u, v = grid(_LOOKUP_NODES // 2 + 1)
+        self._fit_u = np.linalg.lstsq(A, u, rcond=None)[0]
+        self._fit_v = np.linalg.lstsq(A, v, rcond=None)[0]
+        A, u, v = grid(_LOOKUP_NODES)
+        self.fast_error_px = float(max(np.abs(A @ self._fit_u - u).max(), np.abs(A @ self._fit_v - v).max()))
 
     def _cell_size(self) -> float:
         rows, cols = self.shape
@@ -276,14 +295,19 @@ def _lookup(grid_q: np.ndarray, u, v):
 
 
 def _bilinear(grid: np.ndarray, fx, fy):
-    """Bilinear interpolation of ``grid[row, col]`` at fractional (col=fx, row=fy), clamped to the grid."""
-    rows, cols = grid.shape
+    """Bilinear interpolation of ``grid[row, col, ...]`` at fractional (col=fx, row=fy), clamped to the grid.
+
+    Trailing axes of ``grid`` (e.g. (u, v) pairs) are interpolated together.
+    """
+    rows, cols = grid.shape[:2]
     fx = np.clip(np.asarray(fx, float), 0.0, cols - 1.0)
     fy = np.clip(np.asarray(fy, float), 0.0, rows - 1.0)
     x0 = np.minimum(np.floor(fx).astype(np.intp), cols - 2)
     y0 = np.minimum(np.floor(fy).astype(np.intp), rows - 2)
     tx = fx - x0
     ty = fy - y0
+    if grid.ndim > 2:
+        tx, ty = tx[..., None], ty[..., None]
     g00 = grid[y0, x0]
     g01 = grid[y0, x0 + 1]
     g10 = grid[y0 + 1, x0]

@@ -35,14 +35,15 @@ def bezier_points(control_points: np.ndarray, n_samples: int) -> np.ndarray:
     """Sample curves at ``n_samples`` evenly spaced parameters; control points (..., n+1, 3) -> (..., S, 3)."""
     cp = np.asarray(control_points, dtype=np.float64)
     B = bernstein_matrix(cp.shape[-2] - 1, np.linspace(0.0, 1.0, n_samples))
-    return np.einsum("sk,...kc->...sc", B, cp)
+    return B @ cp  # broadcasts over the population: one BLAS call per curve
 
 
 def segment_lengths(points: np.ndarray, *, horizontal: bool = False) -> np.ndarray:
     seg = np.diff(points, axis=-2)
-    if horizontal:
-        seg = seg[..., :2]
-    return np.sqrt(np.einsum("...c,...c->...", seg, seg))
+    sq = seg[..., 0] ** 2 + seg[..., 1] ** 2
+    if not horizontal:
+        sq = sq + seg[..., 2] ** 2
+    return np.sqrt(sq)
 
 
 def arc_length(points: np.ndarray) -> np.ndarray:
@@ -53,8 +54,9 @@ def turn_angles_deg(points: np.ndarray) -> np.ndarray:
     """Angle between consecutive segments at each interior point, degrees; shape (..., S - 2)."""
     seg = np.diff(points, axis=-2)
     a, b = seg[..., :-1, :], seg[..., 1:, :]
-    dot = np.einsum("...c,...c->...", a, b)
-    norm = np.sqrt(np.einsum("...c,...c->...", a, a) * np.einsum("...c,...c->...", b, b))
+    dot = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+    sq = seg[..., 0] ** 2 + seg[..., 1] ** 2 + seg[..., 2] ** 2
+    norm = np.sqrt(sq[..., :-1] * sq[..., 1:])
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = np.where(norm > 0, dot / np.where(norm > 0, norm, 1.0), 1.0)
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
