@@ -1,6 +1,6 @@
 """Terrain: a GeoTIFF DTM seen from a local metric frame.
 
-The planner works in metres in a local projected frame (the UTM zone of the mission), while DTMs come in any
+The planner works in metres in a local projected frame (a transverse Mercator centred on the mission), while DTMs come in any
 CRS (the shipped ones are geographic, EPSG:4326). rasterio reads the raster and pyproj maps between the frames;
 nothing here re-implements a map projection.
 
@@ -55,17 +55,16 @@ class LocalBox:
         return self.x_max_m <= self.x_min_m or self.y_max_m <= self.y_min_m
 
 
-def utm_crs_for(lat_deg: float, lon_deg: float):
-    """The WGS84 UTM CRS whose zone holds the point (pyproj's own zone table)."""
-    from pyproj import CRS
-    from pyproj.aoi import AreaOfInterest
-    from pyproj.database import query_utm_crs_info
+def local_crs_for(lat_deg: float, lon_deg: float):
+    """The mission's local metric frame: a transverse Mercator centred on the mission (WGS84, metres).
 
-    infos = query_utm_crs_info(datum_name="WGS 84", area_of_interest=AreaOfInterest(
-        west_lon_degree=lon_deg, south_lat_degree=lat_deg, east_lon_degree=lon_deg, north_lat_degree=lat_deg))
-    if not infos:  # polar regions have no UTM zone
-        return CRS.from_proj4(f"+proj=aeqd +lat_0={lat_deg} +lon_0={lon_deg} +datum=WGS84 +units=m")
-    return CRS.from_epsg(int(infos[0].code))
+    Centred on the mission rather than on a UTM zone's meridian, its scale error stays below 2e-5 within
+    40 km of the centre, and no zone table has to be consulted at start-up.
+    """
+    from pyproj import CRS
+
+    return CRS.from_proj4(f"+proj=tmerc +lat_0={lat_deg:.9f} +lon_0={lon_deg:.9f} +k=1 +x_0=0 +y_0=0 "
+                          "+datum=WGS84 +units=m +no_defs")
 
 
 class Terrain:
@@ -102,7 +101,7 @@ class Terrain:
             cx, cy = transform @ (cols / 2.0, rows / 2.0)
             lon, lat = Transformer.from_crs(self.crs, wgs84, always_xy=True).transform(cx, cy)
             center_latlon = (lat, lon)
-        self.local_crs = utm_crs_for(*center_latlon)
+        self.local_crs = local_crs_for(*center_latlon)
         self._wgs_to_local = Transformer.from_crs(wgs84, self.local_crs, always_xy=True)
         self._local_to_wgs = Transformer.from_crs(self.local_crs, wgs84, always_xy=True)
         self._local_to_dtm = Transformer.from_crs(self.local_crs, self.crs, always_xy=True)
@@ -247,8 +246,9 @@ class Terrain:
             return design(gx.ravel(), gy.ravel()), np.asarray(u), np.asarray(v)
 
         A, u, v = grid(_LOOKUP_NODES // 2 + 1)
-        self._fit_u = np.linalg.lstsq(A, u, rcond=None)[0]
-        self._fit_v = np.linalg.lstsq(A, v, rcond=None)[0]
+        normal = A.T @ A  # least squares through the normal equations: 10 x 10, well conditioned on [-1, 1]
+        self._fit_u = np.linalg.solve(normal, A.T @ u)
+        self._fit_v = np.linalg.solve(normal, A.T @ v)
         A, u, v = grid(_LOOKUP_NODES)
         self.fast_error_px = float(max(np.abs(A @ self._fit_u - u).max(), np.abs(A @ self._fit_v - v).max()))
 
@@ -318,7 +318,7 @@ def _bilinear(grid: np.ndarray, fx, fy):
 def open_terrain(path, *, center_latlon=None) -> Terrain:
     """Read a single-band GeoTIFF DTM (heights in metres AMSL) with rasterio.
 
-    ``center_latlon`` picks the local UTM frame (default: the raster's centre). Raises :class:`TerrainError`
+    ``center_latlon`` centres the local frame (default: the raster's centre). Raises :class:`TerrainError`
     with a one-line message for a missing file, a non-raster, a raster without CRS or without valid heights.
     """
     import rasterio
@@ -333,8 +333,9 @@ def open_terrain(path, *, center_latlon=None) -> Terrain:
                 raise TerrainError(f"{path}: the DTM has no coordinate reference system")
             if ds.count < 1:
                 raise TerrainError(f"{path}: the DTM has no band")
-            band = ds.read(1, masked=True).astype(np.float64)
-            heights = band.filled(np.nan)
+            heights = ds.read(1).astype(np.float64)
+            valid = ds.read_masks(1) > 0  # GDAL's mask: nodata values and any internal mask
+            heights[~valid] = np.nan
             transform, crs = ds.transform, ds.crs
     except RasterioIOError as exc:
         raise TerrainError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") from None
