@@ -1,0 +1,226 @@
+"""``nica-mission validate FILE... --dtm DTM``: check missions against a DTM and limits (exit 0 / 1 / 2).
+
+Exit codes: 0 every file is safe, 1 some file has violations (each listed with seq, position and margin),
+2 some input is bad (file, DTM, flag). Several files may be given (a pre-commit hook passes all staged plans);
+each is reported, and the exit code is the worst.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+HELP = "check mission files (.plan, .waypoints) against a DTM and the vehicle's limits"
+DTM_EXTENSIONS = (".tif", ".tiff")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("validate", help=HELP, description=HELP + ". Limits come from --spec and/or the flags "
+                       "(flags win); with neither, only terrain collisions are checked (clearance 0 m).")
+    p.add_argument("files", nargs="+", metavar="FILE", help="mission files (.plan, .waypoints, .txt)")
+    add_limit_arguments(p)
+    p.add_argument("--json", metavar="PATH", help="also write the reports as JSON to PATH")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only violations and errors")
+    p.set_defaults(func=run)
+
+
+def add_limit_arguments(p) -> None:
+    """The DTM and limit flags, shared with ``show``."""
+    p.add_argument("--dtm", help="DTM GeoTIFF, or a folder of them: the finest one covering each mission is used")
+    p.add_argument("--spec", help="mission spec (TOML): its DTM, clearance, turn, ceiling and vehicle limits")
+    p.add_argument("--clearance", type=float, metavar="M", help="required height above the terrain, metres")
+    p.add_argument("--max-turn", type=float, dest="max_turn", metavar="DEG", help="largest turn at a waypoint")
+    p.add_argument("--ceiling", type=float, metavar="M", help="highest altitude allowed, metres AMSL")
+    p.add_argument("--climb-rate", type=float, dest="climb_rate", metavar="M/S",
+                   help="vehicle's climb rate (with --descent-rate: checks leg gradients for any vehicle)")
+    p.add_argument("--descent-rate", type=float, dest="descent_rate", metavar="M/S")
+    p.add_argument("--speed", type=float, metavar="M/S", help="horizontal speed (default: the plan's)")
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"],
+                   help="autopilot of a file that does not record it (QGC WPL); default ardupilot")
+
+
+def _limits(args):
+    from ..errors import SpecError
+    from ..validate import Limits
+
+    for name in ("clearance", "max_turn", "ceiling", "climb_rate", "descent_rate", "speed"):
+        value = getattr(args, name)
+        if value is None:
+            continue
+        flag = "--" + name.replace("_", "-")
+        if value != value or value in (float("inf"), float("-inf")):
+            raise SpecError(f"{flag}: must be a finite number")
+        if name == "clearance" and value < 0:
+            raise SpecError(f"{flag}: must be >= 0, got {value:g}")
+        if name in ("max_turn", "climb_rate", "descent_rate", "speed") and value <= 0:
+            raise SpecError(f"{flag}: must be > 0, got {value:g}")
+    flags = dict(clearance_m=args.clearance, max_turn_deg=args.max_turn, ceiling_amsl_m=args.ceiling,
+                 climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate, speed_mps=args.speed)
+    explicit_rates = args.climb_rate is not None or args.descent_rate is not None
+    spec = None
+    if args.spec:
+        from ..spec import load_spec
+
+        spec = load_spec(args.spec)
+        limits = Limits.from_spec(spec, **flags)
+    else:
+        limits = Limits(**{k: v for k, v in flags.items() if v is not None})
+    if explicit_rates:
+        from dataclasses import replace
+
+        limits = replace(limits, check_gradients=True)
+    return limits, spec
+
+
+def setup(args, command: str):
+    """Limits and DTM(s) from the shared flags: ``(Limits, _Terrains)``."""
+    from ..errors import SpecError
+
+    limits, spec = _limits(args)
+    dtm = args.dtm or (spec.mission.dtm if spec else None)
+    if dtm is None:
+        raise SpecError(f"{command}: give --dtm DTM (or --spec SPEC, whose DTM is used)")
+    return limits, _Terrains(dtm)
+
+
+class _Terrains:
+    """DTMs opened once per run; a folder is searched for the finest DTM covering a mission."""
+
+    def __init__(self, dtm: str):
+        from ..errors import TerrainError
+
+        self.dtm = dtm
+        self._open = {}
+        if os.path.isdir(dtm):
+            self.candidates = sorted(os.path.join(dtm, f) for f in os.listdir(dtm)
+                                     if f.lower().endswith(DTM_EXTENSIONS))
+            if not self.candidates:
+                raise TerrainError(f"{dtm}: the folder holds no GeoTIFF DTM (*.tif)")
+        elif not os.path.exists(dtm):
+            raise TerrainError(f"{dtm}: no such DTM file")
+        else:
+            self.candidates = [dtm]
+
+    def for_mission(self, mission):
+        from ..terrain import open_terrain
+
+        path = self.candidates[0] if len(self.candidates) == 1 else self._pick(mission)
+        if path not in self._open:
+            self._open[path] = open_terrain(path, center_latlon=_center(mission))
+        return self._open[path]
+
+    def _pick(self, mission):
+        """The finest candidate holding the most of the mission's positions (the first one wins ties)."""
+        import rasterio
+        from pyproj import Transformer
+
+        from ..errors import TerrainError
+
+        lat, lon = _positions(mission)
+        best = None
+        for path in self.candidates:
+            try:
+                with rasterio.open(path) as ds:
+                    if ds.crs is None:
+                        continue
+                    X, Y = Transformer.from_crs("EPSG:4326", ds.crs, always_xy=True).transform(lon, lat)
+                    b = ds.bounds
+                    inside = sum(b.left <= x <= b.right and b.bottom <= y <= b.top for x, y in zip(X, Y))
+                    cell = abs(ds.transform.a) * abs(ds.transform.e)
+            except rasterio.errors.RasterioIOError:
+                continue
+            key = (-inside, cell)
+            if inside and (best is None or key < best[0]):
+                best = (key, path)
+        if best is None:
+            raise TerrainError(f"{self.dtm}: no DTM in the folder covers the mission")
+        return best[1]
+
+
+def _item_positions(mission):
+    from ..validate import POSITIONED
+
+    return [(it.lat_deg, it.lon_deg) for it in mission.mission_items
+            if it.command in POSITIONED and not (it.x == 0 and it.y == 0)]
+
+
+def _has_home(mission) -> bool:
+    return not (mission.home[0] == 0 and mission.home[1] == 0)
+
+
+def _positions(mission):
+    pts = _item_positions(mission) + ([tuple(mission.home[:2])] if _has_home(mission) else [])
+    return [p[0] for p in pts] or [0.0], [p[1] for p in pts] or [0.0]
+
+
+def _center(mission):
+    """The middle of launch and landing: the planner's own choice of local frame for its missions."""
+    pts = _item_positions(mission)
+    first = tuple(mission.home[:2]) if _has_home(mission) or not pts else pts[0]
+    last = pts[-1] if pts else first
+    return (max(-89.0, min(89.0, (first[0] + last[0]) / 2.0)), (first[1] + last[1]) / 2.0)
+
+
+def run(args) -> int:
+    from ..errors import NicaError, SpecError
+    from ..formats import read_mission
+    from ..validate import validate
+
+    if args.json:
+        folder = os.path.dirname(os.path.abspath(args.json))
+        if not os.path.isdir(folder):
+            raise SpecError(f"--json {args.json}: folder {folder} does not exist")
+    limits, terrains = setup(args, "validate")
+    dtm = terrains.dtm
+    reports, worst = [], 0
+    for path in args.files:
+        entry = {"file": path}
+        try:
+            mission = read_mission(path, autopilot=args.autopilot)
+            terrain = terrains.for_mission(mission)
+            report = validate(mission, terrain, limits)
+        except NicaError as exc:
+            if args.debug:
+                raise
+            msg = str(exc)
+            msg = msg if msg.startswith(path) or msg.startswith(dtm) else f"{path}: {msg}"
+            print(f"nica-mission: error: {msg}", file=sys.stderr)
+            entry.update(status="error", error=msg)
+            reports.append(entry)
+            worst = 2
+            continue
+        entry.update(status="ok" if report.ok else "violations", dtm=terrain.path, **report.to_dict())
+        reports.append(entry)
+        if not report.ok:
+            worst = max(worst, 1)
+        _print(path, report, args.quiet)
+    if args.json:
+        import json
+
+        from ..formats import atomic_write
+
+        atomic_write(args.json, json.dumps({"exit_code": worst, "files": reports}, indent=2, allow_nan=False)
+                     + "\n")
+    return worst
+
+
+def _print(path: str, report, quiet: bool) -> None:
+    lim = report.limits
+    if report.ok:
+        if quiet:
+            return
+        parts = [f"{report.n_items} items, {report.n_legs} legs",
+                 f"min clearance {report.min_clearance_m:.1f} m (limit {lim.clearance_m:g})"]
+        if lim.max_turn_deg is not None:
+            parts.append(f"max turn {report.max_turn_deg:.1f} deg (limit {lim.max_turn_deg:g})")
+        ceiling = f" (ceiling {lim.ceiling_amsl_m:g})" if lim.ceiling_amsl_m is not None else ""
+        parts.append(f"highest {report.max_amsl_m:.0f} m AMSL{ceiling}")
+        print(f"{path}: OK: " + ", ".join(parts))
+    else:
+        n = len(report.violations)
+        print(f"{path}: {n} violation{'s' if n != 1 else ''}")
+        for v in report.violations:
+            print(f"  {v.describe()}")
+    if not quiet:
+        for note in report.notes:
+            print(f"  note: {note}")
