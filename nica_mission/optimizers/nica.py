@@ -70,36 +70,35 @@ class NICA(ICA):
         """C_i of eqs. (11)-(12) for every country, computed within its own empire."""
         n_emp = self.imperialist.size
         f = np.where(np.isfinite(self.f), self.f, np.nan)
-        strong = np.full(n_emp, np.inf)
-        weak = np.full(n_emp, -np.inf)
-        np.minimum.at(strong, self.empire, np.where(np.isnan(f), np.inf, f))
-        np.maximum.at(weak, self.empire, np.where(np.isnan(f), -np.inf, f))
-        s, w = strong[self.empire], weak[self.empire]
+        member = self.empire[None, :] == np.arange(n_emp)[:, None]           # (n_emp, n)
+        strong = np.where(member & ~np.isnan(f), f, np.inf).min(axis=1)[self.empire]     # eq. (13)
+        weak = np.where(member & ~np.isnan(f), f, -np.inf).max(axis=1)[self.empire]      # eq. (14)
         with np.errstate(invalid="ignore", divide="ignore"):
-            c = (f - w) / (s - w)
-        c = np.where(np.isnan(f), 0.0, c)  # an infinitely bad member has no pull
-        c = np.where(np.isfinite(s) & np.isfinite(w) & (s == w), 1.0, c)
-        c = np.where(np.isfinite(c), c, 0.0)
+            c = (f - weak) / (strong - weak)                                  # eq. (11)
+        c = np.where(np.isfinite(strong) & (strong == weak), 1.0, c)          # all members equally fit
+        c = np.where(np.isfinite(c), c, 0.0)                                  # an infinitely bad member has no pull
         total = np.bincount(self.empire, weights=c, minlength=n_emp)[self.empire]
-        return np.where(total > 0, c / np.where(total > 0, total, 1.0), 0.0)
+        return np.where(total > 0, c / np.where(total > 0, total, 1.0), 0.0)  # eq. (12)
 
     def assimilate(self, colonies: np.ndarray) -> np.ndarray:
         """Gravitational move of eqs. (3)-(8) for ``colonies`` (replaces ICA's assimilation)."""
         half = (self.upper - self.lower) / 2.0
-        centre = (self.upper + self.lower) / 2.0
-        half = np.where(half > 0, half, 1.0)
-        S = (self.X - centre) / half * _PAPER_HALF_WIDTH          # paper coordinates, all countries
+        half = np.where(half > 0, half, 1.0)[:, None]
+        centre = ((self.upper + self.lower) / 2.0)[:, None]
+        S = np.ascontiguousarray((self.X.T - centre) * (_PAPER_HALF_WIDTH / half))   # (dim, n), paper units
         C = self.powers()
-        xi = S[colonies]                                           # (m, dim)
-        diff = S[None, :, :] - xi[:, None, :]                      # (m, n, dim): x_j - x_i
-        D = np.sqrt(np.einsum("mnd,mnd->mn", diff, diff))          # eq. (4)
-        same = self.empire[None, :] == self.empire[colonies][:, None]
-        same[np.arange(colonies.size), colonies] = False           # j != i
-        rand_j = self.rng.random(D.shape)
-        weight = np.where(same, rand_j * C[None, :] / (D + _EPS), 0.0)
-        accel = self.zeta() * np.einsum("mn,mnd->md", weight, diff)   # eqs. (3), (5), (6)
+        xi = S[:, colonies]                                                # (dim, m)
+        diff = S[:, None, :] - xi[:, :, None]                              # (dim, m, n): x_j - x_i
+        D = np.sqrt(np.einsum("dmn,dmn->mn", diff, diff))                 # eq. (4)
+        # Eqs. (3), (5), (6): a_i = zeta sum_j rand_j C_j (x_j - x_i) / (D_ij + eps), j in i's empire.
+        # j = i needs no mask: its x_j - x_i is exactly 0.
+        W = self.rng.random(D.shape)
+        W *= C
+        W /= D + _EPS
+        W *= self.empire[colonies][:, None] == self.empire[None, :]
+        accel = self.zeta() * np.einsum("mn,dmn->md", W, diff)
         v = self.rng.random((colonies.size, 1)) * self.velocity[colonies] + accel   # eq. (7)
-        new = xi + v                                               # eq. (8)
+        new = xi.T + v                                                     # eq. (8)
         out = (new < -_PAPER_HALF_WIDTH) | (new > _PAPER_HALF_WIDTH)
         self.velocity[colonies] = np.where(out, 0.0, v)
-        return centre + new / _PAPER_HALF_WIDTH * half
+        return centre.T + new * (half.T / _PAPER_HALF_WIDTH)
