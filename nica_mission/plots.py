@@ -92,21 +92,36 @@ def _xy_dtm(terrain, lat, lon):
     return np.asarray(X), np.asarray(Y)
 
 
-def _crop(terrain, report, margin_frac=0.12, min_cells=6):
-    """Row/column window of the DTM around the mission (with a margin), as slices."""
+def _crop(terrain, report, margin_frac=0.12, min_cells=6, min_aspect=0.75):
+    """Row/column window of the DTM around the mission (with a margin), as slices; grown in its short
+    direction so the map is at least ``min_aspect`` as wide as high (and as high as wide) on the ground."""
     lat, lon = _all_latlon(report)
     u, v = terrain.pixel_from_latlon(lat, lon)
     rows, cols = terrain.shape
-    du = max(min_cells, margin_frac * (np.nanmax(u) - np.nanmin(u)))
-    dv = max(min_cells, margin_frac * (np.nanmax(v) - np.nanmin(v)))
-    # Keep the window roughly square on the ground so the map is not a sliver.
-    c0 = int(max(0, math.floor(np.nanmin(u) - du)))
-    c1 = int(min(cols, math.ceil(np.nanmax(u) + du) + 1))
-    r0 = int(max(0, math.floor(np.nanmin(v) - dv)))
-    r1 = int(min(rows, math.ceil(np.nanmax(v) + dv) + 1))
+    u0, u1, v0, v1 = float(np.nanmin(u)), float(np.nanmax(u)), float(np.nanmin(v)), float(np.nanmax(v))
+    du = max(min_cells, margin_frac * (u1 - u0))
+    dv = max(min_cells, margin_frac * (v1 - v0))
+    u0, u1, v0, v1 = u0 - du, u1 + du, v0 - dv, v1 + dv
+    mu, mv = _metres_per_pixel(terrain, float(np.nanmean(lat)))
+    w, h = (u1 - u0) * mu, (v1 - v0) * mv
+    if w < min_aspect * h:
+        grow = (min_aspect * h - w) / mu / 2
+        u0, u1 = u0 - grow, u1 + grow
+    elif h < min_aspect * w:
+        grow = (min_aspect * w - h) / mv / 2
+        v0, v1 = v0 - grow, v1 + grow
+    c0, c1 = int(max(0, math.floor(u0))), int(min(cols, math.ceil(u1) + 1))
+    r0, r1 = int(max(0, math.floor(v0))), int(min(rows, math.ceil(v1) + 1))
     if c1 - c0 < 2 or r1 - r0 < 2:
         c0, c1, r0, r1 = 0, cols, 0, rows
     return slice(r0, r1), slice(c0, c1)
+
+
+def _metres_per_pixel(terrain, lat_deg: float):
+    t = terrain.transform
+    if terrain.crs.is_geographic:
+        return abs(t.a) * 111_320.0 * math.cos(math.radians(lat_deg)), abs(t.e) * 110_574.0
+    return abs(t.a), abs(t.e)
 
 
 def _all_latlon(report):
@@ -171,24 +186,44 @@ def draw_map(ax, terrain, report, *, title: str | None = None, colorbar: bool = 
         ax.set_aspect("equal")
         ax.set_xlabel("easting, m")
         ax.set_ylabel("northing, m")
-    _scale_bar(ax, terrain, left, right, bottom, top)
+    lat, lon = _all_latlon(report)
+    corners = _free_corners(*_xy_dtm(terrain, lat, lon), left, right, bottom, top)
+    _scale_bar(ax, terrain, left, right, bottom, top, corners[1])
     handles, labels = ax.get_legend_handles_labels()
     uniq = dict(zip(labels, handles))
-    ax.legend(uniq.values(), uniq.keys(), loc="lower left", fontsize=8, framealpha=0.85)
+    ax.legend(uniq.values(), uniq.keys(), loc=corners[0], fontsize=8, framealpha=0.85)
     ax.set_title(title or "map (hillshaded DTM)")
 
 
-def _scale_bar(ax, terrain, left, right, bottom, top) -> None:
-    """A bar of a round number of km at the map's lower right."""
-    X0, Y0 = right - 0.05 * (right - left), bottom + 0.06 * (top - bottom)
+_CORNERS = {"lower right": (1, 0), "lower left": (0, 0), "upper right": (1, 1), "upper left": (0, 1)}
+
+
+def _free_corners(X, Y, left, right, bottom, top) -> list[str]:
+    """Map corners ordered by how few of the mission's points lie in the corner's quarter of the map."""
+    fx = (np.asarray(X) - left) / (right - left)
+    fy = (np.asarray(Y) - bottom) / (top - bottom)
+    score = {}
+    for name, (cx, cy) in _CORNERS.items():
+        near_x = fx > 0.55 if cx else fx < 0.45
+        near_y = fy > 0.6 if cy else fy < 0.4
+        score[name] = int(np.sum(near_x & near_y))
+    return sorted(_CORNERS, key=lambda n: (score[n], list(_CORNERS).index(n)))
+
+
+def _scale_bar(ax, terrain, left, right, bottom, top, corner: str = "lower right") -> None:
+    """A bar of a round number of km in the given corner of the map."""
+    cx, cy = _CORNERS[corner]
+    lat_mid = 0.5 * (top + bottom)
     if terrain.crs.is_geographic:
-        m_per_unit = 111_320.0 * math.cos(math.radians(Y0))
+        m_per_unit = 111_320.0 * math.cos(math.radians(lat_mid))
     else:
         m_per_unit = 1.0
     width_m = 0.25 * (right - left) * m_per_unit
     nice = [0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100, 200]
     km = max([n for n in nice if n * 1000 <= width_m] or [nice[0]])
     length = km * 1000 / m_per_unit
+    X0 = right - 0.05 * (right - left) if cx else left + 0.05 * (right - left) + length
+    Y0 = bottom + 0.06 * (top - bottom) if not cy else top - 0.09 * (top - bottom)
     ax.plot([X0 - length, X0], [Y0, Y0], color="black", lw=3, solid_capstyle="butt", zorder=9)
     ax.plot([X0 - length, X0], [Y0, Y0], color="white", lw=1, solid_capstyle="butt", zorder=9)
     ax.text(X0 - length / 2, Y0 + 0.015 * (top - bottom), f"{km:g} km", ha="center", va="bottom", fontsize=8,
@@ -228,9 +263,11 @@ def draw_profile(ax, terrain, report, *, prof: dict | None = None):
         vd, vz = _place_violations(bad, prof, terrain)
         ax.plot(vd / 1000.0, vz, "X", ms=11, mfc=_BAD_COLOR, mec="white", zorder=7, label="violation")
         for x, y, v in zip(vd / 1000.0, vz, bad):
+            right = x > d[0] + 0.8 * (d[-1] - d[0])   # keep labels near the end inside the axes
             ax.annotate(f"seq {v.seq}: {v.kind} {v.margin:+.0f} {v.unit}" if v.margin is not None else
-                        f"seq {v.seq}: {v.kind}", (x, y), xytext=(6, -12), textcoords="offset points",
-                        color=_BAD_COLOR, fontsize=8, weight="bold")
+                        f"seq {v.seq}: {v.kind}", (x, y), xytext=(-6 if right else 6, -12),
+                        textcoords="offset points", ha="right" if right else "left", color=_BAD_COLOR,
+                        fontsize=8, weight="bold")
     top = max(float(np.nanmax(z)), float(np.nanmax(q + lim.clearance_m)))
     ceiling = lim.ceiling_amsl_m
     if ceiling is not None and ceiling < top + 0.3 * (top - floor):
@@ -339,31 +376,52 @@ def _dense_path(path, terrain):
 
 
 def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""):
+    """Best cost per iteration on a linear scale once feasible (infeasible iterations shaded) and, under it,
+    best and population mean on a log scale, where the penalised infeasible costs show."""
     best = np.asarray(history_best, float)
     it = np.arange(best.size)
-    if history_mean is not None:
-        ax.plot(it, np.asarray(history_mean, float), color="#888888", lw=1.2, label="population mean")
-    ax.plot(it, best, color=_PATH_COLOR, lw=2.0, label="best")
-    ax.set_yscale("log")
-    ymax = ax.get_ylim()[1]
-    if ymax > _INFEASIBLE_S:
-        ax.axhspan(_INFEASIBLE_S, ymax, color=_BAD_COLOR, alpha=0.07, lw=0)
-        ax.axhline(_INFEASIBLE_S, color=_BAD_COLOR, lw=0.8, ls=":")
-        ax.text(it[-1], _INFEASIBLE_S * 1.15, "infeasible (penalised)", ha="right", va="bottom", fontsize=7,
-                color=_BAD_COLOR)
-        ax.set_ylim(top=ymax)
-    feasible = np.flatnonzero(best < _INFEASIBLE_S)
-    if feasible.size:
-        k = int(feasible[0])
-        ax.annotate(f"first feasible: iteration {k}", (k, best[k]), xytext=(10, 25), textcoords="offset points",
-                    fontsize=7.5, arrowprops=dict(arrowstyle="->", lw=0.8))
-        ax.set_title(f"convergence{' (' + algorithm + ')' if algorithm else ''}: best {best[-1]:,.0f} s")
+    fig = ax.figure
+    spec = ax.get_subplotspec()
+    ax.remove()
+    inner = spec.subgridspec(2, 1, height_ratios=[1.6, 1.0], hspace=0.08)
+    top = fig.add_subplot(inner[0])
+    low = fig.add_subplot(inner[1], sharex=top)
+    feasible = best < _INFEASIBLE_S
+    name = f" ({algorithm})" if algorithm else ""
+    if feasible.any():
+        k = int(np.flatnonzero(feasible)[0])
+        top.plot(it[feasible], best[feasible], color=_PATH_COLOR, lw=2.0, drawstyle="steps-post",
+                 label="best (feasible)")
+        if k > 0:
+            top.axvspan(0, k, color=_BAD_COLOR, alpha=0.08, lw=0)
+            top.text(k / 2, 0.5, "no feasible\ncurve yet", transform=top.get_xaxis_transform(), ha="center",
+                     va="center", fontsize=7.5, color=_BAD_COLOR)
+        gain = best[k] - best[-1]
+        after = f", then -{gain:,.0f} s" if gain >= 0.5 else ", no gain after"
+        top.set_title(f"convergence{name}: best {best[-1]:,.0f} s\n(feasible from iteration {k}{after})",
+                      fontsize=10)
+        span = max(best[feasible].max() - best[-1], 0.01 * abs(best[-1]), 1.0)
+        top.set_ylim(best[-1] - 0.15 * span, best[feasible].max() + 0.15 * span)
+        top.ticklabel_format(axis="y", style="plain", useOffset=False)
     else:
-        ax.set_title(f"convergence{' (' + algorithm + ')' if algorithm else ''}: no feasible curve")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("cost (mission time, s)")
-    ax.legend(fontsize=8, loc="upper right")
-    ax.grid(alpha=0.25, which="both")
+        top.text(0.5, 0.5, "no feasible curve found", transform=top.transAxes, ha="center", color=_BAD_COLOR)
+        top.set_title(f"convergence{name}: no feasible curve", fontsize=10)
+    top.set_ylabel("mission time, s")
+    top.grid(alpha=0.25)
+    top.legend(fontsize=7.5, loc="upper right")
+    top.tick_params(labelbottom=False)
+    if history_mean is not None:
+        low.plot(it, np.asarray(history_mean, float), color="#888888", lw=1.2, label="population mean")
+    low.plot(it, best, color=_PATH_COLOR, lw=1.5, label="best")
+    low.set_yscale("log")
+    low.axhline(_INFEASIBLE_S, color=_BAD_COLOR, lw=0.8, ls=":")
+    low.text(it[-1], _INFEASIBLE_S, "infeasible above (penalised)", ha="right", va="bottom", fontsize=7,
+             color=_BAD_COLOR)
+    low.set_xlabel("iteration")
+    low.set_ylabel("cost (log)")
+    low.legend(fontsize=7, loc="center right")
+    low.grid(alpha=0.25, which="both")
+    return top, low
 
 
 # ----- whole figures --------------------------------------------------------------------------------------------

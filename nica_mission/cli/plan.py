@@ -23,6 +23,10 @@ def register(sub) -> None:
     p.add_argument("--frame", choices=["terrain", "amsl", "relative"])
     p.add_argument("--autopilot", choices=["ardupilot", "px4"])
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    from .show import image_path
+
+    p.add_argument("--plot", type=image_path, metavar="IMAGE",
+                   help="also draw the mission (map, profile, 3-D) and the convergence curve (.png/.svg/.pdf)")
     p.set_defaults(func=run)
 
 
@@ -100,6 +104,11 @@ def run(args) -> int:
         return 1
     write_mission(out, mission)
     summary["output"] = out
+    if getattr(args, "plot", None):
+        from .show import plot_plan
+
+        plot_plan(args.plot, result, mission)
+        summary["plot"] = args.plot
     _report(summary, args.json)
     return 0
 

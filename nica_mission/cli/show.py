@@ -23,18 +23,45 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+IMAGE_TYPES = (".png", ".svg", ".pdf")
+
+
+def image_path(text: str) -> str:
+    """argparse type of an image to write: a known extension, in a folder that exists."""
+    import argparse
+
+    if os.path.splitext(text)[1].lower() not in IMAGE_TYPES:
+        raise argparse.ArgumentTypeError(f"{text}: the image type must be one of {', '.join(IMAGE_TYPES)}")
+    folder = os.path.dirname(os.path.abspath(text))
+    if not os.path.isdir(folder):
+        raise argparse.ArgumentTypeError(f"{text}: folder {folder} does not exist")
+    return text
+
+
+def plot_plan(path: str, result, mission) -> None:
+    """``plan --plot``: the mission as validate sees it under the spec's limits, plus the convergence."""
+    from ..plots import save_mission_figure
+    from ..validate import Limits, validate
+
+    report = validate(mission, result.terrain, Limits.from_spec(result.spec))
+    opt = result.optimize
+    save_mission_figure(path, mission, result.terrain, report, history=(opt["history_best"], opt["history_mean"]),
+                        algorithm=result.spec.planner.algorithm)
+
+
 def run(args) -> int:
     from ..errors import SpecError
     from ..formats import read_mission
     from ..validate import validate
     from .validate import setup
 
+    import argparse
+
     out = args.output or os.path.splitext(args.file)[0] + ".png"
-    if os.path.splitext(out)[1].lower() not in (".png", ".svg", ".pdf"):
-        raise SpecError(f"-o {out}: the image type must be .png, .svg or .pdf")
-    folder = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(folder):
-        raise SpecError(f"-o {out}: folder {folder} does not exist")
+    try:
+        image_path(out)
+    except argparse.ArgumentTypeError as exc:
+        raise SpecError(f"-o {exc}") from None
     limits, terrains = setup(args, "show")
     mission = read_mission(args.file, autopilot=args.autopilot)
     terrain = terrains.for_mission(mission)
