@@ -32,9 +32,10 @@ def atomic_write(path, data: str | bytes) -> None:
 
 # Dispatch tables: extension (lower case) -> function. To add a format, add its module and one line here.
 def _writers():
-    from . import plan, wpl
+    from . import export, plan, wpl
 
-    return {".plan": plan.write_plan, ".waypoints": wpl.write_wpl, ".txt": wpl.write_wpl}
+    return {".plan": plan.write_plan, ".waypoints": wpl.write_wpl, ".txt": wpl.write_wpl,
+            ".kml": export.write_kml, ".geojson": export.write_geojson}
 
 
 def _readers():
