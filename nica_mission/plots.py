@@ -85,10 +85,15 @@ def sample_profile(report, terrain, *, step_m: float | None = None) -> dict:
             "alt_m": np.concatenate(alt), "point_dist_m": np.array(pdist), "points": pts}
 
 
+def _affine(t, col, row):
+    """Pixel (col, row) -> DTM CRS through the affine transform (written out: affine's ``*`` is deprecated)."""
+    return t.c + t.a * col + t.b * row, t.f + t.d * col + t.e * row
+
+
 def _xy_dtm(terrain, lat, lon):
     """WGS84 -> the DTM's own CRS coordinates (degrees for the shipped, geographic DTMs)."""
     u, v = terrain.pixel_from_latlon(np.asarray(lat, float), np.asarray(lon, float))
-    X, Y = terrain.transform * (np.asarray(u) + 0.5, np.asarray(v) + 0.5)
+    X, Y = _affine(terrain.transform, np.asarray(u) + 0.5, np.asarray(v) + 0.5)
     return np.asarray(X), np.asarray(Y)
 
 
@@ -148,8 +153,8 @@ def draw_map(ax, terrain, report, *, title: str | None = None, colorbar: bool = 
                    dx=cell, dy=cell)
     # Pixel edges in the DTM CRS: extent = (left, right, bottom, top).
     t = terrain.transform
-    left, top = t * (cs.start, rs.start)
-    right, bottom = t * (cs.stop, rs.stop)
+    left, top = _affine(t, cs.start, rs.start)
+    right, bottom = _affine(t, cs.stop, rs.stop)
     ax.imshow(rgb, extent=(left, right, bottom, top), origin="upper", interpolation="bilinear")
     if colorbar:
         sm = plt.cm.ScalarMappable(norm=norm, cmap="gist_earth")
@@ -325,7 +330,7 @@ def draw_3d(ax, terrain, report, *, max_grid: int = 90):
     rows = np.arange(rs.start, rs.stop, step)
     cols = np.arange(cs.start, cs.stop, step)
     C, R = np.meshgrid(cols, rows)
-    X, Y = terrain.transform * (C + 0.5, R + 0.5)
+    X, Y = _affine(terrain.transform, C + 0.5, R + 0.5)
     from pyproj import Transformer
 
     to_local = Transformer.from_crs(terrain.crs, terrain.local_crs, always_xy=True)
