@@ -1,0 +1,145 @@
+"""Benchmark ``nica-mission follow`` against the naive method on the shipped test routes.
+
+Naive method: one waypoint per DTM cell along the route (the route sampled every cell), each at the bilinear
+terrain height + S_d, flown in the AMSL frame: what a tool that "samples the terrain along the route" emits.
+Both are measured the same way: waypoints, mean excess altitude over S_d above the conservative terrain
+(quad maxima, sampled every 1/32 cell along the legs), the conservative minimum clearance of the flown legs
+(:func:`nica_mission.mission.flown_legs`, the check ``validate`` runs) and how many legs fall below S_d,
+the steepest climb gradient, and the seconds taken (route reading + planning + proof; DTM loading apart).
+
+Run from the repository root::
+
+    python benchmarks/follow_routes.py                 # AMSL frame, tolerance 10 m
+    python benchmarks/follow_routes.py --frame terrain
+    python benchmarks/follow_routes.py --tolerance 2 10 30 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, REPO)
+
+ROUTES = [  # name, route file, DTM, clearance S_d (m)
+    ("mt_washington", "mt_washington.kml", "white_mountains_nh_srtm3.tif", 100.0),
+    ("damavand_flank", "damavand_flank.geojson", "damavand_south_srtm1.tif", 60.0),
+    ("tochal_ridge", "tochal_ridge.kml", "north_tehran_globe30s.tif", 300.0),
+    ("franconia_washington", "franconia_to_washington.geojson", "n44w072_srtm3.tif", 100.0),
+]
+SPEED, CLIMB, DESCENT = 15.0, 5.0, 3.0
+
+
+def naive(route, terrain, clearance_m, *, conservative=False):
+    """One waypoint per cell along the route at bilinear terrain + S_d (AMSL); its figures.
+
+    ``conservative``: at the cell's quad maximum + S_d instead (a per-cell tool that knows about quads).
+    """
+    from nica_mission.follow import _e7, _latlon_from_pixel, leg_figures
+
+    lat, lon = _e7(route.lat_deg), _e7(route.lon_deg)
+    u, v = (np.asarray(a, float) for a in terrain.pixel_from_latlon(lat, lon))
+    pu, pv = [u[:1]], [v[:1]]
+    for k in range(len(u) - 1):
+        n = max(1, int(np.ceil(max(abs(u[k + 1] - u[k]), abs(v[k + 1] - v[k])))))
+        t = np.arange(1, n + 1) / n
+        pu.append(u[k] + (u[k + 1] - u[k]) * t)
+        pv.append(v[k] + (v[k + 1] - v[k]) * t)
+    plat, plon = _latlon_from_pixel(terrain, np.concatenate(pu), np.concatenate(pv))
+    plat, plon = _e7(plat), _e7(plon)
+    ground = terrain.height_at_latlon(plat, plon)
+    top = terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(plat, plon)) if conservative else ground
+    amsl = top + clearance_m
+    return leg_figures(terrain, plat, plon, amsl, amsl - ground, "amsl", clearance_m)
+
+
+def run(frame: str, tolerances, repeat: int = 3):
+    from nica_mission.follow import follow_route
+    from nica_mission.formats.route import read_route
+    from nica_mission.terrain import open_terrain
+
+    rows = []
+    for name, route_file, dtm, clearance in ROUTES:
+        route_path = os.path.join(REPO, "tests", "data", "routes", route_file)
+        route = read_route(route_path)
+        terrain = open_terrain(os.path.join(REPO, "dtm", dtm),
+                               center_latlon=(float(route.lat_deg[0]), float(route.lon_deg[0])))
+        t0 = time.perf_counter()
+        base = naive(route, terrain, clearance)
+        naive_s = time.perf_counter() - t0
+        cons = naive(route, terrain, clearance, conservative=True)
+        free = follow_route(read_route(route_path), terrain, clearance_m=clearance, frame=frame, speed_mps=SPEED,
+                            climb_rate_mps=1e3 * SPEED, descent_rate_mps=1e3 * SPEED, tolerance_m=tolerances[0])
+        row = {"route": name, "dtm": dtm, "clearance_m": clearance, "cell_m": round(terrain.cell_size_m, 1),
+               "length_km": round(base["length_m"] / 1000, 2), "route_points": len(route),
+               "naive": {**_pick(base), "seconds": round(naive_s, 3)}, "naive_conservative": _pick(cons),
+               "ours_no_gradient_limit": {**_pick(free.figures), "tolerance_m": tolerances[0],
+                                          "seconds": round(free.seconds, 3)}, "ours": {}}
+        for tol in tolerances:
+            best = None
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                res = follow_route(read_route(route_path), terrain, clearance_m=clearance, frame=frame,
+                                   speed_mps=SPEED, climb_rate_mps=CLIMB, descent_rate_mps=DESCENT,
+                                   tolerance_m=tol)
+                dt = time.perf_counter() - t0
+                best = dt if best is None else min(best, dt)
+            row["ours"][tol] = {**_pick(res.figures), "floor_mean_excess_m": res.figures["floor_mean_excess_m"],
+                                "seconds": round(best, 3)}
+        rows.append(row)
+    return rows
+
+
+def _pick(f):
+    return {k: (round(f[k], 3) if isinstance(f[k], float) else f[k])
+            for k in ("waypoints", "mean_excess_m", "min_clearance_m", "legs_below_clearance",
+                      "max_climb_gradient", "max_descent_gradient")}
+
+
+def table(rows, frame) -> str:
+    out = [f"frame {frame}; vehicle {SPEED:g} m/s, climb {CLIMB:g} m/s, descent {DESCENT:g} m/s "
+           f"(gradient limits {CLIMB / SPEED:.3f} up, {DESCENT / SPEED:.3f} down)", "",
+           "| route (DTM, S_d) | method | waypoints | mean excess over S_d (m) | min clearance (m) | legs < S_d "
+           "| max climb grad. | seconds |",
+           "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        label = f"{r['route']} ({r['dtm'].split('.')[0]}, {r['clearance_m']:g} m, {r['length_km']} km)"
+        n = r["naive"]
+        out.append(f"| {label} | naive (every cell at terrain + S_d) | {n['waypoints']} | {n['mean_excess_m']:.1f} "
+                   f"| {n['min_clearance_m']:.1f} | {n['legs_below_clearance']} | {n['max_climb_gradient']:.2f} "
+                   f"| {n['seconds']:.3f} |")
+        c = r["naive_conservative"]
+        out.append(f"| | naive, at the cell's quad max + S_d | {c['waypoints']} | {c['mean_excess_m']:.1f} "
+                   f"| {c['min_clearance_m']:.1f} | {c['legs_below_clearance']} | {c['max_climb_gradient']:.2f} | |")
+        f = r["ours_no_gradient_limit"]
+        out.append(f"| | follow, no gradient limits, tolerance {f['tolerance_m']:g} m | {f['waypoints']} "
+                   f"| {f['mean_excess_m']:.1f} | {f['min_clearance_m']:.1f} | {f['legs_below_clearance']} "
+                   f"| {f['max_climb_gradient']:.2f} | {f['seconds']:.3f} |")
+        for tol, o in r["ours"].items():
+            out.append(f"| | follow, tolerance {tol:g} m (floor {o['floor_mean_excess_m']:.1f}) | {o['waypoints']} "
+                       f"| {o['mean_excess_m']:.1f} | {o['min_clearance_m']:.1f} | {o['legs_below_clearance']} "
+                       f"| {o['max_climb_gradient']:.3f} | {o['seconds']:.3f} |")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--frame", choices=["amsl", "relative", "terrain"], default="amsl")
+    p.add_argument("--tolerance", type=float, nargs="+", default=[10.0])
+    p.add_argument("--repeat", type=int, default=3, help="best of N timings (default 3)")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    rows = run(args.frame, args.tolerance, args.repeat)
+    print(json.dumps(rows, indent=2) if args.json else table(rows, args.frame))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

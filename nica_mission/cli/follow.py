@@ -1,0 +1,107 @@
+"""``nica-mission follow ROUTE --dtm DTM --clearance M -o OUT``: make a given route terrain-safe."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+HELP = "turn a KML / GeoJSON / .plan route into a mission with proven terrain clearance"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("follow", help=HELP, description=HELP + ". Method: docs/follow.md.")
+    p.add_argument("route", help="route file: .kml, .kmz, .geojson/.json, .plan, .waypoints")
+    p.add_argument("--dtm", required=True, help="DTM GeoTIFF (heights AMSL) covering the whole route")
+    p.add_argument("--clearance", type=float, required=True, metavar="M",
+                   help="clearance S_d above the conservative terrain, metres")
+    p.add_argument("-o", "--output", required=True, help="output mission file (.plan, .waypoints)")
+    p.add_argument("--frame", choices=["amsl", "relative", "terrain"], default="amsl",
+                   help="altitude frame of the items (default amsl: the proof needs no vehicle terrain data)")
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot")
+    p.add_argument("--max-leg-m", type=float, dest="max_leg_m", metavar="M",
+                   help="longest leg between waypoints, metres (default: no limit)")
+    p.add_argument("--climb-rate", type=float, default=5.0, dest="climb_rate", metavar="M/S")
+    p.add_argument("--descent-rate", type=float, default=3.0, dest="descent_rate", metavar="M/S")
+    p.add_argument("--speed", type=float, default=15.0, metavar="M/S",
+                   help="horizontal speed; gradient limits are rate / speed (default 15)")
+    p.add_argument("--ceiling", type=float, metavar="M", help="ceiling, metres AMSL (default: none)")
+    p.add_argument("--tolerance", type=float, default=10.0, metavar="M",
+                   help="altitude slack above the least safe profile: more means fewer waypoints (default 10)")
+    p.add_argument("--takeoff", action=argparse.BooleanOptionalAction, default=True,
+                   help="start with NAV_TAKEOFF at the route's start (default) or fly to it as a waypoint")
+    p.add_argument("--land", action=argparse.BooleanOptionalAction, default=True,
+                   help="end with NAV_LAND at the route's end (default)")
+    p.add_argument("--keep-alt", action="store_true", dest="keep_alt",
+                   help="keep the route's own altitudes as a floor (raised where the terrain needs it)")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..errors import SpecError
+
+    out_dir = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(out_dir):
+        raise SpecError(f"-o {args.output}: folder {out_dir} does not exist")
+
+    from ..follow import follow_route
+    from ..formats import write_mission
+    from ..formats.route import read_route
+    from ..terrain import open_terrain
+
+    route = read_route(args.route)
+    # The local frame validate picks for this mission (middle of launch and landing): same metres, same zone.
+    mid = ((route.lat_deg[0] + route.lat_deg[-1]) / 2.0, (route.lon_deg[0] + route.lon_deg[-1]) / 2.0)
+    terrain = open_terrain(args.dtm, center_latlon=(float(mid[0]), float(mid[1])))
+    result = follow_route(route, terrain, clearance_m=args.clearance, frame=args.frame, autopilot=args.autopilot,
+                          speed_mps=args.speed, climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
+                          ceiling_amsl_m=args.ceiling, max_leg_m=args.max_leg_m, tolerance_m=args.tolerance,
+                          takeoff=args.takeoff, land=args.land, keep_alt=args.keep_alt,
+                          name=os.path.splitext(os.path.basename(args.route))[0])
+    write_mission(args.output, result.mission)
+    summary = summary_dict(result, route=args.route, dtm=args.dtm, output=args.output)
+    if args.json:
+        from ._common import print_json
+
+        print_json(summary)
+    else:
+        print(format_follow(summary))
+    return 0
+
+
+def summary_dict(result, *, route: str, dtm: str, output: str | None) -> dict:
+    f = result.figures
+    return {
+        "route": route, "dtm": dtm, "output": output, "frame": f["frame"], "autopilot": f["autopilot"],
+        "route_points": f["route_points"], "waypoints": f["waypoints"], "items": f["items"],
+        "length_m": f["length_m"], "clearance_m": f["clearance_m"],
+        "min_clearance_m": round(f["min_clearance_m"], 3), "legs_below_clearance": f["legs_below_clearance"],
+        "mean_excess_m": f["mean_excess_m"], "floor_mean_excess_m": f["floor_mean_excess_m"],
+        "tolerance_m": f["tolerance_m"],
+        "max_climb_gradient": round(f["max_climb_gradient"], 4), "climb_gradient_limit": f["climb_gradient_limit"],
+        "max_descent_gradient": round(f["max_descent_gradient"], 4),
+        "descent_gradient_limit": f["descent_gradient_limit"],
+        "max_alt_amsl_m": round(f["max_alt_amsl_m"], 1), "ceiling_amsl_m": f["ceiling_amsl_m"],
+        "max_leg_m": f["max_leg_m"], "seconds": round(result.seconds, 3),
+    }
+
+
+def format_follow(s: dict) -> str:
+    rows = [
+        ("written", s["output"]),
+        ("frame", f"{s['frame']} ({s['autopilot']})"),
+        ("route points", s["route_points"]),
+        ("waypoints", f"{s['waypoints']} ({s['items']} mission items)"),
+        ("path length", f"{s['length_m']:,.0f} m"),
+        ("min clearance", f"{s['min_clearance_m']:.1f} m (S_d {s['clearance_m']:g} m, proven on every leg)"),
+        ("mean excess", f"{s['mean_excess_m']:.1f} m over S_d (floor {s['floor_mean_excess_m']:.1f} m, "
+                        f"tolerance {s['tolerance_m']:g} m)"),
+        ("max gradient", f"climb {s['max_climb_gradient']:.3f} (limit {s['climb_gradient_limit']:.3f}), "
+                         f"descent {s['max_descent_gradient']:.3f} (limit {s['descent_gradient_limit']:.3f})"),
+        ("max altitude", f"{s['max_alt_amsl_m']:,.0f} m AMSL"
+                         + (f" (ceiling {s['ceiling_amsl_m']:,.0f})" if s["ceiling_amsl_m"] is not None else "")),
+        ("longest leg", f"{s['max_leg_m']:,.0f} m"),
+        ("seconds", f"{s['seconds']:.2f}"),
+    ]
+    return "\n".join(f"{label:>15}: {text}" for label, text in rows if text is not None)
+

@@ -1,0 +1,744 @@
+"""Follow a given route: waypoints and altitudes with proven terrain clearance.
+
+The horizontal path is the user's: every vertex of the route is a waypoint and every leg runs along a route
+segment, straight in the DTM's pixel space (the line :meth:`Terrain.leg_clearance` checks, and for the shipped
+geographic DTMs the straight lat/lon line ArduPilot flies). What we choose is where to add waypoints along the
+segments and the altitude of each, so that
+
+* every flown leg clears the conservative terrain by at least S_d, proven by the same check ``validate`` runs
+  (:func:`~nica_mission.mission.flown_legs`, built on :meth:`Terrain.leg_clearance`);
+* each leg's climb gradient is at most climb_rate / speed and its descent gradient at most descent_rate / speed
+  (horizontal distance on the WGS84 ellipsoid);
+* nothing flies above the ceiling;
+
+and, among such missions, the mean excess altitude over S_d along the route is small first, the number of
+waypoints second.
+
+Method
+------
+1. **Nodes.** The route is cut into nodes at most 1/8 of a DTM cell apart (and at most half of ``max_leg_m``),
+   on the 1e-7 degree grid MISSION_ITEM_INT can hold, so the positions checked are the positions emitted.
+   Waypoints are chosen among the nodes.
+2. **Required altitude R at each node**, such that any straight leg between nodes whose altitude is >= R at
+   every node it passes is safe:
+
+   * AMSL / relative frames (a straight 3-D leg): the proof walks each leg in steps of half a cell and charges
+     each step the highest quad (square between four cell centres) its bounding box touches, against the lower
+     of the step's two end altitudes. A step lies within half a cell plus one node spacing of its first node,
+     and its ends lie between nodes at most floor(0.5 / h) + 2 nodes apart (h the node spacing in cells). So R
+     at node j = S_d + the highest quad touched by any such stretch that node j must carry: the terrain
+     envelope of quad maxima, dilated by about three quarters of a cell along the route.
+   * terrain frame: the vehicle flies the terrain (bilinear, the model its terrain database holds) plus the
+     AGL target interpolated along the leg, so what it flies over rough ground is the terrain's own shape. The
+     AGL needed at a node is S_d plus the largest gap between the conservative terrain (quad maxima: it bounds
+     both the bilinear and the nearest-cell reading) and a lower bound of the bilinear terrain over the two
+     node intervals beside it (the lower node height less the quad relief times the interval, never below the
+     quad minimum). R = terrain + that AGL.
+
+   With ``keep_alt`` the route's own altitude profile is a floor: R = max(R, route altitude).
+3. **Least gradient-feasible profile P** above R: the pointwise lowest profile whose slope between nodes stays
+   within [-descent gradient, +climb gradient]. It is a max-plus convolution of R with the asymmetric slope
+   cone, computed exactly by one forward pass (how low can it be, coming down from earlier nodes) and one
+   backward pass (how low, climbing to later ones), each a cumulative maximum in numpy. No profile above R
+   with those slopes is lower anywhere, so P's mean excess is the floor of what any waypoint placement can
+   reach (``floor_mean_excess_m``). If P crosses the ceiling, the clearance cannot be met under it.
+4. **Breakpoints.** Waypoints are placed greedily along a corridor [P, P + tolerance]: from a waypoint, the
+   leg is stretched node by node while some straight line (AMSL) -- or some linear AGL ramp over the terrain
+   (terrain frame) -- stays inside the corridor at every node passed (an interval of feasible slopes,
+   intersected node after node, vectorised in chunks), and ends at the farthest node where that interval is
+   non-empty, its chord gradient is within the limits, the ceiling holds (terrain frame: the highest terrain
+   under the leg plus the higher AGL) and no route vertex or ``max_leg_m`` is passed. The end altitude is the
+   lowest the slope interval allows (least excess), rounded up to the millimetre the item stores. The
+   tolerance is the knob between the two objectives: mean excess <= floor + tolerance, and the fewest
+   waypoints the greedy finds within that.
+5. **Proof.** The mission items are decoded back (positions from degE7, altitudes from the frame) and checked
+   with :func:`~nica_mission.mission.flown_legs`, the gradients recomputed from the ellipsoid, the ceiling,
+   and (both frames) the flown altitude resampled every 1/8 cell against the conservative terrain. Any failure
+   raises :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
+
+Terrain frame caveats: its clearance holds over the terrain model the vehicle flies; ArduPilot's terrain
+database (100 m grid by default) smooths a finer DTM. The gradient limits hold on the chords between waypoints
+and the flown altitude stays within ``tolerance`` of a gradient-feasible profile; between waypoints the vehicle
+climbs with its terrain data, and ArduPilot slows down where it cannot keep up. The AMSL frame needs no trust in
+the vehicle's terrain data at all, which is why it is the default.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .errors import MissionError, SpecError, TerrainError
+from .mission import (AUTOPILOT_CODES, FRAME_CODES, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT,
+                      Mission, Waypoint, flown_legs, items_from_waypoints, renumber)
+from .terrain import _WALK_STEP, Terrain
+
+NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
+EXCESS_SAMPLE_CELLS = 1 / 32  # sampling of the excess figures: fine enough that floor and result compare
+_SAFETY_M = 0.001           # added to every requirement: float round-off never eats clearance
+_CLIMB_ROUNDING_M = 0.001   # item altitudes are rounded up to the mm: a leg may climb that much more
+_GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs the chords legs are checked on
+_CEILING_SLACK_M = 0.01
+_MERGE_M = 0.1              # route points closer than this are one point
+_CHUNK = 64
+
+
+@dataclass(frozen=True, eq=False)
+class Profile:
+    """The route's nodes and altitude profiles (metres; ``flown_m`` is the emitted mission's altitude AMSL)."""
+
+    s_m: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    ground_m: np.ndarray         # bilinear terrain
+    conservative_m: np.ndarray   # quad maximum at the node
+    required_m: np.ndarray       # R
+    lower_m: np.ndarray          # P
+    flown_m: np.ndarray
+    breakpoints: np.ndarray      # node indices of the waypoints
+
+
+@dataclass(frozen=True, eq=False)
+class FollowResult:
+    mission: Mission
+    waypoints: tuple[Waypoint, ...]
+    figures: dict
+    profile: Profile
+    seconds: float = 0.0
+
+
+def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "amsl",
+                 autopilot: str = "ardupilot", vehicle_type: str = "multirotor", speed_mps: float = 15.0,
+                 climb_rate_mps: float = 5.0, descent_rate_mps: float = 3.0, ceiling_amsl_m: float | None = None,
+                 max_leg_m: float | None = None, tolerance_m: float = 10.0, takeoff: bool = True,
+                 land: bool = True, keep_alt: bool = False, name: str = "") -> FollowResult:
+    """Turn ``route`` (a :class:`~nica_mission.formats.route.Route`) into a proven-safe mission.
+
+    See the module docstring for the method. Raises :class:`SpecError` for a bad option,
+    :class:`TerrainError` for a route leaving the DTM, :class:`MissionError` when the clearance cannot be met
+    under the ceiling (or PX4 with the terrain frame).
+    """
+    t0 = time.perf_counter()
+    _check_options(clearance_m=clearance_m, frame=frame, autopilot=autopilot, speed_mps=speed_mps,
+                   climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
+                   ceiling_amsl_m=ceiling_amsl_m, max_leg_m=max_leg_m, tolerance_m=tolerance_m)
+    if autopilot == "px4" and frame == "terrain":
+        raise MissionError("PX4 rejects terrain-frame items: use --frame amsl (or relative)")
+    g_up = climb_rate_mps / speed_mps
+    g_down = descent_rate_mps / speed_mps
+    ceiling = math.inf if ceiling_amsl_m is None else float(ceiling_amsl_m)
+    source = getattr(route, "source", "route")
+
+    nodes = _route_nodes(route, terrain, max_leg_m)
+    where = _Where(source, nodes)
+    ground = terrain.height_at_pixel(nodes.u, nodes.v)
+    conservative = terrain.quad_max_at_pixel(nodes.u, nodes.v)
+    walk_top = _walk_envelope(terrain, nodes)          # highest quad a proof step near each node can charge
+    bad = ~(np.isfinite(ground) & np.isfinite(conservative) & np.isfinite(walk_top))
+    if bad.any():
+        raise TerrainError(f"{source}: the route leaves the DTM {terrain.path or '(in memory)'} "
+                           f"{where.at(int(np.argmax(bad)))}")
+    if frame == "terrain":
+        required = ground + _terrain_frame_agl(terrain, nodes, ground, clearance_m)
+        base = ground
+    else:
+        required = walk_top + clearance_m + _SAFETY_M
+        base = np.zeros_like(ground)
+    if keep_alt:
+        required = np.maximum(required, _route_floor(route, nodes, ground) + _SAFETY_M)
+
+    g_up_plan, g_down_plan = g_up * (1 - _GRADIENT_MARGIN), g_down * (1 - _GRADIENT_MARGIN)
+    lower = slope_limited_lower(nodes.s, required, g_up_plan, g_down_plan, climb_slack_m=_CLIMB_ROUNDING_M)
+    c_eff = ceiling - _CEILING_SLACK_M
+    if frame != "terrain" and lower.max() > c_eff:
+        k = int(np.argmax(lower))
+        raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
+                           f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
+    lo = lower - base
+    hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
+    idx, ell = _breakpoints(nodes, _Legs(nodes, terrain), lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
+                            terrain_frame=frame == "terrain", top=walk_top if frame == "terrain" else None,
+                            ceiling=c_eff, where=where, clearance_m=clearance_m)
+
+    amsl = ell + base[idx]
+    wps = tuple(Waypoint(float(nodes.lat[i]), float(nodes.lon[i]), float(a), float(a - ground[i]))
+                for i, a in zip(idx, amsl))
+    if frame == "terrain":
+        wps = tuple(replace(w, alt_agl_m=float(e)) for w, e in zip(wps, ell))
+    home = (float(nodes.lat[0]), float(nodes.lon[0]), round(float(ground[0]), 3))
+    landing = (float(nodes.lat[-1]), float(nodes.lon[-1]), float(ground[-1]))
+    mission = items_from_waypoints(list(wps), frame=frame, autopilot=autopilot, vehicle_type=vehicle_type,
+                                   home=home, landing=landing, cruise_speed_mps=speed_mps, name=name)
+    mission = _takeoff_and_land(mission, takeoff=takeoff, land=land)
+
+    figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, climb_gradient=g_up,
+                    descent_gradient=g_down, ceiling_amsl_m=ceiling_amsl_m)
+    flown = _flown_at_nodes(idx, amsl, ell, ground, frame)
+    floor_excess = excess_along(terrain, nodes.lat, nodes.lon, lower, lower - ground, "amsl",
+                                clearance_m)["mean_excess_m"]
+    figures.update(floor_mean_excess_m=round(floor_excess, 2), route_points=len(nodes.vertex_index),
+                   nodes=len(nodes.s), tolerance_m=tolerance_m, climb_gradient_limit=round(g_up, 4),
+                   descent_gradient_limit=round(g_down, 4), frame=frame, autopilot=autopilot,
+                   items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m)
+    profile = Profile(nodes.s, nodes.lat, nodes.lon, ground, conservative, required, lower, flown, idx)
+    mission = replace(mission, metadata={"waypoints": list(wps), "figures": figures})
+    return FollowResult(mission, wps, figures, profile, seconds=time.perf_counter() - t0)
+
+
+# ----- options ----------------------------------------------------------------------------------------------
+def _check_options(**kw) -> None:
+    def positive(name, flag):
+        v = kw[name]
+        if v is None:
+            return
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise SpecError(f"{flag}: must be a positive number, got {v!r}")
+
+    for name, flag in (("clearance_m", "--clearance"), ("speed_mps", "--speed"), ("climb_rate_mps", "--climb-rate"),
+                       ("descent_rate_mps", "--descent-rate"), ("tolerance_m", "--tolerance"),
+                       ("max_leg_m", "--max-leg-m")):
+        positive(name, flag)
+    c = kw["ceiling_amsl_m"]
+    if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c)):
+        raise SpecError(f"--ceiling: must be a finite number of metres AMSL, got {c!r}")
+    if kw["frame"] not in FRAME_CODES:
+        raise SpecError(f"--frame: expected one of {', '.join(FRAME_CODES)}, got {kw['frame']!r}")
+    if kw["autopilot"] not in AUTOPILOT_CODES:
+        raise SpecError(f"--autopilot: expected one of {', '.join(AUTOPILOT_CODES)}, got {kw['autopilot']!r}")
+    if kw["max_leg_m"] is not None and kw["max_leg_m"] < 1.0:
+        raise SpecError(f"--max-leg-m: must be at least 1 m, got {kw['max_leg_m']!r}")
+
+
+# ----- nodes ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class _Nodes:
+    lat: np.ndarray           # on the 1e-7 degree grid
+    lon: np.ndarray
+    u: np.ndarray             # pixel coordinates of the rounded positions
+    v: np.ndarray
+    s: np.ndarray             # distance along the route, metres (per step the shorter of ellipsoid and UTM)
+    x: np.ndarray             # terrain's local frame (UTM), metres
+    y: np.ndarray
+    vertex_index: np.ndarray  # node index of each route vertex
+    vertex_of: np.ndarray     # route point number (1-based, input order) of each vertex
+    # per segment node (vertices repeated at both ends of their segments)
+    seg_global: np.ndarray    # global node index
+    seg_id: np.ndarray
+    seg_k: np.ndarray         # index within the segment, 0..N
+    seg_t: np.ndarray         # k / N
+    seg_n: np.ndarray         # N of the segment
+    seg_h: np.ndarray         # node spacing of the segment, cells
+    seg_span: np.ndarray      # segment length, cells (max-norm)
+    line_u0: np.ndarray       # segment line (ideal, through the rounded vertices) per segment node
+    line_v0: np.ndarray
+    line_du: np.ndarray
+    line_dv: np.ndarray
+    eps: float                # pixel slack for the 1e-7 degree grid
+
+
+class _Where:
+    """Names a node for error messages: distance along the route and position."""
+
+    def __init__(self, source, nodes):
+        self.source, self.nodes = source, nodes
+
+    def at(self, k: int) -> str:
+        n = self.nodes
+        return f"at {n.s[k] / 1000:.2f} km along the route ({n.lat[k]:.6f}, {n.lon[k]:.6f})"
+
+
+def _geod():
+    from pyproj import Geod
+
+    return Geod(ellps="WGS84")
+
+
+def _e7(x):
+    return np.round(np.asarray(x, float) * 1e7) / 1e7
+
+
+def _route_nodes(route, terrain: Terrain, max_leg_m) -> _Nodes:
+    geod = _geod()
+    lat, lon = _e7(route.lat_deg), _e7(route.lon_deg)
+    keep = [0]
+    for i in range(1, len(lat)):
+        d = geod.inv(lon[keep[-1]], lat[keep[-1]], lon[i], lat[i])[2]
+        if d >= _MERGE_M:
+            keep.append(i)
+        elif i == len(lat) - 1 and len(keep) > 1:
+            keep[-1] = i  # the route ends where the user said, not a few centimetres before
+    if len(keep) < 2:
+        from .errors import FormatError
+
+        raise FormatError(f"{getattr(route, 'source', 'route')}: the route has fewer than 2 distinct points")
+    keep = np.array(keep)
+    vlat, vlon = lat[keep], lon[keep]
+    vu, vv = (np.asarray(a, float) for a in terrain.pixel_from_latlon(vlat, vlon))
+    _, _, seg_len = geod.inv(vlon[:-1], vlat[:-1], vlon[1:], vlat[1:])
+    du, dv = np.diff(vu), np.diff(vv)
+    span = np.maximum(np.abs(du), np.abs(dv))
+    n = np.maximum(1, np.ceil(span / NODE_CELLS - 1e-9)).astype(np.int64)
+    if max_leg_m is not None:
+        n = np.maximum(n, np.ceil(np.asarray(seg_len) / (max_leg_m / 2.0)).astype(np.int64))
+    n_seg = len(n)
+    seg_id = np.repeat(np.arange(n_seg), n + 1)
+    start = np.concatenate(([0], np.cumsum(n + 1)[:-1]))
+    seg_k = np.arange(seg_id.size) - start[seg_id]
+    seg_t = seg_k / n[seg_id]
+    offset = np.concatenate(([0], np.cumsum(n)[:-1]))
+    seg_global = offset[seg_id] + seg_k
+    n_nodes = int(n.sum()) + 1
+
+    # Positions: the pixel-space line through the vertices, mapped back to degrees and put on the 1e-7 grid.
+    pu = vu[seg_id] + du[seg_id] * seg_t
+    pv = vv[seg_id] + dv[seg_id] * seg_t
+    glat = np.empty(n_nodes)
+    glon = np.empty(n_nodes)
+    plat, plon = _latlon_from_pixel(terrain, pu, pv)
+    glat[seg_global], glon[seg_global] = _e7(plat), _e7(plon)
+    vidx = np.concatenate(([0], np.cumsum(n)))
+    glat[vidx], glon[vidx] = vlat, vlon
+    gu, gv = (np.asarray(a, float) for a in terrain.pixel_from_latlon(glat, glon))
+    _, _, step = geod.inv(glon[:-1], glat[:-1], glon[1:], glat[1:])
+    gx, gy = (np.asarray(c, float) for c in terrain.local_from_latlon(glat, glon))
+    step = np.minimum(np.asarray(step, float), np.hypot(np.diff(gx), np.diff(gy)))
+    s = np.concatenate(([0.0], np.cumsum(step)))
+    # 1e-7 degree is ~1.1 cm; nodes sit off the ideal line by at most that, legs between rounded waypoints too.
+    eps = 0.01 + 0.03 / max(terrain.cell_size_m, 1e-6)
+    return _Nodes(glat, glon, gu, gv, s, gx, gy, vidx, keep + 1, seg_global, seg_id, seg_k, seg_t, n[seg_id],
+                  (span / n)[seg_id], span[seg_id], vu[seg_id], vv[seg_id], du[seg_id], dv[seg_id], eps)
+
+
+def _latlon_from_pixel(terrain: Terrain, u, v):
+    from pyproj import CRS, Transformer
+
+    X, Y = terrain.transform @ (np.asarray(u, float) + 0.5, np.asarray(v, float) + 0.5)
+    if terrain.crs.equals(CRS.from_epsg(4326)):
+        return np.asarray(Y, float), np.asarray(X, float)
+    lon, lat = Transformer.from_crs(terrain.crs, CRS.from_epsg(4326), always_xy=True).transform(X, Y)
+    return np.asarray(lat, float), np.asarray(lon, float)
+
+
+# ----- requirements -----------------------------------------------------------------------------------------
+def _rect_lookup(terrain: Terrain, n: _Nodes, t_a, t_b, grid=None):
+    """The 4 bounding-box corners (widened by eps) of line pieces [t_a, t_b] of each segment node's segment.
+
+    Pieces at most ~0.7 cell long: the corners then reach every quad the box touches. Returns the 4 lookups.
+    """
+    ua, va = n.line_u0 + n.line_du * t_a, n.line_v0 + n.line_dv * t_a
+    ub, vb = n.line_u0 + n.line_du * t_b, n.line_v0 + n.line_dv * t_b
+    ulo, uhi = np.minimum(ua, ub) - n.eps, np.maximum(ua, ub) + n.eps
+    vlo, vhi = np.minimum(va, vb) - n.eps, np.maximum(va, vb) + n.eps
+    look = terrain.quad_max_at_pixel if grid is None else (lambda u, v: _lookup(grid, u, v))
+    return [look(ulo, vlo), look(ulo, vhi), look(uhi, vlo), look(uhi, vhi)]
+
+
+def _walk_envelope(terrain: Terrain, n: _Nodes) -> np.ndarray:
+    """Per node: the highest quad any proof step of a leg through the node can hold against it (see step 2)."""
+    piece = (_WALK_STEP + n.seg_h) / n.seg_span
+    t_end = np.minimum(1.0, n.seg_t + piece)
+    g = np.maximum.reduce(_rect_lookup(terrain, n, n.seg_t, t_end))
+    window = np.minimum(np.floor(_WALK_STEP / n.seg_h + 1e-9).astype(np.int64) + 2, n.seg_k) + 1
+    per_seg = _trailing_max(g, window)
+    out = np.full(len(n.s), -np.inf)
+    np.maximum.at(out, n.seg_global, per_seg)
+    return out
+
+
+def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearance_m: float) -> np.ndarray:
+    """Per node: AGL target keeping terrain + interpolated AGL >= conservative terrain + S_d on both sides."""
+    qmin = _quad_min_grid(terrain)
+    interval = n.seg_k < n.seg_n  # the interval from this segment node to the next
+    k = np.flatnonzero(interval)
+    sub = _subset(n, k)
+    t_b = sub.seg_t + 1.0 / sub.seg_n
+    highs = _rect_lookup(terrain, sub, sub.seg_t, t_b)
+    lows = _rect_lookup(terrain, sub, sub.seg_t, t_b, grid=qmin)
+    tops = np.maximum.reduce(highs)
+    q_low = np.minimum.reduce(lows)
+    relief = np.maximum.reduce([h - lo for h, lo in zip(highs, lows)])
+    g0, g1 = ground[n.seg_global[k]], ground[n.seg_global[k] + 1]
+    # Bilinear terrain changes by at most the quad relief per cell in each axis along the interval.
+    t_low = np.maximum(np.minimum(g0, g1) - relief * (sub.seg_h + 2 * n.eps), q_low)
+    need = clearance_m + _SAFETY_M + tops - t_low
+    agl = np.full(len(n.s), -np.inf)
+    np.maximum.at(agl, n.seg_global[k], need)
+    np.maximum.at(agl, n.seg_global[k] + 1, need)
+    return agl
+
+
+def _subset(n: _Nodes, k) -> _Nodes:
+    per = ("seg_global", "seg_id", "seg_k", "seg_t", "seg_n", "seg_h", "seg_span", "line_u0", "line_v0",
+           "line_du", "line_dv")
+    return replace(n, **{name: getattr(n, name)[k] for name in per})
+
+
+def _quad_min_grid(terrain: Terrain) -> np.ndarray:
+    p = np.pad(terrain.heights_m, 1, mode="edge")
+    q = np.minimum(np.minimum(p[:-1, :-1], p[:-1, 1:]), np.minimum(p[1:, :-1], p[1:, 1:]))
+    return np.where(np.isnan(q), -np.inf, q)
+
+
+def _lookup(grid, u, v):
+    """Value of the quad holding pixel-centre point (u, v), indexed as Terrain's quad maxima; NaN outside."""
+    a = np.floor(np.asarray(v) + 1.0)
+    b = np.floor(np.asarray(u) + 1.0)
+    ok = (a >= 0) & (a < grid.shape[0]) & (b >= 0) & (b < grid.shape[1])
+    return np.where(ok, grid[np.where(ok, a, 0).astype(np.intp), np.where(ok, b, 0).astype(np.intp)], np.nan)
+
+
+def _trailing_max(values: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """``max(values[j - length[j] + 1 : j + 1])`` for every j (a sparse table; ``length >= 1``)."""
+    levels = [values]
+    top = int(np.floor(np.log2(max(int(length.max()), 1))))
+    for p in range(1, top + 1):
+        prev, w = levels[-1], 1 << (p - 1)
+        cur = prev.copy()
+        cur[w:] = np.maximum(prev[w:], prev[:-w])
+        levels.append(cur)
+    p = np.floor(np.log2(length)).astype(np.int64)
+    j = np.arange(len(values))
+    table = np.stack(levels)
+    return np.maximum(table[p, j], table[p, j - length + (1 << p)])
+
+
+def _route_floor(route, n: _Nodes, ground: np.ndarray) -> np.ndarray:
+    """The route's own altitudes (AMSL), interpolated along it, for ``keep_alt``."""
+    from .errors import FormatError
+
+    ref = getattr(route, "alt_ref", None)
+    if ref is None or route.alt_m is None:
+        raise FormatError(f"{route.source}: --keep-alt: the route carries no altitudes (a KML clamped to the "
+                          "ground, or positions without a third coordinate)")
+    if ref == "mixed":
+        raise FormatError(f"{route.source}: --keep-alt: the route mixes altitude references (AMSL, relative, "
+                          "above ground); give one")
+    # Route points merged away while building nodes: match the kept vertices by their input numbers.
+    alt = np.asarray(route.alt_m, float)[n.vertex_of - 1]
+    s_v = n.s[n.vertex_index]
+    if ref == "agl":
+        return ground + np.interp(n.s, s_v, alt)
+    offset = float(route.home_amsl_m or 0.0) if ref == "relative" else 0.0
+    return np.interp(n.s, s_v, alt) + offset
+
+
+# ----- profile and breakpoints ------------------------------------------------------------------------------
+def slope_limited_lower(s_m, required_m, climb_gradient: float, descent_gradient: float, *,
+                        climb_slack_m: float = 0.0) -> np.ndarray:
+    """The lowest profile >= ``required_m`` whose slope between samples is within the gradient limits.
+
+    P_j = max_k (R_k - cone(s_j - s_k)) with cone = descent gradient * d after k, climb gradient * d before
+    it. Forward: F_j = max_{k<=j} (R_k + D_k) - D_j, D the cumulative allowed descent; backward:
+    P_j = max_{k>=j} (F_k - C_k) + C_j, C the cumulative allowed climb (less ``climb_slack_m`` per step).
+    """
+    s = np.asarray(s_m, float)
+    r = np.asarray(required_m, float)
+    ds = np.diff(s)
+    down = np.concatenate(([0.0], np.cumsum(descent_gradient * ds)))
+    up = np.concatenate(([0.0], np.cumsum(np.maximum(climb_gradient * ds - climb_slack_m, 0.0))))
+    f = np.maximum.accumulate(r + down) - down
+    return np.maximum.accumulate((f - up)[::-1])[::-1] + up
+
+
+def _ceil_mm(x):
+    return math.ceil(float(x) * 1000.0 - 1e-6) / 1000.0
+
+
+class _Legs:
+    """Chord figures of candidate legs from one node: the distances the gradient checks use."""
+
+    def __init__(self, n: _Nodes, terrain: Terrain):
+        self.n, self.terrain, self.geod = n, terrain, _geod()
+        self.half_cell_m = 0.5 * terrain.cell_size_m
+
+    def chord_m(self, a: int, js) -> np.ndarray:
+        """The shorter of the ellipsoid and local-frame (UTM) distances: ``validate`` measures the latter."""
+        n = self.n
+        _, _, g = self.geod.inv(np.full(len(js), n.lon[a]), np.full(len(js), n.lat[a]), n.lon[js], n.lat[js])
+        return np.minimum(np.asarray(g, float), np.hypot(n.x[js] - n.x[a], n.y[js] - n.y[a]))
+
+    def terrain_slopes(self, a: int, b: int):
+        """Finite-difference slopes of the bilinear terrain along a leg, every half cell or less (as
+        ``validate`` samples a terrain-following leg): ``(min, max, horizontal length)``."""
+        n = self.n
+        h = float(np.hypot(n.x[b] - n.x[a], n.y[b] - n.y[a]))
+        k = max(2, int(math.ceil(h / self.half_cell_m)) + 1)
+        t = np.linspace(0.0, 1.0, k)
+        z = self.terrain.height_at_latlon(n.lat[a] + (n.lat[b] - n.lat[a]) * t, n.lon[a] + (n.lon[b] - n.lon[a]) * t)
+        fd = np.diff(z) / (h / (k - 1))
+        return float(fd.min()), float(fd.max()), h
+
+
+def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, *, terrain_frame, top, ceiling,
+                 where, clearance_m):
+    """Greedy corridor walk (step 4). Returns node indices and the emitted values (AMSL or AGL) there.
+
+    Values are interpolated linearly in node index between breakpoints: nodes are evenly spaced in pixel
+    space along a segment and legs never span a route vertex, so this is exactly the leg's line parameter.
+    """
+    last = len(n.s) - 1
+    mandatory = n.vertex_index
+    a, la = 0, _ceil_mm(lo[0])
+    idx, val = [0], [la]
+    while a < last:
+        stop = int(mandatory[np.searchsorted(mandatory, a, side="right")])
+        if max_leg_m is not None:
+            reach = int(np.searchsorted(n.s, n.s[a] + max_leg_m, side="right")) - 1
+            stop = min(stop, max(reach, a + 1))
+        cand_j, cand_lo, cand_hi = [], [], []
+        c_lo, c_hi, t_max = -np.inf, np.inf, (top[a] if top is not None else 0.0)
+        j0, size = a + 1, _CHUNK
+        while j0 <= stop:
+            j1 = min(stop, j0 + size - 1)
+            js = np.arange(j0, j1 + 1)
+            dq = (js - a).astype(float)
+            cone_lo = np.maximum.accumulate(np.maximum((lo[js] - la) / dq, c_lo))
+            cone_hi = np.minimum.accumulate(np.minimum((hi[js] - la) / dq, c_hi))
+            h = legs.chord_m(a, js)
+            dt = base[js] - base[a]
+            # Change of the emitted value over the leg, so the chord stays within both gradient limits
+            # (the climb limit less the millimetre the item's rounding may add).
+            d_lo = np.maximum(cone_lo * dq, -g_down * h - dt)
+            d_hi = np.minimum(cone_hi * dq, np.maximum(g_up * h - _CLIMB_ROUNDING_M, 0.0) - dt)
+            ok = d_lo <= d_hi
+            if top is not None:
+                t_run = np.maximum.accumulate(np.maximum(top[js], t_max))
+                ok &= t_run + np.maximum(la, la + d_lo + 0.001) <= ceiling
+                t_max = t_run[-1]
+            open_ = cone_lo <= cone_hi
+            shut = int(np.argmin(open_)) if not open_.all() else len(js)
+            keep = np.flatnonzero(ok[:shut])
+            cand_j.append(js[keep])
+            cand_lo.append(d_lo[keep])
+            cand_hi.append(d_hi[keep])
+            if shut < len(js):
+                break
+            c_lo, c_hi = cone_lo[-1], cone_hi[-1]
+            j0, size = j1 + 1, size * 2
+        cand_j, cand_lo, cand_hi = (np.concatenate(c) for c in (cand_j, cand_lo, cand_hi))
+        pick = None
+        if cand_j.size and not terrain_frame:
+            pick = int(cand_j[-1]), float(cand_lo[-1])
+        elif cand_j.size:
+            pick = _farthest_flyable(legs, a, cand_j, cand_lo, cand_hi, g_up, g_down)
+        if pick is None:
+            pick = _single_step(n, legs, a, la, lo, base, g_up, g_down, top, ceiling, where, clearance_m)
+        b, change = pick
+        lb = _ceil_mm(la + change)
+        idx.append(b)
+        val.append(lb)
+        a, la = b, lb
+    return np.array(idx), np.array(val)
+
+
+def _flyable(legs: _Legs, a, b, d_lo, d_hi, g_up, g_down):
+    """AGL change over a terrain-following leg keeping every flown slope within the limits, or None."""
+    fd_min, fd_max, h = legs.terrain_slopes(a, b)
+    lo = max(d_lo, h * (-g_down - fd_min))
+    hi = min(d_hi, h * (g_up - fd_max) - _CLIMB_ROUNDING_M)
+    return lo if lo <= hi else None
+
+
+def _farthest_flyable(legs: _Legs, a, cand_j, cand_lo, cand_hi, g_up, g_down):
+    """The farthest candidate whose flown profile (terrain + AGL ramp) keeps the gradients at every slope.
+
+    Longer legs meet more varied terrain, so flyability mostly shrinks with length: a binary search from
+    the farthest candidate. None if no candidate is flyable (the caller then steps one node: a node interval
+    is shorter than half a cell, so its flown slope is its chord).
+    """
+    k = len(cand_j) - 1
+    change = _flyable(legs, a, int(cand_j[k]), cand_lo[k], cand_hi[k], g_up, g_down)
+    if change is not None:
+        return int(cand_j[k]), change
+    good, good_change, bad = None, None, k
+    lo_k = 0
+    while lo_k < bad:
+        mid = (lo_k + bad) // 2
+        c = _flyable(legs, a, int(cand_j[mid]), cand_lo[mid], cand_hi[mid], g_up, g_down)
+        if c is None:
+            bad = mid
+        else:
+            good, good_change, lo_k = mid, c, mid + 1
+    if good is None:
+        return None
+    return int(cand_j[good]), good_change
+
+
+def _single_step(n, legs, a, la, lo, base, g_up, g_down, top, ceiling, where, clearance_m):
+    """One node forward ignoring the corridor's upper edge (round-off at its rim); raises if even that fails."""
+    b = a + 1
+    h = float(legs.chord_m(a, np.array([b]))[0])
+    dt = base[b] - base[a]
+    d_lo = max(lo[b] - la, -g_down * h - dt)
+    d_hi = max(g_up * h - _CLIMB_ROUNDING_M, 0.0) - dt
+    feasible = d_lo <= d_hi + 1e-9
+    if top is not None:
+        feasible &= max(top[a], top[b]) + max(la, la + d_lo + 0.001) <= ceiling
+    if not feasible:
+        raise MissionError(f"{where.source}: clearance {clearance_m:g} m cannot be met under the ceiling "
+                           f"{ceiling + _CEILING_SLACK_M:g} m AMSL {where.at(b)}")
+    return b, d_lo
+
+
+def _flown_at_nodes(idx, amsl, ell, ground, frame):
+    q = np.arange(len(ground))
+    if frame == "terrain":
+        return ground + np.interp(q, idx, ell)
+    return np.interp(q, idx, amsl)
+
+
+# ----- mission items ----------------------------------------------------------------------------------------
+def _takeoff_and_land(mission: Mission, *, takeoff: bool, land: bool) -> Mission:
+    items = list(mission.items)
+    if not land:
+        items = [it for it in items if it.command != MAV_CMD_NAV_LAND]
+    if not takeoff:
+        items = [replace(it, command=MAV_CMD_NAV_WAYPOINT, param1=0.0) if it.command == MAV_CMD_NAV_TAKEOFF
+                 else it for it in items]
+    return replace(mission, items=renumber(items))
+
+
+def mission_waypoints(mission: Mission, terrain: Terrain):
+    """The flown waypoints of a mission, decoded from its items: (lat, lon, alt_amsl, alt_agl, frame).
+
+    The home placeholder and NAV_LAND are not flown legs (the landing is a vertical descent at the last
+    waypoint for missions made here).
+    """
+    from .mission import FRAME_NAMES
+
+    items = [it for it in mission.mission_items if it.command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT)]
+    frames = {it.frame for it in items}
+    if len(frames) != 1 or frames.pop() not in FRAME_NAMES:
+        raise MissionError("the mission mixes altitude frames or uses one nica-mission does not model")
+    frame = FRAME_NAMES[items[0].frame]
+    lat = np.array([it.x / 1e7 for it in items])
+    lon = np.array([it.y / 1e7 for it in items])
+    z = np.array([it.z for it in items], float)
+    ground = np.asarray(terrain.height_at_latlon(lat, lon), float)
+    if frame == "terrain":
+        agl, amsl = z, ground + z
+    else:
+        amsl = z + (mission.home[2] if frame == "relative" else 0.0)
+        agl = amsl - ground
+    return lat, lon, amsl, agl, frame
+
+
+def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float, climb_gradient: float,
+          descent_gradient: float, ceiling_amsl_m: float | None) -> dict:
+    """Check an emitted mission from its items; its figures, or :class:`MissionError` naming the failure."""
+    lat, lon, amsl, agl, decoded = mission_waypoints(mission, terrain)
+    if decoded != frame:
+        raise MissionError(f"the mission flies in the {decoded} frame, not {frame}")
+    fig = leg_figures(terrain, lat, lon, amsl, agl, frame, clearance_m)
+    problems = []
+    if fig["min_clearance_m"] < clearance_m:
+        problems.append(f"leg clearance {fig['min_clearance_m']:.3f} m < {clearance_m:g} m")
+    if fig["min_point_excess_m"] < -1e-6:
+        problems.append(f"flown altitude {-fig['min_point_excess_m']:.3f} m under S_d above the conservative "
+                        "terrain")
+    if fig["max_climb_gradient"] > climb_gradient + 1e-9:
+        problems.append(f"climb gradient {fig['max_climb_gradient']:.5f} > {climb_gradient:.5f}")
+    if fig["max_descent_gradient"] > descent_gradient + 1e-9:
+        problems.append(f"descent gradient {fig['max_descent_gradient']:.5f} > {descent_gradient:.5f}")
+    if ceiling_amsl_m is not None and fig["max_alt_amsl_m"] > ceiling_amsl_m:
+        problems.append(f"altitude {fig['max_alt_amsl_m']:.1f} m above the ceiling {ceiling_amsl_m:g} m")
+    if problems:
+        raise MissionError("the built mission fails its own proof (" + "; ".join(problems)
+                           + "): nothing written; please report this as a bug")
+    return fig
+
+
+def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
+                sample_cells: float = EXCESS_SAMPLE_CELLS) -> dict:
+    """Figures of any waypoint sequence flown in ``frame`` over ``terrain`` (also used for baselines).
+
+    ``min_clearance_m`` and ``legs_below_clearance`` come from :func:`flown_legs` (the proof); the excess
+    figures from :func:`excess_along`; gradients are chords over ellipsoid distance.
+    """
+    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
+    amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
+    rep = flown_legs(terrain, lat, lon, amsl, agl, frame)
+    ex = excess_along(terrain, lat, lon, amsl, agl, frame, clearance_m, sample_cells=sample_cells)
+    dist = ex.pop("dist")
+    climb, descent = leg_gradients(terrain, lat, lon, amsl, agl, frame)
+    return {
+        "waypoints": int(len(lat)),
+        "legs": int(len(dist)),
+        "length_m": round(float(dist.sum()), 1),
+        "min_clearance_m": float(rep.min_clearance_m),
+        "legs_below_clearance": int(np.sum(rep.clearance_m < clearance_m)),
+        **ex,
+        "max_climb_gradient": float(max(climb.max(initial=0.0), 0.0)),
+        "max_descent_gradient": float(max(descent.max(initial=0.0), 0.0)),
+        "max_alt_amsl_m": float(rep.max_amsl_m.max()),
+        "max_leg_m": round(float(dist.max()), 1),
+        "clearance_m": clearance_m,
+    }
+
+
+def leg_gradients(terrain: Terrain, lat, lon, amsl, agl, frame: str):
+    """Steepest climb and descent gradient of each leg, as flown.
+
+    Straight legs (AMSL, relative): the chord, over the shorter of the ellipsoid and the local-frame (UTM)
+    distance. Terrain frame: also the flown profile (bilinear terrain + interpolated AGL) differenced every
+    half cell or less over the leg's local-frame length, as ``validate`` measures a terrain-following leg.
+    """
+    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
+    amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
+    _, _, g = _geod().inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+    x, y = (np.asarray(c, float) for c in terrain.local_from_latlon(lat, lon))
+    h_local = np.hypot(np.diff(x), np.diff(y))
+    h = np.minimum(np.asarray(g, float), h_local)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        chord = np.where(h > 0, np.diff(amsl) / h, 0.0)
+    climb, descent = np.maximum(chord, 0.0), np.maximum(-chord, 0.0)
+    if frame != "terrain" or len(lat) < 2:
+        return climb, descent
+    k = np.maximum(2, np.ceil(h_local / (0.5 * terrain.cell_size_m)).astype(np.int64) + 1)
+    leg = np.repeat(np.arange(len(k)), k)
+    first = np.concatenate(([0], np.cumsum(k)[:-1]))
+    t = (np.arange(leg.size) - first[leg]) / (k[leg] - 1)
+    z = (terrain.height_at_latlon(lat[leg] + np.diff(lat)[leg] * t, lon[leg] + np.diff(lon)[leg] * t)
+         + agl[leg] + np.diff(agl)[leg] * t)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.diff(z) / (h_local[leg[:-1]] / (k[leg[:-1]] - 1))
+    slope = np.where(leg[1:] == leg[:-1], slope, np.nan)
+    starts = first  # the differences of leg i occupy [first_i, first_i + k_i - 1)
+    up = np.fmax.reduceat(np.where(np.isnan(slope), -np.inf, slope), starts[starts < slope.size])
+    down = np.fmax.reduceat(np.where(np.isnan(slope), -np.inf, -slope), starts[starts < slope.size])
+    return np.maximum(climb, np.maximum(up[:len(climb)], 0.0)), np.maximum(descent, np.maximum(down[:len(climb)], 0.0))
+
+
+def excess_along(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
+                 sample_cells: float = EXCESS_SAMPLE_CELLS) -> dict:
+    """Flown altitude minus the conservative terrain (quad maximum) minus S_d, along the legs.
+
+    Sampled every ``sample_cells`` cells along each leg (AMSL and relative: the straight leg; terrain frame:
+    bilinear terrain plus the interpolated AGL) and averaged over ellipsoid distance (trapezoids).
+    """
+    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
+    amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
+    _, _, dist = _geod().inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+    dist = np.asarray(dist, float)
+    u, v = (np.asarray(a, float) for a in terrain.pixel_from_latlon(lat, lon))
+    du, dv = np.diff(u), np.diff(v)
+    steps = np.maximum(1, np.ceil(np.maximum(np.abs(du), np.abs(dv)) / sample_cells)).astype(np.int64)
+    leg = np.repeat(np.arange(len(steps)), steps + 1)
+    first = np.concatenate(([0], np.cumsum(steps + 1)[:-1]))
+    t = (np.arange(leg.size) - first[leg]) / steps[leg]
+    pu, pv = u[leg] + du[leg] * t, v[leg] + dv[leg] * t
+    cons = terrain.quad_max_at_pixel(pu, pv)
+    if frame == "terrain":
+        z = terrain.height_at_pixel(pu, pv) + agl[leg] + (agl[leg + 1] - agl[leg]) * t
+    else:
+        z = amsl[leg] + (amsl[leg + 1] - amsl[leg]) * t
+    excess = z - cons - clearance_m
+    pair = (excess[1:] + excess[:-1]) / 2.0
+    w = np.where(leg[1:] == leg[:-1], dist[leg[:-1]] / steps[leg[:-1]], 0.0)
+    length = float(dist.sum())
+    mean = float(np.sum(pair * w) / length) if length > 0 else float(excess.mean())
+    return {"mean_excess_m": round(mean, 2), "max_excess_m": round(float(excess.max()), 2),
+            "min_point_excess_m": float(excess.min()), "dist": dist}
