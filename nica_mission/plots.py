@@ -267,10 +267,15 @@ def draw_profile(ax, terrain, report, *, prof: dict | None = None):
     if bad:
         vd, vz = _place_violations(bad, prof, terrain)
         ax.plot(vd / 1000.0, vz, "X", ms=11, mfc=_BAD_COLOR, mec="white", zorder=7, label="violation")
-        for x, y, v in zip(vd / 1000.0, vz, bad):
-            right = x > d[0] + 0.8 * (d[-1] - d[0])   # keep labels near the end inside the axes
+        last_x, stack = None, 0
+        span = d[-1] - d[0] or 1.0
+        for x, y, v in sorted(zip(vd / 1000.0, vz, bad), key=lambda t: t[0]):
+            # Labels of neighbouring violations are stacked downwards instead of printed over each other.
+            stack = stack + 1 if last_x is not None and x - last_x < 0.06 * span else 0
+            last_x = x
+            right = x > d[0] + 0.8 * span   # keep labels near the end inside the axes
             ax.annotate(f"seq {v.seq}: {v.kind} {v.margin:+.0f} {v.unit}" if v.margin is not None else
-                        f"seq {v.seq}: {v.kind}", (x, y), xytext=(-6 if right else 6, -12),
+                        f"seq {v.seq}: {v.kind}", (x, y), xytext=(-6 if right else 6, -12 - 11 * stack),
                         textcoords="offset points", ha="right" if right else "left", color=_BAD_COLOR,
                         fontsize=8, weight="bold")
     top = max(float(np.nanmax(z)), float(np.nanmax(q + lim.clearance_m)))

@@ -1,0 +1,64 @@
+"""Wall time of ``nica-mission validate`` on the default mission: the whole process, median of 5 runs.
+
+    python benchmarks/validate_speed.py [--runs 5] [--json]
+
+Plans the default mission once (not timed), writes it as a .plan in a temporary folder, then runs
+``nica-mission validate PLAN --spec missions/north_tehran.toml`` as a fresh process ``--runs`` times: start-up,
+imports, reading the DTM and the plan, the checks and the report all count. Target: median < 0.5 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SPEC = os.path.join(REPO, "missions", "north_tehran.toml")
+TARGET_S = 0.5
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    args = ap.parse_args(argv)
+
+    sys.path.insert(0, REPO)
+    from nica_mission.formats import write_mission
+    from nica_mission.mission import build_mission
+    from nica_mission.planner import plan
+    from nica_mission.spec import load_spec
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "north_tehran.plan")
+        write_mission(path, build_mission(plan(load_spec(SPEC))))
+        cmd = [sys.executable, "-m", "nica_mission", "validate", path, "--spec", SPEC]
+        subprocess.run(cmd, check=True, capture_output=True, cwd=REPO)   # warm the file cache
+        times = []
+        for _ in range(args.runs):
+            t0 = time.perf_counter()
+            done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+            times.append(time.perf_counter() - t0)
+            if done.returncode != 0:
+                print(done.stdout + done.stderr, file=sys.stderr)
+                return 1
+    median = statistics.median(times)
+    result = {"command": "nica-mission validate north_tehran.plan --spec missions/north_tehran.toml",
+              "runs": args.runs, "median_s": round(median, 3), "min_s": round(min(times), 3),
+              "max_s": round(max(times), 3), "target_s": TARGET_S, "ok": median < TARGET_S}
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"validate, whole process: median {median:.3f} s of {args.runs} (min {min(times):.3f}, "
+              f"max {max(times):.3f}); target < {TARGET_S} s: {'met' if result['ok'] else 'NOT met'}")
+    return 0 if result["ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
