@@ -471,6 +471,8 @@ def validate(mission: Mission, terrain: Terrain, limits: Limits | None = None) -
         if not math.isfinite(p.alt_amsl_m):
             viol.append(Violation("outside", p.seq, p.lat_deg, p.lon_deg, None, None, "",
                                   "the landing point is outside the DTM"))
+    if not paths:
+        notes.append("the mission has no navigation item with a position: nothing is flown")
     viol.sort(key=lambda v: (v.seq, v.kind))
     return ValidationReport(
         violations=tuple(_dedupe(viol)), notes=tuple(notes), limits=limits, home=tuple(mission.home),
@@ -532,13 +534,10 @@ def _check_path(path, terrain: Terrain, limits: Limits, walk: _Walk, viol: list,
     out = {"clearance": np.zeros(0), "min_clearance": math.inf, "max_amsl": -math.inf, "max_turn": 0.0,
            "length": 0.0}
     if len(pts) < 2:
-        if pts and math.isfinite(pts[0].alt_amsl_m):
-            out["max_amsl"] = pts[0].alt_amsl_m
-            _check_ceiling_point(pts[0], limits, viol)
-        return out
-    if any(not math.isfinite(p.alt_agl_m) for p in pts):
-        # Off the DTM somewhere: check what can be checked, leg by leg on the DTM.
-        pass
+        if not pts:
+            return out
+        # Everything flown at one spot (take off, hover, land): a zero-length leg checks the spot itself.
+        pts = [pts[0], pts[0]]
     lat = np.array([p.lat_deg for p in pts])
     lon = np.array([p.lon_deg for p in pts])
     amsl = np.array([p.alt_amsl_m for p in pts])
@@ -608,13 +607,6 @@ def _check_path(path, terrain: Terrain, limits: Limits, walk: _Walk, viol: list,
     out["max_turn"] = float(turn.max()) if turn.size else 0.0
     _check_gradients(pts, cls, horiz, terrain, limits, walk, viol)
     return out
-
-
-def _check_ceiling_point(p: FlownPoint, limits: Limits, viol: list) -> None:
-    if limits.ceiling_amsl_m is not None and p.alt_amsl_m > limits.ceiling_amsl_m + _CEILING_TOL_M:
-        viol.append(Violation("ceiling", p.seq, p.lat_deg, p.lon_deg, p.alt_amsl_m,
-                              limits.ceiling_amsl_m - p.alt_amsl_m, "m",
-                              f"{p.alt_amsl_m:.1f} m AMSL is above the ceiling {limits.ceiling_amsl_m:g} m"))
 
 
 def _at(terrain: Terrain, a: FlownPoint, b: FlownPoint, t: float, kind, margin, unit, message, leg) -> Violation:

@@ -205,16 +205,20 @@ def run(args) -> int:
 
 
 def _print(path: str, report, quiet: bool) -> None:
+    import math
+
     lim = report.limits
     if report.ok:
         if quiet:
             return
-        parts = [f"{report.n_items} items, {report.n_legs} legs",
-                 f"min clearance {report.min_clearance_m:.1f} m (limit {lim.clearance_m:g})"]
-        if lim.max_turn_deg is not None:
+        parts = [f"{report.n_items} items, {report.n_legs} legs"]
+        if math.isfinite(report.min_clearance_m):
+            parts.append(f"min clearance {report.min_clearance_m:.1f} m (limit {lim.clearance_m:g})")
+        if lim.max_turn_deg is not None and report.n_legs > 1:
             parts.append(f"max turn {report.max_turn_deg:.1f} deg (limit {lim.max_turn_deg:g})")
-        ceiling = f" (ceiling {lim.ceiling_amsl_m:g})" if lim.ceiling_amsl_m is not None else ""
-        parts.append(f"highest {report.max_amsl_m:.0f} m AMSL{ceiling}")
+        if math.isfinite(report.max_amsl_m):
+            ceiling = f" (ceiling {lim.ceiling_amsl_m:g})" if lim.ceiling_amsl_m is not None else ""
+            parts.append(f"highest {report.max_amsl_m:.0f} m AMSL{ceiling}")
         print(f"{path}: OK: " + ", ".join(parts))
     else:
         n = len(report.violations)
