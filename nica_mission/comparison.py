@@ -127,7 +127,7 @@ def execute(run: Run) -> RunResult:
 
 
 def run_all(runs: list[Run], *, workers: int = 1, dask: str | None = None,
-            progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
+            progress: Callable[[int, int], None] | None = None, dask_timeout_s: float = 10.0) -> list[RunResult]:
     """Carry out ``runs`` and return their results in the same order.
 
     ``workers`` > 1 spreads them over that many local processes; ``dask`` is the address of a running Dask
@@ -141,7 +141,7 @@ def run_all(runs: list[Run], *, workers: int = 1, dask: str | None = None,
     report = progress or (lambda done, total: None)
     report(0, total)
     if dask:
-        return _run_dask(runs, dask, report)
+        return _run_dask(runs, dask, report, dask_timeout_s)
     if workers == 1 or total <= 1:
         out = []
         for i, run in enumerate(runs):
@@ -173,13 +173,13 @@ def _execute_chunk(runs):
     return [execute(r) for r in runs]
 
 
-def _run_dask(runs, address, report):
+def _run_dask(runs, address, report, timeout_s):
     try:
         from distributed import Client, as_completed
     except ImportError:
         raise ComparisonError("--dask needs the dask extra: pip install 'nica-mission[dask]'") from None
     try:
-        client = Client(address, timeout="10s")
+        client = Client(address, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError) as exc:
         raise ComparisonError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
     try:

@@ -2,7 +2,7 @@
 
 Each problem is 2-D on [-10, 10]^2 (F3 takes any dimension) and evaluates a whole population at once:
 ``evaluate(X)`` maps X of shape (n, dim) to (n,). ``true_minimum`` and ``argmin`` come from a 4001 x 4001
-grid plus local refinement (../shared/paper/NOTES.md); ``paper`` holds the paper's Table 3 row for each
+grid plus local refinement (../shared/paper/NOTES.md), refined further by Nelder-Mead to 7 digits; ``paper`` holds the paper's Table 3 row for each
 algorithm as ``(average best-so-far, median best-so-far, average mean fitness)``; ``note`` says where our
 reading of the garbled formula, or the paper's numbers, differ and why.
 
@@ -101,13 +101,13 @@ def _f4(X):
 _FORMULAS = {"F1": _f1, "F2": _f2, "F3": _f3, "F4": _f4}
 
 F1 = BenchmarkFunction(
-    "F1", "(x^2+y^2)^0.25 sin(30((x+0.5)^2+y^2)^0.1) + |x| + |y|", 2, -0.247405, (-0.202150, 0.0),
+    "F1", "(x^2+y^2)^0.25 sin(30((x+0.5)^2+y^2)^0.1) + |x| + |y|", 2, -0.2474052, (-0.2021499, 0.0),
     paper={"ICA": (2.4e-3, 1.9e-3, 3e-3), "NICA": (2e-3, 1.2e-3, 2.6e-3), "PSO": (3.2e-3, 2.8e-3, 3.9e-3),
            "GA": (0.252, 0.231, 0.326)},
     note="The paper's values (about +0.002) cannot come from F1 as printed, whose minimum is -0.2474 at "
          "(-0.2022, 0); near 0 is the value at the origin (0). We report our F1 against its true minimum.")
 F2 = BenchmarkFunction(
-    "F2", "J0(x^2+y^2) + 0.1|1-x| + 0.1|1-y|", 2, -0.335587, (1.0, 1.66061),
+    "F2", "J0(x^2+y^2) + 0.1|1-x| + 0.1|1-y|", 2, -0.3355865, (1.0, 1.6606053),
     paper={"ICA": (-0.313, -0.316, -0.31), "NICA": (-0.336, -0.328, -0.342), "PSO": (-0.306, -0.312, -0.297),
            "GA": (-0.280, -0.29, -0.268)},
     note="The paper's NICA row is internally inconsistent: its average best (-0.336) and average mean fitness "
@@ -120,7 +120,7 @@ F3 = BenchmarkFunction(
          "(-4.111, -4.111), which every algorithm finds). The minimum -20 is a cusp at the origin and "
          "-16.1297 is a wide trap; runs that end in the trap pull the averages to about -19.")
 F4 = BenchmarkFunction(
-    "F4", "x sin(4x) + 1.1 y sin(2y)", 2, -18.5547, (9.03899, 8.66819),
+    "F4", "x sin(4x) + 1.1 y sin(2y)", 2, -18.5547211, (9.0389916, 8.6681890),
     paper={"ICA": (-18.19, -18.29, -18.13), "NICA": (-18.13, -18.23, -18.7), "PSO": (-13.70, -13.82, -13.63),
            "GA": (-17.82, -17.92, -17.76)},
     note="The paper's NICA average mean fitness (-18.7) lies below the true minimum -18.5547, so it cannot "

@@ -81,19 +81,24 @@ class ICA(Optimizer):
     def step(self) -> None:
         colonies = self.colony_indices()
         if colonies.size > self.evaluate.remaining:
-            colonies = np.sort(self.rng.choice(colonies, int(self.evaluate.remaining), replace=False))
+            colonies = np.sort(self.rng.permutation(colonies)[:int(self.evaluate.remaining)])
         if colonies.size:
             self.X[colonies] = self.clip(self.assimilate(colonies))
             self.revolve(colonies)
             self.f[colonies] = self.evaluate(self.X[colonies])
         self.revolution_rate *= self.params["revolution_damping"]
-        self.exchange()
-        self.compete()
+        members = self.members()
+        self.exchange(members)
+        self.compete(members)
 
     def colony_indices(self) -> np.ndarray:
         is_colony = np.ones(self.X.shape[0], dtype=bool)
         is_colony[self.imperialist[self.imperialist >= 0]] = False
         return np.flatnonzero(is_colony)
+
+    def members(self) -> np.ndarray:
+        """Membership matrix: ``members[e, i]`` is True when country i belongs to empire e."""
+        return self.empire[None, :] == np.arange(self.imperialist.size)[:, None]
 
     def assimilate(self, colonies: np.ndarray) -> np.ndarray:
         """New positions of ``colonies`` after moving toward their imperialists (step 1)."""
@@ -104,57 +109,63 @@ class ICA(Optimizer):
     def revolve(self, colonies: np.ndarray) -> None:
         k = int(round(self.revolution_rate * colonies.size))
         if k:
-            chosen = self.rng.choice(colonies, k, replace=False)
+            chosen = colonies[self.rng.permutation(colonies.size)[:k]]
             self.X[chosen] = self.random_population(k)
             self.velocity[chosen] = 0.0
 
-    def exchange(self) -> None:
+    def exchange(self, members: np.ndarray) -> None:
         """A colony better than its imperialist takes over the empire (step 3)."""
-        alive = np.flatnonzero(self.imperialist >= 0)
-        # For each empire, its best member: sort by (empire, cost) and take each group's first.
-        order = np.lexsort((self.f, self.empire))
-        emp_sorted = self.empire[order]
-        first = order[np.searchsorted(emp_sorted, alive)]
-        better = self.f[first] < self.f[self.imperialist[alive]]
-        self.imperialist[alive[better]] = first[better]
+        alive = self.imperialist >= 0
+        best = np.where(members, self.f, np.inf).argmin(axis=1)      # first of equals, as a stable sort
+        better = alive & (self.f[best] < self.f[np.where(alive, self.imperialist, 0)])
+        self.imperialist[better] = best[better]
 
-    def total_cost(self) -> np.ndarray:
+    def total_cost(self, members: np.ndarray | None = None):
         """``TC_n = c(imp_n) + xi * mean(c(colonies_n))`` for every alive empire (step 4)."""
+        members = self.members() if members is None else members
         alive = np.flatnonzero(self.imperialist >= 0)
-        n_emp = self.imperialist.size
-        members = np.bincount(self.empire, minlength=n_emp)
-        sums = np.bincount(self.empire, weights=self.f, minlength=n_emp)
+        m = members[alive]
         imp_cost = self.f[self.imperialist[alive]]
-        n_col = members[alive] - 1
-        col_sum = sums[alive] - imp_cost
+        n_col = m.sum(axis=1) - 1
         with np.errstate(invalid="ignore", divide="ignore"):
+            col_sum = np.where(m, self.f, 0.0).sum(axis=1) - imp_cost
             col_mean = np.where(n_col > 0, col_sum / np.maximum(n_col, 1), 0.0)
         tc = imp_cost + self.params["xi"] * np.where(np.isfinite(col_mean), col_mean, np.inf)
-        return alive, tc
+        return alive, tc, n_col
 
-    def compete(self) -> None:
+    def compete(self, members: np.ndarray | None = None) -> None:
         """Imperialistic competition and elimination of powerless empires (step 5)."""
-        alive, tc = self.total_cost()
+        members = self.members() if members is None else members
+        alive, tc, n_col = self.total_cost(members)
         if alive.size < 2:
             return
         finite = np.isfinite(tc)
         if finite.any():
             tc = np.where(finite, tc, tc[finite].max() + 1.0 + abs(tc[finite].max()))
-        weakest = alive[int(np.argmax(tc))]
-        members = np.flatnonzero(self.empire == weakest)
-        colonies = members[members != self.imperialist[weakest]]
+        w = int(np.argmax(tc))
+        weakest = alive[w]
         P = _normalised_power(tc)
         D = P - self.rng.random(alive.size)
-        D[alive == weakest] = -np.inf
-        winner = alive[int(np.argmax(D))]
-        if colonies.size:
-            self.empire[colonies[int(np.argmax(self.f[colonies]))]] = winner
+        D[w] = -np.inf
+        v = int(np.argmax(D))
+        winner = alive[v]
+        if n_col[w] > 0:
+            col = members[weakest].copy()
+            col[self.imperialist[weakest]] = False
+            self.empire[np.flatnonzero(col)[int(np.argmax(self.f[col]))]] = winner
+            n_col[w] -= 1
+            n_col[v] += 1
         else:
             self.empire[self.imperialist[weakest]] = winner
             self.imperialist[weakest] = -1
+            n_col[v] += 1
+            n_col[w] = -1
         # Every other empire left without colonies is powerless too: its imperialist joins the winner.
-        members = np.bincount(self.empire, minlength=self.imperialist.size)
-        for e in np.flatnonzero((self.imperialist >= 0) & (members <= 1)):
-            if e != winner:
-                self.empire[self.imperialist[e]] = winner
-                self.imperialist[e] = -1
+        lonely = alive[(n_col == 0) & (alive != winner)]
+        if lonely.size:
+            self.empire[self.imperialist[lonely]] = winner
+            self.imperialist[lonely] = -1
+
+    def population_mean(self) -> float:
+        mean = float(self.f.mean())
+        return mean if np.isfinite(mean) else super().population_mean()

@@ -33,6 +33,34 @@ Guards for the cases the formulas leave open:
 Units. The paper's zeta0 = 10 (Table 2) is stated for its [-10, 10] benchmark box. The force is therefore
 computed in the search box mapped onto [-10, 10]^dim, so zeta0 keeps the paper's meaning on any problem (on
 the benchmark functions the mapping is the identity).
+
+Interpretive choices (each tried against the alternatives; numbers: 20 runs, population 100, 100
+generations, hits = runs ending within 1e-3 of the true minimum of F1/F2/F4):
+
+* Eq. (3) (force ``/(D + eps)`` times the displacement, i.e. a pull of distance-independent size), not eq.
+  (1)'s ``1/D^2``: the ``1/D^2`` and ``1/D`` magnitudes fling close pairs apart and do worse everywhere
+  (F1 mean -0.03 to -0.11 instead of -0.2, 0-1 hits on F2).
+* Powers normalised within the empire (the text: "the force applied on each colony by its imperialist and all
+  other local colonies"); normalising over the whole population makes the pull weaker and worse (F2 0-7/20).
+* Only colonies move; the imperialist feeling the forces as well changes nothing measurable (F4 0-1/20).
+* rand_j per (i, j) pair, rand_i per colony; velocity kept between generations, reset on revolution.
+* alpha, not given in Table 2 (its two "zeta" rows are xi = 0.2 and zeta(t0) = 10): 0.3, from a sweep over
+  0.1-0.99 on F1-F4. alpha = 0.3 is the best or near best on every function and reproduces the paper's own
+  NICA row closely (F2 -0.3351 vs -0.336, F3 -19.42 vs -19.51, F4 -18.09 vs -18.13 average best-so-far);
+  alpha near 1 lets the pull fade too early (F2 1/20 hits, F3 -16.7).
+* The rest of ICA (revolution at ICA's rate and damping) is kept, as the paper says.
+
+What the reading cannot do. With these equations NICA does not end within 1e-3 of F1's or F4's minimum in
+19 of 20 runs at the paper's budget (0-1/20 for every alpha, zeta0 in 0.5-20, either distance law, either
+power normalisation; 1/10 on F4 even after 1000 generations). Two causes, measured: (1) the pull on a colony
+is the power-weighted sum of unit vectors toward *all* members of its empire, so colonies gather at the
+empire's weighted geometric median rather than at the imperialist (on F4, with the imperialist in a corner
+basin, not one colony of 96 comes within 0.5 of it in the whole run; the median distance stays about 13);
+(2) revolution re-draws 11-30 % of the colonies each generation, and the fading pull (step about
+zeta(t) / 2 per generation) cannot bring them back before they are re-drawn again. Without revolution the
+move itself converges (a 3-D convex bowl to 1e-6, F1 and F2 15-20/20) but then F4's corner minima are never
+found (mean -14.9). The paper's own Table 3 agrees: its NICA median best-so-far on F4 is -18.23, 0.32 above
+the minimum, so most of its runs missed by more than 1e-3 as well.
 """
 
 from __future__ import annotations
@@ -57,7 +85,7 @@ class NICA(ICA):
         "n_imperialists": (6, checks["positive_int"]),
         "xi": (0.2, checks["non_negative"]),
         "zeta0": (10.0, checks["positive"]),
-        "alpha": (0.9, _alpha_below_one),
+        "alpha": (0.3, _alpha_below_one),
         "revolution_rate": (0.3, checks["fraction"]),
         "revolution_damping": (0.99, checks["fraction"]),
     }

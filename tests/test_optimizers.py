@@ -1,0 +1,208 @@
+"""The four optimizers behind one interface, and the benchmark functions F1-F4."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nica_mission.errors import OptimizerError
+from nica_mission.optimizers import ALGORITHMS, minimize
+from nica_mission.optimizers.functions import FUNCTIONS, bessel_j0
+
+NAMES = sorted(ALGORITHMS)
+
+
+class Bowl:
+    """A shifted convex quadratic on [-5, 5]^3, minimum 0 at CENTRE."""
+
+    CENTRE = np.array([1.25, -2.0, 0.5])
+    lower = np.full(3, -5.0)
+    upper = np.full(3, 5.0)
+
+    def __init__(self):
+        self.calls = 0
+        self.points = 0
+
+    def evaluate(self, X):
+        self.calls += 1
+        self.points += X.shape[0]
+        return np.sum((X - self.CENTRE) ** 2 * np.array([1.0, 3.0, 0.5]), axis=1)
+
+
+NICA_IMPRECISE = pytest.mark.xfail(strict=True, reason=(
+    "known, measured: NICA with its default revolution gathers colonies at the empire's weighted median and "
+    "re-drawn colonies never return in time; it ends about 1e-2 above the bowl's bottom (see nica.py)"))
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=NICA_IMPRECISE) if n == "nica" else n for n in NAMES])
+def test_each_optimizer_finds_the_bottom_of_a_convex_bowl(name):
+    res = minimize(Bowl(), name, rng=1, max_iterations=100, population=40)
+    assert res.success and res.nit == 100
+    assert res.fun < 1e-3, (name, res.fun)
+    assert np.linalg.norm(res.x - Bowl.CENTRE) < 0.05
+
+
+def test_the_newtonian_move_alone_converges_on_a_convex_bowl():
+    """NICA's eqs. (3)-(8) without ICA's revolution: the gravitational move contracts onto the bottom."""
+    for seed in range(3):
+        res = minimize(Bowl(), "nica", rng=seed, max_iterations=100, population=40, revolution_rate=0.0)
+        assert res.fun < 1e-3, (seed, res.fun)
+    res = minimize(Bowl(), "nica", rng=0, max_iterations=100, population=40, revolution_rate=0.0, alpha=0.9)
+    assert res.fun < 1e-5
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_seed_reproduces_a_run_exactly(name):
+    a = minimize(FUNCTIONS["F4"], name, rng=123, max_iterations=30, population=30)
+    b = minimize(FUNCTIONS["F4"], name, rng=123, max_iterations=30, population=30)
+    c = minimize(FUNCTIONS["F4"], name, rng=124, max_iterations=30, population=30)
+    assert a.fun == b.fun and np.array_equal(a.x, b.x) and a.nfev == b.nfev
+    for key in ("history_best", "history_mean", "history_nfev", "population", "population_fun"):
+        assert np.array_equal(a[key], b[key]), key
+    assert not np.array_equal(a.population, c.population)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("budget", [30, 31, 977, 1000])
+def test_the_evaluation_budget_is_used_exactly(name, budget):
+    bowl = Bowl()
+    res = minimize(bowl, name, rng=0, max_iterations=None, max_evaluations=budget, population=30)
+    assert res.nfev == budget == bowl.points
+    assert res.message == "evaluation budget used"
+    assert res.history_nfev[-1] == budget and np.all(np.diff(res.history_nfev) > 0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_iteration_limit_comes_first_when_the_budget_is_large(name):
+    bowl = Bowl()
+    res = minimize(bowl, name, rng=0, max_iterations=5, max_evaluations=10_000, population=20)
+    assert res.nit == 5 and res.nfev == bowl.points <= 20 * 6
+    # Never more than one population per generation, and one evaluation call per generation at most.
+    assert np.all(np.diff(res.history_nfev) <= 20)
+    assert bowl.calls <= 6
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_population_size_is_constant(name):
+    opt = ALGORITHMS[name](population=25)
+    sizes = []
+
+    def watch(iteration, best):
+        X, f = opt.population_arrays()
+        sizes.append((X.shape, f.shape))
+
+    minimize(FUNCTIONS["F2"], opt, rng=5, max_iterations=60, callback=watch)
+    assert len(sizes) == 60 and set(sizes) == {((25, 2), (25,))}
+
+
+def test_best_so_far_is_monotone_and_matches_the_best_point():
+    for name in NAMES:
+        res = minimize(FUNCTIONS["F1"], name, rng=2, max_iterations=40, population=30)
+        assert np.all(np.diff(res.history_best) <= 0)
+        assert res.history_best[-1] == res.fun
+        assert FUNCTIONS["F1"].evaluate(res.x[None, :])[0] == res.fun
+
+
+def test_unknown_algorithms_and_options_are_refused():
+    with pytest.raises(OptimizerError):
+        minimize(Bowl(), "de", rng=0)
+    with pytest.raises(OptimizerError, match="unknown option"):
+        minimize(Bowl(), "pso", rng=0, inertia=0.5)
+    with pytest.raises(OptimizerError, match="w_min"):
+        minimize(Bowl(), "pso", rng=0, w_min=0.5, w_max=0.2)
+    with pytest.raises(OptimizerError, match="elite"):
+        minimize(Bowl(), "ga", rng=0, population=10, elite=10)
+    with pytest.raises(OptimizerError, match="crossover"):
+        minimize(Bowl(), "ga", rng=0, crossover=1.5)
+    with pytest.raises(OptimizerError, match="alpha"):
+        minimize(Bowl(), "nica", rng=0, alpha=1.0)
+
+
+def test_table2_defaults():
+    assert ALGORITHMS["pso"]().params | {} == {"population": 100, "w_max": 0.2, "w_min": 0.1, "c1": 1.0,
+                                              "c2": 1.0, "v_max": 0.2}
+    ga = ALGORITHMS["ga"]().params
+    assert (ga["population"], ga["crossover"], ga["mutation"]) == (100, 0.7, 0.2)
+    nica = ALGORITHMS["nica"]().params
+    assert (nica["population"], nica["n_imperialists"], nica["xi"], nica["zeta0"]) == (100, 6, 0.2, 10.0)
+    ica = ALGORITHMS["ica"]().params
+    assert (ica["population"], ica["n_imperialists"], ica["beta"], ica["xi"], ica["revolution_damping"]) == \
+        (100, 6, 2.0, 0.2, 0.99)
+
+
+def test_pso_inertia_falls_linearly_from_w_max_to_w_min():
+    opt = ALGORITHMS["pso"](population=10)
+    seen = []
+    minimize(Bowl(), opt, rng=0, max_iterations=11, callback=lambda i, b: seen.append(opt.inertia()))
+    assert seen[0] == pytest.approx(0.2) and seen[-1] == pytest.approx(0.1)
+    assert np.allclose(np.diff(seen), -0.01)
+
+
+def test_nica_survives_a_flat_function_and_coincident_points():
+    class Flat:
+        lower, upper = np.zeros(2), np.ones(2)
+
+        def evaluate(self, X):
+            return np.zeros(X.shape[0])
+
+    res = minimize(Flat(), "nica", rng=0, max_iterations=20, population=20)
+    assert res.fun == 0.0 and np.all(np.isfinite(res.population))
+
+    class Corner:  # pulls everything into one corner, where clipped points coincide
+        lower, upper = np.zeros(2), np.ones(2)
+
+        def evaluate(self, X):
+            return -X.sum(axis=1)
+
+    res = minimize(Corner(), "nica", rng=0, max_iterations=50, population=20)
+    assert np.all(np.isfinite(res.population)) and res.fun == pytest.approx(-2.0, abs=1e-2)
+
+
+def test_nan_costs_count_as_infinitely_bad():
+    class Holes(Bowl):
+        def evaluate(self, X):
+            f = super().evaluate(X)
+            return np.where(X[:, 0] > 3.0, np.nan, f)
+
+    for name in NAMES:
+        res = minimize(Holes(), name, rng=0, max_iterations=20, population=20)
+        assert np.isfinite(res.fun) and res.x[0] <= 3.0
+
+
+# ----- F1-F4 -----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", sorted(FUNCTIONS))
+def test_benchmark_functions_reach_their_true_minimum_at_argmin(name):
+    f = FUNCTIONS[name]
+    assert f.evaluate(np.array([f.argmin]))[0] == pytest.approx(f.true_minimum, abs=2e-6)
+    g = np.linspace(-10, 10, 801)
+    X = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    assert f.evaluate(X).min() >= f.true_minimum - 1e-6
+    assert set(f.paper) == {"ICA", "NICA", "PSO", "GA"} and all(len(v) == 3 for v in f.paper.values())
+    assert f.lower.shape == f.upper.shape == (2,)
+
+
+def test_benchmark_functions_are_vectorised_and_check_their_input():
+    X = np.random.default_rng(0).uniform(-10, 10, (50, 2))
+    for f in FUNCTIONS.values():
+        assert np.allclose(f.evaluate(X), [f.evaluate(x[None, :])[0] for x in X])
+    with pytest.raises(ValueError):
+        FUNCTIONS["F1"].evaluate(np.zeros(2))
+
+
+def test_f4_and_f3_closed_forms():
+    F3, F4 = FUNCTIONS["F3"], FUNCTIONS["F4"]
+    x = np.array([[0.3, -1.7]])
+    assert F4.evaluate(x)[0] == pytest.approx(0.3 * np.sin(1.2) + 1.1 * -1.7 * np.sin(-3.4))
+    assert F3.evaluate(x)[0] == pytest.approx(sum(abs(v) - 10 * np.cos(np.sqrt(abs(10 * v))) for v in x[0]))
+    # F3's trap: the second-best basin lies at about -16.13.
+    assert F3.evaluate(np.array([[0.0, 3.97]]))[0] < -16.0
+
+
+def test_bessel_j0_against_known_values_and_scipy():
+    known = {0.0: 1.0, 1.0: 0.7651976866, 2.404825557695773: 0.0, 5.0: -0.1775967713, 10.0: -0.2459357645,
+             50.0: 0.05581232767}
+    for x, v in known.items():
+        assert bessel_j0(np.array([x]))[0] == pytest.approx(v, abs=1e-7)
+    special = pytest.importorskip("scipy.special")
+    x = np.linspace(0, 200, 20001)
+    assert np.max(np.abs(bessel_j0(x) - special.j0(x))) < 1e-7
