@@ -45,22 +45,26 @@ Method
 4. **Breakpoints.** Waypoints are placed greedily along a corridor [P, P + tolerance]: from a waypoint, the
    leg is stretched node by node while some straight line (AMSL) -- or some linear AGL ramp over the terrain
    (terrain frame) -- stays inside the corridor at every node passed (an interval of feasible slopes,
-   intersected node after node, vectorised in chunks), and ends at the farthest node where that interval is
-   non-empty, its chord gradient is within the limits, the ceiling holds (terrain frame: the highest terrain
-   under the leg plus the higher AGL) and no route vertex or ``max_leg_m`` is passed. The end altitude is the
-   lowest the slope interval allows (least excess), rounded up to the millimetre the item stores. The
-   tolerance is the knob between the two objectives: mean excess <= floor + tolerance, and the fewest
-   waypoints the greedy finds within that.
+   intersected node after node, vectorised in chunks; values are interpolated in node index, which is the
+   leg's own line parameter). It ends at the farthest node where that interval is non-empty, the chord
+   gradient is within the limits over the shorter of the ellipsoid and local-frame (UTM) distance (validate
+   measures the latter), the ceiling holds (terrain frame: the highest terrain under the leg plus the higher
+   AGL, as :func:`flown_legs` bounds it) and no route vertex or ``max_leg_m`` is passed. In the terrain frame
+   the vehicle's climb is the terrain's slope plus the AGL ramp, so a leg must also keep every slope of the
+   flown profile, differenced every half cell as ``validate`` does, within the limits (a binary search
+   over the candidate ends). The end value is the lowest the slope interval allows (least excess), rounded
+   up to the millimetre the item stores. The tolerance is the knob between the two objectives: the mean
+   excess stays within the floor + tolerance, and the greedy takes the fewest waypoints it finds within it.
 5. **Proof.** The mission items are decoded back (positions from degE7, altitudes from the frame) and checked
-   with :func:`~nica_mission.mission.flown_legs`, the gradients recomputed from the ellipsoid, the ceiling,
-   and (both frames) the flown altitude resampled every 1/8 cell against the conservative terrain. Any failure
-   raises :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
+   with :func:`~nica_mission.mission.flown_legs`, the gradients recomputed from the items
+   (:func:`leg_gradients`), the ceiling, and the flown altitude resampled every 1/32 cell against the
+   conservative terrain. Any failure raises :class:`~nica_mission.errors.MissionError`: nothing unproven is
+   returned.
 
-Terrain frame caveats: its clearance holds over the terrain model the vehicle flies; ArduPilot's terrain
-database (100 m grid by default) smooths a finer DTM. The gradient limits hold on the chords between waypoints
-and the flown altitude stays within ``tolerance`` of a gradient-feasible profile; between waypoints the vehicle
-climbs with its terrain data, and ArduPilot slows down where it cannot keep up. The AMSL frame needs no trust in
-the vehicle's terrain data at all, which is why it is the default.
+Terrain frame caveats: its clearance holds over the terrain model the vehicle flies (assumed to be this DTM,
+bilinear); ArduPilot's terrain database (100 m grid by default) smooths a finer DTM. Keeping the flown slopes
+within the limits over rough ground takes many short legs (see docs/follow.md for figures). The AMSL frame
+needs no trust in the vehicle's terrain data and few waypoints, which is why it is the default.
 """
 
 from __future__ import annotations
@@ -84,6 +88,7 @@ _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs 
 _CEILING_SLACK_M = 0.01
 _MERGE_M = 0.1              # route points closer than this are one point
 _CHUNK = 64
+ARDUPILOT_ITEMS = 718       # MAVLINK.md: 15 bytes per item in the default storage
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,6 +188,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
                    nodes=len(nodes.s), tolerance_m=tolerance_m, climb_gradient_limit=round(g_up, 4),
                    descent_gradient_limit=round(g_down, 4), frame=frame, autopilot=autopilot,
                    items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m)
+    if autopilot == "ardupilot" and len(mission.items) > ARDUPILOT_ITEMS:
+        figures["note"] = (f"{len(mission.items)} items: more than the ~{ARDUPILOT_ITEMS} a Pixhawk-class "
+                           "ArduPilot board stores without BRD_SD_MISSION; raise --tolerance or use --frame amsl")
     profile = Profile(nodes.s, nodes.lat, nodes.lon, ground, conservative, required, lower, flown, idx)
     mission = replace(mission, metadata={"waypoints": list(wps), "figures": figures})
     return FollowResult(mission, wps, figures, profile, seconds=time.perf_counter() - t0)

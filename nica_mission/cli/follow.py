@@ -82,7 +82,7 @@ def summary_dict(result, *, route: str, dtm: str, output: str | None) -> dict:
         "max_descent_gradient": round(f["max_descent_gradient"], 4),
         "descent_gradient_limit": f["descent_gradient_limit"],
         "max_alt_amsl_m": round(f["max_alt_amsl_m"], 1), "ceiling_amsl_m": f["ceiling_amsl_m"],
-        "max_leg_m": f["max_leg_m"], "seconds": round(result.seconds, 3),
+        "max_leg_m": f["max_leg_m"], "seconds": round(result.seconds, 3), "note": f.get("note"),
     }
 
 
@@ -102,6 +102,7 @@ def format_follow(s: dict) -> str:
                          + (f" (ceiling {s['ceiling_amsl_m']:,.0f})" if s["ceiling_amsl_m"] is not None else "")),
         ("longest leg", f"{s['max_leg_m']:,.0f} m"),
         ("seconds", f"{s['seconds']:.2f}"),
+        ("note", s["note"]),
     ]
     return "\n".join(f"{label:>15}: {text}" for label, text in rows if text is not None)
 
