@@ -70,3 +70,140 @@ MISSIONS = os.path.join(REPO, "missions")
 
 def shipped_specs():
     return sorted(os.path.join(MISSIONS, f) for f in os.listdir(MISSIONS) if f.endswith(".toml"))
+
+
+# ----- MAVLink test rigs (127.0.0.1 only; every fixture stops what it starts) -------------------------------
+def free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class MissionServer:
+    """mavsdk 4's MissionRawServer playing the vehicle on ``udpin://127.0.0.1:port`` (MAVLINK.md)."""
+
+    def __init__(self, port: int | None = None, system_id: int = 1):
+        from mavsdk import ComponentType, Configuration, Mavsdk, log_subscribe
+        from mavsdk.plugins.mission_raw_server import MissionRawServer
+
+        log_subscribe(lambda *a: __import__("os").environ.get("SHOWLOG") is None)  # keep MAVSDK's console log out of the test output
+        self.port = port or free_udp_port()
+        cfg = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
+        if system_id != 1:
+            cfg.system_id = system_id
+        self.mavsdk = Mavsdk(cfg)
+        result = self.mavsdk.add_any_connection(f"udpin://127.0.0.1:{self.port}")
+        if int(result) != 0:
+            raise RuntimeError(f"MissionRawServer: cannot listen on {self.port}: {result!r}")
+        self.server = MissionRawServer(self.mavsdk.server_component())
+        self.missions = []   # (result, [items]) for each incoming mission
+        self.clears = 0
+        self._cond = __import__("threading").Condition()
+        self.server.subscribe_incoming_mission(self._incoming)
+        self.server.subscribe_clear_all(self._clear)
+
+    def _incoming(self, result, plan, _user):
+        with self._cond:
+            self.missions.append((result, list(plan.mission_items)))
+            self._cond.notify_all()
+
+    def _clear(self, _data, _user):
+        with self._cond:
+            self.clears += 1
+            self._cond.notify_all()
+
+    def wait_missions(self, n: int, timeout_s: float = 5.0) -> bool:
+        with self._cond:
+            return self._cond.wait_for(lambda: len(self.missions) >= n, timeout_s)
+
+    @property
+    def url(self) -> str:
+        """Where a GCS sends to reach this vehicle (pymavlink syntax)."""
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def close(self):
+        self.mavsdk.destroy()
+
+
+@pytest.fixture
+def mission_server():
+    srv = MissionServer()
+    yield srv
+    srv.close()
+
+
+class LossyRelay:
+    """A UDP relay between a GCS and a vehicle that drops a fraction of datagrams each way (seeded).
+
+    The GCS sends to ``127.0.0.1:port``; datagrams go on to ``127.0.0.1:vehicle_port``, and the vehicle's
+    answers come back to the GCS's last address.
+    """
+
+    def __init__(self, vehicle_port: int, drop: float = 0.2, seed: int = 0):
+        import random
+        import selectors
+        import socket
+        import threading
+
+        self.drop = drop
+        self.rng = random.Random(seed)
+        self.gcs_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.gcs_side.bind(("127.0.0.1", 0))
+        self.port = self.gcs_side.getsockname()[1]
+        self.vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.vehicle_side.bind(("127.0.0.1", 0))
+        self.vehicle_addr = ("127.0.0.1", vehicle_port)
+        self.gcs_addr = None
+        self.passed = {"up": 0, "down": 0}
+        self.dropped = {"up": 0, "down": 0}
+        self._stop = threading.Event()
+        self._sel = selectors.DefaultSelector()
+        self._sel.register(self.gcs_side, selectors.EVENT_READ, "up")
+        self._sel.register(self.vehicle_side, selectors.EVENT_READ, "down")
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            for key, _ in self._sel.select(timeout=0.05):
+                sock, way = key.fileobj, key.data
+                try:
+                    data, addr = sock.recvfrom(65535)
+                except OSError:
+                    continue
+                if way == "up":
+                    self.gcs_addr = addr
+                lost = self.rng.random() < self.drop
+                (self.dropped if lost else self.passed)[way] += 1
+                if lost:
+                    continue
+                try:
+                    if way == "up":
+                        self.vehicle_side.sendto(data, self.vehicle_addr)
+                    elif self.gcs_addr is not None:
+                        self.gcs_side.sendto(data, self.gcs_addr)
+                except OSError:
+                    pass
+
+    @property
+    def url(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self._sel.close()
+        self.gcs_side.close()
+        self.vehicle_side.close()
+
+
+def set_mavsdk_timeout(mavsdk_instance, seconds: float) -> None:
+    """MAVSDK's mission-transfer timeout (``Mavsdk::set_timeout_s``; mavsdk 4's Python API does not wrap it)."""
+    import ctypes
+
+    lib = mavsdk_instance._lib
+    lib.mavsdk_set_timeout_s.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    lib.mavsdk_set_timeout_s.restype = None
+    lib.mavsdk_set_timeout_s(mavsdk_instance._handle, float(seconds))

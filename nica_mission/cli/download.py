@@ -1,0 +1,42 @@
+"""``nica-mission download --connect URL -o FILE``: save the vehicle's mission (.plan, .waypoints, .txt)."""
+
+from __future__ import annotations
+
+HELP = "download the vehicle's mission over MAVLink to a .plan or .waypoints file"
+
+
+def register(sub) -> None:
+    from .upload import add_link_arguments
+
+    p = sub.add_parser("download", help=HELP, description=HELP + ". For ArduPilot, item 0 is the vehicle's home "
+                       "and becomes the plan's planned home position.")
+    p.add_argument("-o", "--output", required=True, help="output file; the extension picks the format")
+    add_link_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import os
+
+    from ..errors import FormatError
+    from ..formats import _writers
+    from ..link import download
+    from .upload import Reporter, link_options
+
+    ext = os.path.splitext(args.output)[1].lower()
+    if ext not in _writers():  # fail before talking to the vehicle
+        raise FormatError(f"-o {args.output}: cannot write a {ext or 'file without extension'} mission file "
+                          f"(known: {', '.join(_writers())})")
+    folder = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(folder):
+        raise FormatError(f"-o {args.output}: folder {folder} does not exist")
+    rep = Reporter()
+    mission = download(args.connect, link_options(args), backend=args.backend, progress=rep.progress,
+                       notify=rep.note)
+    rep.close()
+
+    from ..formats import write_mission
+
+    write_mission(args.output, mission)
+    print(f"downloaded {len(mission.items)} items ({mission.autopilot}) to {args.output}")
+    return 0

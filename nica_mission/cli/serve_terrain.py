@@ -1,0 +1,40 @@
+"""``nica-mission serve-terrain --connect URL --dtm DTM``: answer ArduPilot's TERRAIN_REQUEST from a DTM."""
+
+from __future__ import annotations
+
+HELP = "serve terrain data from a DTM to ArduPilot (TERRAIN_REQUEST -> TERRAIN_DATA) until nothing is pending"
+
+
+def register(sub) -> None:
+    from .upload import add_link_arguments
+
+    p = sub.add_parser("serve-terrain", help=HELP, description=HELP + ". Exit 0 when the vehicle reports nothing "
+                       "pending, 1 at the timeout with blocks still pending (or no TERRAIN_REPORT heard).")
+    p.add_argument("--dtm", required=True, help="DTM (GeoTIFF, heights AMSL)")
+    p.add_argument("--timeout", type=float, default=120.0, metavar="S",
+                   help="seconds to serve at most (default 120)")
+    add_link_arguments(p, backend=False)  # served over pymavlink: mavsdk 4 exposes no raw message access
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..link import MavlinkConnection, PymavlinkSession
+    from ..terrain import open_terrain
+    from ..terrain_server import serve_terrain
+    from .upload import Reporter, link_options
+
+    terrain = open_terrain(args.dtm)
+    options = link_options(args)
+    rep = Reporter()
+    if args.timeout <= 0:
+        from ..errors import LinkError
+
+        raise LinkError("--timeout must be positive")
+    with PymavlinkSession(args.connect, options) as session:
+        link: MavlinkConnection = session.link
+        rep.note(f"system {session.vehicle.system}: serving terrain from {args.dtm} for up to "
+                 f"{args.timeout:g} s")
+        stats = serve_terrain(link, terrain, timeout_s=args.timeout, system=session.vehicle.system,
+                              max_rate_hz=50.0 if link.kind == "serial" else None)
+    print(f"terrain: {stats.summary()}")
+    return 0 if stats.done else 1

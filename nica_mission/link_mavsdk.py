@@ -1,0 +1,208 @@
+"""The mavsdk 4 backend (``--backend mavsdk``): MAVSDK's C++ mission transfer through its Python binding.
+
+mavsdk >= 4 is a ctypes binding to ``libcmavsdk.so`` (no ``mavsdk_server``, no gRPC). This session offers the
+same operations as :class:`~nica_mission.link.PymavlinkSession`, so :func:`nica_mission.link.upload` applies
+the same autopilot rules and the same verification to both.
+
+Differences from the pymavlink backend, all MAVSDK's own:
+
+* connection strings are translated to MAVSDK's (``udpin://``, ``udpout://``, ``tcpout://``, ``tcpin://``,
+  ``serial://DEV:BAUD``);
+* the ack timeout is MAVSDK's transfer timeout (``Mavsdk::set_timeout_s``); its retry count is fixed inside
+  MAVSDK (5), so ``retries`` does not apply, while ``restarts`` does (a timed-out transfer is started over);
+* an error ACK arrives as a MissionRaw result (e.g. NO_SPACE as TOO_MANY_MISSION_ITEMS): it is reported with
+  the MAV_MISSION_RESULT it stands for;
+* no MAVLink 2 signing (mavsdk 4's Python API does not expose it): ``--signing-key`` is refused;
+* MAVSDK's console log is silenced (library code does not print).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+import time
+
+from .errors import LinkError
+from .link import LinkOptions, NoSpaceError, TransferStats, Vehicle, parse_connection
+from .mission import MissionItem
+
+# mavsdk.Autopilot -> HEARTBEAT.autopilot (MAV_AUTOPILOT)
+_AUTOPILOT_CODE = {1: 12, 2: 3}  # PX4, ArduPilot; UNKNOWN/GENERIC -> 0
+# MissionRawResult names -> the MAV_MISSION_RESULT MAVSDK made them from (mavlink_mission_transfer_client)
+_RESULT_AS_ACK = {"TOO_MANY_MISSION_ITEMS": "MAV_MISSION_NO_SPACE", "DENIED": "MAV_MISSION_DENIED",
+                  "UNSUPPORTED": "MAV_MISSION_UNSUPPORTED", "INVALID_SEQUENCE": "MAV_MISSION_INVALID_SEQUENCE",
+                  "PROTOCOL_ERROR": "MAV_MISSION_ERROR", "TRANSFER_CANCELLED": "MAV_MISSION_OPERATION_CANCELLED",
+                  "INVALID_ARGUMENT": "MAV_MISSION_INVALID"}
+
+
+def mavsdk_url(url: str) -> str:
+    """A pymavlink/MAVProxy connection string in MAVSDK's syntax."""
+    kind, address, baud = parse_connection(url)
+    if kind == "serial":
+        return f"serial://{address}:{baud}"
+    return {"udpin": "udpin://", "udpout": "udpout://", "tcp": "tcpout://", "tcpin": "tcpin://"}[kind] + address
+
+
+def _quiet():
+    from mavsdk import log_subscribe
+
+    log_subscribe(lambda *args: True)
+
+
+class MavsdkSession:
+    """A mission session with one vehicle through mavsdk 4 (context manager)."""
+
+    def __init__(self, url: str, options: LinkOptions):
+        if options.signing_key is not None:
+            raise LinkError("--signing-key: the mavsdk backend cannot sign MAVLink 2 messages "
+                            "(mavsdk 4 does not expose signing); use --backend pymavlink")
+        self.url = url
+        self.options = options
+        self.vehicle: Vehicle | None = None
+        self._mavsdk = None
+        self._system = None
+        self._mission = None
+
+    def __enter__(self):
+        try:
+            from mavsdk import ComponentType, Configuration, Mavsdk
+            from mavsdk.plugins.mission_raw import MissionRaw
+        except ImportError as exc:
+            raise LinkError(f"--backend mavsdk: mavsdk >= 4 is not installed ({exc})") from None
+        _quiet()
+        target = mavsdk_url(self.url)
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        cfg.system_id = self.options.source_system
+        cfg.component_id = self.options.source_component
+        lib = cfg._lib
+        # Heartbeats from the start: a vehicle on udpin learns our address only from our first packet.
+        lib.mavsdk_configuration_set_always_send_heartbeats.argtypes = [ctypes.c_void_p, ctypes.c_int]
+        lib.mavsdk_configuration_set_always_send_heartbeats(cfg._handle, 1)
+        self._mavsdk = Mavsdk(cfg)
+        try:
+            lib.mavsdk_set_timeout_s.argtypes = [ctypes.c_void_p, ctypes.c_double]
+            lib.mavsdk_set_timeout_s.restype = None
+            lib.mavsdk_set_timeout_s(self._mavsdk._handle, float(self.options.ack_timeout_s))
+            result = self._mavsdk.add_any_connection(target)
+            if int(result) != 0:
+                raise LinkError(f"--connect {self.url}: cannot open ({target}): {getattr(result, 'name', result)}")
+            self._system = self._wait_system()
+            self._mission = MissionRaw(self._system)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None
+        self._system = self._mission = None
+
+    def _wait_system(self):
+        o = self.options
+        deadline = time.monotonic() + o.heartbeat_timeout_s
+        heard = set()
+        while time.monotonic() < deadline:
+            for system in self._mavsdk.get_systems():
+                if not system.has_autopilot():
+                    continue
+                sysid = int(system.get_system_id())
+                heard.add(sysid)
+                if o.target_system is not None and sysid != o.target_system:
+                    continue
+                comps = system.component_ids()
+                comp = o.target_component or (1 if 1 in comps else (comps[0] if comps else 1))
+                code = _AUTOPILOT_CODE.get(int(system.autopilot_type()), 0)
+                self.vehicle = Vehicle(sysid, comp, code, int(system.vehicle_type()))
+                return system
+            time.sleep(0.05)
+        want = f"system {o.target_system}" if o.target_system is not None else "a vehicle"
+        hint = (f" (heard {', '.join(f'system {s}' for s in sorted(heard))}; check --target-system)" if heard
+                else " (heard nothing; check --connect, the vehicle and its link)")
+        raise LinkError(f"no HEARTBEAT from {want} on {self.url} within {o.heartbeat_timeout_s:g} s{hint}")
+
+    def _who(self) -> str:
+        return f"system {self.vehicle.system}"
+
+    def _fail(self, what: str, result, stats=None):
+        name = getattr(result, "name", str(result))
+        ack = _RESULT_AS_ACK.get(name)
+        text = f"{self._who()} {what}: {ack or name} (MAVSDK MissionRaw result {name})"
+        if name == "TOO_MANY_MISSION_ITEMS":
+            raise NoSpaceError(text)
+        raise LinkError(text)
+
+    def upload_items(self, items, *, mission_type: int = 0, progress=None) -> TransferStats:
+        from mavsdk.plugins.mission_raw import MissionPlan, MissionRawResult
+
+        if mission_type != 0:
+            raise LinkError("the mavsdk backend uploads missions only (mission_type 0)")
+        raw = [_to_mavsdk(it) for it in items]
+        stats = TransferStats(items=len(items))
+        t0 = time.monotonic()
+        for attempt in range(self.options.restarts + 1):
+            done = threading.Event()
+            outcome = {}
+
+            def callback(result, data, _user, done=done, outcome=outcome):
+                if result == MissionRawResult.NEXT:
+                    if progress and data is not None and data.progress == data.progress:
+                        progress("upload", int(round(data.progress * len(items))), len(items))
+                    return
+                outcome["result"] = result
+                done.set()
+
+            self._mission.upload_mission_with_progress_async(MissionPlan(raw), callback)
+            # MAVSDK times out on its own; this bound only guards against a callback that never comes.
+            limit = 10.0 + len(items) * self.options.ack_timeout_s * 6
+            if not done.wait(limit):
+                self._mission.cancel_mission_upload()
+                raise LinkError(f"{self._who()}: the upload did not finish within {limit:g} s")
+            result = outcome["result"]
+            if result == MissionRawResult.SUCCESS:
+                break
+            if result != MissionRawResult.TIMEOUT or attempt == self.options.restarts:
+                self._fail("rejected the mission" if result != MissionRawResult.TIMEOUT else
+                           f"timed out during the upload (ack timeout {self.options.ack_timeout_s:g} s, restarted "
+                           f"{attempt} times)", result)
+            stats.notes.append("restarted the upload after a MAVSDK timeout")
+        stats.seconds = time.monotonic() - t0
+        return stats
+
+    def download_items(self, *, mission_type: int = 0, progress=None) -> list[MissionItem]:
+        from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
+
+        if mission_type != 0:
+            raise LinkError("the mavsdk backend downloads missions only (mission_type 0)")
+        for attempt in range(self.options.restarts + 1):
+            try:
+                raw = self._mission.download_mission()
+                break
+            except MissionRawError as exc:
+                result = getattr(exc, "result", None)
+                if result == MissionRawResult.NO_MISSION_AVAILABLE:
+                    return []
+                if result != MissionRawResult.TIMEOUT or attempt == self.options.restarts:
+                    self._fail("did not send its mission" if result == MissionRawResult.TIMEOUT else
+                               "refused the download", result)
+        items = [MissionItem(r.seq, r.frame, r.command, r.current, r.autocontinue, r.param1, r.param2, r.param3,
+                             r.param4, r.x, r.y, r.z, r.mission_type) for r in raw]
+        if progress:
+            progress("download", len(items), len(items))
+        return items
+
+    def clear(self, *, mission_type: int = 0) -> None:
+        from mavsdk.plugins.mission_raw import MissionRawError
+
+        try:
+            self._mission.clear_mission()
+        except MissionRawError as exc:
+            self._fail("refused MISSION_CLEAR_ALL", getattr(exc, "result", exc))
+
+
+def _to_mavsdk(it: MissionItem):
+    from mavsdk.plugins.mission_raw import MissionItem as RawItem
+
+    return RawItem(it.seq, it.frame, it.command, it.current, it.autocontinue, float(it.param1), float(it.param2),
+                   float(it.param3), float(it.param4), int(it.x), int(it.y), float(it.z), it.mission_type)

@@ -1,0 +1,167 @@
+"""Serve terrain to ArduPilot from the user's DTM: answer TERRAIN_REQUEST with TERRAIN_DATA.
+
+ArduPilot cannot arm a terrain-frame mission without terrain data ("PreArm: waiting for terrain data") and
+asks the ground station for it (MAVLink terrain protocol; AP_Terrain, MAVProxy's terrain module):
+
+* ``TERRAIN_REQUEST(lat, lon, grid_spacing, mask)``: (lat, lon) is the south-west corner of a 32 x 28 block of
+  grid points ``grid_spacing`` metres apart (28 north, 32 east); the 56 bits of ``mask`` are its 4 x 4
+  sub-blocks, row-major 7 x 8: bit ``b`` covers points ``4 * (b // 8)`` .. +3 north and ``4 * (b % 8)`` .. +3
+  east of the corner.
+* ``TERRAIN_DATA(lat, lon, grid_spacing, gridbit, data[16])`` answers one bit: the request's own lat/lon
+  (the vehicle matches them exactly), and 16 int16 heights in metres AMSL, ``data[4 * i + j]`` being the
+  point ``i`` steps north and ``j`` steps east of the sub-block's corner.
+* ``TERRAIN_REPORT(pending, loaded)`` shows the vehicle's progress.
+
+Where the points are
+--------------------
+The vehicle indexes its grid from the integer-degree corner south-west of it with ArduPilot's flat-earth
+``Location::get_distance_NE`` (1e-7 degree = 0.011131884502145034 m; east distances scaled by the cosine of
+the mean latitude), and places each block every 24 x 28 grid steps (neighbours overlap by one sub-block).
+So the point the vehicle associates with a height is the one at (north, east) = (X, Y) * grid_spacing from that
+corner in that same geometry, with X, Y the grid indices counted from the corner (``AP_Terrain``'s
+``calculate_grid_info``). MAVProxy instead offsets from the block corner along a great circle, which differs by
+up to tens of metres in longitude far from the degree corner. A request whose corner is not on ArduPilot's
+block lattice (another autopilot) is answered with offsets from its own corner in the same geometry.
+
+Heights are the DTM's bilinear heights (:meth:`Terrain.height_at_latlon`), rounded to the metre. A sub-block
+with a point outside the DTM is not answered (the vehicle then keeps asking and reports it pending).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+LOCATION_SCALING_FACTOR = 0.011131884502145034   # metres per 1e-7 degree of latitude (ArduPilot)
+LOCATION_SCALING_FACTOR_INV = 89.83204953368922  # 1e-7 degree per metre
+BLOCK_SPACING_X = 24   # grid steps between block corners, north (TERRAIN_GRID_BLOCK_SPACING_X)
+BLOCK_SPACING_Y = 28   # east
+MUL_Y = 8              # sub-blocks per block row (east)
+ALL_BITS = (1 << 56) - 1
+
+
+def _longitude_scale(lat_e7):
+    return np.maximum(np.cos(np.radians(np.asarray(lat_e7, float) * 1e-7)), 0.01)
+
+
+def _offset(lat_e7, lon_e7, north_m, east_m):
+    """ArduPilot's ``Location::offset`` (without its int32 truncation): 1e-7 degree units, float."""
+    dlat = np.asarray(north_m, float) * LOCATION_SCALING_FACTOR_INV
+    dlon = np.asarray(east_m, float) * LOCATION_SCALING_FACTOR_INV / _longitude_scale(lat_e7 + dlat / 2)
+    return lat_e7 + dlat, lon_e7 + dlon
+
+
+def _degree_corner(v_e7: int) -> int:
+    return math.floor(v_e7 / 1e7) * 10_000_000
+
+
+def block_points(lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
+    """Latitudes and longitudes (degrees, 16 each, in TERRAIN_DATA order) of one requested sub-block."""
+    i = np.repeat(np.arange(4), 4) + 4 * (bit // MUL_Y)   # north steps from the block corner
+    j = np.tile(np.arange(4), 4) + 4 * (bit % MUL_Y)      # east steps
+    ref_lat, ref_lon = _degree_corner(lat_e7), _degree_corner(lon_e7)
+    north = (lat_e7 - ref_lat) * LOCATION_SCALING_FACTOR
+    east = (lon_e7 - ref_lon) * LOCATION_SCALING_FACTOR * float(_longitude_scale((lat_e7 + ref_lat) / 2))
+    gx, gy = round(north / (BLOCK_SPACING_X * spacing_m)), round(east / (BLOCK_SPACING_Y * spacing_m))
+    on_lattice = (abs(north - gx * BLOCK_SPACING_X * spacing_m) < 2.0
+                  and abs(east - gy * BLOCK_SPACING_Y * spacing_m) < 2.0)
+    if on_lattice:
+        lat, lon = _offset(ref_lat, ref_lon, (gx * BLOCK_SPACING_X + i) * spacing_m,
+                           (gy * BLOCK_SPACING_Y + j) * spacing_m)
+    else:
+        lat, lon = _offset(lat_e7, lon_e7, i * spacing_m, j * spacing_m)
+    return lat * 1e-7, lon * 1e-7
+
+
+def block_heights(terrain, lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
+    """The 16 int16 heights of a sub-block, or None when a point is outside the DTM."""
+    lat, lon = block_points(lat_e7, lon_e7, spacing_m, bit)
+    h = np.asarray(terrain.height_at_latlon(lat, lon), float)
+    if not np.all(np.isfinite(h)):
+        return None
+    return [int(v) for v in np.clip(np.round(h), -32768, 32767)]
+
+
+@dataclass
+class TerrainStats:
+    """What a terrain-serving run did."""
+
+    requests: int = 0
+    blocks_sent: int = 0
+    outside_dtm: set = field(default_factory=set)   # (lat, lon, spacing, bit) not answered
+    reports: int = 0
+    pending: int | None = None                      # from the last TERRAIN_REPORT
+    loaded: int | None = None
+    done: bool = False
+    seconds: float = 0.0
+
+    def summary(self) -> str:
+        state = "nothing pending" if self.done else (
+            "no TERRAIN_REPORT received" if self.reports == 0 else f"{self.pending} blocks still pending")
+        text = (f"{self.requests} TERRAIN_REQUEST, {self.blocks_sent} TERRAIN_DATA sent in {self.seconds:.1f} s; "
+                f"{state}")
+        if self.loaded is not None:
+            text += f", {self.loaded} loaded"
+        if self.outside_dtm:
+            text += f"; {len(self.outside_dtm)} requested blocks lie outside the DTM"
+        return text
+
+
+def serve_terrain(link, terrain, *, timeout_s: float = 60.0, system: int | None = None,
+                  max_rate_hz: float | None = None, resend_s: float = 3.0, quiet_s: float = 2.5,
+                  progress=None) -> TerrainStats:
+    """Answer TERRAIN_REQUEST from ``terrain`` until a TERRAIN_REPORT shows nothing pending, or ``timeout_s``.
+
+    ``link`` is a :class:`nica_mission.link.MavlinkConnection`. A sub-block is sent again only when it is
+    requested again more than ``resend_s`` after it was sent (ArduPilot repeats its request every 2 s while
+    data is missing, so a lost TERRAIN_DATA is re-sent, and a request crossing our data is not answered
+    twice). Done means: a TERRAIN_REPORT with pending 0 and no request for ``quiet_s``. ``max_rate_hz``
+    paces TERRAIN_DATA (a 57600 baud radio carries about 100 a second); None sends as fast as asked.
+    ``progress(stats)`` is called after each request.
+    """
+    stats = TerrainStats()
+    t0 = time.monotonic()
+    deadline = t0 + timeout_s
+    sent_at: dict[tuple, float] = {}
+    last_request = t0 - quiet_s
+    gap = 1.0 / max_rate_hz if max_rate_hz else 0.0
+    mav = link.mav
+    while True:
+        now = time.monotonic()
+        if now >= deadline:
+            break
+        msg = link.recv(("TERRAIN_REQUEST", "TERRAIN_REPORT"), min(0.25, deadline - now), system=system)
+        if msg is None:
+            continue
+        now = time.monotonic()
+        if msg.get_type() == "TERRAIN_REPORT":
+            stats.reports += 1
+            stats.pending, stats.loaded = int(msg.pending), int(msg.loaded)
+            if stats.pending == 0 and now - last_request >= quiet_s:
+                stats.done = True
+                break
+            continue
+        stats.requests += 1
+        last_request = now
+        for bit in range(56):
+            if not (msg.mask >> bit) & 1:
+                continue
+            key = (msg.lat, msg.lon, msg.grid_spacing, bit)
+            if now - sent_at.get(key, -math.inf) < resend_s or key in stats.outside_dtm:
+                continue
+            data = block_heights(terrain, msg.lat, msg.lon, msg.grid_spacing, bit)
+            if data is None:
+                stats.outside_dtm.add(key)
+                continue
+            link.send(mav.terrain_data_encode(msg.lat, msg.lon, msg.grid_spacing, bit, data))
+            sent_at[key] = time.monotonic()
+            stats.blocks_sent += 1
+            if gap:
+                time.sleep(gap)
+        if progress:
+            progress(stats)
+    stats.seconds = time.monotonic() - t0
+    return stats
