@@ -8,7 +8,7 @@ segments and the altitude of each, so that
 * every flown leg clears the conservative terrain by at least S_d, proven by the same check ``validate`` runs
   (:func:`~nica_mission.mission.flown_legs`, built on :meth:`Terrain.leg_clearance`);
 * each leg's climb gradient is at most climb_rate / speed and its descent gradient at most descent_rate / speed
-  (horizontal distance on the WGS84 ellipsoid);
+  (horizontal distance: the shorter of the WGS84 ellipsoid's and the local UTM frame's);
 * nothing flies above the ceiling;
 
 and, among such missions, the mean excess altitude over S_d along the route is small first, the number of
@@ -41,7 +41,7 @@ Method
    cone, computed exactly by one forward pass (how low can it be, coming down from earlier nodes) and one
    backward pass (how low, climbing to later ones), each a cumulative maximum in numpy. No profile above R
    with those slopes is lower anywhere, so P's mean excess is the floor of what any waypoint placement can
-   reach (``floor_mean_excess_m``). If P crosses the ceiling, the clearance cannot be met under it.
+   reach under these requirements (``floor_mean_excess_m``). If P crosses the ceiling, the clearance cannot be met under it.
 4. **Breakpoints.** Waypoints are placed greedily along a corridor [P, P + tolerance]: from a waypoint, the
    leg is stretched node by node while some straight line (AMSL) -- or some linear AGL ramp over the terrain
    (terrain frame) -- stays inside the corridor at every node passed (an interval of feasible slopes,
