@@ -79,6 +79,8 @@ class ICA(Optimizer):
 
     # ----- one generation ------------------------------------------------------------------------------
     def step(self) -> None:
+        # Membership changes only in compete(), at the end of the generation: one matrix serves the step.
+        members = self._members = self.members()
         colonies = self.colony_indices()
         if colonies.size > self.evaluate.remaining:
             colonies = np.sort(self.rng.permutation(colonies)[:int(self.evaluate.remaining)])
@@ -87,7 +89,6 @@ class ICA(Optimizer):
             self.revolve(colonies)
             self.f[colonies] = self.evaluate(self.X[colonies])
         self.revolution_rate *= self.params["revolution_damping"]
-        members = self.members()
         self.exchange(members)
         self.compete(members)
 

@@ -98,7 +98,9 @@ class NICA(ICA):
         """C_i of eqs. (11)-(12) for every country, computed within its own empire."""
         n_emp = self.imperialist.size
         f = np.where(np.isfinite(self.f), self.f, np.nan)
-        member = self.empire[None, :] == np.arange(n_emp)[:, None]           # (n_emp, n)
+        member = getattr(self, "_members", None)                             # (n_emp, n), from step()
+        if member is None:
+            member = self.members()
         strong = np.where(member & ~np.isnan(f), f, np.inf).min(axis=1)[self.empire]     # eq. (13)
         weak = np.where(member & ~np.isnan(f), f, -np.inf).max(axis=1)[self.empire]      # eq. (14)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -110,23 +112,37 @@ class NICA(ICA):
 
     def assimilate(self, colonies: np.ndarray) -> np.ndarray:
         """Gravitational move of eqs. (3)-(8) for ``colonies`` (replaces ICA's assimilation)."""
+        n, dim = self.X.shape
+        m = colonies.size
+        diff, D, W, same = self._work_arrays(n, dim, m)
         half = (self.upper - self.lower) / 2.0
         half = np.where(half > 0, half, 1.0)[:, None]
         centre = ((self.upper + self.lower) / 2.0)[:, None]
         S = np.ascontiguousarray((self.X.T - centre) * (_PAPER_HALF_WIDTH / half))   # (dim, n), paper units
         C = self.powers()
         xi = S[:, colonies]                                                # (dim, m)
-        diff = S[:, None, :] - xi[:, :, None]                              # (dim, m, n): x_j - x_i
-        D = np.sqrt(np.einsum("dmn,dmn->mn", diff, diff))                 # eq. (4)
+        np.subtract(S[:, None, :], xi[:, :, None], out=diff)               # (dim, m, n): x_j - x_i
+        np.einsum("dmn,dmn->mn", diff, diff, out=D)
+        np.sqrt(D, out=D)                                                  # eq. (4)
+        D += _EPS
         # Eqs. (3), (5), (6): a_i = zeta sum_j rand_j C_j (x_j - x_i) / (D_ij + eps), j in i's empire.
         # j = i needs no mask: its x_j - x_i is exactly 0.
-        W = self.rng.random(D.shape)
+        self.rng.random(out=W)
         W *= C
-        W /= D + _EPS
-        W *= self.empire[colonies][:, None] == self.empire[None, :]
+        W /= D
+        np.equal(self.empire[colonies][:, None], self.empire[None, :], out=same)
+        W *= same
         accel = self.zeta() * np.einsum("mn,dmn->md", W, diff)
-        v = self.rng.random((colonies.size, 1)) * self.velocity[colonies] + accel   # eq. (7)
+        v = self.rng.random((m, 1)) * self.velocity[colonies] + accel      # eq. (7)
         new = xi.T + v                                                     # eq. (8)
         out = (new < -_PAPER_HALF_WIDTH) | (new > _PAPER_HALF_WIDTH)
         self.velocity[colonies] = np.where(out, 0.0, v)
         return centre.T + new * (half.T / _PAPER_HALF_WIDTH)
+
+    def _work_arrays(self, n: int, dim: int, m: int):
+        """Pairwise work arrays, allocated once per run: fresh ones this size cost a page fault per 4 KiB."""
+        if getattr(self, "_work_shape", None) != (n, dim):
+            self._work_shape = (n, dim)
+            self._work = (np.empty((dim, n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n), dtype=bool))
+        diff, D, W, same = self._work
+        return diff[:, :m, :], D[:m], W[:m], same[:m]
