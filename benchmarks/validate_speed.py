@@ -4,7 +4,8 @@
 
 Plans the default mission once (not timed), writes it as a .plan in a temporary folder, then runs
 ``nica-mission validate PLAN --spec missions/north_tehran.toml`` as a fresh process ``--runs`` times: start-up,
-imports, reading the DTM and the plan, the checks and the report all count. Target: median < 0.5 s.
+imports, reading the DTM and the plan, the checks and the report all count. Target: median < 0.5 s wall. The
+CPU time and the load average are printed too: on a shared machine the wall time follows the load.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -40,23 +42,31 @@ def main(argv=None) -> int:
         write_mission(path, build_mission(plan(load_spec(SPEC))))
         cmd = [sys.executable, "-m", "nica_mission", "validate", path, "--spec", SPEC]
         subprocess.run(cmd, check=True, capture_output=True, cwd=REPO)   # warm the file cache
-        times = []
+        times, cpu = [], []
         for _ in range(args.runs):
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t0 = time.perf_counter()
             done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
             times.append(time.perf_counter() - t0)
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu.append((r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime))
             if done.returncode != 0:
                 print(done.stdout + done.stderr, file=sys.stderr)
                 return 1
     median = statistics.median(times)
+    load = os.getloadavg()[0]
+    # CPU time (user + system) barely depends on what else runs; wall time does: report the load with it.
     result = {"command": "nica-mission validate north_tehran.plan --spec missions/north_tehran.toml",
               "runs": args.runs, "median_s": round(median, 3), "min_s": round(min(times), 3),
-              "max_s": round(max(times), 3), "target_s": TARGET_S, "ok": median < TARGET_S}
+              "max_s": round(max(times), 3), "cpu_median_s": round(statistics.median(cpu), 3),
+              "load_average_1min": round(load, 2), "cpus": os.cpu_count(), "target_s": TARGET_S,
+              "ok": median < TARGET_S}
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"validate, whole process: median {median:.3f} s of {args.runs} (min {min(times):.3f}, "
-              f"max {max(times):.3f}); target < {TARGET_S} s: {'met' if result['ok'] else 'NOT met'}")
+        print(f"validate, whole process: median {median:.3f} s wall of {args.runs} (min {min(times):.3f}, "
+              f"max {max(times):.3f}), {result['cpu_median_s']:.3f} s CPU; load average {load:.2f} on "
+              f"{os.cpu_count()} CPUs; target < {TARGET_S} s wall: {'met' if result['ok'] else 'NOT met'}")
     return 0 if result["ok"] else 1
 
 
