@@ -201,6 +201,30 @@ def _f32(v: float) -> float:
     return struct.unpack("<f", struct.pack("<f", v))[0]
 
 
+def f32_shortest(v: float) -> float:
+    """The shortest decimal that is the same float32 as ``v``: 902.395 rather than 902.39501953125.
+
+    Parameters and altitudes travel as float32; a downloaded mission written to a file should show the value
+    the planner or the user wrote, not the binary artefact.
+    """
+    v = float(v)
+    if not math.isfinite(v):
+        return v
+    target = _f32(v)
+    for digits in range(1, 10):
+        candidate = float(f"{target:.{digits}g}")
+        if _f32(candidate) == target:
+            return candidate
+    return target
+
+
+def item_from_wire(seq, frame, command, current, autocontinue, p1, p2, p3, p4, x, y, z, mission_type=0):
+    """A downloaded MISSION_ITEM_INT as a :class:`MissionItem` (float32 fields in their shortest form)."""
+    return MissionItem(int(seq), int(frame), int(command), int(current), int(autocontinue), f32_shortest(p1),
+                       f32_shortest(p2), f32_shortest(p3), f32_shortest(p4), int(x), int(y), f32_shortest(z),
+                       int(mission_type))
+
+
 def _same_f32(a: float, b: float) -> bool:
     a, b = _f32(a), _f32(b)
     return a == b or (math.isnan(a) and math.isnan(b))
@@ -211,7 +235,7 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
 
     Floats are compared as the float32 they travel as; ``current`` is not compared (a vehicle reports its
     own current item). ArduPilot normalisations (AP_Mission, seen on SITL, MAVLINK.md): seq 0 is the vehicle's
-    own home; altitudes are stored in centimetres; NAV_LAND param4 comes back as +1/-1 (only its sign is
+    own home; altitudes are stored in whole centimetres; NAV_LAND param4 comes back as +1/-1 (only its sign is
     kept); a NaN parameter ("use the default") that ArduPilot does not store comes back as 0; the superseded
     ``_INT`` frames come back as their plain twins. Anything else is a difference.
     """
@@ -225,10 +249,7 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
         diffs = []
         if b.seq != a.seq:
             diffs.append(f"seq {b.seq}")
-        fa, fb = a.frame, b.frame
-        if ardupilot:
-            fa = _FRAME_TWIN.get(fa, fa)
-        if fa != fb:
+        if a.frame != b.frame and not (ardupilot and _FRAME_TWIN.get(a.frame) == b.frame):
             diffs.append(f"frame {a.frame} -> {b.frame}")
         for name in ("command", "autocontinue", "x", "y", "mission_type"):
             if getattr(a, name) != getattr(b, name):
@@ -245,7 +266,8 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
                 continue
             diffs.append(f"{name} {va!r} -> {vb!r}")
         if not _same_f32(a.z, b.z):
-            if not (ardupilot and math.isfinite(a.z) and abs(round(a.z * 100) / 100 - b.z) < 1e-3):
+            # AP_Mission keeps whole centimetres (float metres * 100 truncated to int32)
+            if not (ardupilot and math.isfinite(a.z) and abs(a.z - b.z) < 0.0101):
                 diffs.append(f"z {a.z!r} -> {b.z!r}")
         if diffs:
             out.append(f"item {a.seq}: " + ", ".join(diffs))
@@ -680,8 +702,8 @@ class PymavlinkSession:
                 x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
             else:
                 x, y = msg.x, msg.y
-            items.append(MissionItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
-                                     msg.param2, msg.param3, msg.param4, x, y, msg.z, mission_type))
+            items.append(item_from_wire(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
+                                        msg.param2, msg.param3, msg.param4, x, y, msg.z, mission_type))
             if progress:
                 progress("download", seq + 1, n)
         self.link.send(mav.mission_ack_encode(*self._target(), MAV_MISSION_ACCEPTED, mission_type))

@@ -23,7 +23,7 @@ import threading
 import time
 
 from .errors import LinkError
-from .link import LinkOptions, NoSpaceError, TransferStats, Vehicle, parse_connection
+from .link import LinkOptions, NoSpaceError, TransferStats, Vehicle, item_from_wire, parse_connection
 from .mission import MissionItem
 
 # mavsdk.Autopilot -> HEARTBEAT.autopilot (MAV_AUTOPILOT)
@@ -186,8 +186,8 @@ class MavsdkSession:
                 if result != MissionRawResult.TIMEOUT or attempt == self.options.restarts:
                     self._fail("did not send its mission" if result == MissionRawResult.TIMEOUT else
                                "refused the download", result)
-        items = [MissionItem(r.seq, r.frame, r.command, r.current, r.autocontinue, r.param1, r.param2, r.param3,
-                             r.param4, r.x, r.y, r.z, r.mission_type) for r in raw]
+        items = [item_from_wire(r.seq, r.frame, r.command, r.current, r.autocontinue, r.param1, r.param2, r.param3,
+                                r.param4, r.x, r.y, r.z, r.mission_type) for r in raw]
         if progress:
             progress("download", len(items), len(items))
         return items

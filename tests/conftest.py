@@ -207,3 +207,132 @@ def set_mavsdk_timeout(mavsdk_instance, seconds: float) -> None:
     lib.mavsdk_set_timeout_s.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.mavsdk_set_timeout_s.restype = None
     lib.mavsdk_set_timeout_s(mavsdk_instance._handle, float(seconds))
+
+
+class FakeVehicle:
+    """A small pymavlink vehicle on ``udpin:127.0.0.1:port`` for error injection (the happy paths use
+    :class:`MissionServer`). It heartbeats, stores uploads and serves downloads.
+
+    ``on_count(n, attempt) -> MAV_MISSION_RESULT | None``: an error ACK to answer MISSION_COUNT with (None:
+    accept); ``legacy_requests``: ask with MISSION_REQUEST as ArduPilot SITL does; ``stored(item) -> item``:
+    what the vehicle gives back on download (e.g. ArduPilot's normalisations); ``home``: item 0 on download.
+    """
+
+    def __init__(self, *, autopilot=3, system=1, on_count=None, legacy_requests=False, stored=None, home=None,
+                 signing_key=None):
+        import os
+        import threading
+
+        os.environ["MAVLINK20"] = "1"
+        from pymavlink import mavutil
+
+        mavutil.set_dialect("ardupilotmega")
+        self.port = free_udp_port()
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=system,
+                                               source_component=1, dialect="ardupilotmega")
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
+        self.autopilot, self.system = autopilot, system
+        self.on_count = on_count or (lambda n, attempt: None)
+        self.legacy = legacy_requests
+        self.stored = stored or (lambda it: it)
+        self.home = home
+        self.items = []
+        self.counts = 0
+        self.received = []         # every message type received, in order
+        self.signed = []           # for each message received: was it signed
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    @property
+    def url(self):
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def _run(self):
+        import time
+
+        from pymavlink import mavutil
+
+        mav = self.conn.mav
+        last_hb = 0.0
+        upload = None  # [count, next_seq, items]
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now - last_hb > 0.5:  # pymavlink's udpin sends only to peers it has heard from
+                mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_QUADROTOR, self.autopilot, 0, 0, 4)
+                last_hb = now
+            msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            if msg is None or msg.get_type() == "BAD_DATA":
+                continue
+            self.received.append(msg.get_type())
+            self.signed.append(bool(getattr(msg, "_signed", False)))
+            t = msg.get_type()
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            if getattr(msg, "target_system", self.system) not in (0, self.system):
+                continue
+            if t == "MISSION_COUNT":
+                self.counts += 1
+                err = self.on_count(msg.count, self.counts)
+                if err is not None:
+                    mav.mission_ack_send(*src, err, msg.mission_type)
+                    continue
+                upload = [msg.count, 0, []]
+                self._request(0, src)
+            elif t == "MISSION_ITEM_INT" and upload is not None:
+                if msg.seq != upload[1]:
+                    mav.mission_ack_send(*src, mavutil.mavlink.MAV_MISSION_INVALID_SEQUENCE, 0)
+                    continue
+                upload[2].append(msg)
+                upload[1] += 1
+                if upload[1] == upload[0]:
+                    self.items = upload[2]
+                    upload = None
+                    mav.mission_ack_send(*src, 0, 0)
+                else:
+                    self._request(upload[1], src)
+            elif t == "MISSION_REQUEST_LIST":
+                mav.mission_count_send(*src, len(self.items), 0)
+            elif t == "MISSION_REQUEST_INT":
+                it = self._as_item(msg.seq)
+                mav.mission_item_int_send(*src, it.seq, it.frame, it.command, 0, it.autocontinue, it.param1,
+                                          it.param2, it.param3, it.param4, it.x, it.y, it.z, 0)
+            elif t == "MISSION_CLEAR_ALL":
+                self.items = []
+                mav.mission_ack_send(*src, 0, 0)
+
+    def _request(self, seq, src):
+        if self.legacy:
+            self.conn.mav.mission_request_send(*src, seq, 0)
+        else:
+            self.conn.mav.mission_request_int_send(*src, seq, 0)
+
+    def _as_item(self, seq):
+        from nica_mission.mission import MissionItem
+
+        m = self.items[seq]
+        it = MissionItem(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2, m.param3,
+                         m.param4, m.x, m.y, m.z, m.mission_type)
+        if seq == 0 and self.home is not None:
+            return self.home
+        return self.stored(it)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.conn.close()
+
+
+@pytest.fixture
+def fake_vehicle():
+    """``fake_vehicle(**kwargs)`` -> a started :class:`FakeVehicle`, closed at the end of the test."""
+    made = []
+
+    def make(**kwargs):
+        v = FakeVehicle(**kwargs)
+        made.append(v)
+        return v
+
+    yield make
+    for v in made:
+        v.close()
