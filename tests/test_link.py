@@ -290,3 +290,20 @@ def test_compare_items_normalisations():
     assert compare_items(sent, back, "px4") != []
     assert compare_items(sent, back[:2], "ardupilot") == ["item count: sent 3, vehicle has 2"]
     assert compare_items(sent, [home, land, replace(wp, z=754.7)], "ardupilot") == ["item 2: z 754.589 -> 754.7"]
+
+
+def test_plan_then_upload(mission_server, tmp_path, capsys):
+    from conftest import DEFAULT_SPEC
+
+    out = tmp_path / "nt.plan"
+    assert main(["plan", DEFAULT_SPEC, "-o", str(out), "--upload", mission_server.url]) == 0
+    mission = read_mission(out)
+    assert_server_has(mission_server, items_for_autopilot(mission, "ardupilot"))
+    assert f"verified {len(mission.items)} items" in capsys.readouterr().out
+    # with --json the summary stays the only thing on stdout
+    assert main(["plan", DEFAULT_SPEC, "-o", str(out), "--json", "--upload", mission_server.url]) == 0
+    captured = capsys.readouterr()
+    import json
+
+    assert json.loads(captured.out)["output"] == str(out)
+    assert "verified" in captured.err

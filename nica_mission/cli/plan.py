@@ -27,6 +27,9 @@ def register(sub) -> None:
 
     p.add_argument("--plot", type=image_path, metavar="IMAGE",
                    help="also draw the mission (map, profile, 3-D) and the convergence curve (.png/.svg/.pdf)")
+    from .upload import add_plan_upload_arguments
+
+    add_plan_upload_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -110,6 +113,10 @@ def run(args) -> int:
         plot_plan(args.plot, result, mission)
         summary["plot"] = args.plot
     _report(summary, args.json)
+    if getattr(args, "upload", None):
+        from .upload import upload_after_plan
+
+        return upload_after_plan(args, mission, out, dtm=spec.mission.dtm)
     return 0
 
 

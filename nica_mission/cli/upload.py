@@ -34,6 +34,30 @@ def add_link_arguments(p, *, connect_flag: str | None = "--connect", backend: bo
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy)")
 
 
+def add_plan_upload_arguments(p) -> None:
+    """``plan --upload URL`` and its companions (the other link options keep their defaults there)."""
+    g = p.add_argument_group("upload after planning")
+    g.add_argument("--upload", metavar="URL", help="after writing the file, upload and verify it: " + CONNECT_HELP)
+    g.add_argument("--backend", choices=["pymavlink", "mavsdk"], default="pymavlink",
+                   help="MAVLink implementation for --upload (default pymavlink)")
+    g.add_argument("--serve-terrain", nargs="?", const="", metavar="DTM",
+                   help="after the upload, answer TERRAIN_REQUEST from DTM (default: the spec's DTM)")
+
+
+def upload_after_plan(args, mission, path: str, *, dtm: str) -> int:
+    """The end of ``plan --upload``: upload and verify the mission just written to ``path``."""
+    import argparse
+
+    defaults = dict(heartbeat_timeout=10.0, ack_timeout=1500.0, retries=5, target_system=None,
+                    target_component=None, signing_key=None, no_verify=False, clear=False, terrain_timeout=60.0)
+    link_args = argparse.Namespace(**{**defaults, **vars(args)})
+    link_args.autopilot = None  # the mission already carries the planned autopilot
+    if link_args.serve_terrain == "":
+        link_args.serve_terrain = dtm
+    return upload_and_report(link_args, mission, source=path, url=args.upload,
+                             stream=sys.stderr if getattr(args, "json", False) else sys.stdout)
+
+
 def link_options(args):
     from ..errors import LinkError
     from ..link import LinkOptions, signing_key_bytes
@@ -103,14 +127,15 @@ def run(args) -> int:
     return upload_and_report(args, mission, source=args.file)
 
 
-def upload_and_report(args, mission, *, source: str, url: str | None = None) -> int:
+def upload_and_report(args, mission, *, source: str, url: str | None = None, stream=None) -> int:
     """Upload (and verify, serve terrain) as ``args`` say; print the outcome; return the exit code."""
     from ..link import open_session, upload
 
     url = url or args.connect
     terrain = _open_dtm(args.serve_terrain) if getattr(args, "serve_terrain", None) else None
     options = link_options(args)
-    rep = Reporter(quiet=getattr(args, "json", False))
+    as_json = getattr(args, "json", False) and stream is None
+    rep = Reporter(quiet=as_json)
     with open_session(url, options, backend=args.backend) as session:
         report = upload(url, mission, options, backend=args.backend, verify=not args.no_verify,
                         clear=args.clear, progress=rep.progress, notify=rep.note, session=session)
@@ -126,7 +151,7 @@ def upload_and_report(args, mission, *, source: str, url: str | None = None) -> 
 
         with MavlinkConnection(url, options) as link:
             terrain_stats = _serve(link, terrain, args, report.vehicle.system, rep)
-    return _print_result(args, source, report, terrain_stats)
+    return _print_result(args, source, report, terrain_stats, as_json=as_json, stream=stream or sys.stdout)
 
 
 def _open_dtm(path):
@@ -143,7 +168,7 @@ def _serve(link, terrain, args, system, rep):
     return serve_terrain(link, terrain, timeout_s=args.terrain_timeout, system=system, max_rate_hz=rate)
 
 
-def _print_result(args, source, report, terrain_stats) -> int:
+def _print_result(args, source, report, terrain_stats, *, as_json: bool, stream) -> int:
     from ._common import print_json
 
     v = report.vehicle
@@ -151,7 +176,7 @@ def _print_result(args, source, report, terrain_stats) -> int:
     code = 0 if report.verified in (True, None) else 1
     if terrain_stats is not None and not terrain_stats.done:
         code = max(code, 1)
-    if getattr(args, "json", False):
+    if as_json:
         out = {"file": source, "system": v.system, "component": v.component, "autopilot": report.autopilot,
                "items": n, "upload_seconds": round(report.upload.seconds, 3), "verified": report.verified,
                "differences": report.differences, "notes": report.notes, "seconds": round(report.seconds, 3)}
@@ -169,7 +194,7 @@ def _print_result(args, source, report, terrain_stats) -> int:
         line += f"; verified {n} items"
         if report.autopilot == "ardupilot":
             line += " (item 0 is the vehicle's home)"
-    print(line)
+    print(line, file=stream)
     if report.verified is False:
         print(f"nica-mission: the read-back differs from the upload in {len(report.differences)} places:",
               file=sys.stderr)
@@ -178,5 +203,5 @@ def _print_result(args, source, report, terrain_stats) -> int:
         if len(report.differences) > 50:
             print(f"  ... and {len(report.differences) - 50} more", file=sys.stderr)
     if terrain_stats is not None:
-        print(f"terrain: {terrain_stats.summary()}")
+        print(f"terrain: {terrain_stats.summary()}", file=stream)
     return code
