@@ -7,7 +7,9 @@
 Pairs: our ICA vs mealpy ``OriginalICA``, our PSO vs mealpy ``LDW_PSO`` (the linearly decreasing inertia
 weight of ours), our GA vs mealpy ``BaseGA``; mealpy has no NICA. Both sides get the paper's Table 2
 parameters where the two libraries share them, the same population, and the same number of objective
-evaluations (mealpy: ``termination={"max_fe": N}``, ours: ``max_evaluations=N``).
+evaluations (mealpy: ``termination={"max_fe": N}``, ours: ``max_evaluations=N``; the objective calls mealpy
+really makes are counted and printed: OriginalICA overshoots the budget slightly because its population grows).
+mealpy's LDW_PSO validator refuses w_max < 0.5, so Table 2's 0.2 is set on the model after construction.
 
 Per pair it prints our time / their time and our cost / their cost (medians over the runs and objectives):
 
@@ -50,7 +52,9 @@ def mealpy_model(peer: str, population: int, epochs: int):
         return OriginalICA(epoch=epochs, pop_size=population, empire_count=6, assimilation_coeff=2.0,
                            revolution_prob=0.3, revolution_rate=0.3, zeta=0.2)
     if peer == "mealpy LDW_PSO":
-        return LDW_PSO(epoch=epochs, pop_size=population, c1=1.0, c2=1.0, w_min=0.1, w_max=0.2)
+        model = LDW_PSO(epoch=epochs, pop_size=population, c1=1.0, c2=1.0, w_min=0.1, w_max=0.5)
+        model.w_max = 0.2   # Table 2's w_max; mealpy's validator insists on w_max >= 0.5
+        return model
     if peer == "mealpy BaseGA":
         return BaseGA(epoch=epochs, pop_size=population, pc=0.7, pm=0.2, selection="tournament")
     raise ValueError(peer)
@@ -59,17 +63,22 @@ def mealpy_model(peer: str, population: int, epochs: int):
 def run_mealpy(peer: str, problem, budget: int, population: int, seed: int):
     from mealpy import FloatVar
 
+    calls = [0]
+
     def objective(x):
+        calls[0] += 1
         return float(problem.evaluate(np.asarray(x, dtype=np.float64)[None, :])[0])
 
     spec = {"bounds": FloatVar(lb=problem.lower.tolist(), ub=problem.upper.tolist()), "obj_func": objective,
             "minmax": "min", "log_to": None}
-    model = mealpy_model(peer, population, epochs=budget)   # the evaluation budget stops it first
+    # Epochs as many as the budget allows at one population per epoch (LDW_PSO's inertia schedule uses it);
+    # the evaluation budget stops every model.
+    model = mealpy_model(peer, population, epochs=max(1, math.ceil((budget - population) / population)))
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         best = model.solve(spec, termination={"max_fe": budget}, seed=seed)
-    return time.perf_counter() - t0, float(best.target.fitness)
+    return time.perf_counter() - t0, float(best.target.fitness), calls[0]
 
 
 def run_ours(alg: str, problem, budget: int, population: int, seed: int):
@@ -110,18 +119,18 @@ def main(argv=None) -> int:
         time_ratios, cost_ours, cost_theirs, crashes, done = [], [], [], 0, 0
         rows = []
         for name, problem, fstar in objs:
-            t_o, c_o, t_t, c_t = [], [], [], []
+            t_o, c_o, t_t, c_t, n_t = [], [], [], [], []
             for r in range(args.runs):
                 seed = args.seed * 1000 + r
                 to, co, nfev = run_ours(ours, problem, args.evaluations, args.population, seed)
                 assert nfev == args.evaluations, (ours, nfev)
                 try:
-                    tt, ct = run_mealpy(peer, problem, args.evaluations, args.population, seed)
+                    tt, ct, nt = run_mealpy(peer, problem, args.evaluations, args.population, seed)
                 except Exception as exc:  # noqa: BLE001 - a peer's crash is a measurement
                     crashes += 1
                     rows.append(f"    {name} run {r}: {peer} crashed: {type(exc).__name__}: {exc}"[:160])
                     continue
-                t_o.append(to), c_o.append(co), t_t.append(tt), c_t.append(ct)
+                t_o.append(to), c_o.append(co), t_t.append(tt), c_t.append(ct), n_t.append(nt)
                 done += 1
             if not t_o:
                 continue
@@ -132,7 +141,7 @@ def main(argv=None) -> int:
             cost_theirs.append(float(np.mean(c_t)) - shift)
             rows.append(f"    {name:13s} ours {statistics.median(t_o) * 1e3:8.1f} ms  theirs "
                         f"{statistics.median(t_t) * 1e3:9.1f} ms  time x{ratio:.4f}   mean cost ours "
-                        f"{np.mean(c_o):.6g} theirs {np.mean(c_t):.6g}")
+                        f"{np.mean(c_o):.6g} theirs {np.mean(c_t):.6g}   their evaluations {np.mean(n_t):.0f}")
         time_ratio = statistics.median(time_ratios) if time_ratios else math.nan
         cost_ratio = _cost_ratio(cost_ours, cost_theirs)
         print(f"{ours:4s} vs {peer:20s} time ratio {time_ratio:.4f} ({1 / time_ratio:.0f}x faster)   "

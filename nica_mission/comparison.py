@@ -317,8 +317,11 @@ def format_table3(summary: dict, runs: int) -> str:
     return "\n".join(lines)
 
 
-def convergence_curves(results: list[RunResult], label: str, key: str = "history_best") -> dict:
-    """algorithm -> (generations, mean over runs of ``key`` per generation, mean evaluations per generation)."""
+def convergence_curves(results: list[RunResult], label: str, key: str = "history_best",
+                       stat: str = "mean") -> dict:
+    """algorithm -> (generations, mean (or median) over runs of ``key`` per generation, mean evaluations per
+    generation). Runs that stopped at different generations are cut to the shortest."""
+    reduce = {"mean": np.mean, "median": np.median}[stat]
     out = {}
     for (lab, alg), group in _groups(results).items():
         if lab != label:
@@ -326,13 +329,15 @@ def convergence_curves(results: list[RunResult], label: str, key: str = "history
         n = min(len(getattr(r, key)) for r in group)
         curves = np.array([getattr(r, key)[:n] for r in group])
         nfev = np.array([r.history_nfev[:n] for r in group]).mean(axis=0)
-        out[alg] = (np.arange(n), curves.mean(axis=0), nfev)
+        out[alg] = (np.arange(n), reduce(curves, axis=0), nfev)
     return out
 
 
 def plot_convergence(curves: dict, path, *, title: str, ylabel: str = "mean best-so-far cost",
-                     reference: float | None = None, log: bool = False) -> None:
-    """One line per algorithm over the generations; written atomically as PNG."""
+                     reference: float | None = None, log: bool = False, dashed: dict | None = None,
+                     dashed_label: str = "median") -> None:
+    """One line per algorithm over the generations (``dashed``: a second set, e.g. medians, drawn dashed in
+    the same colours); written atomically as PNG."""
     import os
     import tempfile
 
@@ -345,7 +350,11 @@ def plot_convergence(curves: dict, path, *, title: str, ylabel: str = "mean best
     try:
         for alg in [a for a in PAPER_ORDER if a in curves] + [a for a in curves if a not in PAPER_ORDER]:
             gen, y, _ = curves[alg]
-            ax.plot(gen, y, label=DISPLAY.get(alg, alg), linewidth=1.6)
+            line, = ax.plot(gen, y, label=DISPLAY.get(alg, alg), linewidth=1.6)
+            if dashed and alg in dashed:
+                g2, y2, _ = dashed[alg]
+                ax.plot(g2, y2, color=line.get_color(), linestyle="--", linewidth=1.0,
+                        label=f"{DISPLAY.get(alg, alg)} {dashed_label}")
         if reference is not None:
             ax.axhline(reference, color="0.4", linestyle="--", linewidth=1.0, label=f"true minimum {reference:g}")
         if log:

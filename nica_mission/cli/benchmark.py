@@ -219,9 +219,10 @@ def run_planner(args) -> int:
     if not args.no_plots:
         for m in meta:
             path = args.plot or f"fig8_{_slug(m['label'])}.png"
-            cmp.plot_convergence(cmp.convergence_curves(results, m["label"], key="history_best"), path,
-                                 title=f"{m['label']}: mean cost over {args.runs} runs (Fig. 8)",
-                                 ylabel="mean best cost (s; infeasible >= 1e6)", log=True)
+            cmp.plot_convergence(cmp.convergence_curves(results, m["label"]), path,
+                                 title=f"{m['label']}: best cost per generation, {args.runs} runs (Fig. 8)",
+                                 ylabel="best cost, s (infeasible >= 1e6); solid mean, dashed median",
+                                 log=True, dashed=cmp.convergence_curves(results, m["label"], stat="median"))
             print(f"wrote {path}", file=out)
     if args.json:
         _write_json(args.json, summary)

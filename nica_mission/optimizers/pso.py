@@ -7,7 +7,7 @@ Each generation, for the whole swarm at once (r1, r2 ~ U(0, 1) per particle and 
     v  <- clip(v, -v_max (upper - lower), +v_max (upper - lower))         velocity clamping
     x  <- clip(x + v, lower, upper)                                        the move is always taken
 
-The moves are the standard non-greedy ones: a particle always goes where its velocity takes it; only its
+Velocities start uniform in [-v_max, v_max] (upper - lower). The moves are the standard non-greedy ones: a particle always goes where its velocity takes it; only its
 personal best ``p_best`` and the swarm's ``g_best`` keep the best points seen. A coordinate that hits the box
 is clipped to it and the velocity component that pushed it out is zeroed.
 
@@ -55,9 +55,9 @@ class PSO(Optimizer):
         n = self.params["population"]
         self.X = self.random_population(n)
         self.f = self.evaluate(self.X)
-        self.V = np.zeros_like(self.X)
         self.P, self.pf = self.X.copy(), self.f.copy()
         self.v_limit = self.params["v_max"] * (self.upper - self.lower)
+        self.V = self.rng.uniform(-1.0, 1.0, self.X.shape) * self.v_limit
 
     def inertia(self) -> float:
         p, T = self.params, self.planned_iterations
