@@ -296,6 +296,8 @@ def build_mission(plan_result) -> Mission:
         wps, frame=o.frame, autopilot=o.autopilot, vehicle_type=spec.vehicle.type,
         home=(home_lat, home_lon, home_alt), landing=(land_lat, land_lon, land_ground),
         cruise_speed_mps=spec.vehicle.cruise_speed_mps, name=spec.mission.name,
+        # QGC times multirotor missions with hoverSpeed: the spec's cruise speed is what the vehicle flies.
+        hover_speed_mps=spec.vehicle.cruise_speed_mps if spec.vehicle.type == "multirotor" else 5.0,
         metadata={**notes, "waypoints": wps})
 
 
@@ -311,7 +313,8 @@ def frame_altitude(wp: Waypoint, frame: str, home_alt_amsl_m: float) -> float:
 
 
 def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, home, landing,
-                         cruise_speed_mps: float, name: str = "", metadata=None) -> Mission:
+                         cruise_speed_mps: float, hover_speed_mps: float = 5.0, name: str = "",
+                         metadata=None) -> Mission:
     """Waypoints (the first at the launch at takeoff altitude, the last above the landing) -> Mission."""
     code = FRAME_CODES[frame]
     items = []
@@ -330,7 +333,7 @@ def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, 
                              z=round(land_alt, 3)))
     return Mission(items=renumber(items), home=(float(home[0]), float(home[1]), round(float(home[2]), 3)),
                    autopilot=autopilot, vehicle_type=vehicle_type, cruise_speed_mps=cruise_speed_mps,
-                   name=name, metadata=dict(metadata or {}))
+                   hover_speed_mps=hover_speed_mps, name=name, metadata=dict(metadata or {}))
 
 
 def summarize(mission: Mission, spec) -> dict:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -36,7 +37,7 @@ def test_json_summary_has_the_documented_keys(tmp_path):
     for key in ("feasible", "length_m", "flight_time_s", "min_clearance_m", "max_turn_deg", "waypoints",
                 "algorithm", "seed", "evaluations", "seconds"):
         assert key in s
-    assert s["feasible"] is True and s["seed"] == 3 and s["algorithm"] == "nica"
+    assert s["feasible"] is True and s["seed"] == 3 and s["algorithm"] == "ica"
     assert s["min_clearance_m"] >= 300.0 and s["max_turn_deg"] <= 60.0
 
 
@@ -65,7 +66,7 @@ BAD = {
                        "mission.launch"),
     "negative clearance": (lambda s: s.replace("clearance_m = 300.0", "clearance_m = -5"),
                            "constraints.clearance_m"),
-    "unknown algorithm": (lambda s: s.replace('algorithm = "nica"', 'algorithm = "simplex"'),
+    "unknown algorithm": (lambda s: re.sub(r'(?m)^algorithm = .*$', 'algorithm = "simplex"', s),
                           "planner.algorithm"),
     "missing dtm": (lambda s: s.replace("north_tehran_globe30s.tif", "nowhere.tif"), "nowhere.tif"),
     "not toml": (lambda s: "this is [not toml\n", "not valid TOML"),

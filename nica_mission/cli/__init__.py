@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from ..errors import NicaError
@@ -42,7 +43,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def single_threaded_blas() -> None:
+    """Before numpy is first imported: OpenBLAS starts a thread per core at import, which costs 0.1-0.2 s of
+    start-up on a busy 2-core machine, and no command does linear algebra big enough to gain from threads."""
+    if "numpy" in sys.modules:  # too late to matter, and a caller's environment is not ours to change
+        return
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def main(argv=None) -> int:
+    single_threaded_blas()
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv  # accepted anywhere on the line, not only before the command
     argv = [a for a in argv if a != "--debug"]

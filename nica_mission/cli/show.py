@@ -50,9 +50,6 @@ def plot_plan(path: str, result, mission) -> None:
 
 
 def run(args) -> int:
-    from .validate import single_threaded_blas
-
-    single_threaded_blas()
     from ..errors import SpecError
     from ..formats import read_mission
     from ..validate import validate

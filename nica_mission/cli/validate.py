@@ -161,17 +161,7 @@ def _center(mission):
     return (max(-89.0, min(89.0, (first[0] + last[0]) / 2.0)), (first[1] + last[1]) / 2.0)
 
 
-def single_threaded_blas() -> None:
-    """Before numpy is first imported: OpenBLAS starts a thread per core at import, which costs 0.1-0.2 s of
-    start-up on a busy 2-core machine, and validating does no linear algebra worth threads."""
-    if "numpy" in sys.modules:  # too late to matter, and the caller's environment is not ours to change
-        return
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-
-
 def run(args) -> int:
-    single_threaded_blas()
     from ..errors import NicaError, SpecError
     from ..formats import read_mission
     from ..validate import validate
