@@ -312,8 +312,21 @@ def format_table3(summary: dict, runs: int) -> str:
         if f.note:
             lines.append(f"  note: {f.note}")
         lines.append("")
-    lines.append("Ours first, the paper's Table 3 in brackets. Best-so-far is the best cost of any evaluated point; "
-                 "mean fitness is the final population's mean cost.")
+    lines += [
+        "Ours first, the paper's Table 3 in brackets. Best-so-far: the best cost of any point evaluated in a run. "
+        "Mean fitness: the mean cost of the final population, averaged over the runs.",
+        "Why ours differ beyond the notes above:",
+        "* Mean fitness: ICA and NICA re-draw 11-30 % of their colonies at random every generation (revolution), "
+        "GA mutates 20 % of the genes, so their population means stay far above their best; the paper's "
+        "values, close to its best-so-far, must average something else (its definition is not given).",
+        "* NICA: eqs. (3)-(9) pull each colony toward all members of its empire with a distance-independent "
+        "force, so colonies gather at the empire's weighted median, not at the imperialist, and re-drawn "
+        "colonies do not come back in time: NICA finds the right basin but not the exact minimum, unlike the "
+        "paper's claim (its own F4 median, -18.23, is 0.32 above the minimum too). Details: "
+        "nica_mission/optimizers/nica.py.",
+        "* ICA, PSO and GA here are standard versions at Table 2's parameters; ours beat the paper's ICA, PSO and "
+        "GA rows on F2 and F4, and the paper gives too little detail (operators, bounds handling) to say why.",
+    ]
     return "\n".join(lines)
 
 
