@@ -105,6 +105,19 @@ def run(args) -> int:
         summary["output"] = None
         _report(summary, args.json, error="the emitted mission fails its own check; nothing written")
         return 1
+    # The same gate users run on any plan: what the planner writes must pass it (e.g. the flown gradients of
+    # a terrain-following fixed wing, which depend on the terrain and not only on the plan).
+    from ..validate import Limits, validate
+
+    report = validate(mission, result.terrain, Limits.from_spec(spec))
+    summary["validated"] = report.ok
+    if not report.ok:
+        summary["feasible"] = False
+        summary["output"] = None
+        summary["violations"] = {f"validate {i + 1}": v.describe() for i, v in enumerate(report.violations[:5])}
+        _report(summary, args.json, error=f"the mission fails validate ({len(report.violations)} violations); "
+                                          "nothing written")
+        return 1
     write_mission(out, mission)
     summary["output"] = out
     if getattr(args, "plot", None):
