@@ -46,21 +46,26 @@ generations, hits = runs ending within 1e-3 of the true minimum of F1/F2/F4):
 * rand_j per (i, j) pair, rand_i per colony; velocity kept between generations, reset on revolution.
 * alpha, not given in Table 2 (its two "zeta" rows are xi = 0.2 and zeta(t0) = 10): 0.3, from a sweep over
   0.1-0.99 on F1-F4. alpha = 0.3 is the best or near best on every function and reproduces the paper's own
-  NICA row closely (F2 -0.3351 vs -0.336, F3 -19.42 vs -19.51, F4 -18.09 vs -18.13 average best-so-far);
-  alpha near 1 lets the pull fade too early (F2 1/20 hits, F3 -16.7).
+  NICA row closely (F2 -0.3351 vs -0.336, F3 -19.29 vs -19.51, F4 -18.05 vs -18.13 average best-so-far);
+  alpha near 1 lets the pull fade too early (F2 2/20 hits, F3 -16.3).
 * The rest of ICA (revolution at ICA's rate and damping) is kept, as the paper says.
 
-What the reading cannot do. With these equations NICA does not end within 1e-3 of F1's or F4's minimum in
-19 of 20 runs at the paper's budget (0-1/20 for every alpha, zeta0 in 0.5-20, either distance law, either
-power normalisation; 1/10 on F4 even after 1000 generations). Two causes, measured: (1) the pull on a colony
-is the power-weighted sum of unit vectors toward *all* members of its empire, so colonies gather at the
-empire's weighted geometric median rather than at the imperialist (on F4, with the imperialist in a corner
-basin, not one colony of 96 comes within 0.5 of it in the whole run; the median distance stays about 13);
-(2) revolution re-draws 11-30 % of the colonies each generation, and the fading pull (step about
-zeta(t) / 2 per generation) cannot bring them back before they are re-drawn again. Without revolution the
-move itself converges (a 3-D convex bowl to 1e-6, F1 and F2 15-20/20) but then F4's corner minima are never
-found (mean -14.9). The paper's own Table 3 agrees: its NICA median best-so-far on F4 is -18.23, 0.32 above
-the minimum, so most of its runs missed by more than 1e-3 as well.
+What the reading cannot do. With these equations and ICA's revolution, NICA does not end within 1e-3 of F1's
+or F4's minimum in 19 of 20 runs at the paper's budget (0-1/20 for every alpha, zeta0 in 0.5-20, either
+distance law, either power normalisation; 0/10 on F4 even after 1000 generations, when F1 reaches 10/10).
+Two causes, measured: (1) the pull on a colony is the power-weighted sum of unit vectors toward *all* members
+of its empire, so colonies gather at the empire's weighted geometric median rather than at the imperialist
+(on F4, with the imperialist in a corner basin, not one colony of 96 comes within 0.5 of it in the whole run;
+the median distance stays about 13); (2) revolution re-draws 11-30 % of the colonies each generation, and the
+fading pull (a step of about zeta(t) / 2 per generation) cannot bring them back before they are re-drawn
+again. Without revolution the move itself converges (a 3-D convex bowl to 1e-6; F1 14/20 and F2 20/20 at
+alpha 0.9), but then F4's corner minima are never found (mean -14.9). The paper's own Table 3 agrees: its
+NICA median best-so-far on F4 is -18.23, 0.32 above the minimum, so most of its runs missed by more than 1e-3.
+
+Scale in many dimensions. The pull has a fixed Euclidean size, so its share per coordinate falls like
+1/sqrt(dim): on the 18-dimensional default mission zeta0 = 10 is timid (mean best 3788 s over 10 runs,
+against ICA's 2664 s); zeta0 = 100 gives 2764 s, 300 gives 2804 s, 1000 gives 3161 s. The default stays at
+Table 2's 10; a mission can set ``zeta0`` in its [planner] section.
 """
 
 from __future__ import annotations
