@@ -67,14 +67,32 @@ class PSO(Optimizer):
     def step(self) -> None:
         p = self.params
         n = self.X.shape[0]
-        # Under a budget that cannot cover the whole swarm, a random subset moves; the rest wait.
-        movers = slice(None) if n <= self.evaluate.remaining else np.sort(
-            self.rng.choice(n, int(self.evaluate.remaining), replace=False))
+        if n > self.evaluate.remaining:
+            return self._partial_step(int(self.evaluate.remaining))
+        X, V = self.X, self.V
+        g = self.P[int(np.argmin(self.pf))]
+        r = self.rng.random((2,) + X.shape)
+        V *= self.inertia()
+        V += p["c1"] * r[0] * (self.P - X)
+        V += p["c2"] * r[1] * (g - X)
+        np.clip(V, -self.v_limit, self.v_limit, out=V)
+        X += V
+        out = (X < self.lower) | (X > self.upper)
+        np.clip(X, self.lower, self.upper, out=X)
+        V[out] = 0.0
+        self.f = f = self.evaluate(X)
+        better = f < self.pf
+        self.P[better] = X[better]
+        self.pf[better] = f[better]
+
+    def _partial_step(self, k: int) -> None:
+        """Under a budget that cannot cover the whole swarm, k random particles move; the rest wait."""
+        p = self.params
+        movers = np.sort(self.rng.choice(self.X.shape[0], k, replace=False))
         X, V, P = self.X[movers], self.V[movers], self.P[movers]
         g = self.P[int(np.argmin(self.pf))]
-        r1 = self.rng.random(X.shape)
-        r2 = self.rng.random(X.shape)
-        V = self.inertia() * V + p["c1"] * r1 * (P - X) + p["c2"] * r2 * (g - X)
+        r = self.rng.random((2,) + X.shape)
+        V = self.inertia() * V + p["c1"] * r[0] * (P - X) + p["c2"] * r[1] * (g - X)
         V = np.clip(V, -self.v_limit, self.v_limit)
         X = X + V
         out = (X < self.lower) | (X > self.upper)
@@ -83,5 +101,9 @@ class PSO(Optimizer):
         f = self.evaluate(X)
         better = f < self.pf[movers]
         self.X[movers], self.V[movers], self.f[movers] = X, V, f
-        idx = np.arange(n)[movers][better]
+        idx = movers[better]
         self.P[idx], self.pf[idx] = X[better], f[better]
+
+    def population_mean(self) -> float:
+        mean = float(self.f.mean())
+        return mean if np.isfinite(mean) else super().population_mean()
