@@ -366,8 +366,9 @@ def plot_convergence(curves: dict, path, *, title: str, ylabel: str = "mean best
             line, = ax.plot(gen, y, label=DISPLAY.get(alg, alg), linewidth=1.6)
             if dashed and alg in dashed:
                 g2, y2, _ = dashed[alg]
-                ax.plot(g2, y2, color=line.get_color(), linestyle="--", linewidth=1.0,
-                        label=f"{DISPLAY.get(alg, alg)} {dashed_label}")
+                ax.plot(g2, y2, color=line.get_color(), linestyle="--", linewidth=1.0)
+        if dashed:
+            ax.plot([], [], color="0.3", linestyle="--", linewidth=1.0, label=f"dashed: {dashed_label}")
         if reference is not None:
             ax.axhline(reference, color="0.4", linestyle="--", linewidth=1.0, label=f"true minimum {reference:g}")
         if log:

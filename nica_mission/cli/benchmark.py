@@ -220,8 +220,8 @@ def run_planner(args) -> int:
         for m in meta:
             path = args.plot or f"fig8_{_slug(m['label'])}.png"
             cmp.plot_convergence(cmp.convergence_curves(results, m["label"]), path,
-                                 title=f"{m['label']}: best cost per generation, {args.runs} runs (Fig. 8)",
-                                 ylabel="best cost, s (infeasible >= 1e6); solid mean, dashed median",
+                                 title=f"{m['label']} (Fig. 8): best cost, mean of {args.runs} runs",
+                                 ylabel="best cost, s (infeasible: >= 1e6)",
                                  log=True, dashed=cmp.convergence_curves(results, m["label"], stat="median"))
             print(f"wrote {path}", file=out)
     if args.json:
