@@ -23,28 +23,10 @@ import numpy as np
 
 
 def bessel_j0(x: np.ndarray) -> np.ndarray:
-    """Bessel function of the first kind, order 0, vectorised; absolute error below 1e-7.
+    """Bessel function of the first kind, order 0 (scipy.special's Cephes implementation)."""
+    from scipy.special import j0
 
-    The rational approximation (|x| < 8) and the asymptotic form with polynomial corrections (|x| >= 8) of
-    Numerical Recipes' ``bessj0`` (Press et al., 2nd ed., section 6.5), so numpy alone suffices.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    ax = np.abs(x)
-    y = x * x
-    num = 57568490574.0 + y * (-13362590354.0 + y * (651619640.7 + y * (-11214424.18 + y * (
-        77392.33017 + y * (-184.9052456)))))
-    den = 57568490411.0 + y * (1029532985.0 + y * (9494680.718 + y * (59272.64853 + y * (
-        267.8532712 + y))))
-    small = num / den
-    axs = np.maximum(ax, 8.0)
-    z = 8.0 / axs
-    zz = z * z
-    xx = axs - 0.785398164
-    p = 1.0 + zz * (-0.1098628627e-2 + zz * (0.2734510407e-4 + zz * (-0.2073370639e-5 + zz * 0.2093887211e-6)))
-    q = -0.1562499995e-1 + zz * (0.1430488765e-3 + zz * (-0.6911147651e-5 + zz * (
-        0.7621095161e-6 - zz * 0.934935152e-7)))
-    large = np.sqrt(0.636619772 / axs) * (np.cos(xx) * p - z * np.sin(xx) * q)
-    return np.where(ax < 8.0, small, large)
+    return j0(np.asarray(x, dtype=np.float64))
 
 
 @dataclass(frozen=True)
