@@ -38,7 +38,7 @@ import re
 import struct
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from .errors import LinkError, MissionError
 from .mission import MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_TERRAIN_ALT, Mission, MissionItem, renumber

@@ -165,14 +165,16 @@ def test_error_ack_is_named_by_mavsdk_backend(fake_vehicle, make_mission):
         upload(v.url, make_mission(3, autopilot="px4", frame="amsl"), FAST, backend="mavsdk")
 
 
-def test_ardupilot_no_space_after_boot_is_retried_and_said(fake_vehicle, make_mission):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_ardupilot_no_space_after_boot_is_retried_and_said(fake_vehicle, make_mission, backend):
     v = fake_vehicle(autopilot=3, on_count=lambda n, attempt: 4 if attempt <= 2 else None, legacy_requests=True)
     notes = []
-    report = upload(v.url, make_mission(5), FAST, notify=notes.append)
+    report = upload(v.url, make_mission(5), FAST, notify=notes.append, backend=backend)
     assert report.verified
     assert v.counts == 3
     assert any("MAV_MISSION_NO_SPACE" in n and "retrying" in n for n in notes)
-    assert "legacy MISSION_REQUEST" in report.notes
+    if backend == "pymavlink":
+        assert "legacy MISSION_REQUEST" in report.notes
 
 
 def test_ardupilot_no_space_gives_up(fake_vehicle, make_mission):
@@ -193,10 +195,11 @@ def _ardupilot_storage(it: MissionItem) -> MissionItem:
     return replace(it, z=round(it.z * 100) / 100, param4=p4, current=0)
 
 
-def test_ardupilot_readback_normalisations_verify(fake_vehicle, default_mission):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_ardupilot_readback_normalisations_verify(fake_vehicle, default_mission, backend):
     home = MissionItem(0, 0, 16, x=deg_e7(35.7), y=deg_e7(51.4), z=1234.5)
     v = fake_vehicle(autopilot=3, legacy_requests=True, stored=_ardupilot_storage, home=home)
-    report = upload(v.url, default_mission, FAST)
+    report = upload(v.url, default_mission, FAST, backend=backend)
     assert report.autopilot == "ardupilot"
     assert report.verified, report.differences
     assert report.vehicle_home.x == home.x
