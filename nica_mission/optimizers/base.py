@@ -67,12 +67,14 @@ class Evaluator:
             raise OptimizerError(f"evaluation budget exceeded: {n} asked, {self.remaining} left")
         if n == 0:
             return np.empty(0)
-        f = np.asarray(self.problem.evaluate(X), dtype=np.float64)
+        f = np.array(self.problem.evaluate(X), dtype=np.float64)    # our own copy: callers keep it
         if f.shape != (n,):
             raise OptimizerError(f"problem.evaluate returned shape {f.shape}, expected ({n},)")
-        f = np.where(np.isnan(f), np.inf, f)
+        i = int(f.argmin())                      # the first NaN if there is one
+        if math.isnan(f[i]):                     # a failed evaluation counts as infinitely bad
+            f[np.isnan(f)] = np.inf
+            i = int(f.argmin())
         self.nfev += n
-        i = int(np.argmin(f))
         if f[i] < self.best_fun:
             self.best_fun = float(f[i])
             self.best_x = X[i].copy()
@@ -135,10 +137,11 @@ class Optimizer:
 
     # ----- helpers for subclasses ---------------------------------------------------------------------
     def random_population(self, n: int) -> np.ndarray:
-        return self.lower + self.rng.random((n, self.dim)) * (self.upper - self.lower)
+        return self._lo + self.rng.random((n, self.dim)) * self._width
 
-    def clip(self, X: np.ndarray) -> np.ndarray:
-        return np.clip(X, self.lower, self.upper)
+    def clip(self, X: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``X`` clipped to the box (``np.clip``'s values; ``out=X`` clips in place)."""
+        return np.minimum(np.maximum(X, self._lo, out=out), self._hi, out=out)
 
     # ----- the loop ------------------------------------------------------------------------------------
     def run(self, problem, rng, *, max_iterations: int | None, max_evaluations: int | None,
@@ -154,6 +157,11 @@ class Optimizer:
         self.lower = np.asarray(problem.lower, dtype=np.float64)
         self.upper = np.asarray(problem.upper, dtype=np.float64)
         self.dim = self.lower.size
+        # The bounds as plain numbers when every axis has the same ones (the benchmark functions, the unit box
+        # of the planner): an (n, dim) array against a scalar is one contiguous loop, against a (dim,) row a
+        # broadcast that costs twice as much on few dimensions. The values are the same either way.
+        self._lo, self._hi = _same_on_every_axis(self.lower), _same_on_every_axis(self.upper)
+        self._width = _same_on_every_axis(self.upper - self.lower)
         self.evaluate = Evaluator(problem, max_evaluations)
         self.iteration = 0
         self.initialize()
@@ -187,9 +195,18 @@ class Optimizer:
         return self.X, self.f
 
     def population_mean(self) -> float:
+        """Mean cost of the population, over its finite costs when some are infinite."""
         f = self.population_arrays()[1]
+        mean = float(f.sum()) / f.size           # f.mean() bit for bit, without its overhead
+        if math.isfinite(mean):
+            return mean
         finite = f[np.isfinite(f)]
         return float(finite.mean()) if finite.size else math.inf
+
+
+def _same_on_every_axis(a: np.ndarray):
+    """``a`` as one float when all its entries are equal, else ``a`` itself."""
+    return float(a[0]) if a.size and np.all(a == a[0]) else a
 
 
 def minimize(problem, algorithm="nica", *, rng=None, max_iterations: int | None = 100,

@@ -79,7 +79,3 @@ class GA(Optimizer):
         keep = np.concatenate([elite, survivors])
         self.X = np.concatenate([self.X[keep], children])
         self.f = np.concatenate([self.f[keep], fc])
-
-    def population_mean(self) -> float:
-        mean = float(self.f.mean())
-        return mean if np.isfinite(mean) else super().population_mean()

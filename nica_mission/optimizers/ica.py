@@ -21,11 +21,14 @@ a colony changes empire by relabelling, never by copying. Degenerate cases: when
 are equal, powers are uniform.
 
 The bookkeeping lives in arrays over the fixed population ``X`` (countries never appear or vanish):
-``empire[i]`` is country i's empire, ``imperialist[e]`` the country ruling empire e (-1 once eliminated).
+``empire[i]`` is country i's empire, ``imperialist[e]`` the country ruling empire e and ``n_colonies[e]`` its
+colony count. An eliminated empire is dropped from these arrays and the others, in their order, renumbered.
 NICA (nica.py) subclasses this and replaces only :meth:`ICA.assimilate`.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -34,9 +37,9 @@ from .base import Optimizer, checks
 
 def _normalised_power(cost: np.ndarray) -> np.ndarray:
     """``|C_n / sum C|`` with ``C_n = c_n - max c``; uniform when every cost is equal."""
-    c = cost - np.max(cost)
+    c = cost - cost.max()
     total = c.sum()
-    if not np.isfinite(total) or total == 0.0:
+    if not math.isfinite(total) or total == 0.0:
         return np.full(cost.size, 1.0 / cost.size)
     return np.abs(c / total)
 
@@ -74,8 +77,10 @@ class ICA(Optimizer):
         self.empire = np.empty(n, dtype=np.intp)
         self.empire[self.imperialist] = np.arange(n_imp)
         self.empire[self.rng.permutation(colonies)] = np.repeat(np.arange(n_imp), counts)
+        self.n_colonies = counts.astype(np.intp)
+        self._empire_ids = np.arange(n_imp)[:, None]
+        self._colonies = None
         self.revolution_rate = p["revolution_rate"]
-        self.velocity = np.zeros_like(X)
 
     # ----- one generation ------------------------------------------------------------------------------
     def step(self) -> None:
@@ -85,88 +90,100 @@ class ICA(Optimizer):
         if colonies.size > self.evaluate.remaining:
             colonies = np.sort(self.rng.permutation(colonies)[:int(self.evaluate.remaining)])
         if colonies.size:
-            self.X[colonies] = self.clip(self.assimilate(colonies))
-            self.revolve(colonies)
-            self.f[colonies] = self.evaluate(self.X[colonies])
+            moved = self.clip(self.assimilate(colonies))
+            self.revolve(colonies, moved)
+            self.X[colonies] = moved
+            self.f[colonies] = self.evaluate(moved)
         self.revolution_rate *= self.params["revolution_damping"]
         self.exchange(members)
         self.compete(members)
 
     def colony_indices(self) -> np.ndarray:
-        is_colony = np.ones(self.X.shape[0], dtype=bool)
-        is_colony[self.imperialist[self.imperialist >= 0]] = False
-        return np.flatnonzero(is_colony)
+        """Every country that is not an imperialist, ascending; recomputed only when an imperialist changes."""
+        if self._colonies is None:
+            is_colony = np.ones(self.X.shape[0], dtype=bool)
+            is_colony[self.imperialist] = False
+            self._colonies = np.flatnonzero(is_colony)
+        return self._colonies
 
     def members(self) -> np.ndarray:
         """Membership matrix: ``members[e, i]`` is True when country i belongs to empire e."""
-        return self.empire[None, :] == np.arange(self.imperialist.size)[:, None]
+        return self.empire == self._empire_ids
 
     def assimilate(self, colonies: np.ndarray) -> np.ndarray:
         """New positions of ``colonies`` after moving toward their imperialists (step 1)."""
-        target = self.X[self.imperialist[self.empire[colonies]]]
-        x = self.X[colonies]
+        target = self.X.take(self.imperialist[self.empire[colonies]], axis=0)
+        x = self.X.take(colonies, axis=0)
         return x + self.params["beta"] * self.rng.random(x.shape) * (target - x)
 
-    def revolve(self, colonies: np.ndarray) -> None:
+    def revolve(self, colonies: np.ndarray, moved: np.ndarray) -> np.ndarray:
+        """Re-draw ``round(rate * m)`` random rows of ``moved`` (the new positions of ``colonies``) uniformly
+        in the box (step 2); returns the re-drawn countries."""
         k = int(round(self.revolution_rate * colonies.size))
-        if k:
-            chosen = colonies[self.rng.permutation(colonies.size)[:k]]
-            self.X[chosen] = self.random_population(k)
-            self.velocity[chosen] = 0.0
+        if not k:
+            return colonies[:0]
+        chosen = self.rng.permutation(colonies.size)[:k]
+        moved[chosen] = self.random_population(k)
+        return colonies[chosen]
 
     def exchange(self, members: np.ndarray) -> None:
         """A colony better than its imperialist takes over the empire (step 3)."""
-        alive = self.imperialist >= 0
-        best = np.where(members, self.f, np.inf).argmin(axis=1)      # first of equals, as a stable sort
-        better = alive & (self.f[best] < self.f[np.where(alive, self.imperialist, 0)])
-        self.imperialist[better] = best[better]
+        cost = np.where(members, self.f, np.inf)                     # (n_emp, n), inf outside the empire
+        best = cost.argmin(axis=1)                                    # first of equals, as a stable sort
+        # The best *member's* cost: when every member costs inf, argmin points outside the empire.
+        better = cost.min(axis=1) < self.f[self.imperialist]
+        if better.any():
+            self.imperialist[better] = best[better]
+            self._colonies = None
 
-    def total_cost(self, members: np.ndarray | None = None):
-        """``TC_n = c(imp_n) + xi * mean(c(colonies_n))`` for every alive empire (step 4)."""
+    def total_cost(self, members: np.ndarray | None = None) -> np.ndarray:
+        """``TC_n = c(imp_n) + xi * mean(c(colonies_n))`` for every empire (step 4)."""
         members = self.members() if members is None else members
-        alive = np.flatnonzero(self.imperialist >= 0)
-        m = members[alive]
-        imp_cost = self.f[self.imperialist[alive]]
-        n_col = m.sum(axis=1) - 1
-        with np.errstate(invalid="ignore", divide="ignore"):
-            col_sum = np.where(m, self.f, 0.0).sum(axis=1) - imp_cost
-            col_mean = np.where(n_col > 0, col_sum / np.maximum(n_col, 1), 0.0)
-        tc = imp_cost + self.params["xi"] * np.where(np.isfinite(col_mean), col_mean, np.inf)
-        return alive, tc, n_col
+        imp_cost = self.f[self.imperialist]
+        n_col = self.n_colonies
+        with np.errstate(invalid="ignore"):
+            col_mean = (np.where(members, self.f, 0.0).sum(axis=1) - imp_cost) / np.maximum(n_col, 1)
+        if not math.isfinite(col_mean.sum()):    # an infinitely bad country (rare): the careful way
+            col_mean = np.where(n_col > 0, col_mean, 0.0)
+            col_mean = np.where(np.isfinite(col_mean), col_mean, np.inf)
+        return imp_cost + self.params["xi"] * col_mean
 
     def compete(self, members: np.ndarray | None = None) -> None:
         """Imperialistic competition and elimination of powerless empires (step 5)."""
         members = self.members() if members is None else members
-        alive, tc, n_col = self.total_cost(members)
-        if alive.size < 2:
+        if self.imperialist.size < 2:
             return
-        finite = np.isfinite(tc)
-        if finite.any():
-            tc = np.where(finite, tc, tc[finite].max() + 1.0 + abs(tc[finite].max()))
-        w = int(np.argmax(tc))
-        weakest = alive[w]
-        P = _normalised_power(tc)
-        D = P - self.rng.random(alive.size)
-        D[w] = -np.inf
-        v = int(np.argmax(D))
-        winner = alive[v]
-        if n_col[w] > 0:
-            col = members[weakest].copy()
-            col[self.imperialist[weakest]] = False
-            self.empire[np.flatnonzero(col)[int(np.argmax(self.f[col]))]] = winner
-            n_col[w] -= 1
-            n_col[v] += 1
-        else:
-            self.empire[self.imperialist[weakest]] = winner
-            self.imperialist[weakest] = -1
-            n_col[v] += 1
-            n_col[w] = -1
-        # Every other empire left without colonies is powerless too: its imperialist joins the winner.
-        lonely = alive[(n_col == 0) & (alive != winner)]
+        tc = self.total_cost(members)
+        if not math.isfinite(tc.sum()):
+            finite = np.isfinite(tc)
+            if finite.any():
+                tc = np.where(finite, tc, tc[finite].max() + 1.0 + abs(tc[finite].max()))
+        weakest = int(tc.argmax())
+        D = _normalised_power(tc) - self.rng.random(tc.size)
+        D[weakest] = -np.inf
+        winner = int(D.argmax())
+        n_col = self.n_colonies
+        if n_col[weakest] > 0:
+            col = np.flatnonzero(members[weakest])
+            col = col[col != self.imperialist[weakest]]
+            self.empire[col[int(self.f[col].argmax())]] = winner       # its weakest colony (first of equals)
+            n_col[weakest] -= 1
+            n_col[winner] += 1
+        # An empire without colonies (the weakest, or any other) is powerless: its imperialist joins the winner
+        # (which may have none yet itself when the weakest had none to give).
+        lonely = np.flatnonzero(n_col == 0)
         if lonely.size:
-            self.empire[self.imperialist[lonely]] = winner
-            self.imperialist[lonely] = -1
+            self.eliminate(lonely[lonely != winner], winner)
 
-    def population_mean(self) -> float:
-        mean = float(self.f.mean())
-        return mean if np.isfinite(mean) else super().population_mean()
+    def eliminate(self, empires: np.ndarray, winner: int) -> None:
+        """Empires ``empires`` end, their imperialists become colonies of ``winner``; the other empires keep
+        their order and are renumbered 0, 1, ..."""
+        self.empire[self.imperialist[empires]] = winner
+        self.n_colonies[winner] += empires.size
+        keep = np.ones(self.imperialist.size, dtype=bool)
+        keep[empires] = False
+        self.empire = (np.cumsum(keep) - 1)[self.empire]
+        self.imperialist = self.imperialist[keep]
+        self.n_colonies = self.n_colonies[keep]
+        self._empire_ids = self._empire_ids[:self.imperialist.size]
+        self._colonies = None

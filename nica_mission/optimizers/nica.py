@@ -95,6 +95,16 @@ class NICA(ICA):
         "revolution_damping": (0.99, checks["fraction"]),
     }
 
+    def initialize(self) -> None:
+        super().initialize()
+        self.velocity = np.zeros_like(self.X)
+
+    def revolve(self, colonies: np.ndarray, moved: np.ndarray) -> np.ndarray:
+        """ICA's revolution; a re-drawn colony starts at rest."""
+        chosen = super().revolve(colonies, moved)
+        self.velocity[chosen] = 0.0
+        return chosen
+
     def zeta(self) -> float:
         """Eq. (9) with t0 = 1."""
         return self.params["zeta0"] * (1.0 / max(self.iteration, 1)) ** self.params["alpha"]

@@ -103,7 +103,3 @@ class PSO(Optimizer):
         self.X[movers], self.V[movers], self.f[movers] = X, V, f
         idx = movers[better]
         self.P[idx], self.pf[idx] = X[better], f[better]
-
-    def population_mean(self) -> float:
-        mean = float(self.f.mean())
-        return mean if np.isfinite(mean) else super().population_mean()
