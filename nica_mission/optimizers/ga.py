@@ -62,20 +62,19 @@ class GA(Optimizer):
         pairs = (k + 1) // 2
         # Tournament selection of 2 * pairs parents.
         entrants = self.rng.integers(0, n, size=(2 * pairs, p["tournament"]))
-        winners = entrants[np.arange(2 * pairs), np.argmin(self.f[entrants], axis=1)]
-        a, b = self.X[winners[:pairs]], self.X[winners[pairs:]]
-        # Blend crossover on a share of the pairs.
+        winners = entrants[np.arange(2 * pairs), self.f[entrants].argmin(axis=1)]
+        parents = self.X.take(winners, axis=0).reshape(2, pairs, dim)     # parents[0] = p, parents[1] = q
+        # Blend crossover on a share of the pairs: (child_1, child_2) = (p + b_1 (q - p), q + b_2 (p - q)).
         cross = self.rng.random((pairs, 1)) < p["crossover"]
         beta = self.rng.uniform(-p["blend"], 1.0 + p["blend"], size=(2, pairs, dim))
-        c1 = np.where(cross, a + beta[0] * (b - a), a)
-        c2 = np.where(cross, b + beta[1] * (a - b), b)
-        children = np.concatenate([c1, c2])[:k]
+        children = np.where(cross, parents + beta * (parents[::-1] - parents), parents).reshape(2 * pairs, dim)[:k]
         # Gaussian mutation of a share of the genes.
         mutate = self.rng.random(children.shape) < p["mutation"]
-        noise = self.rng.standard_normal(children.shape) * (p["mutation_scale"] * (self.upper - self.lower))
-        children = self.clip(np.where(mutate, children + noise, children))
+        noise = self.rng.standard_normal(children.shape) * (p["mutation_scale"] * self._width)
+        children = np.where(mutate, children + noise, children)
+        self.clip(children, out=children)
         fc = self.evaluate(children)
         survivors = order[elite.size:elite.size + (n - elite.size - k)]
         keep = np.concatenate([elite, survivors])
-        self.X = np.concatenate([self.X[keep], children])
+        self.X = np.concatenate([self.X.take(keep, axis=0), children])
         self.f = np.concatenate([self.f[keep], fc])

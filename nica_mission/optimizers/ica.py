@@ -78,7 +78,7 @@ class ICA(Optimizer):
         self.empire[self.imperialist] = np.arange(n_imp)
         self.empire[self.rng.permutation(colonies)] = np.repeat(np.arange(n_imp), counts)
         self.n_colonies = counts.astype(np.intp)
-        self._empire_ids = np.arange(n_imp)[:, None]
+        self._empire_ids = np.arange(n_imp)
         self._colonies = None
         self.revolution_rate = p["revolution_rate"]
 
@@ -108,7 +108,7 @@ class ICA(Optimizer):
 
     def members(self) -> np.ndarray:
         """Membership matrix: ``members[e, i]`` is True when country i belongs to empire e."""
-        return self.empire == self._empire_ids
+        return self.empire == self._empire_ids[:, None]
 
     def assimilate(self, colonies: np.ndarray) -> np.ndarray:
         """New positions of ``colonies`` after moving toward their imperialists (step 1)."""
@@ -131,7 +131,7 @@ class ICA(Optimizer):
         cost = np.where(members, self.f, np.inf)                     # (n_emp, n), inf outside the empire
         best = cost.argmin(axis=1)                                    # first of equals, as a stable sort
         # The best *member's* cost: when every member costs inf, argmin points outside the empire.
-        better = cost.min(axis=1) < self.f[self.imperialist]
+        better = cost[self._empire_ids, best] < self.f[self.imperialist]
         if better.any():
             self.imperialist[better] = best[better]
             self._colonies = None
@@ -141,9 +141,9 @@ class ICA(Optimizer):
         members = self.members() if members is None else members
         imp_cost = self.f[self.imperialist]
         n_col = self.n_colonies
-        with np.errstate(invalid="ignore"):
-            col_mean = (np.where(members, self.f, 0.0).sum(axis=1) - imp_cost) / np.maximum(n_col, 1)
-        if not math.isfinite(col_mean.sum()):    # an infinitely bad country (rare): the careful way
+        with np.errstate(invalid="ignore", divide="ignore"):
+            col_mean = (np.where(members, self.f, 0.0).sum(axis=1) - imp_cost) / n_col
+        if not math.isfinite(col_mean.sum()):    # no colonies, or an infinitely bad country (rare)
             col_mean = np.where(n_col > 0, col_mean, 0.0)
             col_mean = np.where(np.isfinite(col_mean), col_mean, np.inf)
         return imp_cost + self.params["xi"] * col_mean
@@ -164,15 +164,15 @@ class ICA(Optimizer):
         winner = int(D.argmax())
         n_col = self.n_colonies
         if n_col[weakest] > 0:
-            col = np.flatnonzero(members[weakest])
+            col = members[weakest].nonzero()[0]
             col = col[col != self.imperialist[weakest]]
             self.empire[col[int(self.f[col].argmax())]] = winner       # its weakest colony (first of equals)
             n_col[weakest] -= 1
             n_col[winner] += 1
         # An empire without colonies (the weakest, or any other) is powerless: its imperialist joins the winner
         # (which may have none yet itself when the weakest had none to give).
-        lonely = np.flatnonzero(n_col == 0)
-        if lonely.size:
+        if not n_col.all():
+            lonely = np.flatnonzero(n_col == 0)
             self.eliminate(lonely[lonely != winner], winner)
 
     def eliminate(self, empires: np.ndarray, winner: int) -> None:

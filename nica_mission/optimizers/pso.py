@@ -56,8 +56,9 @@ class PSO(Optimizer):
         self.X = self.random_population(n)
         self.f = self.evaluate(self.X)
         self.P, self.pf = self.X.copy(), self.f.copy()
-        self.v_limit = self.params["v_max"] * (self.upper - self.lower)
+        self.v_limit = self.params["v_max"] * self._width      # one number when the box is the same on every axis
         self.V = self.rng.uniform(-1.0, 1.0, self.X.shape) * self.v_limit
+        self._c = np.array([self.params["c1"], self.params["c2"]])[:, None, None]
 
     def inertia(self) -> float:
         p, T = self.params, self.planned_iterations
@@ -65,25 +66,25 @@ class PSO(Optimizer):
         return p["w_max"] - (p["w_max"] - p["w_min"]) * frac
 
     def step(self) -> None:
-        p = self.params
         n = self.X.shape[0]
         if n > self.evaluate.remaining:
             return self._partial_step(int(self.evaluate.remaining))
-        X, V = self.X, self.V
-        g = self.P[int(np.argmin(self.pf))]
+        X, V, P = self.X, self.V, self.P
+        g = P[self.pf.argmin()]
         r = self.rng.random((2,) + X.shape)
+        r *= self._c                                               # c1 r1, c2 r2
         V *= self.inertia()
-        V += p["c1"] * r[0] * (self.P - X)
-        V += p["c2"] * r[1] * (g - X)
-        np.clip(V, -self.v_limit, self.v_limit, out=V)
+        V += r[0] * (P - X)
+        V += r[1] * (g - X)
+        np.minimum(np.maximum(V, -self.v_limit, out=V), self.v_limit, out=V)
         X += V
-        out = (X < self.lower) | (X > self.upper)
-        np.clip(X, self.lower, self.upper, out=X)
+        out = (X < self._lo) | (X > self._hi)
+        self.clip(X, out=X)
         V[out] = 0.0
         self.f = f = self.evaluate(X)
         better = f < self.pf
-        self.P[better] = X[better]
-        self.pf[better] = f[better]
+        np.copyto(P, X, where=better[:, None])                    # P[better] = X[better], in place
+        np.copyto(self.pf, f, where=better)
 
     def _partial_step(self, k: int) -> None:
         """Under a budget that cannot cover the whole swarm, k random particles move; the rest wait."""
