@@ -462,6 +462,9 @@ class MavlinkConnection:
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints its connection attempts
                 self.conn = mavutil.mavlink_connection(device, **kwargs)
+        except ModuleNotFoundError as exc:
+            raise LinkError(f"--connect {self.url}: serial links need {exc.name!r} (pip install pyserial)") \
+                if exc.name == "serial" else LinkError(f"--connect {self.url}: cannot open: {exc}") from None
         except Exception as exc:  # pymavlink raises OSError, serial.SerialException, ValueError, ...
             reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
             raise LinkError(f"--connect {self.url}: cannot open: {reason}") from None
