@@ -70,6 +70,8 @@ Table 2's 10; a mission can set ``zeta0`` in its [planner] section.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .base import checks
@@ -98,6 +100,12 @@ class NICA(ICA):
     def initialize(self) -> None:
         super().initialize()
         self.velocity = np.zeros_like(self.X)
+        # The map of the box onto the paper's [-10, 10]^dim, as (dim, 1) columns: S = (x - centre) * to_paper.
+        half = (self.upper - self.lower) / 2.0
+        half = np.where(half > 0, half, 1.0)[:, None]
+        self._centre = ((self.upper + self.lower) / 2.0)[:, None]
+        self._to_paper = _PAPER_HALF_WIDTH / half
+        self._from_paper = half.T / _PAPER_HALF_WIDTH
 
     def revolve(self, colonies: np.ndarray, moved: np.ndarray) -> np.ndarray:
         """ICA's revolution; a re-drawn colony starts at rest."""
@@ -111,53 +119,55 @@ class NICA(ICA):
 
     def powers(self) -> np.ndarray:
         """C_i of eqs. (11)-(12) for every country, computed within its own empire."""
-        n_emp = self.imperialist.size
-        f = np.where(np.isfinite(self.f), self.f, np.nan)
+        f, empire = self.f, self.empire
         member = getattr(self, "_members", None)                             # (n_emp, n), from step()
         if member is None:
             member = self.members()
-        strong = np.where(member & ~np.isnan(f), f, np.inf).min(axis=1)[self.empire]     # eq. (13)
-        weak = np.where(member & ~np.isnan(f), f, -np.inf).max(axis=1)[self.empire]      # eq. (14)
+        if not math.isfinite(f.sum()):
+            member = member & np.isfinite(f)         # an infinitely bad country sets no scale
+        strong = np.where(member, f, np.inf).min(axis=1)                     # eq. (13), per empire
+        weak = np.where(member, f, -np.inf).max(axis=1)                      # eq. (14)
+        span = strong - weak
         with np.errstate(invalid="ignore", divide="ignore"):
-            c = (f - weak) / (strong - weak)                                  # eq. (11)
-        c = np.where(np.isfinite(strong) & (strong == weak), 1.0, c)          # all members equally fit
-        c = np.where(np.isfinite(c), c, 0.0)                                  # an infinitely bad member has no pull
-        total = np.bincount(self.empire, weights=c, minlength=n_emp)[self.empire]
-        return np.where(total > 0, c / np.where(total > 0, total, 1.0), 0.0)  # eq. (12)
+            c = (f - weak[empire]) / span[empire]                            # eq. (11)
+        if not math.isfinite(c.sum()):               # the rare cases, in this order:
+            c = np.where((span == 0.0)[empire], 1.0, c)                      # all members equally fit
+            c = np.where(np.isfinite(c), c, 0.0)                             # an infinitely bad member has no pull
+        total = np.bincount(empire, weights=c, minlength=self.imperialist.size)
+        if total.min() > 0:
+            return c / total[empire]                                         # eq. (12)
+        total = total[empire]
+        return np.where(total > 0, c / np.where(total > 0, total, 1.0), 0.0)
 
     def assimilate(self, colonies: np.ndarray) -> np.ndarray:
         """Gravitational move of eqs. (3)-(8) for ``colonies`` (replaces ICA's assimilation)."""
         n, dim = self.X.shape
         m = colonies.size
-        diff, D, W, same = self._work_arrays(n, dim, m)
-        half = (self.upper - self.lower) / 2.0
-        half = np.where(half > 0, half, 1.0)[:, None]
-        centre = ((self.upper + self.lower) / 2.0)[:, None]
-        S = np.ascontiguousarray((self.X.T - centre) * (_PAPER_HALF_WIDTH / half))   # (dim, n), paper units
+        diff, D, W = self._work_arrays(n, dim, m)
+        S = np.ascontiguousarray((self.X.T - self._centre) * self._to_paper)   # (dim, n), paper units
         C = self.powers()
-        xi = S[:, colonies]                                                # (dim, m)
+        xi = S.take(colonies, axis=1)                                      # (dim, m)
         np.subtract(S[:, None, :], xi[:, :, None], out=diff)               # (dim, m, n): x_j - x_i
         np.einsum("dmn,dmn->mn", diff, diff, out=D)
         np.sqrt(D, out=D)                                                  # eq. (4)
         D += _EPS
         # Eqs. (3), (5), (6): a_i = zeta sum_j rand_j C_j (x_j - x_i) / (D_ij + eps), j in i's empire.
-        # j = i needs no mask: its x_j - x_i is exactly 0.
+        # j = i needs no mask: its x_j - x_i is exactly 0. pull[e, j] is C_j for j in empire e, else 0.
+        pull = self._members * C
         self.rng.random(out=W)
-        W *= C
+        W *= pull.take(self.empire[colonies], axis=0)
         W /= D
-        np.equal(self.empire[colonies][:, None], self.empire[None, :], out=same)
-        W *= same
         accel = self.zeta() * np.einsum("mn,dmn->md", W, diff)
         v = self.rng.random((m, 1)) * self.velocity[colonies] + accel      # eq. (7)
         new = xi.T + v                                                     # eq. (8)
         out = (new < -_PAPER_HALF_WIDTH) | (new > _PAPER_HALF_WIDTH)
         self.velocity[colonies] = np.where(out, 0.0, v)
-        return centre.T + new * (half.T / _PAPER_HALF_WIDTH)
+        return self._centre.T + new * self._from_paper
 
     def _work_arrays(self, n: int, dim: int, m: int):
         """Pairwise work arrays, allocated once per run: fresh ones this size cost a page fault per 4 KiB."""
         if getattr(self, "_work_shape", None) != (n, dim):
             self._work_shape = (n, dim)
-            self._work = (np.empty((dim, n, n)), np.empty((n, n)), np.empty((n, n)), np.empty((n, n), dtype=bool))
-        diff, D, W, same = self._work
-        return diff[:, :m, :], D[:m], W[:m], same[:m]
+            self._work = (np.empty((dim, n, n)), np.empty((n, n)), np.empty((n, n)))
+        diff, D, W = self._work
+        return diff[:, :m, :], D[:m], W[:m]
