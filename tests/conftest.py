@@ -88,7 +88,9 @@ class MissionServer:
         from mavsdk import ComponentType, Configuration, Mavsdk, log_subscribe
         from mavsdk.plugins.mission_raw_server import MissionRawServer
 
-        log_subscribe(lambda *a: __import__("os").environ.get("SHOWLOG") is None)  # keep MAVSDK's console log out of the test output
+        # MAVSDK's console log stays out of the test output unless NICA_MAVSDK_LOG=1
+        show = os.environ.get("NICA_MAVSDK_LOG") == "1"
+        log_subscribe(lambda *a: not show)
         self.port = port or free_udp_port()
         cfg = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
         if system_id != 1:
