@@ -1,5 +1,5 @@
 # pre-commit hook for repositories that keep mission plans: validates each staged .plan / .waypoints file
-# against a DTM and limits (docs/validate.md). The DTM and the limits are the user's, given as args:
+# against a DTM and limits (README, "Validate"). The DTM and the limits are the user's, given as args:
 #
 #   repos:
 #     - repo: <URL of nica-mission>

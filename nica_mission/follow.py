@@ -63,7 +63,7 @@ Method
 
 Terrain frame caveats: its clearance holds over the terrain model the vehicle flies (assumed to be this DTM,
 bilinear); ArduPilot's terrain database (100 m grid by default) smooths a finer DTM. Keeping the flown slopes
-within the limits over rough ground takes many short legs (see docs/follow.md for figures). The AMSL frame
+within the limits over rough ground takes many short legs (figures in the README). The AMSL frame
 needs no trust in the vehicle's terrain data and few waypoints, which is why it is the default.
 """
 

@@ -70,3 +70,29 @@ def test_mavsdk_imports_our_plan_with_the_same_items(offline_system, default_mis
     # For ArduPilot MAVSDK inserts plannedHomePosition as item 0, as our Mission holds it.
     _assert_same(mission.items, imported.mission_items)
     assert not imported.geofence_items and not imported.rally_items
+
+
+def _shipped_specs():
+    from conftest import shipped_specs
+
+    return shipped_specs()
+
+
+@pytest.mark.parametrize("spec_path", _shipped_specs(), ids=os.path.basename)
+def test_every_shipped_spec_plan_loads_in_mavsdk(offline_system, spec_path, tmp_path, capsys):
+    """Each shipped spec's .plan, as `nica-mission plan` writes it, imports with the same items."""
+    from mavsdk.plugins.mission_raw import MissionRaw
+
+    from nica_mission.cli import main
+    from nica_mission.formats import read_mission
+    from nica_mission.spec import load_spec
+
+    out = tmp_path / "m.plan"
+    assert main(["plan", spec_path, "-o", str(out), "--json"]) == 0
+    capsys.readouterr()
+    spec = load_spec(spec_path)
+    code = {"ardupilot": 3, "px4": 12}[spec.output.autopilot]
+    ours = read_mission(out)
+    imported = MissionRaw(offline_system(code)).import_qgroundcontrol_mission(str(out))
+    _assert_same(ours.items, imported.mission_items)
+    assert {it.frame for it in ours.mission_items} == {{"terrain": 10, "amsl": 0, "relative": 3}[spec.output.frame]}

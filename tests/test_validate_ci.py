@@ -1,4 +1,4 @@
-"""The CI recipes of docs/ci: the workflow's validate step and the pre-commit hook, run for real on a
+"""The CI recipes (.ci/validate-plans.yml, .pre-commit-hooks.yaml): the workflow's validate step and the pre-commit hook, run for real on a
 throw-away git repository holding plans and a dtm/ folder."""
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def plans_repo(tmp_path_factory, default_mission):
 
 
 def _workflow():
-    return _load(os.path.join(REPO, "docs", "ci", "validate-plans.yml"))
+    return _load(os.path.join(REPO, ".ci", "validate-plans.yml"))
 
 
 def _step(wf, name):
@@ -138,7 +138,7 @@ def test_workflow_passes_when_every_plan_is_safe(plans_repo):
 def test_the_small_reader_reads_what_yaml_reads():
     if yaml is None:
         pytest.skip("no YAML library to compare with")
-    for name in ("docs/ci/validate-plans.yml", ".pre-commit-hooks.yaml"):
+    for name in (".ci/validate-plans.yml", ".pre-commit-hooks.yaml"):
         with open(os.path.join(REPO, name)) as fh:
             text = fh.read()
         full, mini = yaml.safe_load(text), _mini_yaml(text)

@@ -9,7 +9,7 @@ HELP = "turn a KML / GeoJSON / .plan route into a mission with proven terrain cl
 
 
 def register(sub) -> None:
-    p = sub.add_parser("follow", help=HELP, description=HELP + ". Method: docs/follow.md.")
+    p = sub.add_parser("follow", help=HELP, description=HELP + ". Method: the docstring of nica_mission.follow; figures: README.")
     p.add_argument("route", help="route file: .kml, .kmz, .geojson/.json, .plan, .waypoints")
     p.add_argument("--dtm", required=True, help="DTM GeoTIFF (heights AMSL) covering the whole route")
     p.add_argument("--clearance", type=float, required=True, metavar="M",

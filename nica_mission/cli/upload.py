@@ -20,7 +20,7 @@ def add_link_arguments(p, *, connect_flag: str | None = "--connect", backend: bo
         g.add_argument(connect_flag, required=True, metavar="URL", help=CONNECT_HELP)
     if backend:
         g.add_argument("--backend", choices=["pymavlink", "mavsdk"], default="pymavlink",
-                       help="MAVLink implementation (default pymavlink; see docs/mavlink.md)")
+                       help="MAVLink implementation (default pymavlink; see the README)")
     g.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the vehicle's HEARTBEAT (default 10)")
     g.add_argument("--ack-timeout", type=float, default=1500.0, metavar="MS",
