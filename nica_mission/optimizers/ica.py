@@ -143,7 +143,8 @@ class ICA(Optimizer):
         n_col = self.n_colonies
         with np.errstate(invalid="ignore", divide="ignore"):
             col_mean = (np.where(members, self.f, 0.0).sum(axis=1) - imp_cost) / n_col
-        if not math.isfinite(col_mean.sum()):    # no colonies, or an infinitely bad country (rare)
+            usual = math.isfinite(col_mean.sum())
+        if not usual:                            # no colonies, or an infinitely bad country (rare)
             col_mean = np.where(n_col > 0, col_mean, 0.0)
             col_mean = np.where(np.isfinite(col_mean), col_mean, np.inf)
         return imp_cost + self.params["xi"] * col_mean

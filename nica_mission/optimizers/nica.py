@@ -130,7 +130,8 @@ class NICA(ICA):
         span = strong - weak
         with np.errstate(invalid="ignore", divide="ignore"):
             c = (f - weak[empire]) / span[empire]                            # eq. (11)
-        if not math.isfinite(c.sum()):               # the rare cases, in this order:
+            usual = math.isfinite(c.sum())
+        if not usual:                                # the rare cases, in this order:
             c = np.where((span == 0.0)[empire], 1.0, c)                      # all members equally fit
             c = np.where(np.isfinite(c), c, 0.0)                             # an infinitely bad member has no pull
         total = np.bincount(empire, weights=c, minlength=self.imperialist.size)
