@@ -67,6 +67,14 @@ def run(args) -> int:
     except SpecError as exc:
         msg = str(exc)
         raise SpecError(msg if msg.startswith(spec_path) else f"{spec_path}: {msg}") from None
+    if getattr(args, "upload", None):
+        from ..errors import LinkError
+        from ..link import parse_connection
+
+        try:  # a malformed URL is a bad input now, not after the planning
+            parse_connection(args.upload)
+        except LinkError as exc:
+            raise LinkError(str(exc).replace("--connect", "--upload", 1)) from None
     out = args.output or f"{spec.mission.name}.plan"
     out_dir = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(out_dir):
