@@ -27,8 +27,11 @@ class Raster:
             assert ds.crs.to_epsg() == 4326, "the referee reads geographic DTMs"
         self.rows, self.cols = self.h.shape
 
-    def heights(self, lat, lon):
-        """max(bilinear, nearest-cell) height at each point; NaN off the raster."""
+    def cell_deg(self):
+        return 1.0 / abs(self.inv.a)
+
+    def read(self, lat, lon):
+        """(bilinear, nearest-cell) heights; the half-cell rim repeats the edge cells; NaN off the raster."""
         col, row = self.inv @ (np.asarray(lon, float), np.asarray(lat, float))
         col, row = np.asarray(col), np.asarray(row)
         inside = (col >= 0) & (col <= self.cols) & (row >= 0) & (row <= self.rows)
@@ -42,7 +45,11 @@ class Raster:
         tu, tv = fu - j0, fv - i0
         bil = ((self.h[i0, j0] * (1 - tu) + self.h[i0, j0 + 1] * tu) * (1 - tv)
                + (self.h[i0 + 1, j0] * (1 - tu) + self.h[i0 + 1, j0 + 1] * tu) * tv)
-        return np.where(inside, np.maximum(bil, nearest), np.nan)
+        return np.where(inside, bil, np.nan), np.where(inside, nearest, np.nan)
+
+    def heights(self, lat, lon):
+        """max(bilinear, nearest-cell) height at each point; NaN off the raster."""
+        return np.maximum(*self.read(lat, lon))
 
 
 def nav_points(plan_path):

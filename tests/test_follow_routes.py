@@ -18,11 +18,11 @@ import os
 
 import numpy as np
 import pytest
-import rasterio
 from pyproj import Geod
 
 from conftest import REPO
 from nica_mission.cli import main
+from independent import Raster as RawDTM  # the one referee reading of the raw DTM
 
 ROUTES = os.path.join(REPO, "tests", "data", "routes")
 DTM = os.path.join(REPO, "dtm")
@@ -34,38 +34,6 @@ CASES = [  # route, DTM, S_d, ceiling (None: none)
     ("tochal_ridge.kml", "north_tehran_globe30s.tif", 300.0, 4800.0),  # the spec's own ceiling
     ("franconia_to_washington.geojson", "n44w072_srtm3.tif", 100.0, None),
 ]
-
-
-class RawDTM:
-    """The DTM as rasterio gives it: heights at cell centres, an affine transform, EPSG:4326."""
-
-    def __init__(self, path):
-        with rasterio.open(path) as ds:
-            assert ds.crs.to_epsg() == 4326
-            self.h = ds.read(1).astype(float)
-            if ds.nodata is not None:
-                self.h[self.h == ds.nodata] = np.nan
-            self.inv = ~ds.transform
-        self.rows, self.cols = self.h.shape
-
-    def cell_deg(self):
-        return 1.0 / abs(self.inv.a)
-
-    def read(self, lat, lon):
-        """(bilinear, nearest) heights; the half-cell rim repeats the edge cells; NaN off the raster."""
-        col, row = self.inv @ (np.asarray(lon, float), np.asarray(lat, float))
-        col, row = np.asarray(col), np.asarray(row)
-        inside = (col >= 0) & (col <= self.cols) & (row >= 0) & (row <= self.rows)
-        nearest = self.h[np.clip(np.floor(row).astype(int), 0, self.rows - 1),
-                         np.clip(np.floor(col).astype(int), 0, self.cols - 1)]
-        fu = np.clip(col - 0.5, 0, self.cols - 1)
-        fv = np.clip(row - 0.5, 0, self.rows - 1)
-        j0 = np.minimum(np.floor(fu).astype(int), self.cols - 2)
-        i0 = np.minimum(np.floor(fv).astype(int), self.rows - 2)
-        tu, tv = fu - j0, fv - i0
-        bil = ((self.h[i0, j0] * (1 - tu) + self.h[i0, j0 + 1] * tu) * (1 - tv)
-               + (self.h[i0 + 1, j0] * (1 - tu) + self.h[i0 + 1, j0 + 1] * tu) * tv)
-        return np.where(inside, bil, np.nan), np.where(inside, nearest, np.nan)
 
 
 def resample_check(plan_path, dtm_path, *, clearance_m, climb_gradient, descent_gradient, ceiling_amsl_m=None,
