@@ -316,14 +316,8 @@ def upload(url: str, mission: Mission, options: LinkOptions | None = None, *, ba
     options = options or LinkOptions()
     notify = notify or (lambda text: None)
     t0 = time.monotonic()
-    own = session is None
-    session = session or open_session(url, options, backend=backend)
-    try:
-        if own:
-            session.__enter__()
+    with _vehicle(url, options, backend, session, mission, notify) as (session, autopilot):
         vehicle = session.vehicle
-        autopilot, why = resolve_autopilot(vehicle, options, mission)
-        notify(f"system {vehicle.system} component {vehicle.component}: autopilot {why}")
         items = items_for_autopilot(mission, autopilot)
         if clear:
             session.clear()
@@ -338,6 +332,20 @@ def upload(url: str, mission: Mission, options: LinkOptions | None = None, *, ba
                 report.vehicle_home = back[0]
         report.seconds = time.monotonic() - t0
         return report
+
+
+@contextlib.contextmanager
+def _vehicle(url, options, backend, session, mission, notify):
+    """``(session, autopilot)``: the given session, or one opened here and closed after; autopilot resolved."""
+    own = session is None
+    session = session or open_session(url, options, backend=backend)
+    try:
+        if own:
+            session.__enter__()
+        vehicle = session.vehicle
+        autopilot, why = resolve_autopilot(vehicle, options, mission)
+        notify(f"system {vehicle.system} component {vehicle.component}: autopilot {why}")
+        yield session, autopilot
     finally:
         if own:
             session.__exit__(None, None, None)
@@ -367,18 +375,8 @@ def download(url: str, options: LinkOptions | None = None, *, backend: str = "py
     """Download the vehicle's mission into a :class:`Mission` (ArduPilot: item 0 is its home)."""
     options = options or LinkOptions()
     notify = notify or (lambda text: None)
-    own = session is None
-    session = session or open_session(url, options, backend=backend)
-    try:
-        if own:
-            session.__enter__()
-        vehicle = session.vehicle
-        autopilot, why = resolve_autopilot(vehicle, options, None)
-        notify(f"system {vehicle.system} component {vehicle.component}: autopilot {why}")
+    with _vehicle(url, options, backend, session, None, notify) as (session, autopilot):
         items = session.download_items(progress=progress)
-    finally:
-        if own:
-            session.__exit__(None, None, None)
     return mission_from_items(items, autopilot)
 
 

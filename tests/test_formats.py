@@ -164,16 +164,6 @@ PLAN_ERRORS = [
 ]
 
 
-@pytest.mark.parametrize("label,text,expected", PLAN_ERRORS, ids=[e[0] for e in PLAN_ERRORS])
-def test_plan_errors_are_one_line_naming_the_problem(tmp_path, label, text, expected):
-    p = tmp_path / "bad.plan"
-    p.write_text(text)
-    with pytest.raises(FormatError) as exc:
-        read_mission(p)
-    msg = str(exc.value)
-    assert "\n" not in msg and msg.startswith(str(p) + ": ")
-    assert expected in msg
-
 
 _GOOD_WPL = "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t35.8\t51.5\t1600\t1\n1\t0\t10\t22\t0\t0\t0\tnan\t35.8\t51.5\t50\t1\n"
 WPL_ERRORS = [
@@ -192,9 +182,12 @@ WPL_ERRORS = [
 ]
 
 
-@pytest.mark.parametrize("label,text,expected", WPL_ERRORS, ids=[e[0] for e in WPL_ERRORS])
-def test_wpl_errors_are_one_line_naming_the_problem(tmp_path, label, text, expected):
-    p = tmp_path / "bad.waypoints"
+_FORMAT_ERRORS = [(".plan", *e) for e in PLAN_ERRORS] + [(".waypoints", *e) for e in WPL_ERRORS]
+
+
+@pytest.mark.parametrize("ext,label,text,expected", _FORMAT_ERRORS, ids=[e[0] + ":" + e[1] for e in _FORMAT_ERRORS])
+def test_format_errors_are_one_line_naming_the_problem(tmp_path, ext, label, text, expected):
+    p = tmp_path / f"bad{ext}"
     p.write_text(text)
     with pytest.raises(FormatError) as exc:
         read_mission(p)

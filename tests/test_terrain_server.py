@@ -12,7 +12,7 @@ import os
 import threading
 import time
 
-import numpy as np
+
 import pytest
 
 from conftest import DEFAULT_DTM, free_udp_port

@@ -120,12 +120,9 @@ def _atomic_write(path: str, text: str) -> None:
 
 
 def run_functions(args) -> int:
-    import time
-
     from .. import comparison as cmp
     from ..errors import SpecError
     from ..optimizers.functions import FUNCTIONS
-    from ._common import Progress
 
     for value, flag in ((args.runs, "--runs"), (args.population, "--population"), (args.workers, "--workers"),
                         (args.evaluations, "--evaluations")):
@@ -143,13 +140,7 @@ def run_functions(args) -> int:
     runs = cmp.function_runs(functions, algorithms, runs=args.runs, iterations=iterations,
                              evaluations=args.evaluations, population=args.population, seed=args.seed,
                              options=_options(args))
-    bar = Progress(len(runs), "benchmark functions")
-    t0 = time.perf_counter()
-    try:
-        results = cmp.run_all(runs, workers=args.workers, dask=args.dask, progress=bar)
-    finally:
-        bar.close()
-    seconds = time.perf_counter() - t0
+    results, seconds = _run(runs, args, "benchmark functions")
     summary = cmp.summarize_functions(results, seconds)
     budget = (f"{args.evaluations} evaluations" if args.evaluations is not None
               else f"{args.iterations} iterations")
@@ -171,13 +162,27 @@ def run_functions(args) -> int:
     return 0
 
 
-def run_planner(args) -> int:
+def _run(runs, args, label):
+    """All runs (serial, processes or Dask, as the flags say) under a progress bar; results and wall seconds."""
     import time
 
     from .. import comparison as cmp
+    from ._common import Progress
+
+    bar = Progress(len(runs), label)
+    t0 = time.perf_counter()
+    try:
+        results = cmp.run_all(runs, workers=args.workers, dask=args.dask, progress=bar)
+    finally:
+        bar.close()
+    return results, time.perf_counter() - t0
+
+
+def run_planner(args) -> int:
+    from .. import comparison as cmp
     from ..errors import SpecError
     from ..spec import load_spec
-    from ._common import Progress, default_spec_path
+    from ._common import default_spec_path
 
     for value, flag in ((args.runs, "--runs"), (args.population, "--population"), (args.workers, "--workers"),
                         (args.evaluations, "--evaluations")):
@@ -199,13 +204,7 @@ def run_planner(args) -> int:
         runs += cmp.planner_runs(os.path.abspath(path), algorithms, runs=args.runs, evaluations=evaluations,
                                  population=population, seed=args.seed, options=options, label=label)
         meta.append({"label": label, "spec": path, "evaluations": evaluations, "population": population})
-    bar = Progress(len(runs), "benchmark planner")
-    t0 = time.perf_counter()
-    try:
-        results = cmp.run_all(runs, workers=args.workers, dask=args.dask, progress=bar)
-    finally:
-        bar.close()
-    seconds = time.perf_counter() - t0
+    results, seconds = _run(runs, args, "benchmark planner")
     summary = cmp.summarize_planner(results, seconds)
     summary["budgets"] = {m["label"]: {"spec": m["spec"], "evaluations": m["evaluations"],
                                        "population": m["population"], "runs": args.runs} for m in meta}

@@ -59,7 +59,7 @@ def apply_overrides(spec, args):
 def run(args) -> int:
     from ..errors import SpecError
     from ..spec import load_spec
-    from ._common import Progress, default_spec_path, print_json
+    from ._common import Progress, default_spec_path
 
     spec_path = args.spec or default_spec_path()
     try:
