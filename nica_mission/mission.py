@@ -33,6 +33,7 @@ import numpy as np
 
 from .errors import MissionError
 from .terrain import Terrain
+from .trajectory import bezier_points, segment_lengths, segment_times_s, turn_angles_deg
 
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
@@ -157,12 +158,6 @@ def rdp_indices(points: np.ndarray, tolerance_m: float) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
-def _turns_deg(points: np.ndarray) -> np.ndarray:
-    from .trajectory import turn_angles_deg
-
-    return turn_angles_deg(points)
-
-
 def _split(idx: list[int], positions) -> list[int]:
     """Add the curve point midway between each given waypoint and its neighbours."""
     new = set(idx)
@@ -208,7 +203,7 @@ def flown_legs(terrain: Terrain, lat, lon, alt_amsl, alt_agl, frame: str) -> Leg
     # Turns: in 3-D for straight legs; in the terrain frame the vertical motion is the terrain's, not the
     # plan's, so only the horizontal turn is the plan's to respect.
     pts = np.stack([x, y, np.zeros_like(x) if frame == "terrain" else alt_amsl], axis=1)
-    turn = _turns_deg(pts)
+    turn = turn_angles_deg(pts)
     if frame == "terrain":
         top, _, _ = terrain.leg_clearance(u[:-1], v[:-1], 0.0, u[1:], v[1:], 0.0)
         max_terrain = -top
@@ -224,7 +219,6 @@ def flown_legs(terrain: Terrain, lat, lon, alt_amsl, alt_agl, frame: str) -> Leg
 def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: float, max_turn_deg: float,
                     ceiling_amsl_m: float, tolerance_m: float) -> tuple[list[Waypoint], dict]:
     """Dense curve -> safe waypoints (steps 1-3 of the module docstring). Returns waypoints and notes."""
-    from .trajectory import bezier_points
 
     dense = bezier_points(trajectory.control_points, DENSE_SAMPLES)
     lat, lon = terrain.latlon_from_local(dense[:, 0], dense[:, 1])
@@ -342,7 +336,6 @@ def summarize(mission: Mission, spec) -> dict:
     Flight time uses the same model as the objective (cruise speed horizontally, climb and descent rates
     vertically) over the waypoint legs, plus the vertical takeoff and landing.
     """
-    from .trajectory import segment_lengths, segment_times_s
 
     wps = mission.metadata["waypoints"]
     rep: LegReport = mission.metadata["report"]
