@@ -90,9 +90,11 @@ class PlanningProblem:
         self.launch_local, self.landing_local = (
             self._endpoint(spec.mission.launch, "mission.launch"),
             self._endpoint(spec.mission.landing, "mission.landing"))
-        for name, latlon, p in (("mission.launch", spec.mission.launch, self.launch_local),
-                                ("mission.landing", spec.mission.landing, self.landing_local)):
-            top = float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(*latlon)))
+        # The end points sit exactly at launch and landing: their own quad bounds the terrain there.
+        self._end_tops = tuple(float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(*ll)))
+                               for ll in (spec.mission.launch, spec.mission.landing))
+        for name, top, p in (("mission.launch", self._end_tops[0], self.launch_local),
+                             ("mission.landing", self._end_tops[1], self.landing_local)):
             if p[2] - top < c.clearance_m - 1e-9:
                 need = math.ceil(top + c.clearance_m - (p[2] - c.takeoff_agl_m))
                 raise SpecError(f"constraints.takeoff_agl_m: {c.takeoff_agl_m:g} m at the {name[8:]} leaves "
@@ -113,8 +115,6 @@ class PlanningProblem:
         self.n_samples = int(np.clip(math.ceil(1.5 * straight / cell), MIN_SAMPLES, MAX_SAMPLES))
         spacing = 1.5 * max(straight, cell) / (self.n_samples - 1)
         self.envelope = terrain.envelope(max(1, math.ceil(0.5 * spacing / cell)))
-        self._end_tops = tuple(float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(*ll)))
-                               for ll in (spec.mission.launch, spec.mission.landing))
         self._basis = tr.bernstein_matrix(self.k + 1, np.linspace(0.0, 1.0, self.n_samples))
         self._fixed_time_s = c.takeoff_agl_m / v.climb_rate_mps + c.takeoff_agl_m / v.descent_rate_mps
         self.max_gradient_deg = (math.degrees(math.atan2(min(v.climb_rate_mps, v.descent_rate_mps),

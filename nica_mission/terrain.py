@@ -34,7 +34,7 @@ from .errors import TerrainError
 
 # Half a quad in either axis between walk samples: each step changes the quad index by at most one per axis.
 _WALK_STEP = 0.5
-_LOOKUP_NODES = 65
+_FIT_NODES = 65
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,7 @@ class Terrain:
         self._local_to_wgs = Transformer.from_crs(self.local_crs, wgs84, always_xy=True)
         self._local_to_dtm = Transformer.from_crs(self.local_crs, self.crs, always_xy=True)
         self._wgs_to_dtm = Transformer.from_crs(wgs84, self.crs, always_xy=True)
+        self._dtm_to_local = Transformer.from_crs(self.crs, self.local_crs, always_xy=True)
         self.bounds_local = self._footprint_box()
         self._build_lookup()
         self.cell_size_m = self._cell_size()
@@ -214,12 +215,11 @@ class Terrain:
             "west": (np.zeros_like(t), t * rows), "east": (np.full_like(t, cols), t * rows),
             "north": (t * cols, np.zeros_like(t)), "south": (t * cols, np.full_like(t, rows)),
         }
-        inv = self._local_to_dtm.__class__.from_crs(self.crs, self.local_crs, always_xy=True)
         xy = {}
         for name, (c, r) in edges.items():
             X, Y = self.transform @ (c, r)
-            xy[name] = inv.transform(X, Y)
-        self._lookup_box = LocalBox(
+            xy[name] = self._dtm_to_local.transform(X, Y)
+        self._fit_box = LocalBox(
             min(v[0].min() for v in xy.values()), min(v[1].min() for v in xy.values()),
             max(v[0].max() for v in xy.values()), max(v[1].max() for v in xy.values()))
         x_west = xy["west"][0].max()
@@ -231,7 +231,7 @@ class Terrain:
         return LocalBox(float(x_west), float(y_bottom), float(x_east), float(y_top))
 
     def _build_lookup(self) -> None:
-        b = self._lookup_box
+        b = self._fit_box
         self._fit_centre = ((b.x_min_m + b.x_max_m) / 2.0, (b.y_min_m + b.y_max_m) / 2.0)
         self._fit_scale = 2.0 / max(b.x_max_m - b.x_min_m, b.y_max_m - b.y_min_m)
 
@@ -245,11 +245,11 @@ class Terrain:
             u, v = self.pixel_from_local(gx.ravel(), gy.ravel(), exact=True)
             return design(gx.ravel(), gy.ravel()), np.asarray(u), np.asarray(v)
 
-        A, u, v = grid(_LOOKUP_NODES // 2 + 1)
+        A, u, v = grid(_FIT_NODES // 2 + 1)
         normal = A.T @ A  # least squares through the normal equations: 10 x 10, well conditioned on [-1, 1]
         self._fit_u = np.linalg.solve(normal, A.T @ u)
         self._fit_v = np.linalg.solve(normal, A.T @ v)
-        A, u, v = grid(_LOOKUP_NODES)
+        A, u, v = grid(_FIT_NODES)
         self.fast_error_px = float(max(np.abs(A @ self._fit_u - u).max(), np.abs(A @ self._fit_v - v).max()))
 
     def _cell_size(self) -> float:
@@ -257,8 +257,7 @@ class Terrain:
         u = np.array([cols / 2 - 0.5, cols / 2 + 0.5, cols / 2 - 0.5])
         v = np.array([rows / 2 - 0.5, rows / 2 - 0.5, rows / 2 + 0.5])
         X, Y = self.transform @ (u + 0.5, v + 0.5)
-        to_local = self._local_to_dtm.__class__.from_crs(self.crs, self.local_crs, always_xy=True)
-        x, y = to_local.transform(X, Y)
+        x, y = self._dtm_to_local.transform(X, Y)
         return float(min(math.hypot(x[1] - x[0], y[1] - y[0]), math.hypot(x[2] - x[0], y[2] - y[0])))
 
 
@@ -295,19 +294,14 @@ def _lookup(grid_q: np.ndarray, u, v):
 
 
 def _bilinear(grid: np.ndarray, fx, fy):
-    """Bilinear interpolation of ``grid[row, col, ...]`` at fractional (col=fx, row=fy), clamped to the grid.
-
-    Trailing axes of ``grid`` (e.g. (u, v) pairs) are interpolated together.
-    """
-    rows, cols = grid.shape[:2]
+    """Bilinear interpolation of ``grid[row, col]`` at fractional (col=fx, row=fy), clamped to the grid."""
+    rows, cols = grid.shape
     fx = np.clip(np.asarray(fx, float), 0.0, cols - 1.0)
     fy = np.clip(np.asarray(fy, float), 0.0, rows - 1.0)
     x0 = np.minimum(np.floor(fx).astype(np.intp), cols - 2)
     y0 = np.minimum(np.floor(fy).astype(np.intp), rows - 2)
     tx = fx - x0
     ty = fy - y0
-    if grid.ndim > 2:
-        tx, ty = tx[..., None], ty[..., None]
     g00 = grid[y0, x0]
     g01 = grid[y0, x0 + 1]
     g10 = grid[y0 + 1, x0]
