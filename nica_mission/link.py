@@ -41,7 +41,8 @@ import time
 from dataclasses import dataclass, field
 
 from .errors import LinkError, MissionError
-from .mission import MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_TERRAIN_ALT, Mission, MissionItem, renumber
+from .mavlink import MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_TERRAIN_ALT
+from .mission import Mission, MissionItem, renumber
 
 MAV_AUTOPILOT_INVALID = 8
 MAV_TYPE_GCS = 6
@@ -184,7 +185,7 @@ def items_for_autopilot(mission: Mission, autopilot: str) -> tuple[MissionItem, 
     A mission made for one autopilot is adapted (home item added from ``Mission.home`` or dropped). PX4
     rejects terrain-frame items with MAV_MISSION_UNSUPPORTED_FRAME, so that is refused before anything is sent.
     """
-    from .formats._fields import home_item
+    from .mission import home_item
 
     items = list(mission.mission_items)
     if autopilot == "px4":
@@ -390,7 +391,7 @@ def mission_from_items(items, autopilot: str) -> Mission:
         pos = next((it for it in items if it.frame in (0, 3, 5, 6, 10, 11) and (it.x or it.y)), None)
         home = (pos.x / 1e7, pos.y / 1e7, 0.0) if pos else (0.0, 0.0, 0.0)
     if autopilot == "ardupilot" and not items:
-        from .formats._fields import home_item
+        from .mission import home_item
 
         items = renumber([home_item(home)])
     return Mission(items=items, home=home, autopilot=autopilot)

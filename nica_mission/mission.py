@@ -10,14 +10,14 @@ Conversion (:func:`build_mission`)
    within ``waypoint_tolerance_m``.
 2. Where the turn at a waypoint exceeds theta_s, put back curve points on both sides of it (the dense curve
    turns gently, so this always ends).
-3. Per frame, make the *flown* legs safe:
-
-   * terrain frame: the vehicle holds the AGL target interpolated along each leg, so every waypoint needs
-     AGL >= S_d (a waypoint below is lifted to S_d), and the highest terrain a leg can meet plus its higher AGL
-     must stay under the ceiling (else a curve point is put back);
-   * AMSL and relative frames: the leg is a straight 3-D line; its conservative clearance
-     (:meth:`Terrain.leg_clearance`) must be >= S_d. A failing leg gets the curve point in its middle; a leg
-     between two neighbouring curve points that still fails has its low end lifted by the deficit.
+3. Make the *flown* legs safe, judged by the flight model (:func:`nica_mission.flight.legs.evaluate`, the
+   check ``validate`` runs): along every leg, as the vehicle flies it in the output frame -- the straight 3-D
+   line (AMSL, relative) or the DTM under it plus the AGL target interpolated along the leg (terrain) -- the
+   altitude must clear the conservative terrain (the highest corner of the DTM quad under it) by S_d, and stay
+   under the ceiling. A failing leg gets the curve point in its middle; a leg between two neighbouring curve
+   points that still fails is lifted by its deficit at both ends; a terrain-following leg over the ceiling has
+   its higher AGL target lowered where that end keeps S_d. In the terrain frame every waypoint starts at
+   least S_d above its own quad's highest corner.
 
 4. Items: for ArduPilot a home item at seq 0 (replaced by the vehicle's own home, MAVLINK.md), then
    NAV_TAKEOFF at the launch, the NAV_WAYPOINTs (the last one above the landing station) and NAV_LAND.
@@ -27,33 +27,17 @@ Conversion (:func:`build_mission`)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .errors import MissionError
+from .flight.checks import turn_angles
+from .flight.legs import Legs, evaluate
+from .mavlink import (FRAME_CODES, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL,
+                      check_frame, rules_for)
 from .terrain import Terrain
-from .trajectory import bezier_points, segment_lengths, segment_times_s, turn_angles_deg
-
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-MAV_FRAME_GLOBAL_TERRAIN_ALT = 10
-FRAME_CODES = {"amsl": MAV_FRAME_GLOBAL, "relative": MAV_FRAME_GLOBAL_RELATIVE_ALT,
-               "terrain": MAV_FRAME_GLOBAL_TERRAIN_ALT}
-FRAME_NAMES = {v: k for k, v in FRAME_CODES.items()}
-
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-NAV_COMMANDS = {MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT", MAV_CMD_NAV_LAND: "NAV_LAND",
-                MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF"}
-
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
-AUTOPILOT_CODES = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": MAV_AUTOPILOT_PX4}
-MAV_TYPE_FIXED_WING = 1
-MAV_TYPE_QUADROTOR = 2
-VEHICLE_CODES = {"fixed_wing": MAV_TYPE_FIXED_WING, "multirotor": MAV_TYPE_QUADROTOR}
+from .trajectory import bezier_points
 
 DENSE_SAMPLES = 2001
 NAN = float("nan")
@@ -114,7 +98,7 @@ class Mission:
 
     @property
     def has_home_item(self) -> bool:
-        return self.autopilot == "ardupilot"
+        return rules_for(self.autopilot).home_item
 
     @property
     def mission_items(self) -> tuple[MissionItem, ...]:
@@ -124,8 +108,6 @@ class Mission:
 
 def renumber(items) -> tuple[MissionItem, ...]:
     """Items with seq = position and exactly the first one current (what mavsdk's uploader requires)."""
-    from dataclasses import replace
-
     return tuple(replace(it, seq=i, current=1 if i == 0 else 0) for i, it in enumerate(items))
 
 
@@ -176,109 +158,77 @@ class Waypoint:
     alt_agl_m: float
 
 
-@dataclass(frozen=True)
-class LegReport:
-    """Figures of the flown legs of a mission (one entry per leg between consecutive waypoints)."""
-
-    clearance_m: np.ndarray     # smallest height above the conservative terrain (terrain frame: AGL)
-    max_amsl_m: np.ndarray      # highest altitude AMSL the vehicle can reach on the leg
-    turn_deg: np.ndarray        # turn at each interior waypoint
-
-    @property
-    def min_clearance_m(self) -> float:
-        return float(self.clearance_m.min()) if self.clearance_m.size else math.inf
-
-
-def flown_legs(terrain: Terrain, lat, lon, alt_amsl, alt_agl, frame: str) -> LegReport:
-    """Clearance of the straight legs between consecutive waypoints, flown under ``frame``'s meaning.
-
-    Terrain frame: the vehicle follows the terrain at the interpolated AGL target, so the clearance is the
-    smaller end AGL and the highest AMSL is the highest terrain on the leg plus the larger end AGL. AMSL and
-    relative frames: the straight 3-D leg against the conservative terrain (:meth:`Terrain.leg_clearance`).
-    """
-    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
-    alt_amsl, alt_agl = np.asarray(alt_amsl, float), np.asarray(alt_agl, float)
-    u, v = terrain.pixel_from_latlon(lat, lon)
-    x, y = terrain.local_from_latlon(lat, lon)
-    # Turns: in 3-D for straight legs; in the terrain frame the vertical motion is the terrain's, not the
-    # plan's, so only the horizontal turn is the plan's to respect.
-    pts = np.stack([x, y, np.zeros_like(x) if frame == "terrain" else alt_amsl], axis=1)
-    turn = turn_angles_deg(pts)
-    if frame == "terrain":
-        top, _, _ = terrain.leg_clearance(u[:-1], v[:-1], 0.0, u[1:], v[1:], 0.0)
-        max_terrain = -top
-        clearance = np.minimum(alt_agl[:-1], alt_agl[1:])
-        clearance = np.where(np.isfinite(max_terrain), clearance, -np.inf)
-        max_amsl = max_terrain + np.maximum(alt_agl[:-1], alt_agl[1:])
-    else:
-        clearance, _, _ = terrain.leg_clearance(u[:-1], v[:-1], alt_amsl[:-1], u[1:], v[1:], alt_amsl[1:])
-        max_amsl = np.maximum(alt_amsl[:-1], alt_amsl[1:])
-    return LegReport(clearance, max_amsl, turn)
-
-
 def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: float, max_turn_deg: float,
                     ceiling_amsl_m: float, tolerance_m: float) -> tuple[list[Waypoint], dict]:
-    """Dense curve -> safe waypoints (steps 1-3 of the module docstring). Returns waypoints and notes."""
+    """Dense curve -> safe waypoints (steps 1-3 of the module docstring). Returns waypoints and notes.
 
+    Every candidate leg is judged by :func:`nica_mission.flight.legs.evaluate`, the flight model ``validate``
+    uses: its exact clearance over the conservative terrain, as the leg is flown in ``frame``.
+    """
     dense = bezier_points(trajectory.control_points, DENSE_SAMPLES)
     lat, lon = terrain.latlon_from_local(dense[:, 0], dense[:, 1])
     # Check exactly what will be emitted: positions on MISSION_ITEM_INT's 1e-7 degree grid.
     lat, lon = np.round(np.asarray(lat) * 1e7) / 1e7, np.round(np.asarray(lon) * 1e7) / 1e7
-    ground = terrain.height_at_latlon(lat, lon)
+    u, v = terrain.pixel_from_latlon(lat, lon)
+    ground = terrain.height_at_pixel(u, v)
     if not np.all(np.isfinite(ground)):
         raise MissionError("the trajectory leaves the DTM")
+    follow = frame == "terrain"
     alt = dense[:, 2].copy()
     adjusted = 0
-    if frame == "terrain":
-        low = alt - ground < clearance_m
+    if follow:
+        # A terrain-following vehicle is at ground + AGL over each waypoint: that must clear the quad there.
+        low = alt - terrain.quad_max_at_pixel(u, v) < clearance_m
         adjusted += int(low.sum())
-        alt = np.where(low, ground + clearance_m, alt)
+        alt = np.where(low, terrain.quad_max_at_pixel(u, v) + clearance_m, alt)
     idx = list(rdp_indices(np.column_stack([dense[:, :2], alt]), tolerance_m))
     for _ in range(200):
-        rep = flown_legs(terrain, lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], frame)
-        bad_turn = [k + 1 for k in np.flatnonzero(rep.turn_deg > max_turn_deg)]
-        bad_leg = np.flatnonzero((rep.clearance_m < clearance_m) | (rep.max_amsl_m > ceiling_amsl_m))
+        legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow)
+        fig = evaluate(terrain, legs)
+        turn = turn_angles(terrain, lat[idx], lon[idx], alt[idx], legs.follow)
+        bad_turn = [k + 1 for k in np.flatnonzero(turn > max_turn_deg)]
+        bad_leg = np.flatnonzero((fig.clearance_m < clearance_m) | (fig.max_alt_m > ceiling_amsl_m))
         if not bad_turn and bad_leg.size == 0:
             break
         new_idx = _split(idx, bad_turn) if bad_turn else list(idx)
         for leg in bad_leg:
             a, b = idx[leg], idx[leg + 1]
-            if frame == "terrain" and rep.max_amsl_m[leg] > ceiling_amsl_m:
-                # Terrain following carries the vehicle over the leg's highest terrain at the interpolated
-                # AGL: lower the higher AGL target so terrain + AGL stays under the ceiling, while it keeps S_d.
+            high = fig.max_alt_m[leg] > ceiling_amsl_m
+            if follow and high:
+                # Terrain following carries the vehicle over the leg's terrain at the interpolated AGL: lower
+                # the higher AGL target so the flown altitude stays under the ceiling, if that end keeps S_d.
                 end = a if alt[a] - ground[a] >= alt[b] - ground[b] else b
-                lowered = alt[end] - (rep.max_amsl_m[leg] - ceiling_amsl_m + 0.01)
-                if lowered - ground[end] >= clearance_m:
+                lowered = alt[end] - (fig.max_alt_m[leg] - ceiling_amsl_m + 0.01)
+                if lowered - float(terrain.quad_max_at_pixel(u[end], v[end])) >= clearance_m:
                     alt[end] = lowered
                     adjusted += 1
                     continue
             if b - a > 1:
                 new_idx.append((a + b) // 2)
-            elif frame != "terrain" and rep.clearance_m[leg] < clearance_m:
-                # Neighbouring curve points and still short: lift the leg's low end by the deficit.
-                lift = clearance_m - rep.clearance_m[leg] + 0.01
-                end = a if alt[a] <= alt[b] else b
-                alt[end] += lift
-                adjusted += 1
-            elif frame == "terrain":
-                raise MissionError(f"leg {leg + 1}: the terrain under it leaves less than clearance "
-                                   f"{clearance_m:g} m below the ceiling {ceiling_amsl_m:g} m AMSL")
+            elif not high:
+                # Neighbouring curve points and still short: lift the whole leg by the deficit (both ends: in
+                # either frame the flown altitude then rises by it everywhere on the leg).
+                lift = clearance_m - fig.clearance_m[leg] + 0.01
+                if not math.isfinite(lift):
+                    raise MissionError(f"leg {leg + 1} leaves the DTM")
+                alt[a] += lift
+                alt[b] += lift
+                adjusted += 2
             else:
-                raise MissionError(f"leg {leg + 1} cannot meet the ceiling {ceiling_amsl_m:g} m AMSL")
+                raise MissionError(f"leg {leg + 1}: clearance {clearance_m:g} m above the terrain under it cannot "
+                                   f"be kept below the ceiling {ceiling_amsl_m:g} m AMSL")
         idx = sorted(set(new_idx))
     else:
         raise MissionError("could not make every leg safe within 200 refinements")
     wps = [Waypoint(float(lat[i]), float(lon[i]), float(alt[i]), float(alt[i] - ground[i])) for i in idx]
-    local = np.column_stack([dense[idx, :2], alt[idx]])
-    return wps, {"adjusted_points": adjusted, "report": rep, "local": local}
+    return wps, {"adjusted_points": adjusted}
 
 
 def build_mission(plan_result) -> Mission:
     """Planned trajectory -> :class:`Mission` under the spec's output frame and autopilot."""
     spec, terrain = plan_result.spec, plan_result.terrain
     c, o = spec.constraints, spec.output
-    if o.autopilot == "px4" and o.frame == "terrain":
-        raise MissionError("PX4 rejects terrain-frame items: use --frame amsl (or relative)")
+    check_frame(o.autopilot, o.frame)
     wps, notes = build_waypoints(plan_result.trajectory, terrain, frame=o.frame, clearance_m=c.clearance_m,
                                  max_turn_deg=c.max_turn_deg, ceiling_amsl_m=c.ceiling_amsl_m,
                                  tolerance_m=o.waypoint_tolerance_m)
@@ -311,10 +261,7 @@ def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, 
                          metadata=None) -> Mission:
     """Waypoints (the first at the launch at takeoff altitude, the last above the landing) -> Mission."""
     code = FRAME_CODES[frame]
-    items = []
-    if autopilot == "ardupilot":
-        items.append(MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, x=deg_e7(home[0]), y=deg_e7(home[1]),
-                                 z=round(home[2], 3)))
+    items = [home_item(home)] if rules_for(autopilot).home_item else []
     first = wps[0]
     pitch = 15.0 if vehicle_type == "fixed_wing" else 0.0
     items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=NAN, x=deg_e7(first.lat_deg),
@@ -325,32 +272,45 @@ def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, 
     land_alt = {"terrain": 0.0, "relative": landing[2] - home[2], "amsl": landing[2]}[frame]
     items.append(MissionItem(0, code, MAV_CMD_NAV_LAND, param4=NAN, x=deg_e7(landing[0]), y=deg_e7(landing[1]),
                              z=round(land_alt, 3)))
-    return Mission(items=renumber(items), home=(float(home[0]), float(home[1]), round(float(home[2]), 3)),
+    return Mission(items=renumber(items), home=(float(home[0]), float(home[1]), _home_alt(home[2])),
                    autopilot=autopilot, vehicle_type=vehicle_type, cruise_speed_mps=cruise_speed_mps,
                    hover_speed_mps=hover_speed_mps, name=name, metadata=dict(metadata or {}))
 
 
-def summarize(mission: Mission, spec) -> dict:
-    """Figures of a built mission against its spec: what the CLI prints and ``--json`` returns.
+def _home_alt(alt_m) -> float:
+    return round(float(alt_m), 3)
 
-    Flight time uses the same model as the objective (cruise speed horizontally, climb and descent rates
-    vertically) over the waypoint legs, plus the vertical takeoff and landing.
-    """
 
-    wps = mission.metadata["waypoints"]
-    rep: LegReport = mission.metadata["report"]
-    c, v = spec.constraints, spec.vehicle
-    pts = mission.metadata["local"]  # local metric frame, where the report's turn angles were computed
-    length = float(segment_lengths(pts).sum())
-    t = float(segment_times_s(pts, v.cruise_speed_mps, v.climb_rate_mps, v.descent_rate_mps).sum())
-    t += c.takeoff_agl_m / v.climb_rate_mps + (wps[-1].alt_agl_m) / v.descent_rate_mps
-    max_turn = float(rep.turn_deg.max()) if rep.turn_deg.size else 0.0
-    max_amsl = float(rep.max_amsl_m.max())
-    feasible = (rep.min_clearance_m >= c.clearance_m and max_turn <= c.max_turn_deg + 1e-9
-                and max_amsl <= c.ceiling_amsl_m + 1e-9)
-    return {"feasible": bool(feasible), "length_m": round(length, 1), "flight_time_s": round(t, 1),
-            "min_clearance_m": round(rep.min_clearance_m, 2), "clearance_m": c.clearance_m,
-            "max_turn_deg": round(max_turn, 2), "max_turn_limit_deg": c.max_turn_deg,
-            "max_alt_amsl_m": round(max_amsl, 1), "ceiling_amsl_m": c.ceiling_amsl_m,
-            "waypoints": len(wps), "items": len(mission.items), "frame": spec.output.frame,
-            "autopilot": mission.autopilot, "adjusted_points": int(mission.metadata.get("adjusted_points", 0))}
+def home_item(home) -> MissionItem:
+    """ArduPilot's seq-0 item for a planned home (lat_deg, lon_deg, alt_amsl_m): the one way it is written."""
+    return MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, x=deg_e7(home[0]), y=deg_e7(home[1]),
+                       z=_home_alt(home[2]))
+
+
+def summarize(mission: Mission, spec, report=None) -> dict:
+    """Figures of a built mission against its spec, all from the flight model (what ``plan`` prints and
+    ``--json`` returns): ``report`` is the mission's :class:`~nica_mission.flight.ValidationReport` under the
+    spec's limits (computed when not given). ``min_clearance_m`` is over the whole flown path against the
+    conservative terrain, in every frame; ``max_alt_amsl_m`` the highest flown altitude."""
+    from .flight import Limits, validate
+
+    if report is None:
+        report = validate(mission, _terrain_of(mission, spec), Limits.from_spec(spec))
+    c = spec.constraints
+    wps = mission.metadata.get("waypoints")
+    return {"feasible": report.ok, "length_m": round(report.length_m, 1),
+            "flight_time_s": None if report.flight_time_s is None else round(report.flight_time_s, 1),
+            "min_clearance_m": round(report.min_clearance_m, 2), "clearance_m": c.clearance_m,
+            "clearance_reference": "conservative terrain", "max_turn_deg": round(report.max_turn_deg, 2),
+            "max_turn_limit_deg": c.max_turn_deg, "max_alt_amsl_m": round(report.max_amsl_m, 1),
+            "ceiling_amsl_m": c.ceiling_amsl_m,
+            "waypoints": len(wps) if wps is not None else sum(it.command == MAV_CMD_NAV_WAYPOINT
+                                                              for it in mission.mission_items),
+            "items": len(mission.items), "frame": spec.output.frame, "autopilot": mission.autopilot,
+            "adjusted_points": int(mission.metadata.get("adjusted_points", 0))}
+
+
+def _terrain_of(mission, spec):
+    from .planner import load_terrain_for
+
+    return load_terrain_for(spec)

@@ -1,6 +1,6 @@
 """Figures people can check a mission with: map, altitude profile, 3-D view and (for a plan) convergence.
 
-Everything is drawn from a :class:`~nica_mission.validate.ValidationReport`, i.e. from the path as the
+Everything is drawn from a :class:`~nica_mission.flight.ValidationReport`, i.e. from the path as the
 autopilot flies it (terrain-frame legs follow the terrain, straight legs are straight), so the picture shows
 what the validator checked. matplotlib runs on the Agg backend (no display needed) and is imported only here,
 inside the functions.

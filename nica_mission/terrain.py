@@ -89,6 +89,8 @@ class Terrain:
         p = self._padded
         q = np.maximum(np.maximum(p[:-1, :-1], p[:-1, 1:]), np.maximum(p[1:, :-1], p[1:, 1:]))
         self._quad_max = np.where(np.isnan(q), np.inf, q)  # shape (H + 1, W + 1)
+        q = np.minimum(np.minimum(p[:-1, :-1], p[:-1, 1:]), np.minimum(p[1:, :-1], p[1:, 1:]))
+        self._quad_min = np.where(np.isnan(q), -np.inf, q)
         finite = h[np.isfinite(h)]
         if finite.size == 0:
             raise TerrainError(f"{path or 'dtm'}: the raster holds no valid height")
@@ -172,9 +174,25 @@ class Terrain:
         """The highest terrain within ``radius_quads`` quads of a point: the optimiser's cheap upper bound."""
         return Envelope(self, radius_quads)
 
+    def relief_envelope(self, radius_quads: int) -> "Envelope":
+        """The largest quad relief (highest minus lowest corner) within ``radius_quads`` quads of a point: how
+        far the bilinear terrain there can lie below the conservative terrain."""
+        return Envelope(self, radius_quads, self._quad_max - self._quad_min)
+
     def quad_max_at_pixel(self, u, v):
         """Highest corner of the quad holding each point; +inf outside the footprint or next to nodata."""
         return _lookup(self._quad_max, u, v)
+
+    def quad_range_in_box(self, u0: float, v0: float, u1: float, v1: float) -> tuple[float, float]:
+        """(highest, lowest) quad corner over every quad meeting the pixel box; (+inf, -inf) if it leaves
+        the raster or meets nodata."""
+        rows, cols = self._quad_max.shape
+        a0, a1 = math.floor(v0 + 1.0), math.floor(v1 + 1.0)
+        b0, b1 = math.floor(u0 + 1.0), math.floor(u1 + 1.0)
+        if a0 < 0 or b0 < 0 or a1 >= rows or b1 >= cols:
+            return math.inf, -math.inf
+        return (float(self._quad_max[a0:a1 + 1, b0:b1 + 1].max()),
+                float(self._quad_min[a0:a1 + 1, b0:b1 + 1].min()))
 
     def leg_clearance(self, u0, v0, z0, u1, v1, z1):
         """Conservative clearance of straight legs, vectorised over legs.
@@ -264,14 +282,12 @@ class Terrain:
 class Envelope:
     """Quad maxima dilated by a radius: an upper bound of the terrain near a point, looked up in O(1)."""
 
-    def __init__(self, terrain: Terrain, radius_quads: int):
-        q = terrain._quad_max
+    def __init__(self, terrain: Terrain, radius_quads: int, grid: np.ndarray | None = None):
+        q = terrain._quad_max if grid is None else np.where(np.isfinite(grid), grid, np.inf)
+        from scipy.ndimage import maximum_filter
+
         r = max(0, int(radius_quads))
-        padded = np.pad(q, r, mode="constant", constant_values=np.inf)
-        out = q.copy()
-        for di in range(-r, r + 1):
-            for dj in range(-r, r + 1):
-                out = np.maximum(out, padded[r + di:r + di + q.shape[0], r + dj:r + dj + q.shape[1]])
+        out = maximum_filter(q, size=2 * r + 1, mode="constant", cval=np.inf)
         self.radius_quads = r
         self._terrain = terrain
         self._grid = out

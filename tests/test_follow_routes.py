@@ -6,12 +6,11 @@ both bilinearly between cell centres and as the nearest cell, applies the frame'
 the planned home; terrain frame: the vehicle flies the bilinear terrain plus the AGL target interpolated along
 the leg) and requires the altitude to clear the higher reading by S_d everywhere, the climb and descent
 gradients (over WGS84 ellipsoid distance) to stay within the limits, and the ceiling to hold. The lead's
-referee (tests/independent.py) and, where it exists, ``nica_mission.validate`` must pass too.
+referee (tests/independent.py) and ``validate`` must pass too.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -117,9 +116,7 @@ def test_shipped_route_is_safe_by_independent_resampler(tmp_path, capsys, route,
 
 
 def _validate_if_available(plan, dtm, clearance, ceiling):
-    """Issue 5's validator (when present): the mission must pass it, gradients checked at our rates too."""
-    if importlib.util.find_spec("nica_mission.validate") is None:
-        return
+    """The mission must pass validate, gradients checked at our rates too."""
     code = main(["validate", str(plan), "--dtm", dtm, "--clearance", str(clearance), "--max-turn", "180",
                  "--climb-rate", str(CLIMB), "--descent-rate", str(DESCENT), "--speed", str(SPEED)]
                 + (["--ceiling", str(ceiling)] if ceiling else []))

@@ -65,7 +65,7 @@ def test_figure_panels(default_mission):
     from nica_mission.plots import mission_figure
     from nica_mission.spec import load_spec
     from nica_mission.terrain import open_terrain
-    from nica_mission.validate import Limits, validate
+    from nica_mission.flight import Limits, validate
 
     spec = load_spec(DEFAULT_SPEC)
     terrain = open_terrain(spec.mission.dtm)

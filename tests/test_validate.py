@@ -11,7 +11,8 @@ import pytest
 from conftest import DEFAULT_DTM
 from nica_mission.errors import FormatError, TerrainError
 from nica_mission.formats.plan import loads_plan
-from nica_mission.validate import Limits, disc_max_terrain, validate
+from nica_mission.flight import Limits, validate
+from nica_mission.flight.checks import disc_terrain_bounds
 
 HOME = [35.8, 51.5, 1601.75]   # Niavaran, north Tehran: the DTM's own height there
 
@@ -199,8 +200,8 @@ def test_do_jump_to_nowhere(terrain):
 
 def test_loiter_circle_is_checked_over_its_radius(terrain):
     lat, lon = 35.90, 51.47   # 4 km east of the 3870 m crest
-    top0 = disc_max_terrain(terrain, lat, lon, 0.0)
-    top3 = disc_max_terrain(terrain, lat, lon, 3000.0)
+    top0 = disc_terrain_bounds(terrain, lat, lon, 0.0)[0]
+    top3 = disc_terrain_bounds(terrain, lat, lon, 3000.0)[0]
     assert top3 > top0 + 300
     alt = top0 + 200
     items = lambda cmd, p: [item(22, 3, *HOME[:2], 2700), item(16, 0, lat, lon, alt + 1500),

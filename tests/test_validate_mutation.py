@@ -16,7 +16,7 @@ import pytest
 
 from conftest import shipped_specs
 from nica_mission.mission import MAV_CMD_NAV_WAYPOINT, renumber
-from nica_mission.validate import Limits, validate
+from nica_mission.flight import Limits, validate
 
 DEPTHS = {"1m": 1.0, "10m": 10.0, "ground": None}   # below the clearance; None = 5 m under the terrain
 _COUNTS: dict = {}

@@ -106,21 +106,15 @@ def run(args) -> int:
                        seconds=round(result.seconds, 3))
         _report(summary, args.json, error=f"mission conversion failed: {exc}; nothing written")
         return 1
-    figures = mission_summary(mission, spec)
-    summary.update(figures)
-    summary["seconds"] = round(result.seconds, 3)
-    if not figures["feasible"]:
-        summary["output"] = None
-        _report(summary, args.json, error="the emitted mission fails its own check; nothing written")
-        return 1
     # The same gate users run on any plan: what the planner writes must pass it (e.g. the flown gradients of
     # a terrain-following fixed wing, which depend on the terrain and not only on the plan).
-    from ..validate import Limits, validate
+    from ..flight import Limits, validate
 
     report = validate(mission, result.terrain, Limits.from_spec(spec))
+    summary.update(mission_summary(mission, spec, report))
+    summary["seconds"] = round(result.seconds, 3)
     summary["validated"] = report.ok
     if not report.ok:
-        summary["feasible"] = False
         summary["output"] = None
         summary["violations"] = {f"validate {i + 1}": v.describe() for i, v in enumerate(report.violations[:5])}
         _report(summary, args.json, error=f"the mission fails validate ({len(report.violations)} violations); "

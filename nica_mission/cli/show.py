@@ -41,7 +41,7 @@ def image_path(text: str) -> str:
 def plot_plan(path: str, result, mission) -> None:
     """``plan --plot``: the mission as validate sees it under the spec's limits, plus the convergence."""
     from ..plots import save_mission_figure
-    from ..validate import Limits, validate
+    from ..flight import Limits, validate
 
     report = validate(mission, result.terrain, Limits.from_spec(result.spec))
     opt = result.optimize
@@ -52,7 +52,7 @@ def plot_plan(path: str, result, mission) -> None:
 def run(args) -> int:
     from ..errors import SpecError
     from ..formats import read_mission
-    from ..validate import validate
+    from ..flight import validate
     from .validate import setup
 
     import argparse

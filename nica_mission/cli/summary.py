@@ -27,7 +27,7 @@ def format_summary(summary: dict) -> str:
         value = summary[key]
         text = _duration(value) if key == "flight_time_s" else fmt.format(value)
         if key == "min_clearance_m" and "clearance_m" in summary:
-            text += f" (S_d {summary['clearance_m']:g} m)"
+            text += f" above the conservative terrain along the flown path (S_d {summary['clearance_m']:g} m)"
         if key == "max_turn_deg" and "max_turn_limit_deg" in summary:
             text += f" (limit {summary['max_turn_limit_deg']:g})"
         if key == "max_alt_amsl_m" and "ceiling_amsl_m" in summary:

@@ -41,7 +41,7 @@ def add_limit_arguments(p) -> None:
 
 def _limits(args):
     from ..errors import SpecError
-    from ..validate import Limits
+    from ..flight import Limits
 
     for name in ("clearance", "max_turn", "ceiling", "climb_rate", "descent_rate", "speed"):
         value = getattr(args, name)
@@ -138,7 +138,7 @@ class _Terrains:
 
 
 def _item_positions(mission):
-    from ..validate import POSITIONED
+    from ..mavlink import POSITIONED
 
     return [(it.lat_deg, it.lon_deg) for it in mission.mission_items
             if it.command in POSITIONED and not (it.x == 0 and it.y == 0)]
@@ -164,7 +164,7 @@ def _center(mission):
 def run(args) -> int:
     from ..errors import NicaError, SpecError
     from ..formats import read_mission
-    from ..validate import validate
+    from ..flight import validate
 
     if args.json:
         folder = os.path.dirname(os.path.abspath(args.json))

@@ -9,17 +9,13 @@ from __future__ import annotations
 import math
 
 from ..errors import FormatError
-from ..mission import (AUTOPILOT_CODES, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, NAN, VEHICLE_CODES,
-                       MissionItem, deg_e7)
+from ..mavlink import AUTOPILOT_NAMES, FRAME_KIND, ITEM_FRAMES, VEHICLE_NAMES
+from ..mission import NAN, MissionItem, deg_e7
 
 #: MAV_FRAME values a mission item may use: the global frames and MAV_FRAME_MISSION (commands with no position)
-FRAME_NAMES = {0: "GLOBAL", 2: "MISSION", 3: "GLOBAL_RELATIVE_ALT", 5: "GLOBAL_INT",
-               6: "GLOBAL_RELATIVE_ALT_INT", 10: "GLOBAL_TERRAIN_ALT", 11: "GLOBAL_TERRAIN_ALT_INT"}
+FRAME_NAMES = ITEM_FRAMES
 #: frames whose x/y are latitude/longitude
-GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
-#: MAV_AUTOPILOT codes -> Mission.autopilot; 0 (GENERIC) is what QGC writes for a vehicle it does not know
-AUTOPILOT_NAMES = {**{v: k for k, v in AUTOPILOT_CODES.items()}, 0: "generic"}
-VEHICLE_NAMES = {v: k for k, v in VEHICLE_CODES.items()}
+GLOBAL_FRAMES = frozenset(FRAME_KIND)
 # MAV_TYPE families QGC may write (MAV_TYPE enum, common.xml), read as the closest vehicle type we model.
 _MULTIROTOR_TYPES = {2, 3, 4, 13, 14, 15, 29}
 _FIXED_WING_TYPES = {1, 16, 19, 20, 21, 22, 23, 24, 25}  # VTOLs fly their missions as fixed wings
@@ -112,12 +108,6 @@ def make_item(where: str, *, frame, command, params, x, y, z, autocontinue, text
         autocontinue = int(autocontinue)
     autocontinue = as_int(where, "autocontinue", autocontinue, 0, 1, text=text)
     return MissionItem(0, frame, command, 0, autocontinue, p[0], p[1], p[2], p[3], deg_e7(xf), deg_e7(yf), zf)
-
-
-def home_item(home) -> MissionItem:
-    """ArduPilot's seq-0 item for a planned home (as :func:`nica_mission.mission.items_from_waypoints` makes)."""
-    return MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, x=deg_e7(home[0]), y=deg_e7(home[1]),
-                       z=float(home[2]))
 
 
 def autopilot_name(where: str, code) -> str:

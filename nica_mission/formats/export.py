@@ -32,21 +32,26 @@ import json
 from xml.sax.saxutils import escape
 
 from ..errors import FormatError
+from ..mavlink import FRAME_KIND, command_name, frame_label
 from . import atomic_write
 
-_MODE = {0: "absolute", 5: "absolute", 3: "relative", 6: "relative", 10: "terrain", 11: "terrain"}
+_MODE = {code: {"amsl": "absolute"}.get(kind, kind) for code, kind in FRAME_KIND.items()}
 _KML_MODE = {"absolute": "absolute", "relative": "absolute", "terrain": "relativeToGround"}
 _REFERENCE = {"absolute": "amsl", "relative": "home", "terrain": "terrain"}
-_NAMES = {16: "WAYPOINT", 17: "LOITER_UNLIM", 18: "LOITER_TURNS", 19: "LOITER_TIME", 21: "LAND", 22: "TAKEOFF",
-          31: "LOITER_TO_ALT", 84: "VTOL_TAKEOFF", 85: "VTOL_LAND", 94: "PAYLOAD_PLACE"}
-_FRAME_NAMES = {0: "GLOBAL (AMSL)", 3: "GLOBAL_RELATIVE_ALT (above home)", 5: "GLOBAL_INT (AMSL)",
-                6: "GLOBAL_RELATIVE_ALT_INT (above home)", 10: "GLOBAL_TERRAIN_ALT (above terrain)",
-                11: "GLOBAL_TERRAIN_ALT_INT (above terrain)"}
+_MEANING = {"absolute": "AMSL", "relative": "above home", "terrain": "above terrain"}
+
+
+def _name(cmd: int) -> str:
+    return (command_name(cmd) or f"CMD {cmd}").replace("NAV_", "", 1)
+
+
+def _frame_name(code: int) -> str:
+    return f"{frame_label(code)} ({_MEANING[_MODE[code]]})"
 
 
 def _points(mission, where: str) -> list[dict]:
     """Positioned items in flight order with their drawing mode and altitudes (lat = lon = 0: "here")."""
-    from ..validate import POSITIONED
+    from ..mavlink import POSITIONED
 
     out = []
     has_home = not (mission.home[0] == 0 and mission.home[1] == 0)
@@ -64,7 +69,7 @@ def _points(mission, where: str) -> list[dict]:
             raise FormatError(f"{where}: item seq {it.seq} has a relative altitude and the plan has no home "
                               "altitude to draw it from")
         amsl = {"absolute": it.z, "relative": mission.home[2] + it.z}.get(mode)
-        out.append({"seq": it.seq, "command": it.command, "name": _NAMES.get(it.command, f"CMD {it.command}"),
+        out.append({"seq": it.seq, "command": it.command, "name": _name(it.command),
                     "frame": it.frame, "mode": mode, "lat": lat, "lon": lon, "z": it.z, "alt_amsl_m": amsl,
                     "kml_alt": it.z if mode == "terrain" else amsl})
     if not out:
@@ -118,7 +123,7 @@ def dumps_kml(mission, *, where: str = "<kml>") -> str:
                    f"<styleUrl>#home</styleUrl><Point><altitudeMode>absolute</altitudeMode>"
                    f"<coordinates>{lon:.7f},{lat:.7f},{_num(alt)}</coordinates></Point></Placemark>")
     for p in pts:
-        desc = f"{p['name']}, frame {_FRAME_NAMES[p['frame']]}, altitude {p['z']:.1f} m"
+        desc = f"{p['name']}, frame {_frame_name(p['frame'])}, altitude {p['z']:.1f} m"
         if p["mode"] == "relative":
             desc += f" = {p['alt_amsl_m']:.1f} m AMSL"
         out.append(f"<Placemark><name>{p['seq']} {p['name']}</name><description>{escape(desc)}</description>"

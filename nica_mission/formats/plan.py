@@ -13,8 +13,9 @@ from __future__ import annotations
 import json
 import math
 
-from ..mission import (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
-                       AUTOPILOT_CODES, VEHICLE_CODES, Mission)
+from ..mavlink import (AUTOPILOT_CODES, MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                       VEHICLE_CODES, rules_for)
+from ..mission import Mission
 from . import atomic_write
 
 # QGroundControlQmlGlobal::AltMode (QGC source): 1 Relative, 2 Absolute, 4 TerrainFrame; 0 Mixed.
@@ -121,7 +122,8 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
     """Parse the text of a .plan file; see :func:`read_plan`. ``where`` prefixes every error message."""
     from ..errors import FormatError
     from ..mission import renumber
-    from ._fields import as_float, autopilot_name, check_latlon, fail, home_item, make_item, vehicle_name
+    from ..mission import home_item
+    from ._fields import as_float, autopilot_name, check_latlon, fail, make_item, vehicle_name
 
     if not text.strip():
         fail(where, "empty file")
@@ -168,7 +170,7 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
     raw_items = m["items"]
     if not isinstance(raw_items, list):
         fail(where, "mission.items must be a list")
-    items = [home_item(home)] if autopilot == "ardupilot" else []
+    items = [home_item(home)] if rules_for(autopilot).home_item else []
     for n, entry in enumerate(raw_items, start=1):
         iw = f"{where}: mission item {n}"
         if not isinstance(entry, dict):

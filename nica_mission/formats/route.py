@@ -32,10 +32,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import FormatError
+from ..mavlink import FRAME_KIND, MAV_CMD_NAV_SPLINE_WAYPOINT, POSITIONED
 
-#: MAV_CMD values whose x/y are the position the vehicle flies to
-_NAV_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 31, 82, 84, 85})
-_FRAME_REF = {0: "amsl", 5: "amsl", 3: "relative", 6: "relative", 10: "agl", 11: "agl"}
+#: commands whose x/y are a position the vehicle flies to (a spline waypoint's too: its route vertex)
+_NAV_COMMANDS = POSITIONED | {MAV_CMD_NAV_SPLINE_WAYPOINT}
+_FRAME_REF = {code: {"terrain": "agl"}.get(kind, kind) for code, kind in FRAME_KIND.items()}
 _KML_REF = {"absolute": "amsl", "relativetoground": "agl"}
 
 ROUTE_EXTENSIONS = (".kml", ".kmz", ".geojson", ".json", ".plan", ".waypoints", ".txt")

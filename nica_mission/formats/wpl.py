@@ -45,7 +45,7 @@ def _line(index: int, it: MissionItem) -> str:
 
 def dumps_wpl(mission: Mission) -> str:
     """The QGC WPL 110 text of ``mission`` (line 0 is home)."""
-    from ._fields import home_item
+    from ..mission import home_item
 
     items = list(mission.items) if mission.has_home_item else [home_item(mission.home), *mission.items]
     return "\n".join([HEADER, *(_line(i, it) for i, it in enumerate(items))]) + "\n"

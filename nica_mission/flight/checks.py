@@ -1,0 +1,498 @@
+"""The one gate: the flown path of a mission against a DTM and the vehicle's limits.
+
+:func:`validate` flies the mission through :func:`nica_mission.flight.model.fly` and checks every flown leg
+with :func:`nica_mission.flight.legs.evaluate`; the planner's output, ``follow``'s output and any user's plan
+pass through it alike, and the figures ``plan``, ``validate`` and ``follow`` print come from it.
+
+Checks (``Violation.kind``)
+---------------------------
+``clearance`` (height above the conservative terrain -- the highest corner of the DTM quad under the vehicle
+-- below the limit, along the whole flown path, in every frame; below 0 = into the terrain), ``outside`` (an
+item or a leg off the DTM or over nodata), ``ceiling`` (the highest flown altitude), ``turn`` (degrees, at
+interior points: horizontal between terrain-following legs, 3-D otherwise, as the planner measures it),
+``climb`` / ``descent`` (the steepest altitude change of a leg against ``rate / speed`` times its horizontal
+length: the margin is the metres the vehicle falls short), ``takeoff``, ``unsupported`` (a command or frame
+the autopilot or this model cannot fly).
+
+Gradients are checked for fixed wings (which cannot slow down to keep a steep path) and, for any vehicle,
+when the limits ask for it (``Limits.check_gradients``). A multirotor slows its horizontal motion to hold a
+steep path, as the planner's objective assumes and the flight time charges.
+
+Tolerance policy (:data:`TOLERANCE`, the only one)
+--------------------------------------------------
+Item altitudes are stored to the millimetre, rounded up by the mission writer, so the ceiling and the
+gradients allow 1 mm; turn angles 0.01 degree (the 1e-7 degree position grid turns a leg by less); clearance
+allows 1e-6 m of float round-off and nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import FormatError, SpecError, TerrainError
+from ..terrain import Terrain
+from ..trajectory import turn_angles_deg
+from . import legs as lg
+from .model import FlownPath, FlownPoint, fly, legs_of
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    clearance_m: float = 1e-6
+    altitude_m: float = 1e-3
+    turn_deg: float = 1e-2
+    same_point_m: float = 0.01
+
+
+TOLERANCE = Tolerance()
+
+
+def _positive(name: str, value, *, allow_zero: bool = False) -> None:
+    if value is None:
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and (
+        value >= 0 if allow_zero else value > 0)
+    if not ok:
+        raise SpecError(f"{name}: must be a {'non-negative' if allow_zero else 'positive'} finite number, "
+                        f"got {value!r}")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a mission must respect, for every command (from a spec or from flags). ``None`` = not checked."""
+
+    clearance_m: float = 0.0
+    max_turn_deg: float | None = None
+    ceiling_amsl_m: float | None = None
+    climb_rate_mps: float | None = None
+    descent_rate_mps: float | None = None
+    speed_mps: float | None = None           # None: the plan's (DO_CHANGE_SPEED, cruise or hover speed)
+    vehicle_type: str | None = None          # None: the plan's
+    check_gradients: bool | None = None      # None: fixed wings only
+
+    def __post_init__(self):
+        _positive("clearance_m", self.clearance_m, allow_zero=True)
+        for name in ("max_turn_deg", "climb_rate_mps", "descent_rate_mps", "speed_mps"):
+            _positive(name, getattr(self, name))
+        if self.ceiling_amsl_m is not None and not math.isfinite(self.ceiling_amsl_m):
+            raise SpecError(f"ceiling_amsl_m: must be a finite number of metres AMSL, got {self.ceiling_amsl_m!r}")
+
+    @classmethod
+    def from_spec(cls, spec, **overrides) -> "Limits":
+        """The limits a mission spec plans for (what the planner's output must pass)."""
+        c, v = spec.constraints, spec.vehicle
+        base = dict(clearance_m=c.clearance_m, max_turn_deg=c.max_turn_deg, ceiling_amsl_m=c.ceiling_amsl_m,
+                    climb_rate_mps=v.climb_rate_mps, descent_rate_mps=v.descent_rate_mps,
+                    speed_mps=v.cruise_speed_mps, vehicle_type=v.type)
+        base.update({k: val for k, val in overrides.items() if val is not None})
+        return cls(**base)
+
+    @property
+    def climb_gradient(self) -> float | None:
+        """Steepest climb the vehicle holds at its speed (rise over horizontal run)."""
+        return None if self.climb_rate_mps is None or not self.speed_mps else self.climb_rate_mps / self.speed_mps
+
+    @property
+    def descent_gradient(self) -> float | None:
+        return None if self.descent_rate_mps is None or not self.speed_mps else \
+            self.descent_rate_mps / self.speed_mps
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One problem: where (item ``seq``, position), what (``kind``) and by how much (``margin``, in ``unit``).
+
+    ``margin`` is the slack to the limit, negative when violated (``None`` for yes/no problems). ``leg`` is the
+    (from, to) item seqs when the problem lies on a leg; ``seq`` is then the end nearer to its worst point.
+    """
+
+    kind: str
+    seq: int
+    lat_deg: float | None
+    lon_deg: float | None
+    alt_amsl_m: float | None
+    margin: float | None
+    unit: str
+    message: str
+    leg: tuple[int, int] | None = None
+
+    def to_dict(self) -> dict:
+        d = {"kind": self.kind, "seq": self.seq, "lat_deg": _r(self.lat_deg, 7), "lon_deg": _r(self.lon_deg, 7),
+             "alt_amsl_m": _r(self.alt_amsl_m, 2), "margin": _r(self.margin, 3), "unit": self.unit,
+             "message": self.message}
+        if self.leg is not None:
+            d["leg"] = list(self.leg)
+        return d
+
+    def describe(self) -> str:
+        where = ""
+        if self.lat_deg is not None:
+            where = f" at {self.lat_deg:.6f}, {self.lon_deg:.6f}"
+            if self.alt_amsl_m is not None and math.isfinite(self.alt_amsl_m):
+                where += f", {self.alt_amsl_m:.1f} m AMSL"
+        margin = "" if self.margin is None else f" (margin {self.margin:+.{2 if self.unit == 'deg' else 1}f} " \
+                                                  f"{self.unit})"
+        return f"seq {self.seq}{where}: {self.kind}: {self.message}{margin}"
+
+
+@dataclass(frozen=True)
+class ValidationReport:
+    """Result of :func:`validate`; ``ok`` when there is no violation. Figures are over the flown path."""
+
+    violations: tuple[Violation, ...]
+    notes: tuple[str, ...]
+    limits: Limits
+    flown: FlownPath
+    leg_clearance_m: tuple[np.ndarray, ...]       # per polyline, per leg: over the conservative terrain
+    min_clearance_m: float
+    max_amsl_m: float
+    max_turn_deg: float
+    length_m: float
+    flight_time_s: float | None
+    extra: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    @property
+    def paths(self):
+        return self.flown.paths
+
+    @property
+    def touchdowns(self):
+        return self.flown.touchdowns
+
+    @property
+    def home(self):
+        return self.flown.home
+
+    @property
+    def n_items(self) -> int:
+        return self.flown.n_items
+
+    @property
+    def n_skipped(self) -> int:
+        return self.flown.n_skipped
+
+    @property
+    def autopilot(self) -> str:
+        return self.flown.autopilot
+
+    @property
+    def vehicle_type(self) -> str:
+        return self.flown.vehicle_type
+
+    @property
+    def n_legs(self) -> int:
+        return sum(max(0, len(p) - 1) for p in self.paths)
+
+    def to_dict(self) -> dict:
+        return {
+            "ok": self.ok, "violations": [v.to_dict() for v in self.violations], "notes": list(self.notes),
+            "limits": self.limits.to_dict(), "autopilot": self.autopilot, "vehicle_type": self.vehicle_type,
+            "home": [_r(self.home[0], 7), _r(self.home[1], 7), _r(self.home[2], 3)],
+            "items": self.n_items, "skipped_items": self.n_skipped, "legs": self.n_legs,
+            "length_m": _r(self.length_m, 1), "min_clearance_m": _r(self.min_clearance_m, 2),
+            "clearance_reference": "conservative terrain (highest corner of the DTM quad under the flown path)",
+            "max_alt_amsl_m": _r(self.max_amsl_m, 2), "max_turn_deg": _r(self.max_turn_deg, 2),
+            "flight_time_s": _r(self.flight_time_s, 1),
+        }
+
+
+def _r(value, digits):
+    if value is None:
+        return None
+    value = float(value)
+    if not math.isfinite(value):
+        return None
+    return round(value, digits)
+
+
+def _violation(kind, seq, p: FlownPoint | None, margin, unit, message, leg=None) -> Violation:
+    if p is None:
+        return Violation(kind, seq, None, None, None, margin, unit, message, leg)
+    return Violation(kind, seq, p.lat_deg, p.lon_deg, p.alt_amsl_m, margin, unit, message, leg)
+
+
+# ----- the checks -------------------------------------------------------------------------------------------
+def validate(mission, terrain: Terrain, limits: Limits | None = None) -> ValidationReport:
+    """Check every flown leg, takeoff, landing, turn, ceiling and gradient of ``mission`` over ``terrain``.
+
+    Raises :class:`FormatError` for a mission that cannot be flown at all (no items, an unknown command,
+    relative altitudes without a home) and :class:`TerrainError` when the DTM covers none of the mission.
+    """
+    limits = limits or Limits()
+    if not mission.mission_items:
+        raise FormatError("the mission has no items (besides the home position)")
+    _check_coverage(mission, terrain)
+    flown = fly(mission, terrain, vehicle_type=limits.vehicle_type, speed_mps=limits.speed_mps,
+                climb_rate_mps=limits.climb_rate_mps, descent_rate_mps=limits.descent_rate_mps)
+    viol = [_violation(p.kind, p.seq, p.point, p.margin, p.unit, p.message) for p in flown.problems]
+    notes = list(flown.notes)
+    home_lat, home_lon, home_alt = mission.home
+    if not (home_lat == 0 and home_lon == 0):
+        g = float(terrain.height_at_latlon(home_lat, home_lon))
+        if not math.isfinite(g):
+            viol.append(Violation("outside", 0, home_lat, home_lon, home_alt, None, "",
+                                  "the home position is outside the DTM"))
+        elif abs(g - home_alt) > 10.0:
+            notes.append(f"the plan's home altitude {home_alt:.1f} m AMSL differs from the DTM there "
+                         f"({g:.1f} m) by {home_alt - g:+.1f} m; relative altitudes are taken from the plan's")
+
+    clear_all: list[np.ndarray] = []
+    min_clear, max_amsl, max_turn, length = math.inf, -math.inf, 0.0, 0.0
+    for path in flown.paths:
+        for p in path:
+            if not math.isfinite(p.alt_agl_m):
+                viol.append(_violation("outside", p.seq, p, None, "", "the position is outside the DTM (or over "
+                                                                    "nodata)"))
+        res = _check_path(path, terrain, limits, flown.vehicle_type, viol)
+        clear_all.append(res["clearance"])
+        min_clear = min(min_clear, res["min_clearance"])
+        max_amsl = max(max_amsl, res["max_amsl"])
+        max_turn = max(max_turn, res["max_turn"])
+        length += res["length"]
+    for src, dst, target, jseq in flown.jumps:
+        if dst is None:
+            viol.append(_violation("unsupported", jseq, src, None, "",
+                                   f"DO_JUMP to seq {target}, which is not a positioned item of the mission"))
+            continue
+        res = _check_path((src, dst), terrain, limits, flown.vehicle_type, viol, turns=False)
+        min_clear = min(min_clear, res["min_clearance"])
+        max_amsl = max(max_amsl, res["max_amsl"])
+    for loiter in flown.loiters:
+        c = _check_loiter(loiter, terrain, limits, viol)
+        min_clear = min(min_clear, c)
+    for p in flown.touchdowns:
+        if not math.isfinite(p.alt_amsl_m):
+            viol.append(_violation("outside", p.seq, p, None, "", "the landing point is outside the DTM"))
+    if not flown.paths:
+        notes.append("the mission has no navigation item with a position: nothing is flown")
+    viol.sort(key=lambda v: (v.seq, v.kind))
+    return ValidationReport(
+        violations=tuple(_dedupe(viol)), notes=tuple(notes), limits=limits, flown=flown,
+        leg_clearance_m=tuple(clear_all), min_clearance_m=min_clear, max_amsl_m=max_amsl, max_turn_deg=max_turn,
+        length_m=length, flight_time_s=flight_time_s(flown, terrain))
+
+
+def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
+    """Time from the first climb off the ground to the last touchdown: every climb from the ground, every leg
+    (:func:`legs.flight_times_s`, the objective's law) and every landing descent, the last
+    ``land_final_m`` of which at the autopilot's slow landing speed (ArduCopter LAND_SPEED, PX4
+    MPC_LAND_SPEED). None when a speed or rate is unknown."""
+    from ..mavlink import rules_for
+
+    rules = rules_for(flown.autopilot)
+    pairs = [(a, b) for path in flown.paths for a, b in zip(path[:-1], path[1:])]
+    rates = [(b.speed_mps, b.climb_rate_mps, b.descent_rate_mps) for _, b in pairs]
+    rates += [(p.speed_mps, p.climb_rate_mps, p.descent_rate_mps) for p in (*flown.takeoffs, *flown.touchdowns)]
+    if not pairs or any(r is None or not r > 0 for rate in rates for r in rate):
+        return None
+    total = 0.0
+    legs = legs_of(pairs)
+    for i, (_, b) in enumerate(pairs):
+        total += float(lg.flight_times_s(terrain, legs.take([i]), b.speed_mps, b.climb_rate_mps,
+                                         b.descent_rate_mps)[0])
+    tops = [path[0] for path in flown.paths]
+    for ground, top in zip(flown.takeoffs, tops):
+        total += max(top.alt_amsl_m - ground.alt_amsl_m, 0.0) / ground.climb_rate_mps
+    lasts = {id(path[-1]): path[-1] for path in flown.paths}
+    for td in flown.touchdowns:
+        above = next((p for p in lasts.values() if p.seq == td.seq and p.role == "land"), None)
+        drop = max((above.alt_amsl_m if above else td.alt_amsl_m) - td.alt_amsl_m, 0.0)
+        slow = min(drop, rules.land_final_m)
+        total += (drop - slow) / td.descent_rate_mps + slow / rules.land_final_mps
+    return total
+
+
+def _dedupe(viol):
+    seen, out = set(), []
+    for v in viol:
+        key = (v.kind, v.seq, v.leg, v.message)
+        if key not in seen:
+            seen.add(key)
+            out.append(v)
+    return out
+
+
+def _check_coverage(mission, terrain: Terrain) -> None:
+    """A DTM that holds none of the mission's positions is the wrong DTM: a bad input, not a violation."""
+    from ..mavlink import FRAME_KIND, POSITIONED
+
+    pos = [(it.lat_deg, it.lon_deg) for it in mission.mission_items
+           if it.command in POSITIONED and it.frame in FRAME_KIND and not (it.x == 0 and it.y == 0)]
+    if not (mission.home[0] == 0 and mission.home[1] == 0):
+        pos.append((mission.home[0], mission.home[1]))
+    if not pos:
+        return
+    lat, lon = np.array(pos).T
+    g = terrain.height_at_latlon(lat, lon)
+    if not np.any(np.isfinite(g)):
+        raise TerrainError(f"{terrain.path or 'the DTM'}: does not cover the mission (none of its {len(lat)} "
+                           f"positions, around {np.mean(lat):.4f}, {np.mean(lon):.4f}, lies on the DTM)")
+
+
+def _drop_repeats(path):
+    """Consecutive points closer than 1 cm: one point (a zero-length leg would hide the turn around it)."""
+    out = [path[0]]
+    for p in path[1:]:
+        q = out[-1]
+        if _dist_m(q, p) < TOLERANCE.same_point_m and abs(q.alt_amsl_m - p.alt_amsl_m) < TOLERANCE.same_point_m:
+            continue
+        out.append(p)
+    return out
+
+
+def _dist_m(a: FlownPoint, b: FlownPoint) -> float:
+    # Legs are short next to the Earth: an equirectangular distance is exact enough to find repeats.
+    k = math.cos(math.radians((a.lat_deg + b.lat_deg) / 2))
+    return 111_320.0 * math.hypot(a.lat_deg - b.lat_deg, (a.lon_deg - b.lon_deg) * k)
+
+
+def turn_angles(terrain: Terrain, lat, lon, amsl, follow) -> np.ndarray:
+    """Turn at each interior point: horizontal where both legs follow the terrain (their vertical motion is the
+    terrain's, not the plan's), 3-D otherwise; in the local metric frame, as the planner measures turns."""
+    x, y = terrain.local_from_latlon(np.asarray(lat, float), np.asarray(lon, float))
+    x, y, z = np.asarray(x, float), np.asarray(y, float), np.asarray(amsl, float)
+    follow = np.asarray(follow, bool)
+    horiz = turn_angles_deg(np.column_stack([x, y, np.zeros_like(x)]))
+    full = turn_angles_deg(np.column_stack([x, y, z]))
+    both = follow[:-1] & follow[1:]
+    return np.where(both, horiz, full)
+
+
+def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list, *, turns: bool = True) -> dict:
+    pts = _drop_repeats(list(path))
+    out = {"clearance": np.zeros(0), "min_clearance": math.inf, "max_amsl": -math.inf, "max_turn": 0.0,
+           "length": 0.0}
+    if not pts:
+        return out
+    if len(pts) < 2:
+        # Everything flown at one spot (take off, hover, land): a zero-length leg checks the spot itself.
+        pts = [pts[0], pts[0]]
+    pairs = list(zip(pts[:-1], pts[1:]))
+    legs = legs_of(pairs)
+    fig = lg.evaluate(terrain, legs)
+    horiz = lg.horizontal_lengths_m(terrain, legs)
+    amsl = np.array([p.alt_amsl_m for p in pts])
+    turn = turn_angles(terrain, [p.lat_deg for p in pts], [p.lon_deg for p in pts], np.nan_to_num(amsl),
+                       legs.follow) if len(pts) > 2 else np.zeros(0)
+    out["length"] = float(np.hypot(horiz, np.diff(amsl)).sum())
+    clearance = fig.clearance_m
+    finite = np.isfinite(clearance)
+    out["clearance"] = clearance
+    out["min_clearance"] = float(clearance[finite].min()) if finite.any() else -math.inf
+    out["max_amsl"] = float(np.nanmax(fig.max_alt_m[finite])) if finite.any() else -math.inf
+
+    for k, (a, b) in enumerate(pairs):
+        leg = (a.seq, b.seq)
+        how = "terrain-following" if legs.follow[k] else "straight"
+        if not finite[k]:
+            p = b if not math.isfinite(b.alt_agl_m) else a
+            viol.append(Violation("outside", b.seq, p.lat_deg, p.lon_deg, None, None, "",
+                                  f"the leg from seq {a.seq} to seq {b.seq} leaves the DTM", leg))
+            continue
+        if clearance[k] < limits.clearance_m - TOLERANCE.clearance_m:
+            msg = (f"{-clearance[k]:.1f} m into the conservative terrain" if clearance[k] < 0 else
+                   f"clearance {clearance[k]:.1f} m above the conservative terrain is below the "
+                   f"{limits.clearance_m:g} m limit")
+            viol.append(_at(terrain, legs, k, a, b, float(fig.t_clearance[k]), "clearance",
+                            clearance[k] - limits.clearance_m, "m", f"{msg} on the leg {a.seq}->{b.seq} ({how})", leg))
+        if limits.ceiling_amsl_m is not None and fig.max_alt_m[k] > limits.ceiling_amsl_m + TOLERANCE.altitude_m:
+            viol.append(_at(terrain, legs, k, a, b, float(fig.t_max_alt[k]), "ceiling",
+                            limits.ceiling_amsl_m - fig.max_alt_m[k], "m",
+                            f"reaches {fig.max_alt_m[k]:.1f} m AMSL on the leg {a.seq}->{b.seq}, above the "
+                            f"ceiling {limits.ceiling_amsl_m:g} m", leg))
+    if turns and limits.max_turn_deg is not None:
+        for k, ang in enumerate(turn):
+            if ang > limits.max_turn_deg + TOLERANCE.turn_deg:
+                p = pts[k + 1]
+                viol.append(_violation("turn", p.seq, p, limits.max_turn_deg - float(ang), "deg",
+                                       f"turns {ang:.1f} deg, more than the {limits.max_turn_deg:g} deg limit",
+                                       (pts[k].seq, pts[k + 2].seq)))
+    out["max_turn"] = float(turn.max()) if turn.size else 0.0
+    _check_gradients(pairs, legs, horiz, terrain, limits, vehicle, viol)
+    return out
+
+
+def _at(terrain: Terrain, legs, k, a: FlownPoint, b: FlownPoint, t: float, kind, margin, unit, message,
+        leg) -> Violation:
+    """A violation at fraction ``t`` of leg ``k``, at the flown altitude there."""
+    lat = a.lat_deg + (b.lat_deg - a.lat_deg) * t
+    lon = a.lon_deg + (b.lon_deg - a.lon_deg) * t
+    z = legs.z0[k] + (legs.z1[k] - legs.z0[k]) * t
+    alt = float(terrain.height_at_latlon(lat, lon)) + z if legs.follow[k] else z
+    seq = a.seq if t < 0.5 else b.seq
+    return Violation(kind, seq, float(lat), float(lon), float(alt) if math.isfinite(alt) else None, float(margin),
+                     unit, message, leg)
+
+
+def _check_gradients(pairs, legs, horiz, terrain: Terrain, limits: Limits, vehicle: str, viol: list) -> None:
+    check = limits.check_gradients
+    if check is None:
+        check = vehicle == "fixed_wing"
+    if not check or (limits.climb_rate_mps is None and limits.descent_rate_mps is None) or not pairs:
+        return
+    rise, fall = lg.steepest_rise_fall_m(terrain, legs, horiz)
+    for k, (a, b) in enumerate(pairs):
+        if b.role in ("takeoff", "climb", "land") and horiz[k] < TOLERANCE.same_point_m:
+            continue  # the vertical climb of a takeoff and the descent of a landing are vertical by design
+        speed = b.speed_mps or limits.speed_mps
+        if not speed or not (math.isfinite(a.alt_agl_m) and math.isfinite(b.alt_agl_m)):
+            continue
+        for rate, change, kind in ((limits.climb_rate_mps, rise[k], "climb"),
+                                   (limits.descent_rate_mps, fall[k], "descent")):
+            if rate is None or change <= 0:
+                continue
+            can = horiz[k] * rate / speed
+            if change > can + TOLERANCE.altitude_m:
+                word = "climbs" if kind == "climb" else "descends"
+                viol.append(_at(terrain, legs, k, a, b, 0.5, kind, can - change, "m",
+                                f"{word} {change:.1f} m over {horiz[k]:.0f} m on the leg {a.seq}->{b.seq}; at "
+                                f"{speed:g} m/s and {rate:g} m/s the vehicle manages {can:.1f} m", (a.seq, b.seq)))
+
+
+def _check_loiter(loiter, terrain: Terrain, limits: Limits, viol: list) -> float:
+    """The conservative terrain anywhere within the loiter radius, against the loiter's lowest altitude.
+
+    Terrain frame: the vehicle circles at its AGL over the bilinear terrain, which within the disc is no lower
+    than the disc's lowest quad corner: that bound plus the AGL against the disc's highest quad corner."""
+    p, radius = loiter.point, loiter.radius_m
+    top, low = disc_terrain_bounds(terrain, p.lat_deg, p.lon_deg, radius)
+    if not (math.isfinite(top) and math.isfinite(low)):
+        viol.append(_violation("outside", p.seq, p, None, "",
+                               f"the loiter circle (radius {radius:g} m) leaves the DTM"))
+        return -math.inf
+    if p.follows_terrain:
+        clearance = low + p.alt_agl_m - top
+        highest = top + p.alt_agl_m
+    else:
+        clearance = loiter.low_amsl_m - top
+        highest = p.alt_amsl_m
+    if clearance < limits.clearance_m - TOLERANCE.clearance_m:
+        viol.append(Violation("clearance", p.seq, p.lat_deg, p.lon_deg, loiter.low_amsl_m,
+                              clearance - limits.clearance_m, "m",
+                              f"clearance {clearance:.1f} m over the loiter circle (radius {radius:g} m) is "
+                              f"below the {limits.clearance_m:g} m limit"))
+    if limits.ceiling_amsl_m is not None and highest > limits.ceiling_amsl_m + TOLERANCE.altitude_m:
+        viol.append(Violation("ceiling", p.seq, p.lat_deg, p.lon_deg, highest, limits.ceiling_amsl_m - highest,
+                              "m", f"the loiter circle reaches {highest:.1f} m AMSL, above the ceiling "
+                                   f"{limits.ceiling_amsl_m:g} m"))
+    return clearance
+
+
+def disc_terrain_bounds(terrain: Terrain, lat_deg: float, lon_deg: float, radius_m: float) -> tuple[float, float]:
+    """(highest quad corner, lowest quad corner) of every quad within ``radius_m`` of a point (its bounding
+    box, a cell wider: the box is drawn through sampled rim points); +inf / -inf where it leaves the DTM."""
+    x, y = terrain.local_from_latlon(lat_deg, lon_deg)
+    ang = np.linspace(0.0, 2 * np.pi, 33)
+    r = radius_m + terrain.cell_size_m
+    u, v = terrain.pixel_from_local(float(x) + r * np.cos(ang), float(y) + r * np.sin(ang))
+    return terrain.quad_range_in_box(float(np.min(u)), float(np.min(v)), float(np.max(u)), float(np.max(v)))

@@ -1,0 +1,246 @@
+"""How one leg is flown, and its clearance over the conservative terrain: exact, vectorised over legs.
+
+A leg runs straight in the DTM's pixel space (for the shipped geographic DTMs: the straight latitude/longitude
+line) from its first end to its second. Its altitude is, as the autopilot flies it,
+
+* **straight** (MAV_FRAME_GLOBAL / _RELATIVE_ALT): linear between the end altitudes AMSL;
+* **terrain-following** (MAV_FRAME_GLOBAL_TERRAIN_ALT): the terrain under the vehicle (the DTM, bilinear
+  between cell centres: what the terrain server hands the vehicle) plus the AGL target interpolated linearly
+  between the ends (ArduPilot's AP_Mission / AC_WPNav with terrain altitudes).
+
+The *conservative terrain* at a point is the highest corner of the DTM quad (square between four cell centres)
+holding it: it bounds both the bilinear and the nearest-cell reading of the DTM there. The quads are exactly the
+patches of the bilinear interpolant, so a leg cut at every grid line it crosses is a chain of pieces inside one
+quad each; on a piece the conservative terrain is one number and the flown altitude is linear (straight) or a
+quadratic (terrain-following: a bilinear patch along a line), so the smallest clearance and the highest
+altitude of every piece, and of the leg, are found exactly (ends and the parabola's vertex), not sampled.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..terrain import Terrain
+from ..trajectory import segment_times_s
+
+#: half a cell: the step at which flown slopes are differenced (a gradient is what the vehicle must climb over
+#: a stretch it can react to, not the kink of the interpolant at a grid line)
+SLOPE_STEP_CELLS = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class Legs:
+    """Legs between consecutive points: ``z`` is AMSL for straight legs, AGL for terrain-following ones.
+
+    ``follow[i]`` says how leg i (from point i to point i + 1) is flown; for a terrain-following leg ``z`` at
+    both of its ends is the AGL target, for a straight one the altitude AMSL.
+    """
+
+    lat0: np.ndarray
+    lon0: np.ndarray
+    z0: np.ndarray
+    lat1: np.ndarray
+    lon1: np.ndarray
+    z1: np.ndarray
+    follow: np.ndarray
+
+    @classmethod
+    def chain(cls, lat, lon, amsl, agl, follow) -> "Legs":
+        """The legs of a polyline; ``follow`` (one bool per leg, or one for all) picks AGL or AMSL ends."""
+        lat, lon = np.asarray(lat, float), np.asarray(lon, float)
+        amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
+        f = np.broadcast_to(np.asarray(follow, bool), (max(len(lat) - 1, 0),))
+        z0 = np.where(f, agl[:-1], amsl[:-1])
+        z1 = np.where(f, agl[1:], amsl[1:])
+        return cls(lat[:-1], lon[:-1], z0, lat[1:], lon[1:], z1, f.copy())
+
+    def __len__(self) -> int:
+        return int(self.lat0.size)
+
+    def take(self, k) -> "Legs":
+        return Legs(*(getattr(self, f)[k] for f in ("lat0", "lon0", "z0", "lat1", "lon1", "z1", "follow")))
+
+
+@dataclass(frozen=True, eq=False)
+class LegFigures:
+    """Per leg: smallest height above the conservative terrain (``-inf``: off the DTM or over nodata), the leg
+    fraction where it occurs, the highest flown altitude AMSL and where, and the highest conservative terrain."""
+
+    clearance_m: np.ndarray
+    t_clearance: np.ndarray
+    max_alt_m: np.ndarray
+    t_max_alt: np.ndarray
+    top_m: np.ndarray
+
+    @property
+    def min_clearance_m(self) -> float:
+        return float(self.clearance_m.min()) if self.clearance_m.size else math.inf
+
+
+def _crossings(a0, a1):
+    """(leg, t) of every integer value strictly between a0 and a1 (grid lines crossed), vectorised."""
+    lo, hi = np.minimum(a0, a1), np.maximum(a0, a1)
+    n = np.maximum(0, np.ceil(hi) - 1 - np.floor(lo))
+    n = np.where(np.isfinite(n), n, 0).astype(np.int64)
+    leg = np.repeat(np.arange(a0.size), n)
+    k = np.arange(leg.size) - np.repeat(np.cumsum(n) - n, n)
+    value = np.floor(lo)[leg] + 1 + k
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (value - a0[leg]) / (a1 - a0)[leg]
+    return leg, t
+
+
+def _pieces(terrain: Terrain, legs: Legs):
+    """Cut every leg at the grid lines it crosses: (leg, t_start, t_end, u0, v0, du, dv) per piece."""
+    u0, v0 = (np.asarray(a, float) for a in terrain.pixel_from_latlon(legs.lat0, legs.lon0))
+    u1, v1 = (np.asarray(a, float) for a in terrain.pixel_from_latlon(legs.lat1, legs.lon1))
+    n = len(legs)
+    lu, tu = _crossings(u0, u1)
+    lv, tv = _crossings(v0, v1)
+    leg = np.concatenate([np.arange(n), np.arange(n), lu, lv])
+    t = np.concatenate([np.zeros(n), np.ones(n), tu, tv])
+    order = np.lexsort((t, leg))
+    leg, t = leg[order], t[order]
+    same = leg[1:] == leg[:-1]
+    ta, tb, pl = t[:-1][same], t[1:][same], leg[:-1][same]
+    keep = (tb > ta) | (np.bincount(pl, minlength=n)[pl] == 1)   # zero-length legs keep their one piece
+    return pl[keep], ta[keep], tb[keep], u0, v0, u1 - u0, v1 - v0
+
+
+def _first_per_leg(values: np.ndarray, leg: np.ndarray, n: int):
+    """Index of the smallest value of each leg (legs are contiguous and in order in ``leg``)."""
+    order = np.lexsort((values, leg))
+    start = np.searchsorted(leg[order], np.arange(n))
+    return order[start]
+
+
+def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
+    """Exact clearance over the conservative terrain and highest flown altitude of every leg (module doc)."""
+    n = len(legs)
+    if n == 0:
+        e = np.zeros(0)
+        return LegFigures(e, e, e, e, e)
+    leg, ta, tb, u0, v0, du, dv = _pieces(terrain, legs)
+    tm = 0.5 * (ta + tb)
+    top = terrain.quad_max_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
+    z0, dz = legs.z0[leg], (legs.z1 - legs.z0)[leg]
+    fa, fb = z0 + dz * ta, z0 + dz * tb
+    follow = legs.follow[leg]
+    s_low = np.where(fa <= fb, 0.0, 1.0)
+    s_high = 1.0 - s_low
+    low, high = np.minimum(fa, fb), np.maximum(fa, fb)
+    if follow.any():
+        k = np.flatnonzero(follow)
+        lk = leg[k]
+        h = [terrain.height_at_pixel(u0[lk] + du[lk] * s, v0[lk] + dv[lk] * s) for s in (ta[k], tm[k], tb[k])]
+        ga, gm, gb = h[0] + fa[k], h[1] + z0[k] + dz[k] * tm[k], h[2] + fb[k]
+        # f(s) = ga + B s + A s^2 on s in [0, 1]: through the piece's ends and midpoint.
+        A = 2.0 * (ga - 2.0 * gm + gb)
+        B = gb - ga - A
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sv = np.clip(np.where(A != 0, -B / (2.0 * A), 0.0), 0.0, 1.0)
+        gv = ga + B * sv + A * sv * sv
+        lo_k = np.fmin(np.fmin(ga, gb), np.where(A > 0, gv, np.inf))
+        hi_k = np.fmax(np.fmax(ga, gb), np.where(A < 0, gv, -np.inf))
+        s_lo = np.where(lo_k == ga, 0.0, np.where(lo_k == gb, 1.0, sv))
+        s_hi = np.where(hi_k == ga, 0.0, np.where(hi_k == gb, 1.0, sv))
+        bad = ~np.isfinite(ga + gm + gb)
+        low[k] = np.where(bad, -np.inf, lo_k)
+        high[k] = np.where(bad, np.nan, hi_k)
+        s_low[k], s_high[k] = s_lo, s_hi
+    margin = np.where(np.isfinite(top) & np.isfinite(low), low - top, -np.inf)
+    i = _first_per_leg(margin, leg, n)
+    j = _first_per_leg(-np.nan_to_num(high, nan=np.inf), leg, n)
+    t_clear = ta[i] + (tb[i] - ta[i]) * s_low[i]
+    t_max = ta[j] + (tb[j] - ta[j]) * s_high[j]
+    top_leg = np.full(n, -np.inf)
+    np.maximum.at(top_leg, leg, top)
+    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg)
+
+
+@dataclass(frozen=True, eq=False)
+class Samples:
+    """The flown path sampled along its legs (for figures, profiles and mean excesses, never for proofs)."""
+
+    leg: np.ndarray
+    t: np.ndarray
+    dist_m: np.ndarray       # horizontal distance from the first leg's start, metres (local frame)
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    ground_m: np.ndarray     # bilinear DTM
+    top_m: np.ndarray        # conservative terrain (quad maximum); NaN off the DTM
+    alt_m: np.ndarray        # flown altitude AMSL
+    leg_length_m: np.ndarray
+
+
+def horizontal_lengths_m(terrain: Terrain, legs: Legs) -> np.ndarray:
+    """Horizontal length of each leg in the mission's local metric frame."""
+    x0, y0 = terrain.local_from_latlon(legs.lat0, legs.lon0)
+    x1, y1 = terrain.local_from_latlon(legs.lat1, legs.lon1)
+    return np.hypot(np.asarray(x1) - x0, np.asarray(y1) - y0)
+
+
+def sample(terrain: Terrain, legs: Legs, *, step_cells: float = 0.25, min_points: int = 2) -> Samples:
+    """Points every ``step_cells`` DTM cells (at least ``min_points`` per leg) along every leg, as flown."""
+    length = horizontal_lengths_m(terrain, legs)
+    step = step_cells * terrain.cell_size_m
+    k = np.maximum(min_points, np.ceil(length / step).astype(np.int64) + 1)
+    leg = np.repeat(np.arange(len(legs)), k)
+    first = np.concatenate(([0], np.cumsum(k)[:-1]))
+    t = (np.arange(leg.size) - first[leg]) / (k[leg] - 1)
+    lat = legs.lat0[leg] + (legs.lat1 - legs.lat0)[leg] * t
+    lon = legs.lon0[leg] + (legs.lon1 - legs.lon0)[leg] * t
+    u, v = terrain.pixel_from_latlon(lat, lon)
+    ground = terrain.height_at_pixel(u, v)
+    top = terrain.quad_max_at_pixel(u, v)
+    z = legs.z0[leg] + (legs.z1 - legs.z0)[leg] * t
+    alt = np.where(legs.follow[leg], ground + z, z)
+    start = np.concatenate(([0.0], np.cumsum(length)[:-1]))
+    return Samples(leg, t, start[leg] + length[leg] * t, lat, lon, ground, np.where(np.isfinite(top), top, np.nan),
+                   alt, length)
+
+
+def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | None = None):
+    """Per leg, the largest altitude gain and loss the vehicle must make, each at the steepest stretch of the
+    flown profile (differenced every half cell on terrain-following legs), expressed over the whole leg."""
+    length = horizontal_lengths_m(terrain, legs) if length_m is None else np.asarray(length_m, float)
+    dz = legs.z1 - legs.z0
+    rise, fall = np.maximum(dz, 0.0), np.maximum(-dz, 0.0)
+    k = np.flatnonzero(legs.follow & (length > 0))
+    if k.size:
+        s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS)
+        same = s.leg[1:] == s.leg[:-1]
+        slope = np.diff(s.alt_m) / np.maximum(np.diff(s.dist_m), 1e-12)
+        up = np.full(k.size, -np.inf)
+        down = np.full(k.size, -np.inf)
+        np.maximum.at(up, s.leg[:-1][same], slope[same])
+        np.maximum.at(down, s.leg[:-1][same], -slope[same])
+        rise[k] = np.maximum(up, 0.0) * length[k]
+        fall[k] = np.maximum(down, 0.0) * length[k]
+    return rise, fall
+
+
+def flight_times_s(terrain: Terrain, legs: Legs, speeds_mps, climb_rate_mps: float, descent_rate_mps: float,
+                   length_m: np.ndarray | None = None) -> np.ndarray:
+    """Time to fly each leg (trajectory.segment_times_s, the objective's law: horizontal motion at the speed,
+    vertical change at the climb or descent rate, the slower governs), over the flown profile: terrain-
+    following legs sampled every half cell, so the climbs the terrain forces are charged."""
+    length = horizontal_lengths_m(terrain, legs) if length_m is None else np.asarray(length_m, float)
+    speeds = np.broadcast_to(np.asarray(speeds_mps, float), length.shape)
+    ends = np.zeros((len(length), 2, 3))
+    ends[:, 1, 0] = length
+    ends[:, 0, 2], ends[:, 1, 2] = legs.z0, legs.z1
+    out = segment_times_s(ends, speeds[:, None], climb_rate_mps, descent_rate_mps)[:, 0]
+    k = np.flatnonzero(legs.follow & (length > 0))
+    if k.size:
+        s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS)
+        same = s.leg[1:] == s.leg[:-1]
+        pts = np.column_stack([s.dist_m, np.zeros_like(s.dist_m), s.alt_m])
+        seg = segment_times_s(pts, speeds[k][s.leg[:-1]], climb_rate_mps, descent_rate_mps)
+        total = np.zeros(k.size)
+        np.add.at(total, s.leg[:-1][same], np.nan_to_num(seg[same]))
+        out[k] = total
+    return out

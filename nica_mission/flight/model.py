@@ -1,0 +1,328 @@
+"""How a vehicle flies a mission: items + home + terrain -> the flown path. The one model of it.
+
+:func:`fly` walks the items as the autopilot flies them (rules per autopilot in :mod:`nica_mission.mavlink`)
+and returns a :class:`FlownPath`: polylines of :class:`FlownPoint` whose legs are flown as
+:mod:`nica_mission.flight.legs` describes (straight, or terrain-following), plus the landings, the jumps, the
+loiter circles, the speeds in force and what the walk found wrong on the way (item-level problems).
+
+* The vehicle starts on the ground at the plan's home. ``NAV_TAKEOFF`` (or ``NAV_VTOL_TAKEOFF``) climbs
+  vertically there to the takeoff altitude; ArduPilot ignores the takeoff's latitude and longitude, PX4 (and a
+  generic autopilot) then flies level to them. A mission whose first navigation item is not a takeoff climbs
+  vertically at home to that item's altitude, and for ArduCopter it is a problem: Copter refuses to start AUTO
+  on the ground without one ("Missing Takeoff Cmd").
+* Every leg is flown under the frame of the item it flies *to* (ArduPilot converts the leg's origin into the
+  destination's frame). Relative altitudes are above the plan's home altitude (``plannedHomePosition``).
+* ArduCopter reads a waypoint or loiter altitude of 0 as "hold the current altitude", expressed in the item's
+  own frame (mode_auto.cpp: ``cmd.content.location.alt == 0``).
+* ``NAV_LAND`` / ``NAV_VTOL_LAND`` fly level at the current altitude to the landing point (lat = lon = 0: land
+  here), then descend vertically (Copter's and PX4's behaviour; a fixed wing's glide slope and flare are not
+  modelled, which the notes say).
+* Loiters with a radius are a circle around the item (checked by :mod:`nica_mission.flight.checks` over the
+  whole disc). ``DO_JUMP`` adds the leg from the jump back to its target; ``DO_CHANGE_SPEED`` sets the
+  horizontal speed (types 0/1), the climb rate (2) or the descent rate (3) of the following legs, as
+  ArduCopter's mode_auto honours them. Commands that do not move the vehicle are skipped; commands that move
+  it in ways this model cannot follow are problems of kind ``unsupported``: a gate must not pass what it did not
+  check. A command number MAVLink does not define is a bad input.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import mavlink as mv
+from ..errors import FormatError
+from ..terrain import Terrain
+from .legs import Legs
+
+#: ArduPlane's default loiter radius (WP_LOITER_RAD) when an item leaves the radius at 0
+PLANE_LOITER_RADIUS_M = 60.0
+
+
+@dataclass(frozen=True)
+class FlownPoint:
+    """A point of the flown path: the vehicle is here at ``alt_amsl_m`` (``alt_agl_m`` above the bilinear DTM).
+
+    ``frame`` says how the leg *into* this point is flown ("terrain" follows the terrain, "amsl" and "relative"
+    are straight); ``speed_mps`` is the horizontal speed in force on that leg.
+    """
+
+    seq: int
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    alt_agl_m: float
+    frame: str
+    role: str          # "takeoff", "waypoint", "loiter", "land", "climb" (top of an implicit climb), "touchdown"
+    speed_mps: float | None = None
+    climb_rate_mps: float | None = None
+    descent_rate_mps: float | None = None
+
+    @property
+    def follows_terrain(self) -> bool:
+        return self.frame == "terrain"
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Something the walk itself found wrong (the checks add the geometric ones)."""
+
+    kind: str
+    seq: int
+    point: FlownPoint | None
+    message: str
+    margin: float | None = None
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class Loiter:
+    point: FlownPoint
+    radius_m: float
+    low_amsl_m: float   # lowest altitude flown on the circle (LOITER_TO_ALT changes altitude while circling)
+
+
+@dataclass(frozen=True)
+class FlownPath:
+    """The flown path of a mission (see the module docstring)."""
+
+    paths: tuple[tuple[FlownPoint, ...], ...]   # flown polylines; a new one after each landing
+    touchdowns: tuple[FlownPoint, ...]          # where each landing reaches the ground
+    takeoffs: tuple[FlownPoint, ...]            # where each climb from the ground starts (on the ground)
+    jumps: tuple[tuple[FlownPoint, FlownPoint | None, int, int], ...]   # (from, to, target seq, jump seq)
+    loiters: tuple[Loiter, ...]
+    problems: tuple[Problem, ...]
+    notes: tuple[str, ...]
+    n_items: int
+    n_skipped: int
+    autopilot: str
+    vehicle_type: str
+    home: tuple[float, float, float]
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def legs(self) -> tuple[Legs, list[tuple[FlownPoint, FlownPoint]]]:
+        """Every flown leg of every polyline, as :class:`Legs`, and the (from, to) points of each."""
+        pairs = [(a, b) for path in self.paths for a, b in zip(path[:-1], path[1:])]
+        return legs_of(pairs), pairs
+
+
+def legs_of(pairs) -> Legs:
+    """Legs for (from, to) point pairs: each flown as its destination's frame says."""
+    if not pairs:
+        e = np.zeros(0)
+        return Legs(e, e, e, e, e, e, np.zeros(0, bool))
+    a = [p for p, _ in pairs]
+    b = [q for _, q in pairs]
+    follow = np.array([q.follows_terrain for q in b])
+    z0 = np.array([p.alt_agl_m if f else p.alt_amsl_m for p, f in zip(a, follow)], float)
+    z1 = np.array([q.alt_agl_m if f else q.alt_amsl_m for q, f in zip(b, follow)], float)
+    return Legs(np.array([p.lat_deg for p in a]), np.array([p.lon_deg for p in a]), np.nan_to_num(z0, nan=-1e9),
+                np.array([q.lat_deg for q in b]), np.array([q.lon_deg for q in b]), np.nan_to_num(z1, nan=-1e9),
+                follow)
+
+
+def altitude_in_frame(kind: str, amsl_m: float, agl_m: float, home_amsl_m: float) -> float:
+    """A flown altitude expressed in a frame's reference (the inverse of :func:`decode_altitude`)."""
+    return {"terrain": agl_m, "relative": amsl_m - home_amsl_m}.get(kind, amsl_m)
+
+
+def decode_altitude(kind: str, z: float, ground_m: float, home_amsl_m: float) -> tuple[float, float]:
+    """An item altitude in its frame -> (AMSL, AGL) over ``ground_m``: the one place frames are decoded."""
+    if kind == "terrain":
+        return ground_m + z, z
+    amsl = home_amsl_m + z if kind == "relative" else z
+    return amsl, amsl - ground_m
+
+
+def fly(mission, terrain: Terrain, *, vehicle_type: str | None = None, speed_mps: float | None = None,
+        climb_rate_mps: float | None = None, descent_rate_mps: float | None = None) -> FlownPath:
+    """Walk ``mission``'s items as its autopilot flies them over ``terrain`` (module docstring).
+
+    ``speed_mps`` (and the rates) fix what the vehicle flies regardless of DO_CHANGE_SPEED; None: the
+    mission's own (DO_CHANGE_SPEED, else the plan's cruise speed for fixed wings, hover speed otherwise).
+    Raises :class:`FormatError` for an unknown command or relative altitudes without a home.
+    """
+    walk = _Walk(mission, terrain, vehicle_type or mission.vehicle_type, speed_mps, climb_rate_mps,
+                 descent_rate_mps)
+    walk.run()
+    return FlownPath(paths=tuple(tuple(p) for p in walk.paths if p), touchdowns=tuple(walk.touchdowns),
+                     takeoffs=tuple(walk.takeoffs), jumps=tuple(walk.resolve_jumps()), loiters=tuple(walk.loiters),
+                     problems=tuple(walk.problems), notes=tuple(walk.notes), n_items=len(mission.mission_items),
+                     n_skipped=walk.skipped, autopilot=mission.autopilot, vehicle_type=walk.vehicle,
+                     home=tuple(mission.home))
+
+
+class _Walk:
+    def __init__(self, mission, terrain: Terrain, vehicle: str, speed, climb, descent):
+        self.m = mission
+        self.t = terrain
+        self.rules = mv.rules_for(mission.autopilot)
+        self.vehicle = vehicle
+        self.fixed_speed, self.fixed_climb, self.fixed_descent = speed, climb, descent
+        self.speed = speed or (mission.cruise_speed_mps if vehicle == "fixed_wing" else mission.hover_speed_mps)
+        self.climb, self.descent = climb, descent
+        self.problems: list[Problem] = []
+        self.notes: list[str] = []
+        self.paths: list[list[FlownPoint]] = []
+        self.touchdowns: list[FlownPoint] = []
+        self.takeoffs: list[FlownPoint] = []
+        self.jumps: list[tuple[FlownPoint, int, int]] = []
+        self.first_point_of_seq: dict[int, FlownPoint] = {}
+        self.loiters: list[Loiter] = []
+        self.skipped = 0
+        self.cur: FlownPoint | None = None   # None: on the ground
+
+    def ground(self, lat, lon) -> float:
+        return float(self.t.height_at_latlon(lat, lon))
+
+    def add(self, p: FlownPoint) -> None:
+        if self.cur is None:
+            self.paths.append([])
+        self.first_point_of_seq.setdefault(p.seq, p)
+        self.paths[-1].append(p)
+        self.cur = p
+
+    def point(self, seq, lat, lon, kind, z, role) -> FlownPoint:
+        amsl, agl = decode_altitude(kind, z, self.ground(lat, lon), self.m.home[2])
+        return FlownPoint(seq, lat, lon, float(amsl), float(agl), kind, role, self.speed, self.climb, self.descent)
+
+    def problem(self, kind, seq, p, message, margin=None, unit="") -> None:
+        self.problems.append(Problem(kind, seq, p, message, margin, unit))
+
+    def run(self) -> None:
+        m = self.m
+        home_lat, home_lon, _ = m.home
+        needs_takeoff = self.rules.takeoff_required and self.vehicle == "multirotor"
+        seen_nav = False
+        for it in m.mission_items:
+            cmd = it.command
+            if cmd == mv.MAV_CMD_DO_CHANGE_SPEED:
+                self._change_speed(it)
+                continue
+            if cmd == mv.MAV_CMD_DO_JUMP:
+                if it.param2 != 0 and self.cur is not None:
+                    self.jumps.append((self.cur, int(it.param1), it.seq))
+                    if it.param2 < 0:
+                        self.notes.append(f"seq {it.seq}: DO_JUMP repeats forever; the mission never ends")
+                continue
+            if cmd in mv.STILL:
+                self.skipped += 1
+                continue
+            if cmd not in mv.POSITIONED:
+                reason = mv.UNSUPPORTED.get(cmd)
+                if reason is None:
+                    name = mv.command_name(cmd)
+                    if name is None:
+                        raise FormatError(f"item seq {it.seq}: unknown command {cmd} (not a MAVLink MAV_CMD)")
+                    reason = f"{name} is not modelled: its effect on the flight path is unknown"
+                self.problem("unsupported", it.seq, self.cur, reason)
+                continue
+            kind = mv.FRAME_KIND.get(it.frame)
+            if kind is None:
+                self.problem("unsupported", it.seq, None,
+                             f"frame {it.frame} is not a global frame: its position cannot be placed")
+                continue
+            if kind == "relative" and home_lat == 0 and home_lon == 0:
+                raise FormatError(f"item seq {it.seq}: relative-frame altitudes need the plan's home altitude, "
+                                  "and the plan has no home position (0, 0)")
+            if kind == "terrain" and not self.rules.terrain_frame:
+                self.problem("unsupported", it.seq, None,
+                             f"{m.autopilot} rejects terrain-frame items (MAV_MISSION_UNSUPPORTED_FRAME)")
+            here = it.x == 0 and it.y == 0   # lat = lon = 0: ArduPilot's "at the current position"
+            lat, lon = it.lat_deg, it.lon_deg
+            if cmd in mv.TAKEOFFS:
+                self._takeoff(it, kind, lat, lon, here)
+                seen_nav = True
+                continue
+            if self.cur is None:
+                if not seen_nav and needs_takeoff:
+                    self.problem("takeoff", it.seq, None,
+                                 "the first navigation item is not NAV_TAKEOFF: ArduCopter refuses to start the "
+                                 "mission on the ground (\"Missing Takeoff Cmd\")")
+                elif seen_nav:
+                    self.notes.append(f"seq {it.seq}: flies on after a landing without a new takeoff")
+                self._leave_ground(it.seq, kind, it.z, "climb")
+            seen_nav = True
+            if here:
+                lat, lon = self.cur.lat_deg, self.cur.lon_deg
+            if cmd in mv.LANDINGS or cmd == mv.MAV_CMD_NAV_PAYLOAD_PLACE:
+                amsl = self.cur.alt_amsl_m
+                p = FlownPoint(it.seq, lat, lon, amsl, amsl - self.ground(lat, lon), "amsl",
+                               "land" if cmd in mv.LANDINGS else "waypoint", self.speed, self.climb, self.descent)
+                self.add(p)
+                if cmd in mv.LANDINGS:
+                    self.touchdowns.append(FlownPoint(it.seq, lat, lon, self.ground(lat, lon), 0.0, "amsl",
+                                                      "touchdown", self.speed, self.climb, self.descent))
+                    self.cur = None
+                continue
+            z = it.z
+            if z == 0 and self.rules.zero_alt_holds and self.vehicle == "multirotor":
+                z = altitude_in_frame(kind, self.cur.alt_amsl_m, self.cur.alt_agl_m, m.home[2])
+                self.notes.append(f"seq {it.seq}: altitude 0 holds the current altitude ({m.autopilot})")
+            p = self.point(it.seq, lat, lon, kind, z, "loiter" if cmd in mv.LOITERS else "waypoint")
+            prev = self.cur
+            self.add(p)
+            if cmd in mv.LOITERS:
+                self._loiter(it, p, prev)
+        if self.cur is not None:
+            self.notes.append("the mission ends in flight (no NAV_LAND): what the vehicle does next is not checked")
+        if self.vehicle == "fixed_wing" and self.touchdowns:
+            self.notes.append("fixed-wing landing approach (glide slope, flare) is not modelled: the descent is "
+                              "checked as vertical at the landing point")
+
+    def _change_speed(self, it) -> None:
+        kind, value = int(it.param1), float(it.param2)
+        if not (value > 0):
+            return
+        if kind in (0, 1) and self.fixed_speed is None:
+            self.speed = value
+        elif kind == 2 and self.fixed_climb is None:
+            self.climb = value
+        elif kind == 3 and self.fixed_descent is None:
+            self.descent = value
+
+    def _leave_ground(self, seq, kind, z, role) -> FlownPoint:
+        """Climb vertically at home (or where the vehicle last landed) to an item's altitude."""
+        base = self.touchdowns[-1] if self.touchdowns else None
+        blat, blon = (base.lat_deg, base.lon_deg) if base else (self.m.home[0], self.m.home[1])
+        g = self.ground(blat, blon)
+        self.takeoffs.append(FlownPoint(seq, blat, blon, g, 0.0, "amsl", "ground", self.speed, self.climb,
+                                        self.descent))
+        top = self.point(seq, blat, blon, kind, z, role)
+        self.add(top)
+        return top
+
+    def _takeoff(self, it, kind, lat, lon, here) -> None:
+        if self.cur is not None:  # already flying: a climb (or descent) where it is
+            self.add(self.point(it.seq, self.cur.lat_deg, self.cur.lon_deg, kind, it.z, "takeoff"))
+            return
+        top = self._leave_ground(it.seq, kind, it.z, "takeoff")
+        if math.isfinite(top.alt_agl_m) and top.alt_agl_m <= 0:
+            self.problem("takeoff", it.seq, top, f"the takeoff altitude is {-top.alt_agl_m:.1f} m below the "
+                                                 "ground at the launch", top.alt_agl_m, "m")
+        moved = abs(lat - top.lat_deg) > 1e-7 or abs(lon - top.lon_deg) > 1e-7
+        if self.rules.takeoff_moves and not here and moved:
+            self.add(self.point(it.seq, lat, lon, kind, it.z, "takeoff"))
+
+    def _loiter(self, it, p: FlownPoint, prev: FlownPoint | None) -> None:
+        radius = abs(it.param2) if it.command == mv.MAV_CMD_NAV_LOITER_TO_ALT else abs(it.param3)
+        if self.vehicle != "fixed_wing" and it.command != mv.MAV_CMD_NAV_LOITER_TURNS:
+            radius = 0.0  # a multirotor holds position for LOITER_UNLIM / TIME / TO_ALT
+        if self.vehicle == "fixed_wing" and radius == 0:
+            radius = PLANE_LOITER_RADIUS_M
+            self.notes.append(f"seq {it.seq}: loiter radius 0 read as ArduPlane's default WP_LOITER_RAD "
+                              f"{PLANE_LOITER_RADIUS_M:g} m")
+        if radius > 0:
+            low = p.alt_amsl_m if prev is None or it.command != mv.MAV_CMD_NAV_LOITER_TO_ALT else \
+                min(p.alt_amsl_m, prev.alt_amsl_m)
+            self.loiters.append(Loiter(p, radius, low))
+
+    def resolve_jumps(self):
+        for src, target, jseq in self.jumps:
+            dst = self.first_point_of_seq.get(target)
+            if dst is None:
+                following = [s for s in self.first_point_of_seq if s >= target]
+                dst = self.first_point_of_seq[min(following)] if following else None
+            yield src, dst, target, jseq
