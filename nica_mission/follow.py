@@ -5,8 +5,8 @@ segment, straight in the DTM's pixel space (the line :meth:`Terrain.leg_clearanc
 geographic DTMs the straight lat/lon line ArduPilot flies). What we choose is where to add waypoints along the
 segments and the altitude of each, so that
 
-* every flown leg clears the conservative terrain by at least S_d, proven by the same check ``validate`` runs
-  (:func:`~nica_mission.mission.flown_legs`, built on :meth:`Terrain.leg_clearance`);
+* every flown leg clears the conservative terrain by at least S_d, proven by the one gate ``validate`` runs
+  (:func:`nica_mission.flight.validate`, through the flight model :mod:`nica_mission.flight`);
 * each leg's climb gradient is at most climb_rate / speed and its descent gradient at most descent_rate / speed
   (horizontal distance: the shorter of the WGS84 ellipsoid's and the local UTM frame's);
 * nothing flies above the ceiling;
@@ -49,17 +49,16 @@ Method
    leg's own line parameter). It ends at the farthest node where that interval is non-empty, the chord
    gradient is within the limits over the shorter of the ellipsoid and local-frame (UTM) distance (validate
    measures the latter), the ceiling holds (terrain frame: the highest terrain under the leg plus the higher
-   AGL, as :func:`flown_legs` bounds it) and no route vertex or ``max_leg_m`` is passed. In the terrain frame
+   AGL, which bounds what the flight model flies) and no route vertex or ``max_leg_m`` is passed. In the terrain frame
    the vehicle's climb is the terrain's slope plus the AGL ramp, so a leg must also keep every slope of the
    flown profile, differenced every half cell as ``validate`` does, within the limits (a binary search
    over the candidate ends). The end value is the lowest the slope interval allows (least excess), rounded
    up to the millimetre the item stores. The tolerance is the knob between the two objectives: the mean
    excess stays within the floor + tolerance, and the greedy takes the fewest waypoints it finds within it.
-5. **Proof.** The mission items are decoded back (positions from degE7, altitudes from the frame) and checked
-   with :func:`~nica_mission.mission.flown_legs`, the gradients recomputed from the items
-   (:func:`leg_gradients`), the ceiling, and the flown altitude resampled every 1/32 cell against the
-   conservative terrain. Any failure raises :class:`~nica_mission.errors.MissionError`: nothing unproven is
-   returned.
+5. **Proof.** The emitted mission goes through :func:`nica_mission.flight.validate` with the route's limits
+   and gradients checked: the items flown by the flight model, every leg's exact clearance over the
+   conservative terrain, the ceiling and the flown gradients. Any failure raises
+   :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
 
 Terrain frame caveats: its clearance holds over the terrain model the vehicle flies (assumed to be this DTM,
 bilinear); ArduPilot's terrain database (100 m grid by default) smooths a finer DTM. Keeping the flown slopes
@@ -76,8 +75,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import MissionError, SpecError, TerrainError
-from .mission import (AUTOPILOT_CODES, FRAME_CODES, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT,
-                      Mission, Waypoint, flown_legs, items_from_waypoints, renumber)
+from .flight import legs as fl
+from .flight.checks import Limits, validate
+from .flight.model import decode_altitude
+from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
+                      MAV_CMD_NAV_WAYPOINT, check_frame)
+from .mission import Mission, Waypoint, items_from_waypoints, renumber
 from .terrain import _WALK_STEP, Terrain
 
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
@@ -130,8 +133,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     _check_options(clearance_m=clearance_m, frame=frame, autopilot=autopilot, speed_mps=speed_mps,
                    climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
                    ceiling_amsl_m=ceiling_amsl_m, max_leg_m=max_leg_m, tolerance_m=tolerance_m)
-    if autopilot == "px4" and frame == "terrain":
-        raise MissionError("PX4 rejects terrain-frame items: use --frame amsl (or relative)")
+    check_frame(autopilot, frame)
     g_up = climb_rate_mps / speed_mps
     g_down = descent_rate_mps / speed_mps
     ceiling = math.inf if ceiling_amsl_m is None else float(ceiling_amsl_m)
@@ -179,8 +181,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
                                    home=home, landing=landing, cruise_speed_mps=speed_mps, name=name)
     mission = _takeoff_and_land(mission, takeoff=takeoff, land=land)
 
-    figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, climb_gradient=g_up,
-                    descent_gradient=g_down, ceiling_amsl_m=ceiling_amsl_m)
+    figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
+                    climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
+                    vehicle_type=vehicle_type, starts_in_flight=not takeoff)
     flown = _flown_at_nodes(idx, amsl, ell, ground, frame)
     floor_excess = excess_along(terrain, nodes.lat, nodes.lon, lower, lower - ground, "amsl",
                                 clearance_m)["mean_excess_m"]
@@ -197,21 +200,21 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
 
 
 # ----- options ----------------------------------------------------------------------------------------------
-def _check_options(**kw) -> None:
-    def positive(name, flag):
-        v = kw[name]
-        if v is None:
-            return
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-            raise SpecError(f"{flag}: must be a positive number, got {v!r}")
+_FLAGS = {"clearance_m": "--clearance", "speed_mps": "--speed", "climb_rate_mps": "--climb-rate",
+          "descent_rate_mps": "--descent-rate", "ceiling_amsl_m": "--ceiling"}
 
-    for name, flag in (("clearance_m", "--clearance"), ("speed_mps", "--speed"), ("climb_rate_mps", "--climb-rate"),
-                       ("descent_rate_mps", "--descent-rate"), ("tolerance_m", "--tolerance"),
-                       ("max_leg_m", "--max-leg-m")):
-        positive(name, flag)
-    c = kw["ceiling_amsl_m"]
-    if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c)):
-        raise SpecError(f"--ceiling: must be a finite number of metres AMSL, got {c!r}")
+
+def _check_options(**kw) -> None:
+    try:  # the one Limits type validates the limits, as for plan and validate
+        Limits(**{k: kw[k] for k in _FLAGS})
+    except SpecError as exc:
+        name, _, rest = str(exc).partition(":")
+        raise SpecError(f"{_FLAGS.get(name, name)}:{rest}") from None
+    for name, flag in (("tolerance_m", "--tolerance"), ("max_leg_m", "--max-leg-m")):
+        v = kw[name]
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                              or v <= 0):
+            raise SpecError(f"{flag}: must be a positive number, got {v!r}")
     if kw["frame"] not in FRAME_CODES:
         raise SpecError(f"--frame: expected one of {', '.join(FRAME_CODES)}, got {kw['frame']!r}")
     if kw["autopilot"] not in AUTOPILOT_CODES:
@@ -469,15 +472,13 @@ class _Legs:
         return np.minimum(np.asarray(g, float), np.hypot(n.x[js] - n.x[a], n.y[js] - n.y[a]))
 
     def terrain_slopes(self, a: int, b: int):
-        """Finite-difference slopes of the bilinear terrain along a leg, every half cell or less (as
-        ``validate`` samples a terrain-following leg): ``(min, max, horizontal length)``."""
+        """Slopes of the bilinear terrain along a leg as the flight model differences them (every half cell,
+        :func:`nica_mission.flight.legs.steepest_rise_fall_m`): ``(min, max, horizontal length)``."""
         n = self.n
-        h = float(np.hypot(n.x[b] - n.x[a], n.y[b] - n.y[a]))
-        k = max(2, int(math.ceil(h / self.half_cell_m)) + 1)
-        t = np.linspace(0.0, 1.0, k)
-        z = self.terrain.height_at_latlon(n.lat[a] + (n.lat[b] - n.lat[a]) * t, n.lon[a] + (n.lon[b] - n.lon[a]) * t)
-        fd = np.diff(z) / (h / (k - 1))
-        return float(fd.min()), float(fd.max()), h
+        legs = fl.Legs(*(np.array([x]) for x in (n.lat[a], n.lon[a], 0.0, n.lat[b], n.lon[b], 0.0, True)))
+        h = fl.horizontal_lengths_m(self.terrain, legs)
+        rise, fall = fl.steepest_rise_fall_m(self.terrain, legs, h)
+        return float(-fall[0] / h[0]), float(rise[0] / h[0]), float(h[0])
 
 
 def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, *, terrain_frame, top, ceiling,
@@ -615,8 +616,6 @@ def mission_waypoints(mission: Mission, terrain: Terrain):
     The home placeholder and NAV_LAND are not flown legs (the landing is a vertical descent at the last
     waypoint for missions made here).
     """
-    from .mission import FRAME_NAMES
-
     items = [it for it in mission.mission_items if it.command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT)]
     frames = {it.frame for it in items}
     if len(frames) != 1 or frames.pop() not in FRAME_NAMES:
@@ -624,129 +623,74 @@ def mission_waypoints(mission: Mission, terrain: Terrain):
     frame = FRAME_NAMES[items[0].frame]
     lat = np.array([it.x / 1e7 for it in items])
     lon = np.array([it.y / 1e7 for it in items])
-    z = np.array([it.z for it in items], float)
     ground = np.asarray(terrain.height_at_latlon(lat, lon), float)
-    if frame == "terrain":
-        agl, amsl = z, ground + z
-    else:
-        amsl = z + (mission.home[2] if frame == "relative" else 0.0)
-        agl = amsl - ground
+    alt = [decode_altitude(frame, it.z, g, mission.home[2]) for it, g in zip(items, ground)]
+    amsl, agl = (np.array(c, float) for c in zip(*alt))
     return lat, lon, amsl, agl, frame
 
 
-def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float, climb_gradient: float,
-          descent_gradient: float, ceiling_amsl_m: float | None) -> dict:
-    """Check an emitted mission from its items; its figures, or :class:`MissionError` naming the failure."""
+def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float, speed_mps: float,
+          climb_rate_mps: float, descent_rate_mps: float, ceiling_amsl_m: float | None, vehicle_type: str,
+          starts_in_flight: bool = False) -> dict:
+    """The emitted mission through the one gate (:func:`nica_mission.flight.validate`, gradients checked at
+    the route's rates); its figures, or :class:`MissionError` naming the failure."""
+    limits = Limits(clearance_m=clearance_m, ceiling_amsl_m=ceiling_amsl_m, climb_rate_mps=climb_rate_mps,
+                    descent_rate_mps=descent_rate_mps, speed_mps=speed_mps, vehicle_type=vehicle_type,
+                    check_gradients=True)
+    report = validate(mission, terrain, limits, starts_in_flight=starts_in_flight)
+    if not report.ok:
+        raise MissionError("the built mission fails its own proof (" + "; ".join(v.describe() for v in
+                                                                                report.violations[:3])
+                           + "): nothing written; please report this as a bug")
     lat, lon, amsl, agl, decoded = mission_waypoints(mission, terrain)
     if decoded != frame:
         raise MissionError(f"the mission flies in the {decoded} frame, not {frame}")
     fig = leg_figures(terrain, lat, lon, amsl, agl, frame, clearance_m)
-    problems = []
-    if fig["min_clearance_m"] < clearance_m:
-        problems.append(f"leg clearance {fig['min_clearance_m']:.3f} m < {clearance_m:g} m")
-    if fig["min_point_excess_m"] < -1e-6:
-        problems.append(f"flown altitude {-fig['min_point_excess_m']:.3f} m under S_d above the conservative "
-                        "terrain")
-    if fig["max_climb_gradient"] > climb_gradient + 1e-9:
-        problems.append(f"climb gradient {fig['max_climb_gradient']:.5f} > {climb_gradient:.5f}")
-    if fig["max_descent_gradient"] > descent_gradient + 1e-9:
-        problems.append(f"descent gradient {fig['max_descent_gradient']:.5f} > {descent_gradient:.5f}")
-    if ceiling_amsl_m is not None and fig["max_alt_amsl_m"] > ceiling_amsl_m:
-        problems.append(f"altitude {fig['max_alt_amsl_m']:.1f} m above the ceiling {ceiling_amsl_m:g} m")
-    if problems:
-        raise MissionError("the built mission fails its own proof (" + "; ".join(problems)
-                           + "): nothing written; please report this as a bug")
+    fig["min_clearance_m"] = float(report.min_clearance_m)
+    fig["flight_time_s"] = None if report.flight_time_s is None else round(report.flight_time_s, 1)
     return fig
 
 
 def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
                 sample_cells: float = EXCESS_SAMPLE_CELLS) -> dict:
-    """Figures of any waypoint sequence flown in ``frame`` over ``terrain`` (also used for baselines).
-
-    ``min_clearance_m`` and ``legs_below_clearance`` come from :func:`flown_legs` (the proof); the excess
-    figures from :func:`excess_along`; gradients are chords over ellipsoid distance.
-    """
-    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
-    amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
-    rep = flown_legs(terrain, lat, lon, amsl, agl, frame)
+    """Figures of any waypoint sequence flown in ``frame`` over ``terrain`` (also used for baselines), all from
+    the flight model: the exact clearance of each leg (:func:`nica_mission.flight.legs.evaluate`), the mean
+    and extreme excess over S_d of the sampled flown path, and each leg's steepest climb and descent."""
+    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain")
+    fig = fl.evaluate(terrain, legs)
     ex = excess_along(terrain, lat, lon, amsl, agl, frame, clearance_m, sample_cells=sample_cells)
     dist = ex.pop("dist")
-    climb, descent = leg_gradients(terrain, lat, lon, amsl, agl, frame)
+    h = fl.horizontal_lengths_m(terrain, legs)
+    rise, fall = fl.steepest_rise_fall_m(terrain, legs, h)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        climb, descent = np.where(h > 0, rise / h, 0.0), np.where(h > 0, fall / h, 0.0)
     return {
         "waypoints": int(len(lat)),
         "legs": int(len(dist)),
         "length_m": round(float(dist.sum()), 1),
-        "min_clearance_m": float(rep.min_clearance_m),
-        "legs_below_clearance": int(np.sum(rep.clearance_m < clearance_m)),
+        "min_clearance_m": float(fig.min_clearance_m),
+        "legs_below_clearance": int(np.sum(fig.clearance_m < clearance_m)),
         **ex,
         "max_climb_gradient": float(max(climb.max(initial=0.0), 0.0)),
         "max_descent_gradient": float(max(descent.max(initial=0.0), 0.0)),
-        "max_alt_amsl_m": float(rep.max_amsl_m.max()),
+        "max_alt_amsl_m": float(np.nanmax(fig.max_alt_m)),
         "max_leg_m": round(float(dist.max()), 1),
         "clearance_m": clearance_m,
     }
 
 
-def leg_gradients(terrain: Terrain, lat, lon, amsl, agl, frame: str):
-    """Steepest climb and descent gradient of each leg, as flown.
-
-    Straight legs (AMSL, relative): the chord, over the shorter of the ellipsoid and the local-frame (UTM)
-    distance. Terrain frame: also the flown profile (bilinear terrain + interpolated AGL) differenced every
-    half cell or less over the leg's local-frame length, as ``validate`` measures a terrain-following leg.
-    """
-    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
-    amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
-    _, _, g = _geod().inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
-    x, y = (np.asarray(c, float) for c in terrain.local_from_latlon(lat, lon))
-    h_local = np.hypot(np.diff(x), np.diff(y))
-    h = np.minimum(np.asarray(g, float), h_local)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        chord = np.where(h > 0, np.diff(amsl) / h, 0.0)
-    climb, descent = np.maximum(chord, 0.0), np.maximum(-chord, 0.0)
-    if frame != "terrain" or len(lat) < 2:
-        return climb, descent
-    k = np.maximum(2, np.ceil(h_local / (0.5 * terrain.cell_size_m)).astype(np.int64) + 1)
-    leg = np.repeat(np.arange(len(k)), k)
-    first = np.concatenate(([0], np.cumsum(k)[:-1]))
-    t = (np.arange(leg.size) - first[leg]) / (k[leg] - 1)
-    z = (terrain.height_at_latlon(lat[leg] + np.diff(lat)[leg] * t, lon[leg] + np.diff(lon)[leg] * t)
-         + agl[leg] + np.diff(agl)[leg] * t)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope = np.diff(z) / (h_local[leg[:-1]] / (k[leg[:-1]] - 1))
-    slope = np.where(leg[1:] == leg[:-1], slope, np.nan)
-    starts = first  # the differences of leg i occupy [first_i, first_i + k_i - 1)
-    up = np.fmax.reduceat(np.where(np.isnan(slope), -np.inf, slope), starts[starts < slope.size])
-    down = np.fmax.reduceat(np.where(np.isnan(slope), -np.inf, -slope), starts[starts < slope.size])
-    return np.maximum(climb, np.maximum(up[:len(climb)], 0.0)), np.maximum(descent, np.maximum(down[:len(climb)], 0.0))
-
-
 def excess_along(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
                  sample_cells: float = EXCESS_SAMPLE_CELLS) -> dict:
-    """Flown altitude minus the conservative terrain (quad maximum) minus S_d, along the legs.
-
-    Sampled every ``sample_cells`` cells along each leg (AMSL and relative: the straight leg; terrain frame:
-    bilinear terrain plus the interpolated AGL) and averaged over ellipsoid distance (trapezoids).
-    """
-    lat, lon = np.asarray(lat, float), np.asarray(lon, float)
-    amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
-    _, _, dist = _geod().inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
-    dist = np.asarray(dist, float)
-    u, v = (np.asarray(a, float) for a in terrain.pixel_from_latlon(lat, lon))
-    du, dv = np.diff(u), np.diff(v)
-    steps = np.maximum(1, np.ceil(np.maximum(np.abs(du), np.abs(dv)) / sample_cells)).astype(np.int64)
-    leg = np.repeat(np.arange(len(steps)), steps + 1)
-    first = np.concatenate(([0], np.cumsum(steps + 1)[:-1]))
-    t = (np.arange(leg.size) - first[leg]) / steps[leg]
-    pu, pv = u[leg] + du[leg] * t, v[leg] + dv[leg] * t
-    cons = terrain.quad_max_at_pixel(pu, pv)
-    if frame == "terrain":
-        z = terrain.height_at_pixel(pu, pv) + agl[leg] + (agl[leg + 1] - agl[leg]) * t
-    else:
-        z = amsl[leg] + (amsl[leg + 1] - amsl[leg]) * t
-    excess = z - cons - clearance_m
+    """Flown altitude minus the conservative terrain (quad maximum) minus S_d, sampled every ``sample_cells``
+    cells along the legs as flown (:func:`nica_mission.flight.legs.sample`) and averaged over distance."""
+    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain")
+    s = fl.sample(terrain, legs, step_cells=sample_cells)
+    excess = s.alt_m - s.top_m - clearance_m
+    same = s.leg[1:] == s.leg[:-1]
     pair = (excess[1:] + excess[:-1]) / 2.0
-    w = np.where(leg[1:] == leg[:-1], dist[leg[:-1]] / steps[leg[:-1]], 0.0)
+    w = np.where(same, np.diff(s.dist_m), 0.0)
+    dist = s.leg_length_m
     length = float(dist.sum())
-    mean = float(np.sum(pair * w) / length) if length > 0 else float(excess.mean())
-    return {"mean_excess_m": round(mean, 2), "max_excess_m": round(float(excess.max()), 2),
-            "min_point_excess_m": float(excess.min()), "dist": dist}
+    mean = float(np.sum(pair * w) / length) if length > 0 else float(np.nanmean(excess))
+    return {"mean_excess_m": round(mean, 2), "max_excess_m": round(float(np.nanmax(excess)), 2),
+            "min_point_excess_m": float(np.nanmin(excess)), "dist": dist}

@@ -115,6 +115,7 @@ class AutopilotRules:
     """How an autopilot stores and flies a mission (MAVLINK.md; the README says which were checked on a SITL)."""
 
     name: str
+    label: str                 # how messages name it
     home_item: bool            # seq 0 is the vehicle's home (whatever is uploaded there is replaced)
     terrain_frame: bool        # accepts MAV_FRAME_GLOBAL_TERRAIN_ALT items
     takeoff_moves: bool        # after the vertical climb, flies level to NAV_TAKEOFF's own position
@@ -127,14 +128,14 @@ class AutopilotRules:
 AUTOPILOTS = {
     # ArduCopter: mode_auto.cpp (takeoff at the current position, alt 0 = hold, "Missing Takeoff Cmd"),
     # LAND_ALT_LOW 10 m and LAND_SPEED 0.5 m/s defaults.
-    "ardupilot": AutopilotRules("ardupilot", home_item=True, terrain_frame=True, takeoff_moves=False,
+    "ardupilot": AutopilotRules("ardupilot", "ArduPilot", home_item=True, terrain_frame=True, takeoff_moves=False,
                                 zero_alt_holds=True, takeoff_required=True, land_final_m=10.0,
                                 land_final_mps=0.5),
     # PX4: navigator takes off at home and then flies to the takeoff position; MPC_LAND_ALT2 5 m at
     # MPC_LAND_SPEED 0.7 m/s.
-    "px4": AutopilotRules("px4", home_item=False, terrain_frame=False, takeoff_moves=True, zero_alt_holds=False,
+    "px4": AutopilotRules("px4", "PX4", home_item=False, terrain_frame=False, takeoff_moves=True, zero_alt_holds=False,
                           takeoff_required=False, land_final_m=5.0, land_final_mps=0.7),
-    "generic": AutopilotRules("generic", home_item=False, terrain_frame=True, takeoff_moves=True,
+    "generic": AutopilotRules("generic", "the autopilot", home_item=False, terrain_frame=True, takeoff_moves=True,
                               zero_alt_holds=False, takeoff_required=False, land_final_m=0.0,
                               land_final_mps=1.0),
 }
@@ -144,8 +145,12 @@ def rules_for(autopilot: str) -> AutopilotRules:
     return AUTOPILOTS.get(autopilot, AUTOPILOTS["generic"])
 
 
+def frame_refusal(autopilot: str) -> str:
+    """The one sentence that says an autopilot refuses terrain-frame items."""
+    return f"{rules_for(autopilot).label} rejects terrain-frame items (MAV_MISSION_UNSUPPORTED_FRAME)"
+
+
 def check_frame(autopilot: str, frame: str) -> None:
-    """Refuse a plan frame the autopilot cannot take, with the one message every command gives."""
+    """Refuse a plan frame the autopilot cannot take, naming the flag that fixes it."""
     if frame == "terrain" and not rules_for(autopilot).terrain_frame:
-        raise MissionError(f"{autopilot.upper() if autopilot == 'px4' else autopilot} rejects terrain-frame "
-                           "items (MAV_MISSION_UNSUPPORTED_FRAME): use --frame amsl (or relative)")
+        raise MissionError(f"{frame_refusal(autopilot)}: use --frame amsl (or relative)")

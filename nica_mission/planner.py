@@ -13,14 +13,19 @@ Objective and constraints (eq. 16, with the paper's stated goal of minimum missi
 * objective: mission time in seconds: every sampled segment takes the longer of its horizontal length at cruise
   speed and its vertical change at the climb or descent rate (trajectory.segment_times_s), plus the vertical
   takeoff and landing legs;
-* ``clearance_m``: how far the curve dips below S_d over the terrain. During optimisation the terrain is the
-  quad-maximum envelope dilated by half the sample spacing (terrain.Envelope), an upper bound of the terrain
-  between samples, so an optimised curve is rarely refuted by the exact leg check of the mission conversion;
+* ``clearance_m``: how far the path the vehicle will fly dips below S_d over the conservative terrain. For
+  straight legs (AMSL, relative) that path is the curve, and the terrain is the quad-maximum envelope dilated by
+  half the sample spacing (terrain.Envelope), an upper bound of the terrain between samples. A terrain-following
+  vehicle (terrain frame) flies the bilinear terrain plus its AGL target, so there the curve's AGL must also
+  cover the quad relief nearby (the gap between conservative and bilinear terrain, terrain.relief_envelope).
+  Either way an optimised curve is rarely refuted by the exact check of the mission conversion
+  (flight.legs.evaluate);
 * ``turn_deg``: turn angle theta_{i,i+1} beyond theta_s;
 * ``ceiling_m``: altitude beyond A^L;
 * ``outside``: share of samples off the DTM or over nodata;
-* ``gradient_deg`` (fixed wing only): climb or descent angle beyond what the vehicle's vertical rate allows at
-  cruise speed (a multirotor slows down instead, which the objective already charges).
+* ``gradient_deg`` (fixed wing only): climb angle beyond atan(climb rate / cruise speed), or descent angle
+  beyond atan(descent rate / cruise speed): ``Limits.climb_gradient`` / ``descent_gradient``, the rule
+  ``validate`` and ``follow`` apply (a multirotor slows down instead, which the objective already charges).
 
 The scalar cost handed to the optimizers orders every feasible curve before every infeasible one:
 ``cost = time`` when feasible, else ``INFEASIBLE_S + time + PENALTY_S * total_violation``; the violations are
@@ -37,6 +42,8 @@ import numpy as np
 
 from . import trajectory as tr
 from .errors import SpecError, TerrainError
+from .flight.checks import Limits
+from .flight.model import landing_time_s, takeoff_time_s
 from .spec import MissionSpec
 from .terrain import LocalBox, Terrain
 
@@ -114,11 +121,19 @@ class PlanningProblem:
         cell = terrain.cell_size_m
         self.n_samples = int(np.clip(math.ceil(1.5 * straight / cell), MIN_SAMPLES, MAX_SAMPLES))
         spacing = 1.5 * max(straight, cell) / (self.n_samples - 1)
-        self.envelope = terrain.envelope(max(1, math.ceil(0.5 * spacing / cell)))
+        radius = max(1, math.ceil(0.5 * spacing / cell))
+        # What the vehicle must clear is the conservative terrain under the path it flies. A straight leg
+        # flies the curve: the curve must clear the quad maxima near it. A terrain-following vehicle flies the
+        # terrain plus its AGL target: that AGL must cover the gap between the conservative and the bilinear
+        # terrain nearby (the quad relief), as the conversion's proof will demand.
+        self.follows_terrain = spec.output.frame == "terrain"
+        self.envelope = (terrain.relief_envelope(radius) if self.follows_terrain else terrain.envelope(radius))
         self._basis = tr.bernstein_matrix(self.k + 1, np.linspace(0.0, 1.0, self.n_samples))
-        self._fixed_time_s = c.takeoff_agl_m / v.climb_rate_mps + c.takeoff_agl_m / v.descent_rate_mps
-        self.max_gradient_deg = (math.degrees(math.atan2(min(v.climb_rate_mps, v.descent_rate_mps),
-                                                         v.cruise_speed_mps))
+        self._fixed_time_s = (takeoff_time_s(c.takeoff_agl_m, v.climb_rate_mps)
+                              + landing_time_s(c.takeoff_agl_m, v.descent_rate_mps, spec.output.autopilot))
+        limits = Limits.from_spec(spec)
+        self.max_gradient_deg = ((math.degrees(math.atan(limits.climb_gradient)),
+                                  math.degrees(math.atan(limits.descent_gradient)))
                                  if v.type == "fixed_wing" else None)
 
     def _endpoint(self, latlon, key) -> np.ndarray:
@@ -170,6 +185,8 @@ class PlanningProblem:
         time_s = seg_t.sum(axis=1) + self._fixed_time_s
         length = tr.arc_length(pts)
         terrain_top = self.envelope.at_local(pts[..., 0], pts[..., 1])   # (pop, S)
+        if self.follows_terrain:
+            terrain_top = terrain_top + self.terrain.height(pts[..., 0], pts[..., 1], exact=False)
         # The end points sit exactly at launch and landing: their own quad bounds them, not the dilation.
         terrain_top[:, 0], terrain_top[:, -1] = self._end_tops
         off = ~np.isfinite(terrain_top)
@@ -182,7 +199,9 @@ class PlanningProblem:
         if self.max_gradient_deg is None:
             gradient = np.zeros(pts.shape[0])
         else:
-            gradient = np.maximum(0.0, np.abs(tr.climb_angles_deg(pts)) - self.max_gradient_deg).max(axis=1)
+            up, down = self.max_gradient_deg
+            angle = tr.climb_angles_deg(pts)
+            gradient = np.maximum(0.0, np.maximum(angle - up, -angle - down)).max(axis=1)
         viol = Violations(clearance, turn, ceiling, outside, gradient)
         total = viol.total
         cost = np.where(total > 0, INFEASIBLE_S + time_s + PENALTY_S * total, time_s)

@@ -38,51 +38,26 @@ def _mpl():
 
 
 # ----- geometry shared by the panels ---------------------------------------------------------------------------
-def _legs(report):
-    """(a, b) point pairs of every flown leg, in flight order."""
-    for path in report.paths:
-        for a, b in zip(path[:-1], path[1:]):
-            yield a, b
-
-
 def sample_profile(report, terrain, *, step_m: float | None = None) -> dict:
-    """The flown path sampled along its horizontal distance: terrain, conservative terrain and altitude.
+    """The flown path sampled along its horizontal distance by the flight model
+    (:func:`nica_mission.flight.legs.sample`): terrain, conservative terrain and flown altitude.
 
     Returns arrays ``dist_m``, ``ground_m`` (bilinear), ``top_m`` (quad maximum), ``alt_m`` (flown AMSL),
-    and the distances of the points (``point_dist_m``, ``points``) and leg starts.
+    and the distances of the points (``point_dist_m``, ``points``).
     """
-    step = step_m or max(5.0, 0.25 * terrain.cell_size_m)
-    dist, ground, top, alt, pdist, pts = [], [], [], [], [], []
-    offset = 0.0
-    for a, b in _legs(report):
-        xa, ya = terrain.local_from_latlon(a.lat_deg, a.lon_deg)
-        xb, yb = terrain.local_from_latlon(b.lat_deg, b.lon_deg)
-        horiz = float(math.hypot(float(xb) - float(xa), float(yb) - float(ya)))
-        n = max(2, int(math.ceil(horiz / step)) + 1)
-        s = np.linspace(0.0, 1.0, n)
-        lat = a.lat_deg + (b.lat_deg - a.lat_deg) * s
-        lon = a.lon_deg + (b.lon_deg - a.lon_deg) * s
-        g = terrain.height_at_latlon(lat, lon)
-        q = terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(lat, lon))
-        if b.frame == "terrain":
-            z = g + a.alt_agl_m + (b.alt_agl_m - a.alt_agl_m) * s
-        else:
-            z = a.alt_amsl_m + (b.alt_amsl_m - a.alt_amsl_m) * s
-        if not pdist:
-            pdist.append(offset)
-            pts.append(a)
-        dist.append(offset + horiz * s)
-        ground.append(g)
-        top.append(np.where(np.isfinite(q), q, np.nan))
-        alt.append(z)
-        offset += horiz
-        pdist.append(offset)
-        pts.append(b)
-    if not dist:
+    from .flight.legs import sample
+    from .flight.model import legs_of
+
+    pairs = [(a, b) for path in report.paths for a, b in zip(path[:-1], path[1:])]
+    if not pairs:
         return {"dist_m": np.zeros(0), "ground_m": np.zeros(0), "top_m": np.zeros(0), "alt_m": np.zeros(0),
                 "point_dist_m": np.zeros(0), "points": []}
-    return {"dist_m": np.concatenate(dist), "ground_m": np.concatenate(ground), "top_m": np.concatenate(top),
-            "alt_m": np.concatenate(alt), "point_dist_m": np.array(pdist), "points": pts}
+    step = step_m or max(5.0, 0.25 * terrain.cell_size_m)
+    s = sample(terrain, legs_of(pairs), step_cells=step / terrain.cell_size_m)
+    ends = np.concatenate(([0.0], np.cumsum(s.leg_length_m)))
+    return {"dist_m": s.dist_m, "ground_m": s.ground_m, "top_m": s.top_m, "alt_m": s.alt_m,
+            "lat_deg": s.lat_deg, "lon_deg": s.lon_deg, "point_dist_m": ends,
+            "points": [pairs[0][0]] + [b for _, b in pairs]}
 
 
 def _affine(t, col, row):
@@ -344,11 +319,13 @@ def draw_3d(ax, terrain, report, *, max_grid: int = 90):
     x0, y0 = float(np.nanmean(gx)), float(np.nanmean(gy))
     ax.plot_surface((gx - x0) / 1000.0, (gy - y0) / 1000.0, Z, cmap="gist_earth", linewidth=0, antialiased=True,
                     alpha=0.85, rstride=1, cstride=1, zorder=1)
+    prof = sample_profile(report, terrain)
+    if prof["dist_m"].size:
+        fx, fy = terrain.local_from_latlon(prof["lat_deg"], prof["lon_deg"])
+        ax.plot((np.asarray(fx) - x0) / 1000.0, (np.asarray(fy) - y0) / 1000.0, prof["alt_m"], color=_BAD_COLOR
+                if not report.ok else "#e8175d", lw=2.2, zorder=10)
     for path in report.paths:
         px, py = terrain.local_from_latlon(np.array([p.lat_deg for p in path]), np.array([p.lon_deg for p in path]))
-        prof_pts = _dense_path(path, terrain)
-        ax.plot((prof_pts[0] - x0) / 1000.0, (prof_pts[1] - y0) / 1000.0, prof_pts[2], color=_BAD_COLOR
-                if not report.ok else "#e8175d", lw=2.2, zorder=10)
         ax.scatter((np.asarray(px) - x0) / 1000.0, (np.asarray(py) - y0) / 1000.0,
                    [p.alt_amsl_m for p in path], s=6, color="black", depthshade=False, zorder=11)
     zr = float(np.nanmax(Z) - np.nanmin(Z)) or 1.0
@@ -361,28 +338,6 @@ def draw_3d(ax, terrain, report, *, max_grid: int = 90):
     ax.tick_params(labelsize=7, pad=0)
     ax.view_init(elev=32, azim=-120)
     ax.set_title(f"3-D view (vertical x{0.35 * max(xr, yr) * 1000.0 / zr:.1f})")
-
-
-def _dense_path(path, terrain):
-    xs, ys, zs = [], [], []
-    for a, b in zip(path[:-1], path[1:]):
-        n = 24
-        s = np.linspace(0.0, 1.0, n)
-        lat = a.lat_deg + (b.lat_deg - a.lat_deg) * s
-        lon = a.lon_deg + (b.lon_deg - a.lon_deg) * s
-        if b.frame == "terrain":
-            z = terrain.height_at_latlon(lat, lon) + a.alt_agl_m + (b.alt_agl_m - a.alt_agl_m) * s
-        else:
-            z = a.alt_amsl_m + (b.alt_amsl_m - a.alt_amsl_m) * s
-        x, y = terrain.local_from_latlon(lat, lon)
-        xs.append(np.asarray(x))
-        ys.append(np.asarray(y))
-        zs.append(np.asarray(z))
-    if not xs:
-        p = path[0]
-        x, y = terrain.local_from_latlon(p.lat_deg, p.lon_deg)
-        return np.atleast_1d(x), np.atleast_1d(y), np.atleast_1d(p.alt_amsl_m)
-    return np.concatenate(xs), np.concatenate(ys), np.concatenate(zs)
 
 
 def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""):

@@ -222,8 +222,10 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
     if constraints.takeoff_agl_m < constraints.clearance_m:
         raise SpecError(f"constraints.takeoff_agl_m: {constraints.takeoff_agl_m:g} m is below clearance_m "
                         f"{constraints.clearance_m:g} m; the path starts and ends at the takeoff altitude")
-    if output.autopilot == "px4" and output.frame == "terrain":
-        raise SpecError("output.frame: PX4 rejects terrain-frame items; use frame = \"amsl\" (or --frame amsl)")
+    from .mavlink import frame_refusal, rules_for
+
+    if output.frame == "terrain" and not rules_for(output.autopilot).terrain_frame:
+        raise SpecError(f"output.frame: {frame_refusal(output.autopilot)}; use frame = \"amsl\" (or --frame amsl)")
     return MissionSpec(mission, vehicle, constraints, planner, output, source=source)
 
 

@@ -1,8 +1,13 @@
 """An independent check of emitted missions: reads the .plan JSON and the DTM with rasterio directly.
 
-Nothing here imports nica_mission: the terrain is resampled along every flown leg from the raw raster, both
-bilinearly between cell centres and as the nearest cell, and each frame's meaning is applied from first
-principles (MAVLINK.md). It is the referee the planner's own cost code must satisfy.
+Nothing here imports nica_mission. The mission is flown from first principles (MAVLINK.md, ArduCopter's
+mode_auto): a vertical climb at home to NAV_TAKEOFF's altitude (PX4 then flies level to the takeoff point),
+every leg under its destination's frame -- straight between AMSL (or home-relative) altitudes, or, in the
+terrain frame, the bilinear DTM under the vehicle plus the AGL interpolated along the leg -- then NAV_LAND's
+level transit at the current altitude and a vertical descent. Along every flown leg, resampled from the raw
+raster, the altitude must clear the *conservative terrain* (the highest of the four cell centres around the
+point, which bounds both the bilinear and the nearest-cell reading) by S_d, and stay under the ceiling. It is
+the referee the planner's own proof must satisfy.
 """
 
 from __future__ import annotations
@@ -51,51 +56,96 @@ class Raster:
         """max(bilinear, nearest-cell) height at each point; NaN off the raster."""
         return np.maximum(*self.read(lat, lon))
 
+    def conservative(self, lat, lon):
+        """The highest of the four cell centres around each point (edge cells repeated over the rim)."""
+        col, row = self.inv @ (np.asarray(lon, float), np.asarray(lat, float))
+        fu, fv = np.asarray(col) - 0.5, np.asarray(row) - 0.5
+        j0 = np.clip(np.floor(fu).astype(int), -1, self.cols - 1)
+        i0 = np.clip(np.floor(fv).astype(int), -1, self.rows - 1)
+        tops = [self.h[np.clip(i0 + di, 0, self.rows - 1), np.clip(j0 + dj, 0, self.cols - 1)]
+                for di in (0, 1) for dj in (0, 1)]
+        inside = (col >= 0) & (col <= self.cols) & (row >= 0) & (row <= self.rows)
+        return np.where(inside, np.max(tops, axis=0), np.nan)
+
 
 def nav_points(plan_path):
-    """(lat, lon, z, frame, command) of every positioned item, and the planned home AMSL."""
+    """(lat, lon, z, frame, command) of every positioned item, the planned home and the firmware type."""
     with open(plan_path) as fh:
         doc = json.load(fh)
     items = doc["mission"]["items"]
-    home_alt = doc["mission"]["plannedHomePosition"][2]
-    pts = [(it["params"][4], it["params"][5], it["params"][6], it["frame"], it["command"]) for it in items]
-    return pts, home_alt
+    home = doc["mission"]["plannedHomePosition"]
+    pts = [(it["params"][4], it["params"][5], it["params"][6], it["frame"], it["command"]) for it in items
+           if it["command"] in (16, 21, 22)]
+    return pts, home, doc["mission"]["firmwareType"]
+
+
+def flown_legs(pts, home, firmware):
+    """The flown legs: (lat0, lon0, lat1, lon1, z0, z1, kind) with kind "terrain" (z is AGL) or "amsl"."""
+    legs = []
+    home_lat, home_lon, home_alt = home
+    cur = None  # (lat, lon, z, kind)
+
+    def amsl_or_agl(z, frame):
+        return (z, "terrain") if frame == 10 else (z + (home_alt if frame == 3 else 0.0), "amsl")
+
+    for lat, lon, z, frame, cmd in pts:
+        if cmd == 22:
+            zz, kind = amsl_or_agl(z, frame)
+            cur = (home_lat, home_lon, zz, kind)     # the vertical climb at home is not a leg to check
+            if firmware == 12 and (lat, lon) != (home_lat, home_lon):
+                legs.append((home_lat, home_lon, lat, lon, zz, zz, kind))
+                cur = (lat, lon, zz, kind)
+        elif cmd == 16:
+            zz, kind = amsl_or_agl(z, frame)
+            z0 = cur[2] if cur[3] == kind else None
+            legs.append((cur[0], cur[1], lat, lon, z0, zz, kind))
+            cur = (lat, lon, zz, kind)
+        elif cmd == 21:
+            legs.append((cur[0], cur[1], lat, lon, None, None, "level"))   # at the current altitude
+            cur = None
+    return legs
 
 
 def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25):
     """Return a list of problems (empty when the mission is safe)."""
     raster = Raster(dtm_path)
-    pts, home_alt = nav_points(plan_path)
+    pts, home, firmware = nav_points(plan_path)
     problems = []
     assert pts[0][4] == 22 and pts[-1][4] == 21, "takeoff first, land last"
-    flown = pts[:-1]  # the last leg is the vertical landing at the station
     cell_deg = 1.0 / 3600.0  # finer than any shipped DTM's cell
-    frames = {p[3] for p in flown}
-    assert len(frames) == 1
-    frame = frames.pop()
+    prev_end = None  # flown altitude AMSL where the previous leg ended
+    for k, (lat0, lon0, lat1, lon1, z0, z1, kind) in enumerate(flown_legs(pts, home, firmware)):
+        dist = max(abs(lat1 - lat0), abs(lon1 - lon0))
+        n = max(2, int(math.ceil(dist / (cell_deg * step_cells))) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        la, lo = lat0 + (lat1 - lat0) * t, lon0 + (lon1 - lon0) * t
+        bilinear, nearest = raster.read(la, lo)
+        top = raster.conservative(la, lo)
+        if np.isnan(top).any() or np.isnan(bilinear).any():
+            problems.append(f"leg {k}: leaves the DTM")
+            continue
+        assert (top >= bilinear - 1e-9).all() and (top >= nearest).all()
+        if kind == "level":
+            amsl = np.full(n, prev_end)
+        elif kind == "terrain":
+            if z0 is None:   # from a straight leg into terrain following: the AGL it arrives with
+                z0 = prev_end - float(raster.read(lat0, lon0)[0])
+            amsl = bilinear + z0 + (z1 - z0) * t
+        else:
+            z0 = prev_end if z0 is None else z0
+            amsl = z0 + (z1 - z0) * t
+        prev_end = float(amsl[-1])
+        clear = amsl - top
+        if clear.min() < clearance_m - 1e-6:
+            problems.append(f"leg {k} ({kind}): clearance {clear.min():.2f} m above the conservative terrain "
+                            f"< {clearance_m}")
+        if amsl.max() > ceiling_amsl_m + 1e-3:
+            problems.append(f"leg {k}: altitude {amsl.max():.1f} m > ceiling {ceiling_amsl_m}")
+    flown = [p for p in pts if p[4] in (16, 22)]
+    frame = flown[-1][3]
     lat = np.array([p[0] for p in flown])
     lon = np.array([p[1] for p in flown])
     z = np.array([p[2] for p in flown])
-    for k in range(len(flown) - 1):
-        dist = max(abs(lat[k + 1] - lat[k]), abs(lon[k + 1] - lon[k]))
-        n = max(2, int(math.ceil(dist / (cell_deg * step_cells))) + 1)
-        t = np.linspace(0.0, 1.0, n)
-        la = lat[k] + (lat[k + 1] - lat[k]) * t
-        lo = lon[k] + (lon[k + 1] - lon[k]) * t
-        ground = raster.heights(la, lo)
-        if np.isnan(ground).any():
-            problems.append(f"leg {k}: leaves the DTM")
-            continue
-        zz = z[k] + (z[k + 1] - z[k]) * t
-        if frame == 10:
-            agl, amsl = zz, ground + zz
-        else:
-            amsl = zz + (home_alt if frame == 3 else 0.0)
-            agl = amsl - ground
-        if agl.min() < clearance_m - 1e-6:
-            problems.append(f"leg {k}: clearance {agl.min():.2f} m < {clearance_m}")
-        if amsl.max() > ceiling_amsl_m + 1e-6:
-            problems.append(f"leg {k}: altitude {amsl.max():.1f} m > ceiling {ceiling_amsl_m}")
     # turns at interior waypoints, in metres along the ellipsoid (horizontal only in the terrain frame)
     az_fwd, _, dist = _GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
     az = np.radians(az_fwd)

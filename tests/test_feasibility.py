@@ -1,4 +1,6 @@
-"""Every shipped spec, seeds 0-9: the emitted mission is safe by an independent referee."""
+"""Every shipped spec, seeds 0-9, every frame its autopilot takes: the emitted mission is safe by an
+independent referee (tests/independent.py: the conservative terrain along the flown path, from the raw
+raster) and by ``validate``."""
 
 import os
 
@@ -7,23 +9,32 @@ import pytest
 from conftest import shipped_specs
 from independent import check_plan
 from nica_mission.cli import main
+from nica_mission.mavlink import rules_for
 from nica_mission.spec import load_spec
 
 SEEDS = range(10)
+CASES = [(path, frame) for path in shipped_specs() for frame in ("terrain", "amsl", "relative")
+         if frame != "terrain" or rules_for(load_spec(path).output.autopilot).terrain_frame]
 
 
-@pytest.mark.parametrize("spec_path", shipped_specs(), ids=os.path.basename)
-def test_every_seed_emits_a_safe_mission(spec_path, tmp_path, capsys):
+@pytest.mark.parametrize("spec_path,frame", CASES, ids=[f"{os.path.basename(p)}-{f}" for p, f in CASES])
+def test_every_seed_emits_a_safe_mission(spec_path, frame, tmp_path, capsys):
     spec = load_spec(spec_path)
     c = spec.constraints
-    emitted = 0
     for seed in SEEDS:
         out = tmp_path / f"{seed}.plan"
-        code = main(["plan", spec_path, "--seed", str(seed), "-o", str(out), "--json"])
-        capsys.readouterr()
-        assert code == 0, f"seed {seed}: no feasible mission"
-        emitted += 1
+        code = main(["plan", spec_path, "--seed", str(seed), "--frame", frame, "-o", str(out), "--json"])
+        captured = capsys.readouterr()
+        err = captured.err
+        if spec.vehicle.type == "fixed_wing" and frame == "terrain":
+            # Terrain following makes a fixed wing climb the terrain's slopes, beyond its gradient: the gate
+            # refuses it (exit 1, nothing written) rather than emit it.
+            assert code == 1 and not out.exists() and "fails validate" in err, err
+            assert "climb" in captured.out or "descent" in captured.out
+            continue
+        assert code == 0, f"seed {seed}: no mission: {err}"
         problems = check_plan(out, spec.mission.dtm, clearance_m=c.clearance_m, max_turn_deg=c.max_turn_deg,
                               ceiling_amsl_m=c.ceiling_amsl_m)
         assert problems == [], f"seed {seed}: {problems[:5]}"
-    assert emitted == len(SEEDS)
+        assert main(["validate", str(out), "--spec", spec_path]) == 0, f"seed {seed}: validate refuses it"
+        capsys.readouterr()

@@ -203,7 +203,7 @@ def test_cli_errors_exit_2_and_write_nothing(tmp_path, capsys):
         ((poly, "--dtm", WM, "--clearance", 100), "no LineString"),
         ((wash, "--dtm", WM, "--clearance", 100, "--ceiling", 1500), "cannot be met under the ceiling 1500"),
         ((wash, "--dtm", WM, "--clearance", 100, "--autopilot", "px4", "--frame", "terrain"), "PX4 rejects"),
-        ((wash, "--dtm", WM, "--clearance", -5), "--clearance: must be a positive number"),
+        ((wash, "--dtm", WM, "--clearance", -5), "--clearance: must be a non-negative finite number"),
         ((wash, "--dtm", tmp_path / "none.tif", "--clearance", 100), "no such DTM file"),
     ]
     for argv, needle in cases:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from conftest import DEFAULT_DTM
@@ -96,14 +97,26 @@ def test_frames_are_read_by_their_meaning(terrain):
 
 
 def test_terrain_frame_follows_terrain_where_a_straight_leg_hits_it(terrain):
-    """Across the ridge: 300 m AGL in the terrain frame is safe; the same ends as AMSL cut the ridge."""
+    """Across the ridge: a terrain-following leg clears the conservative terrain by its AGL less the largest
+    gap between the quad maximum and the bilinear terrain it follows (up to ~490 m on 30" GLOBE cells); the
+    same ends as a straight AMSL leg cut the ridge."""
     a, b = (35.80, 51.42), (35.94, 51.42)
     items = lambda f, za, zb: [item(22, 3, *HOME[:2], 300), item(16, f, *a, za), item(16, f, *b, zb),
                                item(21, 3, *b, 0)]
-    safe = validate(mission(items(10, 300, 300)), terrain, Limits(clearance_m=200))
+    t = np.linspace(0.0, 1.0, 20001)
+    lat, lon = a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t
+    u, v = terrain.pixel_from_latlon(lat, lon)
+    gap = float(np.max(terrain.quad_max_at_pixel(u, v) - terrain.height_at_pixel(u, v)))
+    assert gap > 100
+    short = validate(mission(items(10, 300, 300)), terrain, Limits(clearance_m=200))
+    bad = [v for v in short.violations if v.kind == "clearance"]
+    assert bad and bad[0].leg == (2, 3) and abs(bad[0].margin - (300 - gap - 200)) < 1.0
+    high = 200 + gap + 1.0
+    safe = validate(mission(items(10, high, high)), terrain, Limits(clearance_m=200))
     assert safe.ok, [v.describe() for v in safe.violations]
+    assert 0.0 < safe.min_clearance_m - 200 < 1.1
     ga, gb = (float(terrain.height_at_latlon(*p)) for p in (a, b))
-    rep = validate(mission(items(0, ga + 300, gb + 300)), terrain, Limits(clearance_m=200))
+    rep = validate(mission(items(0, ga + high, gb + high)), terrain, Limits(clearance_m=200))
     bad = [v for v in rep.violations if v.kind == "clearance"]
     assert bad and bad[0].leg == (2, 3) and bad[0].margin < -1000   # under the ~3800 m crest
     assert 35.84 < bad[0].lat_deg < 35.92

@@ -36,7 +36,7 @@ from ..errors import FormatError, SpecError, TerrainError
 from ..terrain import Terrain
 from ..trajectory import turn_angles_deg
 from . import legs as lg
-from .model import FlownPath, FlownPoint, fly, legs_of
+from .model import FlownPath, FlownPoint, fly, landing_time_s, legs_of, takeoff_time_s
 
 
 @dataclass(frozen=True)
@@ -222,10 +222,12 @@ def _violation(kind, seq, p: FlownPoint | None, margin, unit, message, leg=None)
 
 
 # ----- the checks -------------------------------------------------------------------------------------------
-def validate(mission, terrain: Terrain, limits: Limits | None = None) -> ValidationReport:
+def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
+             starts_in_flight: bool = False) -> ValidationReport:
     """Check every flown leg, takeoff, landing, turn, ceiling and gradient of ``mission`` over ``terrain``.
 
-    Raises :class:`FormatError` for a mission that cannot be flown at all (no items, an unknown command,
+    ``starts_in_flight``: see :func:`~nica_mission.flight.model.fly`. Raises :class:`FormatError` for a
+    mission that cannot be flown at all (no items, an unknown command,
     relative altitudes without a home) and :class:`TerrainError` when the DTM covers none of the mission.
     """
     limits = limits or Limits()
@@ -233,7 +235,8 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None) -> Validat
         raise FormatError("the mission has no items (besides the home position)")
     _check_coverage(mission, terrain)
     flown = fly(mission, terrain, vehicle_type=limits.vehicle_type, speed_mps=limits.speed_mps,
-                climb_rate_mps=limits.climb_rate_mps, descent_rate_mps=limits.descent_rate_mps)
+                climb_rate_mps=limits.climb_rate_mps, descent_rate_mps=limits.descent_rate_mps,
+                starts_in_flight=starts_in_flight)
     viol = [_violation(p.kind, p.seq, p.point, p.margin, p.unit, p.message) for p in flown.problems]
     notes = list(flown.notes)
     home_lat, home_lon, home_alt = mission.home
@@ -287,9 +290,6 @@ def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
     (:func:`legs.flight_times_s`, the objective's law) and every landing descent, the last
     ``land_final_m`` of which at the autopilot's slow landing speed (ArduCopter LAND_SPEED, PX4
     MPC_LAND_SPEED). None when a speed or rate is unknown."""
-    from ..mavlink import rules_for
-
-    rules = rules_for(flown.autopilot)
     pairs = [(a, b) for path in flown.paths for a, b in zip(path[:-1], path[1:])]
     rates = [(b.speed_mps, b.climb_rate_mps, b.descent_rate_mps) for _, b in pairs]
     rates += [(p.speed_mps, p.climb_rate_mps, p.descent_rate_mps) for p in (*flown.takeoffs, *flown.touchdowns)]
@@ -302,13 +302,12 @@ def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
                                          b.descent_rate_mps)[0])
     tops = [path[0] for path in flown.paths]
     for ground, top in zip(flown.takeoffs, tops):
-        total += max(top.alt_amsl_m - ground.alt_amsl_m, 0.0) / ground.climb_rate_mps
+        total += takeoff_time_s(top.alt_amsl_m - ground.alt_amsl_m, ground.climb_rate_mps)
     lasts = {id(path[-1]): path[-1] for path in flown.paths}
     for td in flown.touchdowns:
         above = next((p for p in lasts.values() if p.seq == td.seq and p.role == "land"), None)
-        drop = max((above.alt_amsl_m if above else td.alt_amsl_m) - td.alt_amsl_m, 0.0)
-        slow = min(drop, rules.land_final_m)
-        total += (drop - slow) / td.descent_rate_mps + slow / rules.land_final_mps
+        total += landing_time_s((above.alt_amsl_m if above else td.alt_amsl_m) - td.alt_amsl_m,
+                                td.descent_rate_mps, flown.autopilot)
     return total
 
 

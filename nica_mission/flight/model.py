@@ -123,6 +123,20 @@ def legs_of(pairs) -> Legs:
                 follow)
 
 
+def takeoff_time_s(rise_m: float, climb_rate_mps: float) -> float:
+    """The vertical climb off the ground at the climb rate."""
+    return max(float(rise_m), 0.0) / climb_rate_mps
+
+
+def landing_time_s(drop_m: float, descent_rate_mps: float, autopilot: str) -> float:
+    """The vertical descent of a landing: the last ``land_final_m`` at the autopilot's slow landing speed
+    (ArduCopter LAND_ALT_LOW / LAND_SPEED, PX4 MPC_LAND_ALT2 / MPC_LAND_SPEED), the rest at the descent rate."""
+    rules = mv.rules_for(autopilot)
+    drop = max(float(drop_m), 0.0)
+    slow = min(drop, rules.land_final_m)
+    return (drop - slow) / descent_rate_mps + slow / rules.land_final_mps
+
+
 def altitude_in_frame(kind: str, amsl_m: float, agl_m: float, home_amsl_m: float) -> float:
     """A flown altitude expressed in a frame's reference (the inverse of :func:`decode_altitude`)."""
     return {"terrain": agl_m, "relative": amsl_m - home_amsl_m}.get(kind, amsl_m)
@@ -137,15 +151,19 @@ def decode_altitude(kind: str, z: float, ground_m: float, home_amsl_m: float) ->
 
 
 def fly(mission, terrain: Terrain, *, vehicle_type: str | None = None, speed_mps: float | None = None,
-        climb_rate_mps: float | None = None, descent_rate_mps: float | None = None) -> FlownPath:
+        climb_rate_mps: float | None = None, descent_rate_mps: float | None = None,
+        starts_in_flight: bool = False) -> FlownPath:
     """Walk ``mission``'s items as its autopilot flies them over ``terrain`` (module docstring).
 
     ``speed_mps`` (and the rates) fix what the vehicle flies regardless of DO_CHANGE_SPEED; None: the
     mission's own (DO_CHANGE_SPEED, else the plan's cruise speed for fixed wings, hover speed otherwise).
-    Raises :class:`FormatError` for an unknown command or relative altitudes without a home.
+    ``starts_in_flight``: the mission is started with the vehicle already flying at its first positioned item
+    (AUTO engaged in the air), so it needs no takeoff. Raises :class:`FormatError` for an unknown command or
+    relative altitudes without a home.
     """
     walk = _Walk(mission, terrain, vehicle_type or mission.vehicle_type, speed_mps, climb_rate_mps,
                  descent_rate_mps)
+    walk.in_flight = starts_in_flight
     walk.run()
     return FlownPath(paths=tuple(tuple(p) for p in walk.paths if p), touchdowns=tuple(walk.touchdowns),
                      takeoffs=tuple(walk.takeoffs), jumps=tuple(walk.resolve_jumps()), loiters=tuple(walk.loiters),
@@ -173,6 +191,7 @@ class _Walk:
         self.loiters: list[Loiter] = []
         self.skipped = 0
         self.cur: FlownPoint | None = None   # None: on the ground
+        self.in_flight = False
 
     def ground(self, lat, lon) -> float:
         return float(self.t.height_at_latlon(lat, lon))
@@ -228,15 +247,16 @@ class _Walk:
                 raise FormatError(f"item seq {it.seq}: relative-frame altitudes need the plan's home altitude, "
                                   "and the plan has no home position (0, 0)")
             if kind == "terrain" and not self.rules.terrain_frame:
-                self.problem("unsupported", it.seq, None,
-                             f"{m.autopilot} rejects terrain-frame items (MAV_MISSION_UNSUPPORTED_FRAME)")
+                self.problem("unsupported", it.seq, None, mv.frame_refusal(m.autopilot))
             here = it.x == 0 and it.y == 0   # lat = lon = 0: ArduPilot's "at the current position"
             lat, lon = it.lat_deg, it.lon_deg
             if cmd in mv.TAKEOFFS:
                 self._takeoff(it, kind, lat, lon, here)
                 seen_nav = True
                 continue
-            if self.cur is None:
+            if self.cur is None and self.in_flight and not seen_nav:
+                pass
+            elif self.cur is None:
                 if not seen_nav and needs_takeoff:
                     self.problem("takeoff", it.seq, None,
                                  "the first navigation item is not NAV_TAKEOFF: ArduCopter refuses to start the "
