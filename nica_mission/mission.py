@@ -140,6 +140,30 @@ def rdp_indices(points: np.ndarray, tolerance_m: float) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
+def _lift(alt: np.ndarray, a: int, b: int, lift_m: float, spacing_m: float, max_turn_deg: float) -> list[int]:
+    """Raise the dense curve's altitude over points a..b by ``lift_m`` (in place), ramping in and out with a
+    smoothstep whose steepest slope (1.5 lift / ramp length) turns the curve by at most a quarter of theta_s;
+    a ramp that would reach past an end is replaced by lifting all the way to that end. Returns the points
+    the waypoints must hold to follow the new shape."""
+    n = len(alt)
+    ramp = int(math.ceil(1.5 * lift_m / (max(spacing_m, 1e-9) * math.tan(math.radians(max_turn_deg / 4)))))
+    lo, hi = a - ramp, b + ramp
+    shape = np.zeros(n)
+    shape[a:b + 1] = 1.0
+    if lo <= 0:
+        shape[:a] = 1.0
+    else:
+        s = (np.arange(lo, a) - lo) / ramp
+        shape[lo:a] = s * s * (3 - 2 * s)
+    if hi >= n - 1:
+        shape[b:] = 1.0
+    else:
+        s = (hi - np.arange(b + 1, hi + 1)) / ramp
+        shape[b + 1:hi + 1] = s * s * (3 - 2 * s)
+    alt += lift_m * shape
+    return [i for i in (a, b, max(lo, 0), min(hi, n - 1)) if 0 <= i < n]
+
+
 def _split(idx: list[int], positions) -> list[int]:
     """Add the curve point midway between each given waypoint and its neighbours."""
     new = set(idx)
@@ -182,6 +206,7 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
         adjusted += int(low.sum())
         alt = np.where(low, terrain.quad_max_at_pixel(u, v) + clearance_m, alt)
     idx = list(rdp_indices(np.column_stack([dense[:, :2], alt]), tolerance_m))
+    spacing_m = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).mean())
     for _ in range(200):
         legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow)
         fig = evaluate(terrain, legs)
@@ -206,17 +231,15 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
             if b - a > 1:
                 new_idx.append((a + b) // 2)
             elif not high:
-                # Neighbouring curve points and still short: lift the whole leg by the deficit (both ends: in
-                # either frame the flown altitude then rises by it everywhere on the leg).
+                # Neighbouring curve points and still short (the optimizer's samples straddle a ridge, or the
+                # curve descends into an end point whose neighbourhood is higher): lift the curve over the leg
+                # by the deficit, with smooth ramps either side so no turn is made sharp. Lifting never lowers
+                # a leg; next to an end the lift runs to the end, which the vertical takeoff or landing absorbs.
                 lift = clearance_m - fig.clearance_m[leg] + 0.01
                 if not math.isfinite(lift):
                     raise MissionError(f"leg {leg + 1} leaves the DTM")
-                alt[a] += lift
-                alt[b] += lift
-                adjusted += 2
-            else:
-                raise MissionError(f"leg {leg + 1}: clearance {clearance_m:g} m above the terrain under it cannot "
-                                   f"be kept below the ceiling {ceiling_amsl_m:g} m AMSL")
+                new_idx.extend(_lift(alt, a, b, lift, spacing_m, max_turn_deg))
+                adjusted += 1
         idx = sorted(set(new_idx))
     else:
         raise MissionError("could not make every leg safe within 200 refinements")

@@ -67,6 +67,17 @@ def local_crs_for(lat_deg: float, lon_deg: float):
                           "+datum=WGS84 +units=m +no_defs")
 
 
+def frame_centre(first_latlon, last_latlon) -> tuple[float, float]:
+    """The centre of a flight's local frame: the middle of its first and last positions (launch and landing).
+
+    The planner, ``validate`` and ``follow`` all centre the frame here, so the same mission gets the same
+    metres (and the same turn angles) whichever command looks at it.
+    """
+    lat = (float(first_latlon[0]) + float(last_latlon[0])) / 2.0
+    lon = (float(first_latlon[1]) + float(last_latlon[1])) / 2.0
+    return max(-89.0, min(89.0, lat)), lon
+
+
 class Terrain:
     """A DTM with bilinear and conservative height queries in a local metric frame.
 

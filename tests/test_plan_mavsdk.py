@@ -21,7 +21,7 @@ _TWIN = {5: 0, 6: 3, 11: 10}
 def offline_system():
     """``offline_system(autopilot_code)`` -> a mavsdk System (sysid 1) that has only heard one HEARTBEAT."""
     os.environ["MAVLINK20"] = "1"
-    from mavsdk import ComponentType, Configuration, Mavsdk, log_subscribe
+    from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk, log_subscribe
     from pymavlink import mavutil
 
     mavutil.set_dialect("ardupilotmega")
@@ -34,12 +34,16 @@ def offline_system():
         assert int(m.add_any_connection("raw://")) == 0
         packer = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         m.pass_received_raw_bytes(bytes(packer.heartbeat_encode(2, autopilot_code, 0, 0, 4).pack(packer)))
+        # The System appears before MAVSDK has read the HEARTBEAT's autopilot field, and the importer's
+        # ArduPilot rule (plannedHomePosition as item 0) depends on it: wait for the identification itself.
+        want = {3: Autopilot.ARDUPILOT, 12: Autopilot.PX4}.get(autopilot_code, Autopilot.GENERIC)
         deadline = time.monotonic() + 5
-        while not m.get_systems() and time.monotonic() < deadline:
+        while time.monotonic() < deadline:
+            systems = m.get_systems()
+            if systems and systems[0].autopilot_type() == want:
+                return systems[0]
             time.sleep(0.01)
-        systems = m.get_systems()
-        assert systems, "mavsdk did not make a System from the HEARTBEAT"
-        return systems[0]
+        raise AssertionError(f"mavsdk did not identify the HEARTBEAT's autopilot {autopilot_code} as {want}")
 
     yield make
     for m in made:

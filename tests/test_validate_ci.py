@@ -129,7 +129,8 @@ def test_workflow_validate_step_fails_on_the_low_plan_and_reports(plans_repo):
 
 def test_workflow_passes_when_every_plan_is_safe(plans_repo):
     wf = _workflow()
-    env = {"LIMITS": "--dtm dtm/ --clearance 250"}
+    # The low waypoint (280 m AGL) is ~98 m above the conservative terrain there: both plans clear 50 m.
+    env = {"LIMITS": "--dtm dtm/ --clearance 50"}
     run = _bash(_step(wf, "Validate every plan")["run"], plans_repo, env)
     assert run.returncode == 0, run.stdout + run.stderr
     assert wf[True]["pull_request"]["paths"]   # YAML 1.1 reads the key `on` as true

@@ -119,7 +119,7 @@ def test_violations_exit_1_listing_seq_position_margin(capsys, tmp_path, default
 
     items = list(default_mission.items)
     k = 10
-    items[k] = replace(items[k], z=250.0)   # terrain frame: 50 m under S_d = 300
+    items[k] = replace(items[k], z=250.0)   # terrain frame: 50 m under S_d = 300 above the DTM, more above its quad
     bad = tmp_path / "low.plan"
     write_mission(bad, replace(default_mission, items=tuple(items)))
     report = tmp_path / "r.json"
@@ -127,9 +127,16 @@ def test_violations_exit_1_listing_seq_position_margin(capsys, tmp_path, default
     assert code == 1 and err == ""
     lines = out.splitlines()
     assert lines[0] == f"{bad}: 2 violations"
-    assert all(line.startswith(f"  seq {k}") and "margin -50.0 m" in line for line in lines[1:3])
+    assert all(line.startswith(f"  seq {k}") and "margin -" in line for line in lines[1:3])
     v = json.loads(report.read_text())["files"][0]["violations"][0]
-    assert v["seq"] == k and v["kind"] == "clearance" and v["margin"] == -50.0
+    # Over the waypoint itself the vehicle is 250 m above the bilinear DTM, which lies at or below the
+    # conservative terrain (the quad maximum) there.
+    from nica_mission.terrain import open_terrain
+
+    t = open_terrain(DEFAULT_DTM)
+    u, vv = t.pixel_from_latlon(items[k].lat_deg, items[k].lon_deg)
+    at_wp = 250.0 + float(t.height_at_pixel(u, vv)) - float(t.quad_max_at_pixel(u, vv)) - 300.0
+    assert v["seq"] == k and v["kind"] == "clearance" and v["margin"] <= min(-50.0, at_wp) + 1e-3
     assert v["lat_deg"] == pytest.approx(items[k].lat_deg) and v["alt_amsl_m"] > 0
 
 

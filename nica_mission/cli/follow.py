@@ -47,12 +47,11 @@ def run(args) -> int:
     from ..follow import follow_route
     from ..formats import write_mission
     from ..formats.route import read_route
-    from ..terrain import open_terrain
+    from ..terrain import frame_centre, open_terrain
 
     route = read_route(args.route)
-    # The local frame validate picks for this mission (middle of launch and landing): same metres, same zone.
-    mid = ((route.lat_deg[0] + route.lat_deg[-1]) / 2.0, (route.lon_deg[0] + route.lon_deg[-1]) / 2.0)
-    terrain = open_terrain(args.dtm, center_latlon=(float(mid[0]), float(mid[1])))
+    terrain = open_terrain(args.dtm, center_latlon=frame_centre((route.lat_deg[0], route.lon_deg[0]),
+                                                                (route.lat_deg[-1], route.lon_deg[-1])))
     result = follow_route(route, terrain, clearance_m=args.clearance, frame=args.frame, autopilot=args.autopilot,
                           speed_mps=args.speed, climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
                           ceiling_amsl_m=args.ceiling, max_leg_m=args.max_leg_m, tolerance_m=args.tolerance,
@@ -93,7 +92,8 @@ def format_follow(s: dict) -> str:
         ("route points", s["route_points"]),
         ("waypoints", f"{s['waypoints']} ({s['items']} mission items)"),
         ("path length", f"{s['length_m']:,.0f} m"),
-        ("min clearance", f"{s['min_clearance_m']:.1f} m (S_d {s['clearance_m']:g} m, proven on every leg)"),
+        ("min clearance", f"{s['min_clearance_m']:.1f} m above the conservative terrain along the flown path "
+                          f"(S_d {s['clearance_m']:g} m, proven on every leg)"),
         ("mean excess", f"{s['mean_excess_m']:.1f} m over S_d (floor {s['floor_mean_excess_m']:.1f} m, "
                         f"tolerance {s['tolerance_m']:g} m)"),
         ("max gradient", f"climb {s['max_climb_gradient']:.3f} (limit {s['climb_gradient_limit']:.3f}), "

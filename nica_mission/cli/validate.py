@@ -157,8 +157,9 @@ def _center(mission):
     """The middle of launch and landing: the planner's own choice of local frame for its missions."""
     pts = _item_positions(mission)
     first = tuple(mission.home[:2]) if _has_home(mission) or not pts else pts[0]
-    last = pts[-1] if pts else first
-    return (max(-89.0, min(89.0, (first[0] + last[0]) / 2.0)), (first[1] + last[1]) / 2.0)
+    from ..terrain import frame_centre
+
+    return frame_centre(first, pts[-1] if pts else first)
 
 
 def run(args) -> int:
@@ -213,12 +214,15 @@ def _print(path: str, report, quiet: bool) -> None:
             return
         parts = [f"{report.n_items} items, {report.n_legs} legs"]
         if math.isfinite(report.min_clearance_m):
-            parts.append(f"min clearance {report.min_clearance_m:.1f} m (limit {lim.clearance_m:g})")
+            parts.append(f"min clearance {report.min_clearance_m:.1f} m above the conservative terrain "
+                         f"(limit {lim.clearance_m:g})")
         if lim.max_turn_deg is not None and report.n_legs > 1:
             parts.append(f"max turn {report.max_turn_deg:.1f} deg (limit {lim.max_turn_deg:g})")
         if math.isfinite(report.max_amsl_m):
             ceiling = f" (ceiling {lim.ceiling_amsl_m:g})" if lim.ceiling_amsl_m is not None else ""
             parts.append(f"highest {report.max_amsl_m:.0f} m AMSL{ceiling}")
+        if report.flight_time_s is not None:
+            parts.append(f"flight time {report.flight_time_s:.0f} s")
         print(f"{path}: OK: " + ", ".join(parts))
     else:
         n = len(report.violations)
