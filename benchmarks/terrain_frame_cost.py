@@ -33,7 +33,8 @@ SPECS = [("north_tehran.toml", []), ("damavand.toml", []),
 def plan(pythonpath: str, spec: str, seed: int, extra: list[str], out: str) -> bool:
     env = dict(os.environ, PYTHONPATH=pythonpath)
     r = subprocess.run([sys.executable, "-m", "nica_mission", "plan", spec, "--seed", str(seed), "--frame",
-                        "terrain", "-o", out, *extra], env=env, cwd=REPO, capture_output=True, text=True)
+                        "terrain", "-o", out, *extra], env=env, cwd=os.path.dirname(out), capture_output=True,
+                       text=True)   # not from the repository: its own nica_mission would shadow PYTHONPATH
     return r.returncode == 0 and os.path.exists(out)
 
 

@@ -22,12 +22,10 @@ Method
 2. **Required altitude R at each node**, such that any straight leg between nodes whose altitude is >= R at
    every node it passes is safe:
 
-   * AMSL / relative frames (a straight 3-D leg): the proof walks each leg in steps of half a cell and charges
-     each step the highest quad (square between four cell centres) its bounding box touches, against the lower
-     of the step's two end altitudes. A step lies within half a cell plus one node spacing of its first node,
-     and its ends lie between nodes at most floor(0.5 / h) + 2 nodes apart (h the node spacing in cells). So R
-     at node j = S_d + the highest quad touched by any such stretch that node j must carry: the terrain
-     envelope of quad maxima, dilated by about three quarters of a cell along the route.
+   * AMSL / relative frames (a straight 3-D leg): between two neighbouring nodes the leg is no lower than at
+     both, and every point of it lies in the interval's bounding box (widened by the 1e-7 degree rounding). So
+     R at node j = S_d + the highest quad (square between four cell centres) touched by the two intervals
+     beside node j: then the exact proof (the leg's altitude against the quad under each point) holds.
    * terrain frame: the vehicle flies the terrain (bilinear, the model its terrain database holds) plus the
      AGL target interpolated along the leg, so what it flies over rough ground is the terrain's own shape. The
      AGL needed at a node is S_d plus the largest gap between the conservative terrain (quad maxima: it bounds
@@ -81,7 +79,7 @@ from .flight.model import decode_altitude
 from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, check_frame)
 from .mission import Mission, Waypoint, items_from_waypoints, renumber
-from .terrain import _WALK_STEP, Terrain
+from .terrain import Terrain
 
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
 EXCESS_SAMPLE_CELLS = 1 / 32  # sampling of the excess figures: fine enough that floor and result compare
@@ -143,7 +141,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     where = _Where(source, nodes)
     ground = terrain.height_at_pixel(nodes.u, nodes.v)
     conservative = terrain.quad_max_at_pixel(nodes.u, nodes.v)
-    walk_top = _walk_envelope(terrain, nodes)          # highest quad a proof step near each node can charge
+    walk_top = _interval_envelope(terrain, nodes)      # highest quad the intervals beside each node touch
     bad = ~(np.isfinite(ground) & np.isfinite(conservative) & np.isfinite(walk_top))
     if bad.any():
         raise TerrainError(f"{source}: the route leaves the DTM {terrain.path or '(in memory)'} "
@@ -347,15 +345,16 @@ def _rect_lookup(terrain: Terrain, n: _Nodes, t_a, t_b, grid=None):
     return [look(ulo, vlo), look(ulo, vhi), look(uhi, vlo), look(uhi, vhi)]
 
 
-def _walk_envelope(terrain: Terrain, n: _Nodes) -> np.ndarray:
-    """Per node: the highest quad any proof step of a leg through the node can hold against it (see step 2)."""
-    piece = (_WALK_STEP + n.seg_h) / n.seg_span
-    t_end = np.minimum(1.0, n.seg_t + piece)
-    g = np.maximum.reduce(_rect_lookup(terrain, n, n.seg_t, t_end))
-    window = np.minimum(np.floor(_WALK_STEP / n.seg_h + 1e-9).astype(np.int64) + 2, n.seg_k) + 1
-    per_seg = _trailing_max(g, window)
+def _interval_envelope(terrain: Terrain, n: _Nodes) -> np.ndarray:
+    """Per node: the highest quad touched by the two node intervals beside it (their bounding boxes, widened
+    by the 1e-7 degree rounding). A leg that is at least this + S_d high at every node it passes is safe: between
+    two nodes its altitude is no lower than at both, and every point there lies in the interval's box."""
+    k = np.flatnonzero(n.seg_k < n.seg_n)
+    sub = _subset(n, k)
+    tops = np.maximum.reduce(_rect_lookup(terrain, sub, sub.seg_t, sub.seg_t + 1.0 / sub.seg_n))
     out = np.full(len(n.s), -np.inf)
-    np.maximum.at(out, n.seg_global, per_seg)
+    np.maximum.at(out, n.seg_global[k], tops)
+    np.maximum.at(out, n.seg_global[k] + 1, tops)
     return out
 
 
@@ -399,21 +398,6 @@ def _lookup(grid, u, v):
     b = np.floor(np.asarray(u) + 1.0)
     ok = (a >= 0) & (a < grid.shape[0]) & (b >= 0) & (b < grid.shape[1])
     return np.where(ok, grid[np.where(ok, a, 0).astype(np.intp), np.where(ok, b, 0).astype(np.intp)], np.nan)
-
-
-def _trailing_max(values: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """``max(values[j - length[j] + 1 : j + 1])`` for every j (a sparse table; ``length >= 1``)."""
-    levels = [values]
-    top = int(np.floor(np.log2(max(int(length.max()), 1))))
-    for p in range(1, top + 1):
-        prev, w = levels[-1], 1 << (p - 1)
-        cur = prev.copy()
-        cur[w:] = np.maximum(prev[w:], prev[:-w])
-        levels.append(cur)
-    p = np.floor(np.log2(length)).astype(np.int64)
-    j = np.arange(len(values))
-    table = np.stack(levels)
-    return np.maximum(table[p, j], table[p, j - length + (1 << p)])
 
 
 def _route_floor(route, n: _Nodes, ground: np.ndarray) -> np.ndarray:

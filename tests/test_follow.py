@@ -12,7 +12,7 @@ import pytest
 from conftest import REPO
 from nica_mission.cli import main
 from nica_mission.errors import FormatError, MissionError, TerrainError
-from nica_mission.follow import _trailing_max, follow_route, slope_limited_lower
+from nica_mission.follow import follow_route, slope_limited_lower
 from nica_mission.formats.route import make_route, read_geojson_text, read_kml_text, read_route
 
 ROUTES = os.path.join(REPO, "tests", "data", "routes")
@@ -118,15 +118,6 @@ def test_slope_limited_lower_is_the_max_plus_envelope():
     assert np.allclose(p, np.max(r[None, :] - cone, axis=1))
     slope = np.diff(p) / np.diff(s)
     assert (slope <= up + 1e-9).all() and (slope >= -down - 1e-9).all() and (p >= r - 1e-9).all()
-
-
-def test_trailing_max_matches_brute_force():
-    rng = np.random.default_rng(2)
-    v = rng.normal(size=200)
-    length = rng.integers(1, 12, 200)
-    length = np.minimum(length, np.arange(200) + 1)
-    want = [v[j - length[j] + 1:j + 1].max() for j in range(200)]
-    assert np.allclose(_trailing_max(v, length), want)
 
 
 def _ridge_terrain(ridge_m=900.0):
