@@ -111,10 +111,8 @@ class PlanningProblem:
         if self.z_low_m >= c.ceiling_amsl_m:
             raise SpecError(f"constraints.ceiling_amsl_m: {c.ceiling_amsl_m:g} m is below all terrain of the DTM")
         straight = float(np.hypot(*(self.landing_local[:2] - self.launch_local[:2])))
-        cell = terrain.cell_size_m
-        self.n_samples = int(np.clip(math.ceil(1.5 * straight / cell), MIN_SAMPLES, MAX_SAMPLES))
-        spacing = 1.5 * max(straight, cell) / (self.n_samples - 1)
-        self.envelope = terrain.envelope(max(1, math.ceil(0.5 * spacing / cell)))
+        self.n_samples, radius = sampling(straight, terrain.cell_size_m)
+        self.envelope = terrain.envelope(radius)
         self._basis = tr.bernstein_matrix(self.k + 1, np.linspace(0.0, 1.0, self.n_samples))
         self._fixed_time_s = c.takeoff_agl_m / v.climb_rate_mps + c.takeoff_agl_m / v.descent_rate_mps
         self.max_gradient_deg = (math.degrees(math.atan2(min(v.climb_rate_mps, v.descent_rate_mps),
@@ -130,19 +128,7 @@ class PlanningProblem:
         return np.array([float(x), float(y), h + self.spec.constraints.takeoff_agl_m])
 
     def _search_box(self) -> LocalBox:
-        a, b = self.launch_local, self.landing_local
-        margin = self.spec.mission.search_margin_m
-        if margin is None:
-            margin = max(0.5 * float(np.hypot(*(b[:2] - a[:2]))), 20.0 * self.terrain.cell_size_m)
-        box = LocalBox(min(a[0], b[0]) - margin, min(a[1], b[1]) - margin,
-                       max(a[0], b[0]) + margin, max(a[1], b[1]) + margin)
-        inset = self.terrain.cell_size_m
-        fp = self.terrain.bounds_local
-        box = box.intersect(LocalBox(fp.x_min_m + inset, fp.y_min_m + inset, fp.x_max_m - inset,
-                                     fp.y_max_m - inset))
-        if box.empty:
-            raise TerrainError(f"{self.terrain.path}: the DTM leaves no room to fly between launch and landing")
-        return box
+        return search_box(self.spec, self.terrain)
 
     # ----- decoding ------------------------------------------------------------------------------------
     def control_points(self, U: np.ndarray) -> np.ndarray:
@@ -192,6 +178,33 @@ class PlanningProblem:
         return self.details(U).cost
 
 
+def sampling(straight_m: float, cell_m: float) -> tuple[int, int]:
+    """Samples along the curve, and the envelope's radius in quads that bounds the terrain between them."""
+    n_samples = int(np.clip(math.ceil(1.5 * straight_m / cell_m), MIN_SAMPLES, MAX_SAMPLES))
+    spacing = 1.5 * max(straight_m, cell_m) / (n_samples - 1)
+    return n_samples, max(1, math.ceil(0.5 * spacing / cell_m))
+
+
+def search_box(spec: MissionSpec, frame) -> LocalBox:
+    """Where the free control points may go: the launch-landing rectangle grown by the search margin, cut to
+    the DTM's footprint less a cell. ``frame`` is a :class:`~nica_mission.terrain.Terrain` or, before any height
+    is read, its :class:`~nica_mission.terrain.RasterFrame`."""
+    a, b = (np.array([float(c) for c in frame.local_from_latlon(*ll)]) for ll in (spec.mission.launch,
+                                                                                 spec.mission.landing))
+    margin = spec.mission.search_margin_m
+    if margin is None:
+        margin = max(0.5 * float(np.hypot(*(b[:2] - a[:2]))), 20.0 * frame.cell_size_m)
+    box = LocalBox(min(a[0], b[0]) - margin, min(a[1], b[1]) - margin,
+                   max(a[0], b[0]) + margin, max(a[1], b[1]) + margin)
+    inset = frame.cell_size_m
+    fp = frame.bounds_local
+    box = box.intersect(LocalBox(fp.x_min_m + inset, fp.y_min_m + inset, fp.x_max_m - inset,
+                                 fp.y_max_m - inset))
+    if box.empty:
+        raise TerrainError(f"{frame.path}: the DTM leaves no room to fly between launch and landing")
+    return box
+
+
 @dataclass(frozen=True)
 class PlanResult:
     """What :func:`plan` found: the best trajectory, its figures and the optimizer's result."""
@@ -208,12 +221,29 @@ class PlanResult:
     extra: dict = field(default_factory=dict)
 
 
-def load_terrain_for(spec: MissionSpec) -> Terrain:
-    from .terrain import open_terrain
+#: DTM cells read beyond the envelope's reach around the search box: the bilinear and quad supports of the
+#: points on its rim, and rounding in the sampled box edges
+WINDOW_SLACK_CELLS = 4
+
+
+def load_terrain_for(spec: MissionSpec, source=None) -> Terrain:
+    """The terrain a mission needs, read from ``source`` (an open :class:`~nica_mission.terrain.TerrainSource`
+    of the spec's DTM) or from the spec's DTM: only the cells under the search box, grown by what the envelope
+    and the supports reach, are read. The planner queries nothing beyond them (the curve stays in the convex
+    hull of its control points, hence in the box), and every query inside gives what the whole raster gives."""
+    from .terrain import open_source
 
     lat = (spec.mission.launch[0] + spec.mission.landing[0]) / 2.0
     lon = (spec.mission.launch[1] + spec.mission.landing[1]) / 2.0
-    return open_terrain(spec.mission.dtm, center_latlon=(lat, lon))
+    if source is None:
+        with open_source(spec.mission.dtm) as opened:
+            return load_terrain_for(spec, opened)
+    frame = source.frame((lat, lon))
+    box = search_box(spec, frame)
+    a, b = (np.array([float(c) for c in frame.local_from_latlon(*ll)]) for ll in (spec.mission.launch,
+                                                                                 spec.mission.landing))
+    _, radius = sampling(float(np.hypot(*(b - a))), frame.cell_size_m)
+    return source.terrain(frame, box=box, margin_cells=radius + WINDOW_SLACK_CELLS)
 
 
 def plan(spec: MissionSpec, terrain: Terrain | None = None, *, callback=None) -> PlanResult:

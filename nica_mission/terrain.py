@@ -67,38 +67,44 @@ def local_crs_for(lat_deg: float, lon_deg: float):
                           "+datum=WGS84 +units=m +no_defs")
 
 
-class Terrain:
-    """A DTM with bilinear and conservative height queries in a local metric frame.
+@dataclass(frozen=True)
+class RasterWindow:
+    """Where loaded heights sit in their raster, and what is known of the whole raster without loading it.
 
-    Use :func:`open_terrain`. Arrays returned are float64; NaN (or +inf for the conservative query) marks
-    terrain that is not flyable.
+    The heights hold raster rows ``[row_off, row_off + rows)`` and columns ``[col_off, col_off + cols)``;
+    ``raster_transform`` and ``raster_shape`` describe the whole raster, ``height_range_m`` the lowest and
+    highest valid height of all of it (read once, strip by strip, by :class:`TerrainSource`).
     """
 
-    def __init__(self, heights_m: np.ndarray, transform, crs, *, path: str = "", center_latlon=None):
+    row_off: int
+    col_off: int
+    raster_shape: tuple[int, int]
+    raster_transform: object
+    height_range_m: tuple[float, float]
+
+
+class RasterFrame:
+    """A raster's geometry seen from a mission's local metric frame, without its heights.
+
+    What the planner needs before any height is read (the local frame, the raster's footprint and cell size,
+    the fast local -> pixel transform), so a mission's window can be chosen first and read alone.
+    """
+
+    _r0 = 0
+    _c0 = 0
+
+    def __init__(self, crs, raster_transform, raster_shape, *, center_latlon=None, path: str = ""):
         from pyproj import CRS, Transformer
 
         self.path = path
         self.crs = CRS.from_user_input(crs)
-        self.transform = transform  # affine: (col, row) of pixel corners -> DTM CRS
-        self._inverse = ~transform
-        h = np.asarray(heights_m, dtype=np.float64)
-        self.shape = h.shape
-        self.heights_m = h
-        # Edge-replicated padding: padded[i + 1, j + 1] == h[i, j].
-        self._padded = np.pad(h, 1, mode="edge")
-        p = self._padded
-        q = np.maximum(np.maximum(p[:-1, :-1], p[:-1, 1:]), np.maximum(p[1:, :-1], p[1:, 1:]))
-        self._quad_max = np.where(np.isnan(q), np.inf, q)  # shape (H + 1, W + 1)
-        finite = h[np.isfinite(h)]
-        if finite.size == 0:
-            raise TerrainError(f"{path or 'dtm'}: the raster holds no valid height")
-        self.min_height_m = float(finite.min())
-        self.max_height_m = float(finite.max())
-
+        self.raster_transform = raster_transform
+        self._raster_inverse = ~raster_transform
+        self.raster_shape = tuple(int(n) for n in raster_shape)
+        rows, cols = self.raster_shape
         wgs84 = CRS.from_epsg(4326)
         if center_latlon is None:
-            rows, cols = self.shape
-            cx, cy = transform @ (cols / 2.0, rows / 2.0)
+            cx, cy = raster_transform @ (cols / 2.0, rows / 2.0)
             lon, lat = Transformer.from_crs(self.crs, wgs84, always_xy=True).transform(cx, cy)
             center_latlon = (lat, lon)
         self.local_crs = local_crs_for(*center_latlon)
@@ -110,6 +116,25 @@ class Terrain:
         self.bounds_local = self._footprint_box()
         self._build_lookup()
         self.cell_size_m = self._cell_size()
+
+    def pixel_window(self, box: LocalBox, margin_cells: int) -> tuple[int, int, int, int]:
+        """``(row_off, col_off, rows, cols)`` of the raster cells under a local box, grown by ``margin_cells``
+        on every side and cut to the raster (the box's edges sampled every 1/100 of their length)."""
+        t = np.linspace(0.0, 1.0, 101)
+        x = np.concatenate([box.x_min_m + t * (box.x_max_m - box.x_min_m), np.full_like(t, box.x_max_m),
+                            box.x_max_m - t * (box.x_max_m - box.x_min_m), np.full_like(t, box.x_min_m)])
+        y = np.concatenate([np.full_like(t, box.y_min_m), box.y_min_m + t * (box.y_max_m - box.y_min_m),
+                            np.full_like(t, box.y_max_m), box.y_max_m - t * (box.y_max_m - box.y_min_m)])
+        u, v = self._raster_pixel_from_local(x, y)
+        rows, cols = self.raster_shape
+        m = int(margin_cells)
+        r0 = max(0, int(math.floor(float(np.min(v)))) - m)
+        c0 = max(0, int(math.floor(float(np.min(u)))) - m)
+        r1 = min(rows, int(math.ceil(float(np.max(v)))) + 1 + m)
+        c1 = min(cols, int(math.ceil(float(np.max(u)))) + 1 + m)
+        if r1 <= r0 or c1 <= c0:
+            return 0, 0, 0, 0
+        return r0, c0, r1 - r0, c1 - c0
 
     # ----- frames ---------------------------------------------------------------------------------------
     def local_from_latlon(self, lat_deg, lon_deg):
@@ -123,8 +148,7 @@ class Terrain:
 
     def pixel_from_latlon(self, lat_deg, lon_deg):
         """WGS84 degrees -> fractional pixel-centre coordinates (u = column, v = row; 0 = first centre)."""
-        X, Y = self._wgs_to_dtm.transform(np.asarray(lon_deg, float), np.asarray(lat_deg, float))
-        return self._pixel_from_crs(X, Y)
+        return self._to_window(*self._raster_pixel_from_latlon(lat_deg, lon_deg))
 
     def pixel_from_local(self, x_m, y_m, *, exact: bool = True):
         """Local metres -> pixel-centre coordinates.
@@ -133,6 +157,13 @@ class Terrain:
         footprint (checked on a finer grid at load: at most ``fast_error_px``, about 1e-3 of a cell on the
         shipped 1 x 1 degree tile): the optimiser's hot path, several times faster than a pyproj call.
         """
+        return self._to_window(*self._raster_pixel_from_local(x_m, y_m, exact=exact))
+
+    def _raster_pixel_from_latlon(self, lat_deg, lon_deg):
+        X, Y = self._wgs_to_dtm.transform(np.asarray(lon_deg, float), np.asarray(lat_deg, float))
+        return self._pixel_from_crs(X, Y)
+
+    def _raster_pixel_from_local(self, x_m, y_m, *, exact: bool = True):
         x = np.asarray(x_m, float)
         y = np.asarray(y_m, float)
         if exact:
@@ -148,68 +179,27 @@ class Terrain:
         return u, v
 
     def _pixel_from_crs(self, X, Y):
-        col, row = self._inverse @ (np.asarray(X, float), np.asarray(Y, float))
+        col, row = self._raster_inverse @ (np.asarray(X, float), np.asarray(Y, float))
         return np.asarray(col) - 0.5, np.asarray(row) - 0.5
 
-    # ----- heights --------------------------------------------------------------------------------------
-    def height_at_pixel(self, u, v):
-        """Bilinear height AMSL at pixel-centre coordinates; NaN outside the footprint or next to nodata."""
+    # Raster pixel coordinates <-> the window's. Subtracting, then adding back, a whole number no larger than
+    # the coordinate is exact in floating point, so a window's queries repeat the whole raster's arithmetic.
+    def _to_window(self, u, v):
+        if not (self._r0 or self._c0):
+            return u, v
+        return np.asarray(u) - self._c0, np.asarray(v) - self._r0
+
+    def _to_raster(self, u, v):
         u = np.asarray(u, float)
         v = np.asarray(v, float)
-        rows, cols = self.shape
-        inside = (u >= -0.5) & (u <= cols - 0.5) & (v >= -0.5) & (v <= rows - 0.5)
-        h = _bilinear(self._padded, np.clip(u + 1.0, 0.5, cols + 0.5), np.clip(v + 1.0, 0.5, rows + 0.5))
-        return np.where(inside, h, np.nan)
-
-    def height_at_latlon(self, lat_deg, lon_deg):
-        return self.height_at_pixel(*self.pixel_from_latlon(lat_deg, lon_deg))
-
-    def height(self, x_m, y_m, *, exact: bool = True):
-        """Bilinear height AMSL at local coordinates (metres)."""
-        return self.height_at_pixel(*self.pixel_from_local(x_m, y_m, exact=exact))
-
-    def envelope(self, radius_quads: int) -> "Envelope":
-        """The highest terrain within ``radius_quads`` quads of a point: the optimiser's cheap upper bound."""
-        return Envelope(self, radius_quads)
-
-    def quad_max_at_pixel(self, u, v):
-        """Highest corner of the quad holding each point; +inf outside the footprint or next to nodata."""
-        return _lookup(self._quad_max, u, v)
-
-    def leg_clearance(self, u0, v0, z0, u1, v1, z1):
-        """Conservative clearance of straight legs, vectorised over legs.
-
-        Legs run straight in pixel space from (u0, v0) at altitude z0 (m AMSL) to (u1, v1) at z1, the altitude
-        varying linearly. Returns ``(clearance_m, t_worst, max_terrain_m)``: the smallest altitude above the
-        highest terrain any part of the leg can meet, the leg fraction where it occurs and that terrain height.
-        ``-inf`` clearance means the leg leaves the DTM or touches nodata.
-        """
-        u0, v0, z0, u1, v1, z1 = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, float))
-                                                       for a in (u0, v0, z0, u1, v1, z1)))
-        n_legs = u0.size
-        span = np.maximum(np.abs(u1 - u0), np.abs(v1 - v0))
-        steps = np.maximum(1, np.ceil(span / _WALK_STEP).astype(np.int64))
-        leg = np.repeat(np.arange(n_legs), steps)
-        start = np.concatenate(([0], np.cumsum(steps)[:-1]))
-        k = np.arange(leg.size) - start[leg]
-        ta = k / steps[leg]
-        tb = (k + 1) / steps[leg]
-        ua = u0[leg] + (u1 - u0)[leg] * ta
-        va = v0[leg] + (v1 - v0)[leg] * ta
-        ub = u0[leg] + (u1 - u0)[leg] * tb
-        vb = v0[leg] + (v1 - v0)[leg] * tb
-        step_max = np.maximum.reduce([_lookup(self._quad_max, ua, va), _lookup(self._quad_max, ub, vb),
-                                      _lookup(self._quad_max, ua, vb), _lookup(self._quad_max, ub, va)])
-        z_low = np.minimum(z0[leg] + (z1 - z0)[leg] * ta, z0[leg] + (z1 - z0)[leg] * tb)
-        margin = z_low - step_max
-        order = np.lexsort((margin, leg))
-        first = order[start]
-        return margin[first], ta[first], step_max[first]
+        if not (self._r0 or self._c0):
+            return u, v
+        return u + self._c0, v + self._r0
 
     # ----- internals ------------------------------------------------------------------------------------
     def _footprint_box(self) -> LocalBox:
         """The largest axis-aligned local rectangle inside the raster footprint (sampled edges)."""
-        rows, cols = self.shape
+        rows, cols = self.raster_shape
         t = np.linspace(0.0, 1.0, 101)
         edges = {
             "west": (np.zeros_like(t), t * rows), "east": (np.full_like(t, cols), t * rows),
@@ -217,7 +207,7 @@ class Terrain:
         }
         xy = {}
         for name, (c, r) in edges.items():
-            X, Y = self.transform @ (c, r)
+            X, Y = self.raster_transform @ (c, r)
             xy[name] = self._dtm_to_local.transform(X, Y)
         self._fit_box = LocalBox(
             min(v[0].min() for v in xy.values()), min(v[1].min() for v in xy.values()),
@@ -242,7 +232,7 @@ class Terrain:
 
         def grid(n):
             gx, gy = np.meshgrid(np.linspace(b.x_min_m, b.x_max_m, n), np.linspace(b.y_min_m, b.y_max_m, n))
-            u, v = self.pixel_from_local(gx.ravel(), gy.ravel(), exact=True)
+            u, v = self._raster_pixel_from_local(gx.ravel(), gy.ravel(), exact=True)
             return design(gx.ravel(), gy.ravel()), np.asarray(u), np.asarray(v)
 
         A, u, v = grid(_FIT_NODES // 2 + 1)
@@ -253,13 +243,133 @@ class Terrain:
         self.fast_error_px = float(max(np.abs(A @ self._fit_u - u).max(), np.abs(A @ self._fit_v - v).max()))
 
     def _cell_size(self) -> float:
-        rows, cols = self.shape
+        rows, cols = self.raster_shape
         u = np.array([cols / 2 - 0.5, cols / 2 + 0.5, cols / 2 - 0.5])
         v = np.array([rows / 2 - 0.5, rows / 2 - 0.5, rows / 2 + 0.5])
-        X, Y = self.transform @ (u + 0.5, v + 0.5)
+        X, Y = self.raster_transform @ (u + 0.5, v + 0.5)
         x, y = self._dtm_to_local.transform(X, Y)
         return float(min(math.hypot(x[1] - x[0], y[1] - y[0]), math.hypot(x[2] - x[0], y[2] - y[0])))
 
+
+class Terrain(RasterFrame):
+    """A DTM (or a window of one) with bilinear and conservative height queries in a local metric frame.
+
+    Use :func:`open_terrain` or :meth:`TerrainSource.terrain`. Arrays returned are float64; NaN (or +inf for
+    the conservative query) marks terrain that is not flyable, which includes everything outside the loaded
+    window of a windowed terrain: a window too small can make a plan worse or refuse it, never unsafe.
+
+    Pixel coordinates, ``transform``, ``shape`` and ``heights_m`` are those of the loaded heights. Everything
+    describing the raster itself (``bounds_local``, ``cell_size_m``, the fast transform's fit, the height
+    range) is the whole raster's, and every query is computed in the whole raster's pixel frame (a window's
+    integer offset is added back exactly), so a window answers every query inside it bit for bit as the
+    whole raster does, and the planner's results do not depend on the window.
+    """
+
+    def __init__(self, heights_m: np.ndarray, transform, crs, *, path: str = "", center_latlon=None,
+                 window: RasterWindow | None = None, frame: "RasterFrame | None" = None):
+        self.path = path
+        h = np.asarray(heights_m, dtype=np.float64)
+        self.shape = h.shape
+        self.heights_m = h
+        if window is None:
+            finite = h[np.isfinite(h)]
+            if finite.size == 0:
+                raise TerrainError(f"{path or 'dtm'}: the raster holds no valid height")
+            window = RasterWindow(0, 0, h.shape, transform, (float(finite.min()), float(finite.max())))
+        self.window = window
+        self._r0, self._c0 = window.row_off, window.col_off
+        self.raster_shape = tuple(window.raster_shape)
+        # affine: (col, row) of the loaded heights' pixel corners -> DTM CRS
+        self.transform = window.raster_transform * window.raster_transform.translation(self._c0, self._r0) \
+            if (self._r0 or self._c0) else window.raster_transform
+        self.min_height_m, self.max_height_m = (float(v) for v in window.height_range_m)
+        # Edge-replicated padding of the whole raster, seen through the window: padded[i + 1, j + 1] == h[i, j]
+        # in raster indices, offset by (row_off, col_off). Where the window stops inside the raster the padding
+        # ring is unknown terrain (NaN), where it meets the raster's edge the edge is replicated as for the whole.
+        rows, cols = self.raster_shape
+        pad = np.pad(h, 1, mode="edge")
+        if self._r0 > 0:
+            pad[0, :] = np.nan
+        if self._r0 + h.shape[0] < rows:
+            pad[-1, :] = np.nan
+        if self._c0 > 0:
+            pad[:, 0] = np.nan
+        if self._c0 + h.shape[1] < cols:
+            pad[:, -1] = np.nan
+        self._padded = pad
+        p = self._padded
+        q = np.maximum(np.maximum(p[:-1, :-1], p[:-1, 1:]), np.maximum(p[1:, :-1], p[1:, 1:]))
+        self._quad_max = np.where(np.isnan(q), np.inf, q)  # raster quads (row_off.., col_off..) of (H + 1, W + 1)
+
+        if frame is None:
+            frame = RasterFrame(crs, window.raster_transform, window.raster_shape, center_latlon=center_latlon,
+                                path=path)
+        elif frame.raster_shape != self.raster_shape or frame.raster_transform != window.raster_transform:
+            raise ValueError("the frame belongs to another raster")
+        self.__dict__.update({k: v for k, v in frame.__dict__.items() if k not in ("_r0", "_c0", "path")})
+
+    # ----- heights --------------------------------------------------------------------------------------
+    def height_at_pixel(self, u, v):
+        """Bilinear height AMSL at pixel-centre coordinates; NaN outside the footprint or next to nodata."""
+        return self._raster_height(*self._to_raster(u, v))
+
+    def _raster_height(self, u, v):
+        rows, cols = self.raster_shape
+        inside = (u >= -0.5) & (u <= cols - 0.5) & (v >= -0.5) & (v <= rows - 0.5)
+        h = _bilinear(self._padded, np.clip(u + 1.0, 0.5, cols + 0.5), np.clip(v + 1.0, 0.5, rows + 0.5),
+                      (rows + 2, cols + 2), (self._r0, self._c0))
+        return np.where(inside, h, np.nan)
+
+    def height_at_latlon(self, lat_deg, lon_deg):
+        return self._raster_height(*self._raster_pixel_from_latlon(lat_deg, lon_deg))
+
+    def height(self, x_m, y_m, *, exact: bool = True):
+        """Bilinear height AMSL at local coordinates (metres)."""
+        return self._raster_height(*self._raster_pixel_from_local(x_m, y_m, exact=exact))
+
+    def envelope(self, radius_quads: int) -> "Envelope":
+        """The highest terrain within ``radius_quads`` quads of a point: the optimiser's cheap upper bound."""
+        return Envelope(self, radius_quads)
+
+    def quad_max_at_pixel(self, u, v):
+        """Highest corner of the quad holding each point; +inf outside the footprint or next to nodata."""
+        return self._lookup(self._quad_max, *self._to_raster(u, v))
+
+    def _lookup(self, grid_q, u, v):
+        return _lookup(grid_q, u, v, (self._r0, self._c0))
+
+    def leg_clearance(self, u0, v0, z0, u1, v1, z1):
+        """Conservative clearance of straight legs, vectorised over legs.
+
+        Legs run straight in pixel space from (u0, v0) at altitude z0 (m AMSL) to (u1, v1) at z1, the altitude
+        varying linearly. Returns ``(clearance_m, t_worst, max_terrain_m)``: the smallest altitude above the
+        highest terrain any part of the leg can meet, the leg fraction where it occurs and that terrain height.
+        ``-inf`` clearance means the leg leaves the DTM or touches nodata.
+        """
+        u0, v0 = self._to_raster(u0, v0)
+        u1, v1 = self._to_raster(u1, v1)
+        u0, v0, z0, u1, v1, z1 = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, float))
+                                                       for a in (u0, v0, z0, u1, v1, z1)))
+        n_legs = u0.size
+        span = np.maximum(np.abs(u1 - u0), np.abs(v1 - v0))
+        steps = np.maximum(1, np.ceil(span / _WALK_STEP).astype(np.int64))
+        leg = np.repeat(np.arange(n_legs), steps)
+        start = np.concatenate(([0], np.cumsum(steps)[:-1]))
+        k = np.arange(leg.size) - start[leg]
+        ta = k / steps[leg]
+        tb = (k + 1) / steps[leg]
+        ua = u0[leg] + (u1 - u0)[leg] * ta
+        va = v0[leg] + (v1 - v0)[leg] * ta
+        ub = u0[leg] + (u1 - u0)[leg] * tb
+        vb = v0[leg] + (v1 - v0)[leg] * tb
+        q = self._quad_max
+        step_max = np.maximum.reduce([self._lookup(q, ua, va), self._lookup(q, ub, vb),
+                                      self._lookup(q, ua, vb), self._lookup(q, ub, va)])
+        z_low = np.minimum(z0[leg] + (z1 - z0)[leg] * ta, z0[leg] + (z1 - z0)[leg] * tb)
+        margin = z_low - step_max
+        order = np.lexsort((margin, leg))
+        first = order[start]
+        return margin[first], ta[first], step_max[first]
 
 class Envelope:
     """Quad maxima dilated by a radius: an upper bound of the terrain near a point, looked up in O(1)."""
@@ -278,14 +388,19 @@ class Envelope:
 
     def at_local(self, x_m, y_m):
         """Upper bound of the terrain AMSL near local points (fast lookup-table transform); +inf if outside."""
-        u, v = self._terrain.pixel_from_local(x_m, y_m, exact=False)
-        return _lookup(self._grid, u, v)
+        t = self._terrain
+        return t._lookup(self._grid, *t._raster_pixel_from_local(x_m, y_m, exact=False))
 
 
-def _lookup(grid_q: np.ndarray, u, v):
-    """Value of the quad (padded-grid cell) holding pixel-centre point (u, v); +inf outside the grid."""
+def _lookup(grid_q: np.ndarray, u, v, origin=(0, 0)):
+    """Value of the quad (padded-grid cell) holding raster pixel-centre point (u, v); +inf outside the grid.
+
+    ``grid_q`` holds the raster's quads from row ``origin[0]``, column ``origin[1]`` on (a window's)."""
     a = np.floor(np.asarray(v) + 1.0)
     b = np.floor(np.asarray(u) + 1.0)
+    if origin[0] or origin[1]:
+        a = a - origin[0]
+        b = b - origin[1]
     rows, cols = grid_q.shape
     ok = (a >= 0) & (a < rows) & (b >= 0) & (b < cols)
     ai = np.where(ok, a, 0).astype(np.intp)
@@ -293,15 +408,30 @@ def _lookup(grid_q: np.ndarray, u, v):
     return np.where(ok, grid_q[ai, bi], np.inf)
 
 
-def _bilinear(grid: np.ndarray, fx, fy):
-    """Bilinear interpolation of ``grid[row, col]`` at fractional (col=fx, row=fy), clamped to the grid."""
-    rows, cols = grid.shape
+def _bilinear(grid: np.ndarray, fx, fy, full_shape=None, origin=(0, 0)):
+    """Bilinear interpolation of ``grid[row, col]`` at fractional (col=fx, row=fy), clamped to the grid.
+
+    ``grid`` may be a window, from row ``origin[0]``, column ``origin[1]`` on, of a grid of ``full_shape``:
+    the clamping and the arithmetic are the full grid's; a point whose support leaves the window is NaN."""
+    rows, cols = full_shape or grid.shape
     fx = np.clip(np.asarray(fx, float), 0.0, cols - 1.0)
     fy = np.clip(np.asarray(fy, float), 0.0, rows - 1.0)
     x0 = np.minimum(np.floor(fx).astype(np.intp), cols - 2)
     y0 = np.minimum(np.floor(fy).astype(np.intp), rows - 2)
     tx = fx - x0
     ty = fy - y0
+    if origin[0] or origin[1] or grid.shape != (rows, cols):
+        xw = x0 - origin[1]
+        yw = y0 - origin[0]
+        ok = (xw >= 0) & (xw < grid.shape[1] - 1) & (yw >= 0) & (yw < grid.shape[0] - 1)
+        xw = np.where(ok, xw, 0)
+        yw = np.where(ok, yw, 0)
+        g00 = grid[yw, xw]
+        g01 = grid[yw, xw + 1]
+        g10 = grid[yw + 1, xw]
+        g11 = grid[yw + 1, xw + 1]
+        h = (g00 * (1 - tx) + g01 * tx) * (1 - ty) + (g10 * (1 - tx) + g11 * tx) * ty
+        return np.where(ok, h, np.nan)
     g00 = grid[y0, x0]
     g01 = grid[y0, x0 + 1]
     g10 = grid[y0 + 1, x0]
@@ -309,30 +439,118 @@ def _bilinear(grid: np.ndarray, fx, fy):
     return (g00 * (1 - tx) + g01 * tx) * (1 - ty) + (g10 * (1 - tx) + g11 * tx) * ty
 
 
-def open_terrain(path, *, center_latlon=None) -> Terrain:
-    """Read a single-band GeoTIFF DTM (heights in metres AMSL) with rasterio.
+#: rows read at a time when a whole raster is scanned for its height range (bounded memory on any raster)
+_SCAN_CELLS = 1 << 22
 
-    ``center_latlon`` centres the local frame (default: the raster's centre). Raises :class:`TerrainError`
-    with a one-line message for a missing file, a non-raster, a raster without CRS or without valid heights.
+
+class TerrainSource:
+    """An opened DTM: one rasterio dataset kept open, so that many missions read their own windows from it.
+
+    Use :func:`open_source`; close it (or use it as a context manager) when done. A rasterio dataset is not
+    for concurrent use: keep one source per thread (the batch planner keeps one per worker).
     """
-    import rasterio
-    from rasterio.errors import RasterioIOError
 
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise TerrainError(f"{path}: no such DTM file")
-    try:
-        with rasterio.open(path) as ds:
+    def __init__(self, path):
+        import rasterio
+        from rasterio.errors import RasterioIOError
+
+        path = os.fspath(path)
+        if not os.path.exists(path):
+            raise TerrainError(f"{path}: no such DTM file")
+        self.path = path
+        try:
+            self._ds = rasterio.open(path)
+        except RasterioIOError as exc:
+            raise TerrainError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") from None
+        ds = self._ds
+        try:
             if ds.crs is None:
                 raise TerrainError(f"{path}: the DTM has no coordinate reference system")
             if ds.count < 1:
                 raise TerrainError(f"{path}: the DTM has no band")
-            heights = ds.read(1).astype(np.float64)
-            valid = ds.read_masks(1) > 0  # GDAL's mask: nodata values and any internal mask
-            heights[~valid] = np.nan
-            transform, crs = ds.transform, ds.crs
-    except RasterioIOError as exc:
-        raise TerrainError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") from None
-    if abs(transform.b) > 1e-12 or abs(transform.d) > 1e-12:
-        raise TerrainError(f"{path}: rotated rasters are not supported")
-    return Terrain(heights, transform, crs.to_wkt(), path=path, center_latlon=center_latlon)
+            if abs(ds.transform.b) > 1e-12 or abs(ds.transform.d) > 1e-12:
+                raise TerrainError(f"{path}: rotated rasters are not supported")
+        except TerrainError:
+            ds.close()
+            raise
+        self.transform = ds.transform
+        self.crs_wkt = ds.crs.to_wkt()
+        self.shape = (ds.height, ds.width)
+        self._range = None
+
+    def close(self) -> None:
+        self._ds.close()
+
+    def __enter__(self) -> "TerrainSource":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def read(self, row_off: int = 0, col_off: int = 0, rows: int | None = None, cols: int | None = None):
+        """Heights (float64, NaN where GDAL's mask says nodata) of a block of the raster: only that block is
+        read and decoded."""
+        from rasterio.errors import RasterioIOError
+        from rasterio.windows import Window
+
+        rows = self.shape[0] - row_off if rows is None else rows
+        cols = self.shape[1] - col_off if cols is None else cols
+        window = Window(col_off, row_off, cols, rows)
+        try:
+            heights = self._ds.read(1, window=window).astype(np.float64)
+            valid = self._ds.read_masks(1, window=window) > 0  # nodata values and any internal mask
+        except RasterioIOError as exc:
+            raise TerrainError(f"{self.path}: not a readable raster ({str(exc).splitlines()[0]})") from None
+        heights[~valid] = np.nan
+        return heights
+
+    @property
+    def height_range_m(self) -> tuple[float, float]:
+        """Lowest and highest valid height of the whole raster, scanned once in strips of bounded size."""
+        if self._range is None:
+            rows, cols = self.shape
+            step = max(1, _SCAN_CELLS // max(1, cols))
+            low, high = math.inf, -math.inf
+            for r in range(0, rows, step):
+                h = self.read(r, 0, min(step, rows - r), cols)
+                finite = h[np.isfinite(h)]
+                if finite.size:
+                    low, high = min(low, float(finite.min())), max(high, float(finite.max()))
+            if low > high:
+                raise TerrainError(f"{self.path}: the raster holds no valid height")
+            self._range = (low, high)
+        return self._range
+
+    def frame(self, center_latlon=None) -> RasterFrame:
+        """The raster's geometry from the local frame centred on ``center_latlon`` (default: its centre)."""
+        return RasterFrame(self.crs_wkt, self.transform, self.shape, center_latlon=center_latlon, path=self.path)
+
+    def terrain(self, frame: RasterFrame | None = None, *, box: LocalBox | None = None,
+                margin_cells: int = 0, center_latlon=None) -> Terrain:
+        """The terrain of the whole raster, or only of the cells under ``box`` (local metres of ``frame``)
+        grown by ``margin_cells``: only those cells are read."""
+        frame = frame or self.frame(center_latlon)
+        if box is None:
+            return Terrain(self.read(), self.transform, self.crs_wkt, path=self.path, frame=frame)
+        r0, c0, rows, cols = frame.pixel_window(box, margin_cells)
+        if rows == 0:
+            raise TerrainError(f"{self.path}: the DTM does not cover the mission's area")
+        window = RasterWindow(r0, c0, self.shape, self.transform, self.height_range_m)
+        return Terrain(self.read(r0, c0, rows, cols), self.transform, self.crs_wkt, path=self.path,
+                       window=window, frame=frame)
+
+
+def open_source(path) -> TerrainSource:
+    """Open a single-band GeoTIFF DTM (heights in metres AMSL) for window reads. Raises :class:`TerrainError`
+    with a one-line message for a missing file, a non-raster, a raster without CRS or rotated."""
+    return TerrainSource(path)
+
+
+def open_terrain(path, *, center_latlon=None) -> Terrain:
+    """Read a whole single-band GeoTIFF DTM (heights in metres AMSL) with rasterio.
+
+    ``center_latlon`` centres the local frame (default: the raster's centre). Raises :class:`TerrainError`
+    with a one-line message for a missing file, a non-raster, a raster without CRS or without valid heights.
+    """
+    with open_source(path) as source:
+        return source.terrain(center_latlon=center_latlon)
