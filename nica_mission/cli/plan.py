@@ -80,58 +80,22 @@ def run(args) -> int:
     if not os.path.isdir(out_dir):
         raise SpecError(f"-o {out}: folder {out_dir} does not exist")
 
-    from ..planner import plan
+    from ..formats import write_mission
+    from ..pipeline import plan_mission
 
     bar = Progress(spec.planner.iterations, f"{spec.planner.algorithm}")
-    result = plan(spec, callback=lambda it, best: bar(it, f"best {best:.0f}"))
+    planned = plan_mission(spec, callback=lambda it, best: bar(it, f"best {best:.0f}"))
     bar.close()
-    summary = {"mission": spec.mission.name, "algorithm": spec.planner.algorithm, "seed": spec.planner.seed,
-               "evaluations": int(result.optimize.nfev), "iterations": int(result.optimize.nit),
-               "optimizer_seconds": round(float(result.optimize.seconds), 4)}
-    if not result.feasible:
-        summary.update(feasible=False, output=None, violations=result.violations,
-                       seconds=round(result.seconds, 3))
-        _report(summary, args.json, error="no feasible trajectory found; nothing written")
-        return 1
-
-    from ..errors import MissionError
-    from ..formats import write_mission
-    from ..mission import build_mission
-    from ..mission import summarize as mission_summary
-
-    try:
-        mission = build_mission(result)
-    except MissionError as exc:
-        summary.update(feasible=False, output=None, violations={"conversion": str(exc)},
-                       seconds=round(result.seconds, 3))
-        _report(summary, args.json, error=f"mission conversion failed: {exc}; nothing written")
-        return 1
-    figures = mission_summary(mission, spec)
-    summary.update(figures)
-    summary["seconds"] = round(result.seconds, 3)
-    if not figures["feasible"]:
-        summary["output"] = None
-        _report(summary, args.json, error="the emitted mission fails its own check; nothing written")
-        return 1
-    # The same gate users run on any plan: what the planner writes must pass it (e.g. the flown gradients of
-    # a terrain-following fixed wing, which depend on the terrain and not only on the plan).
-    from ..validate import Limits, validate
-
-    report = validate(mission, result.terrain, Limits.from_spec(spec))
-    summary["validated"] = report.ok
-    if not report.ok:
-        summary["feasible"] = False
-        summary["output"] = None
-        summary["violations"] = {f"validate {i + 1}": v.describe() for i, v in enumerate(report.violations[:5])}
-        _report(summary, args.json, error=f"the mission fails validate ({len(report.violations)} violations); "
-                                          "nothing written")
+    summary, mission = planned.summary, planned.mission
+    if planned.refused:
+        _report(summary, args.json, error=f"{planned.refused}; nothing written")
         return 1
     write_mission(out, mission)
     summary["output"] = out
     if getattr(args, "plot", None):
         from .show import plot_plan
 
-        plot_plan(args.plot, result, mission)
+        plot_plan(args.plot, planned.plan, mission)
         summary["plot"] = args.plot
     _report(summary, args.json)
     if getattr(args, "upload", None):
