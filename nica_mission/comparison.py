@@ -133,65 +133,13 @@ def run_all(runs: list[Run], *, workers: int = 1, dask: str | None = None,
     ``workers`` > 1 spreads them over that many local processes; ``dask`` is the address of a running Dask
     distributed scheduler (``tcp://host:8786``) to send them to instead (needs the ``dask`` extra).
     """
+    from .parallel import map_ordered
+
     runs = list(runs)
-    total = len(runs)
     if workers < 1:
         raise ComparisonError(f"workers: expected a whole number >= 1, got {workers}")
     _check_algorithms(runs)
-    report = progress or (lambda done, total: None)
-    report(0, total)
-    if dask:
-        return _run_dask(runs, dask, report, dask_timeout_s)
-    if workers == 1 or total <= 1:
-        out = []
-        for i, run in enumerate(runs):
-            out.append(execute(run))
-            report(i + 1, total)
-        return out
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    results: list = [None] * total
-    with ProcessPoolExecutor(max_workers=min(workers, total)) as pool:
-        futures = {pool.submit(_execute_chunk, runs[i:i + _chunk(total, workers)]): i
-                   for i in range(0, total, _chunk(total, workers))}
-        done = 0
-        for fut in as_completed(futures):
-            start = futures[fut]
-            chunk = fut.result()
-            results[start:start + len(chunk)] = chunk
-            done += len(chunk)
-            report(done, total)
-    return results
-
-
-def _chunk(total: int, workers: int) -> int:
-    # Small chunks keep the progress bar moving and the load balanced; a few runs per task cut the overhead.
-    return max(1, min(8, total // (4 * workers)))
-
-
-def _execute_chunk(runs):
-    return [execute(r) for r in runs]
-
-
-def _run_dask(runs, address, report, timeout_s):
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        raise ComparisonError("--dask needs the dask extra: pip install 'nica-mission[dask]'") from None
-    try:
-        client = Client(address, timeout=f"{timeout_s}s")
-    except (OSError, TimeoutError) as exc:
-        raise ComparisonError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
-    try:
-        futures = client.map(execute, runs, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        results: list = [None] * len(runs)
-        for done, fut in enumerate(as_completed(futures), start=1):
-            results[index[fut.key]] = fut.result()
-            report(done, len(runs))
-        return results
-    finally:
-        client.close()
+    return map_ordered(execute, runs, workers=workers, dask=dask, progress=progress, dask_timeout_s=dask_timeout_s)
 
 
 def _check_algorithms(runs):

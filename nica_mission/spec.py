@@ -12,6 +12,16 @@ Sections and keys (``missions/north_tehran.toml`` is a complete example)::
                   waypoint_tolerance_m
 
 Unknown sections or keys are errors, not ignored: a typo must not silently fall back to a default.
+
+A *network* spec plans many routes at once (``plan-batch``): the same sections without ``mission.launch``
+and ``mission.landing``, plus::
+
+    [network]     pattern ("all_pairs" | "hub_and_spoke"), hub (the hub station's name, hub_and_spoke only),
+                  one_way (optional, default false: all_pairs plans A->B only for A listed before B,
+                  hub_and_spoke only hub->station), stations = [{name = "...", position = [lat, lon]}, ...]
+
+Every route is the mission from one station to another under the rest of the spec, named
+``<origin>-to-<destination>`` (station names: letters, digits, underscores).
 """
 
 from __future__ import annotations
@@ -135,6 +145,7 @@ def _latlon(path: str, value: Any) -> tuple[float, float]:
 
 
 _SECTIONS = ("mission", "vehicle", "constraints", "planner", "output")
+PATTERNS = ("all_pairs", "hub_and_spoke")
 
 
 def _check_keys(section: str, table: dict, allowed) -> None:
@@ -144,6 +155,8 @@ def _check_keys(section: str, table: dict, allowed) -> None:
 
 
 def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
+    if "network" in raw:
+        raise SpecError("[network]: a network of routes; plan it with plan-batch")
     for name in raw:
         if name not in _SECTIONS:
             raise SpecError(f"[{name}]: unknown section (allowed: {', '.join(_SECTIONS)})")
@@ -256,12 +269,10 @@ def known_planner_keys(algorithm: str) -> list[str]:
     return base + list(ALGORITHMS[algorithm].option_names())
 
 
-def load_spec(path) -> MissionSpec:
-    """Read and validate a mission spec; paths inside it are relative to the spec file."""
-    path = os.fspath(path)
+def _read_toml(path: str) -> dict:
     try:
         with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise SpecError(f"{path}: no such spec file") from None
     except IsADirectoryError:
@@ -270,7 +281,143 @@ def load_spec(path) -> MissionSpec:
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise SpecError(f"{path}: not valid TOML (not UTF-8 text)") from None
+
+
+def load_spec(path) -> MissionSpec:
+    """Read and validate a mission spec; paths inside it are relative to the spec file."""
+    path = os.fspath(path)
+    raw = _read_toml(path)
     try:
         return _build(raw, base_dir=os.path.dirname(os.path.abspath(path)), source=path)
+    except SpecError as exc:
+        raise SpecError(f"{path}: {exc}") from None
+
+
+# ----- networks of routes (plan-batch) -------------------------------------------------------------------
+@dataclass(frozen=True)
+class Station:
+    name: str
+    position: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Route:
+    """One mission of a batch: its name (what its files are called), its end stations and its spec."""
+
+    name: str
+    origin: str
+    destination: str
+    spec: MissionSpec
+    group: str = ""          # the network's name (or the mission's, for a spec of one route)
+
+
+@dataclass(frozen=True)
+class NetworkSection:
+    pattern: str
+    stations: tuple[Station, ...]
+    hub: str | None = None
+    one_way: bool = False
+
+
+_NETWORK_KEYS = ("pattern", "hub", "one_way", "stations")
+_STATION_KEYS = ("name", "position")
+
+
+def _station_name(path: str, value: Any) -> str:
+    if not isinstance(value, str) or not value or not all(c.isascii() and (c.isalnum() or c == "_")
+                                                          for c in value):
+        raise SpecError(f"{path}: expected a name of letters, digits and underscores, got {value!r}")
+    return value
+
+
+def _network(raw: Any) -> NetworkSection:
+    if not isinstance(raw, dict):
+        raise SpecError(f"network: expected a table, got {raw!r}")
+    _check_keys("network", raw, _NETWORK_KEYS)
+    if "pattern" not in raw:
+        raise SpecError(f"network.pattern: missing (one of {', '.join(PATTERNS)})")
+    pattern = _choice("network.pattern", raw["pattern"], PATTERNS)
+    one_way = raw.get("one_way", False)
+    if not isinstance(one_way, bool):
+        raise SpecError(f"network.one_way: expected true or false, got {one_way!r}")
+    table = raw.get("stations")
+    if not isinstance(table, list) or len(table) < 2:
+        raise SpecError(f"network.stations: expected a list of at least 2 stations "
+                        f"({{name = \"...\", position = [lat, lon]}}), got {table!r}")
+    stations, seen_names, seen_positions = [], {}, {}
+    for i, st in enumerate(table):
+        key = f"network.stations[{i}]"
+        if not isinstance(st, dict):
+            raise SpecError(f"{key}: expected a table {{name = \"...\", position = [lat, lon]}}, got {st!r}")
+        _check_keys(key, st, _STATION_KEYS)
+        for k in _STATION_KEYS:
+            if k not in st:
+                raise SpecError(f"{key}.{k}: missing")
+        name = _station_name(f"{key}.name", st["name"])
+        position = _latlon(f"{key}.position", st["position"])
+        # File names are case-insensitive on some systems: Pass and pass would write one file.
+        if name.lower() in seen_names:
+            raise SpecError(f"{key}.name: {name!r} is already network.stations[{seen_names[name.lower()]}]")
+        if position in seen_positions:
+            raise SpecError(f"{key}.position: {list(position)} is already the position of station "
+                            f"{seen_positions[position]!r}; a route needs two places")
+        seen_names[name.lower()] = i
+        seen_positions[position] = name
+        stations.append(Station(name, position))
+    hub = raw.get("hub")
+    if pattern == "hub_and_spoke":
+        if hub is None:
+            raise SpecError("network.hub: missing (the name of the hub station)")
+        if hub not in {s.name for s in stations}:
+            raise SpecError(f"network.hub: {hub!r} is not a station (stations: "
+                            f"{', '.join(s.name for s in stations)})")
+    elif hub is not None:
+        raise SpecError(f"network.hub: only for pattern = \"hub_and_spoke\", not {pattern!r}")
+    return NetworkSection(pattern, tuple(stations), hub, one_way)
+
+
+def network_pairs(net: NetworkSection) -> list[tuple[Station, Station]]:
+    """The (origin, destination) station pairs the pattern asks for, in a fixed order."""
+    st = net.stations
+    if net.pattern == "all_pairs":
+        return [(a, b) for i, a in enumerate(st) for j, b in enumerate(st)
+                if i != j and (not net.one_way or i < j)]
+    hub = next(s for s in st if s.name == net.hub)
+    spokes = [s for s in st if s is not hub]
+    return [(hub, s) for s in spokes] + ([] if net.one_way else [(s, hub) for s in spokes])
+
+
+def route_name(origin: str, destination: str) -> str:
+    return f"{origin}-to-{destination}"
+
+
+def load_routes(path) -> tuple[Route, ...]:
+    """The routes a spec file asks for: its one mission, or every route of a network spec."""
+    path = os.fspath(path)
+    raw = _read_toml(path)
+    base_dir = os.path.dirname(os.path.abspath(path))
+    try:
+        if "network" not in raw:
+            spec = _build(raw, base_dir=base_dir, source=path)
+            return (Route(spec.mission.name, "", "", spec, spec.mission.name),)
+        raw = dict(raw)
+        net = _network(raw.pop("network"))
+        mission = raw.get("mission")
+        if not isinstance(mission, dict):
+            raise SpecError("[mission]: missing section" if mission is None
+                            else f"mission: expected a table, got {mission!r}")
+        if "name" not in mission:
+            raise SpecError("mission.name: missing (the network's name)")
+        group = _text("mission.name", mission["name"])
+        for key in ("launch", "landing"):
+            if key in mission:
+                raise SpecError(f"mission.{key}: a network's routes start and end at its stations; leave it out")
+        routes = []
+        for a, b in network_pairs(net):
+            name = route_name(a.name, b.name)
+            one = {**raw, "mission": {**mission, "name": name, "launch": list(a.position),
+                                      "landing": list(b.position)}}
+            routes.append(Route(name, a.name, b.name, _build(one, base_dir=base_dir, source=path), group))
+        return tuple(routes)
     except SpecError as exc:
         raise SpecError(f"{path}: {exc}") from None

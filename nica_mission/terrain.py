@@ -280,8 +280,12 @@ class Terrain(RasterFrame):
         self._r0, self._c0 = window.row_off, window.col_off
         self.raster_shape = tuple(window.raster_shape)
         # affine: (col, row) of the loaded heights' pixel corners -> DTM CRS
-        self.transform = window.raster_transform * window.raster_transform.translation(self._c0, self._r0) \
-            if (self._r0 or self._c0) else window.raster_transform
+        self.transform = window.raster_transform
+        if self._r0 or self._c0:
+            from rasterio.windows import Window, transform as window_transform
+
+            self.transform = window_transform(Window(self._c0, self._r0, h.shape[1], h.shape[0]),
+                                              window.raster_transform)
         self.min_height_m, self.max_height_m = (float(v) for v in window.height_range_m)
         # Edge-replicated padding of the whole raster, seen through the window: padded[i + 1, j + 1] == h[i, j]
         # in raster indices, offset by (row_off, col_off). Where the window stops inside the raster the padding
@@ -487,18 +491,21 @@ class TerrainSource:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def read(self, row_off: int = 0, col_off: int = 0, rows: int | None = None, cols: int | None = None):
+    def read(self, row_off: int = 0, col_off: int = 0, rows: int | None = None, cols: int | None = None, *,
+             out_shape: tuple[int, int] | None = None):
         """Heights (float64, NaN where GDAL's mask says nodata) of a block of the raster: only that block is
-        read and decoded."""
+        read and decoded. ``out_shape`` reads it decimated (GDAL's nearest-cell resampling, or an overview):
+        for pictures, never for a proof."""
         from rasterio.errors import RasterioIOError
         from rasterio.windows import Window
 
         rows = self.shape[0] - row_off if rows is None else rows
         cols = self.shape[1] - col_off if cols is None else cols
         window = Window(col_off, row_off, cols, rows)
+        shape = {} if out_shape is None else {"out_shape": tuple(int(n) for n in out_shape)}
         try:
-            heights = self._ds.read(1, window=window).astype(np.float64)
-            valid = self._ds.read_masks(1, window=window) > 0  # nodata values and any internal mask
+            heights = self._ds.read(1, window=window, **shape).astype(np.float64)
+            valid = self._ds.read_masks(1, window=window, **shape) > 0  # nodata values and any internal mask
         except RasterioIOError as exc:
             raise TerrainError(f"{self.path}: not a readable raster ({str(exc).splitlines()[0]})") from None
         heights[~valid] = np.nan

@@ -15,7 +15,7 @@ import sys
 from ..errors import NicaError
 
 #: command modules, in the order ``--help`` lists them
-COMMANDS = ["plan", "validate", "show", "follow", "upload", "download", "convert", "serve_terrain", "benchmark"]
+COMMANDS = ["plan", "plan_batch", "validate", "show", "follow", "upload", "download", "convert", "serve_terrain", "benchmark"]
 
 EXIT_USAGE = 2
 

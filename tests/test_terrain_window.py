@@ -1,0 +1,102 @@
+"""Window reads: a mission's window answers every query inside it as the whole raster does, bit for bit."""
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from nica_mission.terrain import LocalBox, open_source, open_terrain
+
+N44 = f"{REPO}/dtm/n44w072_srtm3.tif"
+CENTRE = (44.31, -71.46)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    with open_source(N44) as src:
+        frame = src.frame(CENTRE)
+        box = LocalBox(-20_000.0, -9_000.0, 17_000.0, 12_000.0)
+        window = src.terrain(frame, box=box, margin_cells=3)
+    return open_terrain(N44, center_latlon=CENTRE), window, box
+
+
+def test_only_the_window_is_loaded(pair):
+    whole, win, _ = pair
+    assert whole.shape == (1201, 1201)
+    assert win.heights_m.size < 0.3 * whole.heights_m.size and win.shape == win.heights_m.shape
+    assert win.raster_shape == whole.shape
+    # the raster-wide figures are the whole raster's (the planner decodes altitudes from the lowest terrain)
+    assert (win.min_height_m, win.max_height_m) == (whole.min_height_m, whole.max_height_m)
+    assert win.cell_size_m == whole.cell_size_m and win.bounds_local == whole.bounds_local
+    # the loaded heights are the raster's, where the window says
+    r0, c0 = win.window.row_off, win.window.col_off
+    assert np.array_equal(win.heights_m, whole.heights_m[r0:r0 + win.shape[0], c0:c0 + win.shape[1]],
+                          equal_nan=True)
+
+
+def test_queries_inside_the_window_are_bit_for_bit_the_whole_rasters(pair):
+    whole, win, box = pair
+    rng = np.random.default_rng(1)
+    x = rng.uniform(box.x_min_m, box.x_max_m, 20_000)
+    y = rng.uniform(box.y_min_m, box.y_max_m, 20_000)
+    lat, lon = whole.latlon_from_local(x, y)
+    assert np.array_equal(win.height_at_latlon(lat, lon), whole.height_at_latlon(lat, lon))
+    assert np.array_equal(win.height(x, y, exact=False), whole.height(x, y, exact=False))
+    uw, vw = win.pixel_from_latlon(lat, lon)
+    uf, vf = whole.pixel_from_latlon(lat, lon)
+    # pixel coordinates are the window's own (consistent with its transform and heights_m)
+    assert np.array_equal(uw + win.window.col_off, uf) and np.array_equal(vw + win.window.row_off, vf)
+    assert np.array_equal(win.quad_max_at_pixel(uw, vw), whole.quad_max_at_pixel(uf, vf))
+    # legs of up to 40 cells from the first 2,000 points to points near them
+    n = 2_000
+    x1 = np.clip(x[:n] + rng.uniform(-2_600, 2_600, n), box.x_min_m, box.x_max_m)
+    y1 = np.clip(y[:n] + rng.uniform(-2_600, 2_600, n), box.y_min_m, box.y_max_m)
+    lat1, lon1 = whole.latlon_from_local(x1, y1)
+    uw1, vw1 = win.pixel_from_latlon(lat1, lon1)
+    uf1, vf1 = whole.pixel_from_latlon(lat1, lon1)
+    z0, z1 = rng.uniform(500, 2500, n), rng.uniform(500, 2500, n)
+    cw = win.leg_clearance(uw[:n], vw[:n], z0, uw1, vw1, z1)
+    cf = whole.leg_clearance(uf[:n], vf[:n], z0, uf1, vf1, z1)
+    assert all(np.array_equal(p, q) for p, q in zip(cw, cf))
+    ew, ef = win.envelope(3), whole.envelope(3)
+    assert np.array_equal(ew.at_local(x, y), ef.at_local(x, y))
+
+
+def test_outside_the_window_is_not_flyable(pair):
+    whole, win, box = pair
+    x, y = np.array([box.x_max_m + 15_000.0]), np.array([box.y_min_m - 15_000.0])
+    assert np.isfinite(whole.height(x, y)).all()
+    assert np.isnan(win.height(x, y)).all()
+    u, v = win.pixel_from_local(x, y)
+    assert win.quad_max_at_pixel(u, v)[0] == np.inf
+    assert win.envelope(2).at_local(x, y)[0] == np.inf
+    u0, v0 = win.pixel_from_local(np.array([0.0]), np.array([0.0]))
+    assert win.leg_clearance(u0, v0, 9000.0, u, v, 9000.0)[0][0] == -np.inf
+
+
+@pytest.mark.parametrize("name", ["north_tehran", "white_mountains"])
+def test_a_plan_on_the_window_is_the_plan_on_the_whole_raster(name):
+    from nica_mission.planner import load_terrain_for, plan
+    from nica_mission.spec import load_spec
+
+    spec = load_spec(f"{REPO}/missions/{name}.toml").replace("planner", population=30, iterations=25)
+    mid = tuple((a + b) / 2 for a, b in zip(spec.mission.launch, spec.mission.landing))
+    win = load_terrain_for(spec)
+    whole = open_terrain(spec.mission.dtm, center_latlon=mid)
+    assert win.heights_m.size < whole.heights_m.size  # these missions' windows leave cells out
+    a, b = plan(spec, whole), plan(spec, win)
+    assert np.array_equal(a.optimize.x, b.optimize.x) and a.optimize.fun == b.optimize.fun
+    assert a.violations == b.violations
+
+
+def test_the_height_range_is_scanned_in_strips(monkeypatch):
+    import nica_mission.terrain as terrain
+
+    monkeypatch.setattr(terrain, "_SCAN_CELLS", 1201 * 7)  # 7 rows at a time: 172 strips
+    with open_source(N44) as src:
+        seen = []
+        read = src.read
+        src.read = lambda *a, **k: seen.append(a) or read(*a, **k)
+        low, high = src.height_range_m
+    whole = open_terrain(N44)
+    assert (low, high) == (whole.min_height_m, whole.max_height_m)
+    assert len(seen) == 172 and max(a[2] for a in seen) == 7
