@@ -34,7 +34,7 @@ def save_overview(path, routes, outcomes, *, title: str = "") -> None:
     from pyproj import CRS, Transformer
     from rasterio.windows import from_bounds
 
-    from .plots import _mpl, _scale_bar, save_figure
+    from .plots import _mpl, _scale_bar, map_axes, save_figure
     from .terrain import open_source
 
     _, plt = _mpl()
@@ -109,16 +109,7 @@ def save_overview(path, routes, outcomes, *, title: str = "") -> None:
         ax.annotate(name, (sx, sy), xytext=(-6 if east else 6, 4), textcoords="offset points", fontsize=8,
                     weight="bold", ha="right" if east else "left", zorder=7,
                     bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.75))
-    ax.set_xlim(left, right)
-    ax.set_ylim(bottom, top)
-    if geographic:
-        ax.set_aspect(1.0 / max(0.05, math.cos(math.radians(mid_lat))))
-        ax.set_xlabel("longitude, deg")
-        ax.set_ylabel("latitude, deg")
-    else:
-        ax.set_aspect("equal")
-        ax.set_xlabel("easting, m")
-        ax.set_ylabel("northing, m")
+    map_axes(ax, left, right, bottom, top, geographic=geographic)
     _scale_bar(ax, SimpleNamespace(crs=SimpleNamespace(is_geographic=geographic)), left, right, bottom, top,
                "lower right")
     handles, labels = ax.get_legend_handles_labels()

@@ -180,9 +180,21 @@ def draw_map(ax, terrain, report, *, title: str | None = None, colorbar: bool = 
         for x, y, v in zip(X, Y, bad):
             ax.annotate(f"{v.seq}", (x, y), xytext=(5, 5), textcoords="offset points", color=_BAD_COLOR,
                         fontsize=8, weight="bold", zorder=8)
+    map_axes(ax, left, right, bottom, top, geographic=terrain.crs.is_geographic)
+    lat, lon = _all_latlon(report)
+    corners = _free_corners(*_xy_dtm(terrain, lat, lon), left, right, bottom, top)
+    _scale_bar(ax, terrain, left, right, bottom, top, corners[1])
+    handles, labels = ax.get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    ax.legend(uniq.values(), uniq.keys(), loc=corners[0], fontsize=8, framealpha=0.85)
+    ax.set_title(title or "map (hillshaded DTM)")
+
+
+def map_axes(ax, left, right, bottom, top, *, geographic: bool) -> None:
+    """Limits, true-to-ground aspect and axis labels of a map in the DTM's CRS."""
     ax.set_xlim(left, right)
     ax.set_ylim(bottom, top)
-    if terrain.crs.is_geographic:
+    if geographic:
         mid = 0.5 * (top + bottom)
         ax.set_aspect(1.0 / max(0.05, math.cos(math.radians(mid))))
         ax.set_xlabel("longitude, deg")
@@ -191,13 +203,6 @@ def draw_map(ax, terrain, report, *, title: str | None = None, colorbar: bool = 
         ax.set_aspect("equal")
         ax.set_xlabel("easting, m")
         ax.set_ylabel("northing, m")
-    lat, lon = _all_latlon(report)
-    corners = _free_corners(*_xy_dtm(terrain, lat, lon), left, right, bottom, top)
-    _scale_bar(ax, terrain, left, right, bottom, top, corners[1])
-    handles, labels = ax.get_legend_handles_labels()
-    uniq = dict(zip(labels, handles))
-    ax.legend(uniq.values(), uniq.keys(), loc=corners[0], fontsize=8, framealpha=0.85)
-    ax.set_title(title or "map (hillshaded DTM)")
 
 
 _CORNERS = {"lower right": (1, 0), "lower left": (0, 0), "upper right": (1, 1), "upper left": (0, 1)}

@@ -280,12 +280,8 @@ class Terrain(RasterFrame):
         self._r0, self._c0 = window.row_off, window.col_off
         self.raster_shape = tuple(window.raster_shape)
         # affine: (col, row) of the loaded heights' pixel corners -> DTM CRS
-        self.transform = window.raster_transform
-        if self._r0 or self._c0:
-            from rasterio.windows import Window, transform as window_transform
-
-            self.transform = window_transform(Window(self._c0, self._r0, h.shape[1], h.shape[0]),
-                                              window.raster_transform)
+        t = window.raster_transform
+        self.transform = t @ type(t).translation(self._c0, self._r0) if (self._r0 or self._c0) else t
         self.min_height_m, self.max_height_m = (float(v) for v in window.height_range_m)
         # Edge-replicated padding of the whole raster, seen through the window: padded[i + 1, j + 1] == h[i, j]
         # in raster indices, offset by (row_off, col_off). Where the window stops inside the raster the padding

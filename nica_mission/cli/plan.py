@@ -12,16 +12,7 @@ def register(sub) -> None:
     p = sub.add_parser("plan", help=HELP, description=HELP)
     p.add_argument("spec", nargs="?", help="mission spec (TOML); default missions/north_tehran.toml")
     p.add_argument("-o", "--output", help="output file (.plan); default <mission name>.plan")
-    p.add_argument("--algorithm", help="optimizer: nica, ica, ...")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--population", type=int)
-    p.add_argument("--iterations", type=int)
-    p.add_argument("--max-evaluations", type=int, dest="max_evaluations")
-    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
-                   help="an algorithm option, e.g. --option zeta0=10 (repeatable)")
-    p.add_argument("--clearance", type=float, help="clearance above terrain S_d, metres")
-    p.add_argument("--frame", choices=["terrain", "amsl", "relative"])
-    p.add_argument("--autopilot", choices=["ardupilot", "px4"])
+    add_override_arguments(p)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     from .show import image_path
 
@@ -31,6 +22,20 @@ def register(sub) -> None:
 
     add_plan_upload_arguments(p)
     p.set_defaults(func=run)
+
+
+def add_override_arguments(p, *, seed_help: str | None = None) -> None:
+    """The flags that override spec values (:func:`apply_overrides`)."""
+    p.add_argument("--algorithm", help="optimizer: nica, ica, ...")
+    p.add_argument("--seed", type=int, help=seed_help)
+    p.add_argument("--population", type=int)
+    p.add_argument("--iterations", type=int)
+    p.add_argument("--max-evaluations", type=int, dest="max_evaluations")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="an algorithm option, e.g. --option zeta0=10 (repeatable)")
+    p.add_argument("--clearance", type=float, help="clearance above terrain S_d, metres")
+    p.add_argument("--frame", choices=["terrain", "amsl", "relative"])
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"])
 
 
 def apply_overrides(spec, args):

@@ -30,17 +30,9 @@ def register(sub) -> None:
     p.add_argument("--dask", metavar="ADDRESS", help="plan on this Dask scheduler (tcp://host:8786)")
     p.add_argument("--no-map", action="store_true", dest="no_map", help="draw no overview map")
     p.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
-    # the same overrides as plan, applied to every route
-    p.add_argument("--algorithm", help="optimizer: nica, ica, ...")
-    p.add_argument("--seed", type=int, help="seed of every route")
-    p.add_argument("--population", type=int)
-    p.add_argument("--iterations", type=int)
-    p.add_argument("--max-evaluations", type=int, dest="max_evaluations")
-    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
-                   help="an algorithm option, e.g. --option zeta0=10 (repeatable)")
-    p.add_argument("--clearance", type=float, help="clearance above terrain S_d, metres")
-    p.add_argument("--frame", choices=["terrain", "amsl", "relative"])
-    p.add_argument("--autopilot", choices=["ardupilot", "px4"])
+    from .plan import add_override_arguments
+
+    add_override_arguments(p, seed_help="the seed of every route")  # as plan's, applied to every route
     p.set_defaults(func=run)
 
 
