@@ -375,13 +375,12 @@ class Envelope:
     """Quad maxima dilated by a radius: an upper bound of the terrain near a point, looked up in O(1)."""
 
     def __init__(self, terrain: Terrain, radius_quads: int):
-        q = terrain._quad_max
+        from scipy.ndimage import maximum_filter
+
         r = max(0, int(radius_quads))
-        padded = np.pad(q, r, mode="constant", constant_values=np.inf)
-        out = q.copy()
-        for di in range(-r, r + 1):
-            for dj in range(-r, r + 1):
-                out = np.maximum(out, padded[r + di:r + di + q.shape[0], r + dj:r + dj + q.shape[1]])
+        # The maximum over a (2r + 1)^2 square, beyond the grid +inf (not flyable): scipy's separable filter,
+        # two passes of 2r + 1 instead of (2r + 1)^2, and exactly the same maxima.
+        out = maximum_filter(terrain._quad_max, size=2 * r + 1, mode="constant", cval=np.inf)
         self.radius_quads = r
         self._terrain = terrain
         self._grid = out
@@ -529,18 +528,37 @@ class TerrainSource:
         return RasterFrame(self.crs_wkt, self.transform, self.shape, center_latlon=center_latlon, path=self.path)
 
     def terrain(self, frame: RasterFrame | None = None, *, box: LocalBox | None = None,
-                margin_cells: int = 0, center_latlon=None) -> Terrain:
+                margin_cells: int = 0, center_latlon=None, window_cells=None) -> Terrain:
         """The terrain of the whole raster, or only of the cells under ``box`` (local metres of ``frame``)
-        grown by ``margin_cells``: only those cells are read."""
+        grown by ``margin_cells`` (or of ``window_cells = (row_off, col_off, rows, cols)``): only those cells
+        are read."""
         frame = frame or self.frame(center_latlon)
-        if box is None:
+        if box is None and window_cells is None:
             return Terrain(self.read(), self.transform, self.crs_wkt, path=self.path, frame=frame)
-        r0, c0, rows, cols = frame.pixel_window(box, margin_cells)
-        if rows == 0:
+        r0, c0, rows, cols = window_cells or frame.pixel_window(box, margin_cells)
+        if rows == 0 or cols == 0:
             raise TerrainError(f"{self.path}: the DTM does not cover the mission's area")
         window = RasterWindow(r0, c0, self.shape, self.transform, self.height_range_m)
         return Terrain(self.read(r0, c0, rows, cols), self.transform, self.crs_wkt, path=self.path,
                        window=window, frame=frame)
+
+
+def terrain_around(source: TerrainSource, lat_deg, lon_deg, margin_m: float, *, center_latlon=None) -> Terrain:
+    """The terrain within ``margin_m`` of the bounding box of some points (a mission's positions): the local
+    frame centred on ``center_latlon`` (default: the box's centre), only those cells read."""
+    lat = np.atleast_1d(np.asarray(lat_deg, float))
+    lon = np.atleast_1d(np.asarray(lon_deg, float))
+    if center_latlon is None:
+        center_latlon = (float(lat.min() + lat.max()) / 2.0, float(lon.min() + lon.max()) / 2.0)
+    frame = source.frame(center_latlon)
+    x, y = frame.local_from_latlon(lat, lon)
+    box = LocalBox(float(np.min(x)) - margin_m, float(np.min(y)) - margin_m, float(np.max(x)) + margin_m,
+                   float(np.max(y)) + margin_m)
+    if frame.pixel_window(box, 4)[2] == 0:
+        # Nothing of the raster near the points: its corner cells, so that a check of the points can say
+        # they are off the DTM without reading more.
+        return source.terrain(frame, window_cells=(0, 0, min(2, source.shape[0]), min(2, source.shape[1])))
+    return source.terrain(frame, box=box, margin_cells=4)
 
 
 def open_source(path) -> TerrainSource:

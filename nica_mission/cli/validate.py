@@ -102,12 +102,15 @@ class _Terrains:
             self.candidates = [dtm]
 
     def for_mission(self, mission):
-        from ..terrain import open_terrain
+        """The DTM's window around this mission (in its own local frame): the DTM is opened once per run, and
+        only the cells within the reach of the mission's positions, loiter circles included, are read."""
+        from ..terrain import open_source, terrain_around
 
         path = self.candidates[0] if len(self.candidates) == 1 else self._pick(mission)
         if path not in self._open:
-            self._open[path] = open_terrain(path, center_latlon=_center(mission))
-        return self._open[path]
+            self._open[path] = open_source(path)
+        lat, lon = _positions(mission)
+        return terrain_around(self._open[path], lat, lon, _reach_m(mission), center_latlon=_center(mission))
 
     def _pick(self, mission):
         """The finest candidate holding the most of the mission's positions (the first one wins ties)."""
@@ -135,6 +138,22 @@ class _Terrains:
         if best is None:
             raise TerrainError(f"{self.dtm}: no DTM in the folder covers the mission")
         return best[1]
+
+
+#: metres read around a mission's positions beyond its largest loiter radius (legs stay in their hull)
+_REACH_SLACK_M = 1000.0
+
+
+def _reach_m(mission) -> float:
+    """How far from its positions a mission can fly: its largest loiter radius (param2/param3 of positioned
+    items, ArduPlane's default when 0) plus a slack."""
+    import math
+
+    from ..validate import POSITIONED, _PLANE_LOITER_RADIUS_M
+
+    radii = [abs(v) for it in mission.mission_items if it.command in POSITIONED for v in (it.param2, it.param3)
+             if math.isfinite(v)]
+    return max(radii + [_PLANE_LOITER_RADIUS_M]) + _REACH_SLACK_M
 
 
 def _item_positions(mission):

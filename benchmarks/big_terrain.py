@@ -1,0 +1,202 @@
+"""Big terrain: time and peak memory of ``plan`` and ``validate`` on a 3601 x 3601 tile and a 4-tile mosaic.
+
+The tile is the shipped SRTM 3" tile N44W072 resampled to 1 arc-second (3601 x 3601, bilinear, int16 with
+the SRTM nodata, deflate, 256 x 256 blocks: the layout of a Copernicus GLO-30 or SRTM 1" tile). The mosaic
+is that tile and three copies of it placed as its neighbours N44W071, N45W072 and N45W071 (the same terrain
+repeated: only the shipped data are used), joined by a GDAL VRT (the file ``gdalbuildvrt`` writes: four
+SimpleSources), 7201 x 7201 cells. Each command runs as its own process, timed from start to exit, and its
+peak resident memory is the kernel's figure for that process (``getrusage``'s ``ru_maxrss``, read by the
+process itself at exit).
+
+Missions: the default mission (north Tehran, GLOBE 30") as the reference; on the tile and on the mosaic a
+short mission (about 6 km) and the 47 km Franconia -> Gorham flight; on the mosaic a 40 km mission that
+crosses both tile edges. ``--before TREE`` also runs a source tree without window reads (e.g. an export of
+an earlier commit) on the tile, for comparison.
+
+Usage: ``python benchmarks/big_terrain.py [--keep DIR] [--before TREE]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SRC = os.path.join(REPO, "dtm", "n44w072_srtm3.tif")
+ARCSEC = 1.0 / 3600.0
+
+
+def make_tile(path: str) -> None:
+    import rasterio
+    from rasterio.enums import Resampling
+    from rasterio.transform import from_origin
+
+    with rasterio.open(SRC) as src:
+        prof = src.profile.copy()
+        data = src.read(1, out_shape=(3601, 3601), resampling=Resampling.bilinear)
+    left, top = -72.0 - ARCSEC / 2, 45.0 + ARCSEC / 2   # SRTM/GLO-30: cell centres on whole arc-seconds
+    prof.update(width=3601, height=3601, transform=from_origin(left, top, ARCSEC, ARCSEC), tiled=True,
+                blockxsize=256, blockysize=256, compress="deflate")
+    with rasterio.open(path, "w", **prof) as dst:
+        dst.write(data, 1)
+
+
+def make_neighbour(tile: str, path: str, dlat: int, dlon: int) -> None:
+    import rasterio
+    from rasterio.transform import from_origin
+
+    with rasterio.open(tile) as src:
+        prof = src.profile.copy()
+        t = src.transform
+        data = src.read(1)
+    prof.update(transform=from_origin(t.c + dlon, t.f + dlat, ARCSEC, ARCSEC))
+    with rasterio.open(path, "w", **prof) as dst:
+        dst.write(data, 1)
+
+
+def make_vrt(tiles: list[tuple[str, int, int]], path: str) -> None:
+    """A mosaic VRT of 3601-cell tiles that share their edge rows and columns (as SRTM tiles do)."""
+    n = 3601
+    size = 2 * n - 1
+    left, top = -72.0 - ARCSEC / 2, 46.0 + ARCSEC / 2
+    sources = []
+    for tile, row, col in tiles:
+        sources.append(f"""    <SimpleSource>
+      <SourceFilename relativeToVRT="1">{os.path.basename(tile)}</SourceFilename>
+      <SourceBand>1</SourceBand>
+      <SourceProperties RasterXSize="{n}" RasterYSize="{n}" DataType="Int16" BlockXSize="256" BlockYSize="256"/>
+      <SrcRect xOff="0" yOff="0" xSize="{n}" ySize="{n}"/>
+      <DstRect xOff="{col * (n - 1)}" yOff="{row * (n - 1)}" xSize="{n}" ySize="{n}"/>
+      <NODATA>-32768</NODATA>
+    </SimpleSource>""")
+    with open(path, "w") as fh:
+        fh.write(f"""<VRTDataset rasterXSize="{size}" rasterYSize="{size}">
+  <SRS>EPSG:4326</SRS>
+  <GeoTransform>{left!r}, {ARCSEC!r}, 0.0, {top!r}, 0.0, {-ARCSEC!r}</GeoTransform>
+  <VRTRasterBand dataType="Int16" band="1">
+    <NoDataValue>-32768</NoDataValue>
+{chr(10).join(sources)}
+  </VRTRasterBand>
+</VRTDataset>
+""")
+
+
+def spec(path: str, dtm: str, name: str, launch, landing) -> str:
+    with open(path, "w") as fh:
+        fh.write(f"""[mission]
+name = "{name}"
+dtm = "{dtm}"
+launch = [{launch[0]}, {launch[1]}]
+landing = [{landing[0]}, {landing[1]}]
+
+[vehicle]
+type = "multirotor"
+cruise_speed_mps = 15.0
+climb_rate_mps = 5.0
+descent_rate_mps = 3.0
+
+[constraints]
+clearance_m = 100.0
+max_turn_deg = 60.0
+ceiling_amsl_m = 2400.0
+takeoff_agl_m = 120.0
+
+[output]
+frame = "amsl"
+autopilot = "ardupilot"
+waypoint_tolerance_m = 15.0
+""")
+    return path
+
+
+# The command in a process that reports its own peak resident memory (getrusage's ru_maxrss, KiB) at exit.
+_WRAPPER = """
+import atexit, resource, sys
+atexit.register(lambda: sys.stderr.write("\\nPEAK_KIB %d\\n" % resource.getrusage(resource.RUSAGE_SELF).ru_maxrss))
+from nica_mission.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def measure(args, tree=REPO, timeout=900):
+    """(seconds, peak RSS MiB, exit code, last line of output) of one command as its own process."""
+    env = {**os.environ, "PYTHONPATH": tree}
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run([sys.executable, "-c", _WRAPPER, *args], env=env, capture_output=True, text=True,
+                           timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return float(timeout), float("nan"), "timeout", ""
+    seconds = time.perf_counter() - t0
+    peak = [int(line.split()[1]) for line in r.stderr.splitlines() if line.startswith("PEAK_KIB ")]
+    text = [line for line in (r.stdout + r.stderr).splitlines() if line.strip() and not line.startswith("PEAK_KIB")]
+    return seconds, (peak[-1] / 1024.0 if peak else float("nan")), r.returncode, text[-1] if text else ""
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--keep", metavar="DIR", help="build the rasters in DIR (kept; reused when present)")
+    ap.add_argument("--before", metavar="TREE", help="also run this source tree on the tile, for comparison")
+    args = ap.parse_args()
+    sys.path.insert(0, REPO)
+    work = args.keep or tempfile.mkdtemp(prefix="nica-big-terrain-")
+    os.makedirs(work, exist_ok=True)
+    tile = os.path.join(work, "n44w072_1s.tif")
+    t0 = time.perf_counter()
+    if not os.path.exists(tile):
+        make_tile(tile)
+    tiles = [(tile, 1, 0)]
+    for name, dlat, dlon, row, col in (("n44w071_1s.tif", 0, 1, 1, 1), ("n45w072_1s.tif", 1, 0, 0, 0),
+                                       ("n45w071_1s.tif", 1, 1, 0, 1)):
+        path = os.path.join(work, name)
+        if not os.path.exists(path):
+            make_neighbour(tile, path, dlat, dlon)
+        tiles.append((path, row, col))
+    mosaic = os.path.join(work, "mosaic_2x2.vrt")
+    make_vrt(tiles, mosaic)
+    print(f"rasters in {work} ({time.perf_counter() - t0:.1f} s): tile 3601 x 3601, mosaic 7201 x 7201 (VRT)")
+
+    short = ((44.2580, -71.4400), (44.2800, -71.3700))        # Bretton Woods to the Mt Washington road, ~6 km
+    long = ((44.2270, -71.7470), (44.3900, -71.1750))         # Franconia to Gorham, ~47 km
+    crossing = ((44.8600, -71.2000), (45.1200, -70.8200))     # across the 45 N and 71 W tile edges, ~40 km
+    cases = [("default mission (GLOBE 30\", 84 x 108)", None, None)]
+    for label, dtm in (("tile 3601^2", tile), ("mosaic 7201^2", mosaic)):
+        cases.append((f"{label}, 6 km", dtm, short))
+        cases.append((f"{label}, 47 km", dtm, long))
+    cases.append(("mosaic 7201^2, 40 km across tile edges", mosaic, crossing))
+
+    print()
+    print(f"{'case':<44} {'plan s':>7} {'plan MiB':>9} {'validate s':>11} {'validate MiB':>13}")
+    rows = []
+    for i, (label, dtm, ends) in enumerate(cases):
+        out = os.path.join(work, f"case{i}.plan")
+        if dtm is None:
+            plan_args = ["plan", "-o", out]
+            val_args = ["validate", out, "--spec", os.path.join(REPO, "missions", "north_tehran.toml")]
+        else:
+            sp = spec(os.path.join(work, f"case{i}.toml"), dtm, f"case{i}", *ends)
+            plan_args = ["plan", sp, "-o", out]
+            val_args = ["validate", out, "--spec", sp]
+        ps, pm, pc, pl = measure(plan_args)
+        vs, vm, vc, vl = measure(val_args) if pc == 0 else (float("nan"), float("nan"), "-", "")
+        rows.append((label, ps, pm, vs, vm))
+        note = "" if pc == 0 and vc == 0 else f"   (plan exit {pc}: {pl}; validate exit {vc}: {vl})"
+        print(f"{label:<44} {ps:>7.2f} {pm:>9.0f} {vs:>11.2f} {vm:>13.0f}{note}", flush=True)
+    if args.before:
+        sp = os.path.join(work, "case1.toml")
+        ps, pm, pc, pl = measure(["plan", sp, "-o", os.path.join(work, "before.plan")], tree=args.before)
+        vs, vm, vc, vl = measure(["validate", os.path.join(work, "case1.plan"), "--spec", sp], tree=args.before)
+        print(f"{'before (whole raster), tile 6 km':<44} {ps:>7.2f} {pm:>9.0f} {vs:>11.2f} {vm:>13.0f}"
+              f"   (plan exit {pc}, validate exit {vc})")
+    ref = rows[0][1]
+    print()
+    for label, ps, *_ in rows[1:]:
+        print(f"{label:<44} plan takes {ps / ref:.2f}x the default mission's time")
+
+
+if __name__ == "__main__":
+    main()
