@@ -4,7 +4,7 @@ Naive method: one waypoint per DTM cell along the route (the route sampled every
 terrain height + S_d, flown in the AMSL frame: what a tool that "samples the terrain along the route" emits.
 Both are measured the same way: waypoints, mean excess altitude over S_d above the conservative terrain
 (quad maxima, sampled every 1/32 cell along the legs), the conservative minimum clearance of the flown legs
-(:func:`nica_mission.mission.flown_legs`, the check ``validate`` runs) and how many legs fall below S_d,
+(:func:`nica_mission.flight.legs.evaluate`, the check ``validate`` runs) and how many legs fall below S_d,
 the steepest climb gradient, and the seconds taken (route reading + planning + proof; DTM loading apart).
 
 Run from the repository root::

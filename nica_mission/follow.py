@@ -1,7 +1,7 @@
 """Follow a given route: waypoints and altitudes with proven terrain clearance.
 
 The horizontal path is the user's: every vertex of the route is a waypoint and every leg runs along a route
-segment, straight in the DTM's pixel space (the line :meth:`Terrain.leg_clearance` checks, and for the shipped
+segment, straight in the DTM's pixel space (the line the flight model flies, and for the shipped
 geographic DTMs the straight lat/lon line ArduPilot flies). What we choose is where to add waypoints along the
 segments and the altitude of each, so that
 

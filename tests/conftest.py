@@ -69,7 +69,16 @@ MISSIONS = os.path.join(REPO, "missions")
 
 
 def shipped_specs():
-    return sorted(os.path.join(MISSIONS, f) for f in os.listdir(MISSIONS) if f.endswith(".toml"))
+    """The shipped single-mission specs (a network spec is plan-batch's input, not a mission)."""
+    import tomllib
+
+    paths = sorted(os.path.join(MISSIONS, f) for f in os.listdir(MISSIONS) if f.endswith(".toml"))
+    out = []
+    for p in paths:
+        with open(p, "rb") as fh:
+            if "network" not in tomllib.load(fh):
+                out.append(p)
+    return out
 
 
 # ----- MAVLink test rigs (127.0.0.1 only; every fixture stops what it starts) -------------------------------

@@ -37,12 +37,29 @@ def test_local_frame_round_trip_and_lookup_accuracy():
     assert np.abs(exact - fast).max() < 1e-3  # of a cell
 
 
+def _legs_at_pixels(t, u0, v0, z0, u1, v1, z1, follow):
+    from nica_mission.flight.legs import Legs
+
+    def latlon(u, v):
+        X, Y = t.transform * (np.asarray(u, float) + 0.5, np.asarray(v, float) + 0.5)   # EPSG:4326 DTMs
+        return np.asarray(Y), np.asarray(X)
+
+    (la0, lo0), (la1, lo1) = latlon(u0, v0), latlon(u1, v1)
+    n = la0.size
+    b = lambda x: np.broadcast_to(np.asarray(x, float), (n,)).copy()
+    return Legs(la0, lo0, b(z0), la1, lo1, b(z1), np.full(n, follow))
+
+
 def test_outside_and_nodata_are_not_flyable(tmp_path):
+    from nica_mission.flight.legs import evaluate
+
     t = open_terrain(TEHRAN)
     assert np.isnan(t.height_at_latlon(40.0, 51.5))
     u, v = t.pixel_from_latlon(35.8, 51.5)
-    c, _, _ = t.leg_clearance(u, v, 5000, u + 500, v, 5000)
-    assert c[0] == -np.inf
+    for follow in (False, True):
+        legs = _legs_at_pixels(t, np.atleast_1d(u), np.atleast_1d(v), 5000, np.atleast_1d(u + 500),
+                               np.atleast_1d(v), 5000, follow)
+        assert evaluate(t, legs).clearance_m[0] == -np.inf
     # a raster with a nodata hole
     with rasterio.open(TEHRAN) as ds:
         prof, data = ds.profile, ds.read(1)
@@ -55,30 +72,40 @@ def test_outside_and_nodata_are_not_flyable(tmp_path):
         lon, lat = rasterio.transform.xy(ds.transform, 42, 52)
     assert np.isnan(th.height_at_latlon(lat, lon))
     uu, vv = th.pixel_from_latlon(lat, lon)
-    assert th.leg_clearance(uu - 5, vv, 9000, uu + 5, vv, 9000)[0][0] == -np.inf
+    for follow in (False, True):
+        legs = _legs_at_pixels(th, np.atleast_1d(uu - 5), np.atleast_1d(vv), 9000, np.atleast_1d(uu + 5),
+                               np.atleast_1d(vv), 9000, follow)
+        assert evaluate(th, legs).clearance_m[0] == -np.inf
 
 
-def test_conservative_leg_query_bounds_dense_bilinear_samples():
+@pytest.mark.parametrize("follow", [False, True], ids=["straight", "terrain-following"])
+def test_exact_leg_clearance_bounds_dense_samples_and_is_tight(follow):
+    """flight.legs.evaluate: never above the clearance over dense samples of either reading of the DTM (the
+    quad maxima bound bilinear and nearest cell), and within the sampling error of it (it is exact)."""
+    from nica_mission.flight.legs import evaluate
+
     t = open_terrain(DAMAVAND)
     rng = np.random.default_rng(1)
     rows, cols = t.shape
-    n = 300
+    n = 120
     u0, v0 = rng.uniform(0, cols - 1, n), rng.uniform(0, rows - 1, n)
     u1, v1 = np.clip(u0 + rng.normal(0, 15, n), 0, cols - 1), np.clip(v0 + rng.normal(0, 15, n), 0, rows - 1)
-    z0, z1 = rng.uniform(3000, 6000, n), rng.uniform(3000, 6000, n)
-    clr, tw, top = t.leg_clearance(u0, v0, z0, u1, v1, z1)
-    s = np.linspace(0, 1, 2001)[None, :]
+    z0, z1 = (rng.uniform(0, 300, n), rng.uniform(0, 300, n)) if follow else \
+        (rng.uniform(3000, 6000, n), rng.uniform(3000, 6000, n))
+    fig = evaluate(t, _legs_at_pixels(t, u0, v0, z0, u1, v1, z1, follow))
+    s = np.linspace(0, 1, 20001)[None, :]
     uu, vv = u0[:, None] + (u1 - u0)[:, None] * s, v0[:, None] + (v1 - v0)[:, None] * s
     zz = z0[:, None] + (z1 - z0)[:, None] * s
     h = t.height_at_pixel(uu, vv)
-    # nearest cell too: the quad maxima bound both readings of the DTM
+    flown = h + zz if follow else zz
     nearest = t.heights_m[np.clip(np.floor(vv + 0.5).astype(int), 0, rows - 1),
                           np.clip(np.floor(uu + 0.5).astype(int), 0, cols - 1)]
-    sampled = (zz - np.maximum(h, nearest)).min(axis=1)
-    assert np.all(clr <= sampled + 1e-9)
-    assert np.all(sampled - clr < 200)  # conservative, not absurd on 25 m cells
-    assert np.all((tw >= 0) & (tw <= 1))
-
+    assert np.all(t.quad_max_at_pixel(uu, vv) >= np.maximum(h, nearest) - 1e-9)
+    sampled = (flown - t.quad_max_at_pixel(uu, vv)).min(axis=1)
+    assert np.all(fig.clearance_m <= sampled + 1e-9)
+    assert np.all(sampled - fig.clearance_m < 0.5)   # 20001 samples of legs up to ~50 cells
+    assert np.all((fig.t_clearance >= 0) & (fig.t_clearance <= 1))
+    assert np.all(fig.max_alt_m >= flown.max(axis=1) - 1e-9) and np.all(fig.max_alt_m - flown.max(axis=1) < 0.5)
 
 def test_projected_dtm_gives_the_same_heights(tmp_path):
     """Any GeoTIFF: the shipped geographic DTM reprojected to UTM 39N reads the same terrain."""

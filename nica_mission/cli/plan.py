@@ -12,16 +12,7 @@ def register(sub) -> None:
     p = sub.add_parser("plan", help=HELP, description=HELP)
     p.add_argument("spec", nargs="?", help="mission spec (TOML); default missions/north_tehran.toml")
     p.add_argument("-o", "--output", help="output file (.plan); default <mission name>.plan")
-    p.add_argument("--algorithm", help="optimizer: nica, ica, ...")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--population", type=int)
-    p.add_argument("--iterations", type=int)
-    p.add_argument("--max-evaluations", type=int, dest="max_evaluations")
-    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
-                   help="an algorithm option, e.g. --option zeta0=10 (repeatable)")
-    p.add_argument("--clearance", type=float, help="clearance above terrain S_d, metres")
-    p.add_argument("--frame", choices=["terrain", "amsl", "relative"])
-    p.add_argument("--autopilot", choices=["ardupilot", "px4"])
+    add_override_arguments(p)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     from .show import image_path
 
@@ -31,6 +22,20 @@ def register(sub) -> None:
 
     add_plan_upload_arguments(p)
     p.set_defaults(func=run)
+
+
+def add_override_arguments(p, *, seed_help: str | None = None) -> None:
+    """The flags that override spec values (:func:`apply_overrides`)."""
+    p.add_argument("--algorithm", help="optimizer: nica, ica, ...")
+    p.add_argument("--seed", type=int, help=seed_help)
+    p.add_argument("--population", type=int)
+    p.add_argument("--iterations", type=int)
+    p.add_argument("--max-evaluations", type=int, dest="max_evaluations")
+    p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                   help="an algorithm option, e.g. --option zeta0=10 (repeatable)")
+    p.add_argument("--clearance", type=float, help="clearance above terrain S_d, metres")
+    p.add_argument("--frame", choices=["terrain", "amsl", "relative"])
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"])
 
 
 def apply_overrides(spec, args):
@@ -80,52 +85,22 @@ def run(args) -> int:
     if not os.path.isdir(out_dir):
         raise SpecError(f"-o {out}: folder {out_dir} does not exist")
 
-    from ..planner import plan
+    from ..formats import write_mission
+    from ..pipeline import plan_mission
 
     bar = Progress(spec.planner.iterations, f"{spec.planner.algorithm}")
-    result = plan(spec, callback=lambda it, best: bar(it, f"best {best:.0f}"))
+    planned = plan_mission(spec, callback=lambda it, best: bar(it, f"best {best:.0f}"))
     bar.close()
-    summary = {"mission": spec.mission.name, "algorithm": spec.planner.algorithm, "seed": spec.planner.seed,
-               "evaluations": int(result.optimize.nfev), "iterations": int(result.optimize.nit),
-               "optimizer_seconds": round(float(result.optimize.seconds), 4)}
-    if not result.feasible:
-        summary.update(feasible=False, output=None, violations=result.violations,
-                       seconds=round(result.seconds, 3))
-        _report(summary, args.json, error="no feasible trajectory found; nothing written")
-        return 1
-
-    from ..errors import MissionError
-    from ..formats import write_mission
-    from ..mission import build_mission
-    from ..mission import summarize as mission_summary
-
-    try:
-        mission = build_mission(result)
-    except MissionError as exc:
-        summary.update(feasible=False, output=None, violations={"conversion": str(exc)},
-                       seconds=round(result.seconds, 3))
-        _report(summary, args.json, error=f"mission conversion failed: {exc}; nothing written")
-        return 1
-    # The same gate users run on any plan: what the planner writes must pass it (e.g. the flown gradients of
-    # a terrain-following fixed wing, which depend on the terrain and not only on the plan).
-    from ..flight import Limits, validate
-
-    report = validate(mission, result.terrain, Limits.from_spec(spec))
-    summary.update(mission_summary(mission, spec, report))
-    summary["seconds"] = round(result.seconds, 3)
-    summary["validated"] = report.ok
-    if not report.ok:
-        summary["output"] = None
-        summary["violations"] = {f"validate {i + 1}": v.describe() for i, v in enumerate(report.violations[:5])}
-        _report(summary, args.json, error=f"the mission fails validate ({len(report.violations)} violations); "
-                                          "nothing written")
+    summary, mission = planned.summary, planned.mission
+    if planned.refused:
+        _report(summary, args.json, error=f"{planned.refused}; nothing written")
         return 1
     write_mission(out, mission)
     summary["output"] = out
     if getattr(args, "plot", None):
         from .show import plot_plan
 
-        plot_plan(args.plot, result, mission)
+        plot_plan(args.plot, planned.plan, mission)
         summary["plot"] = args.plot
     _report(summary, args.json)
     if getattr(args, "upload", None):
