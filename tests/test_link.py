@@ -18,7 +18,7 @@ from nica_mission.errors import LinkError, MissionError
 from nica_mission.formats import read_mission, write_mission
 from nica_mission.link import (LinkOptions, compare_items, download, items_for_autopilot, parse_connection,
                                signing_key_bytes, upload)
-from nica_mission.link_mavsdk import mavsdk_url
+from nica_mission.link import mavsdk_url
 from nica_mission.mission import MAV_CMD_NAV_WAYPOINT, Mission, MissionItem, deg_e7, renumber
 
 BACKENDS = ["pymavlink", "mavsdk"]

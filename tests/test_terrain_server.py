@@ -1,7 +1,7 @@
 """Terrain serving: a pymavlink vehicle asks for terrain around the default mission, as ArduPilot does.
 
 The grid geometry below is written from ArduPilot's AP_Terrain (calculate_grid_info, Location::offset and
-get_distance_NE), independently of nica_mission.terrain_server, so the test checks the served heights at the
+get_distance_NE), independently of nica_mission.link.terrain_server, so the test checks the served heights at the
 points the vehicle will use them for.
 """
 
@@ -19,7 +19,7 @@ from conftest import DEFAULT_DTM, free_udp_port
 from nica_mission.cli import main
 from nica_mission.link import LinkOptions, MavlinkConnection
 from nica_mission.terrain import open_terrain
-from nica_mission.terrain_server import serve_terrain
+from nica_mission.link.terrain_server import serve_terrain
 
 LSF = 0.011131884502145034  # ArduPilot LOCATION_SCALING_FACTOR: metres per 1e-7 degree
 SPACING = 100

@@ -20,7 +20,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..link import MavlinkConnection, PymavlinkSession
     from ..terrain import open_terrain
-    from ..terrain_server import serve_terrain
+    from ..link.terrain_server import serve_terrain
     from .upload import Reporter, link_options
 
     terrain = open_terrain(args.dtm)

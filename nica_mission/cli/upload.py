@@ -161,7 +161,7 @@ def _open_dtm(path):
 
 
 def _serve(link, terrain, args, system, rep):
-    from ..terrain_server import serve_terrain
+    from ..link.terrain_server import serve_terrain
 
     rep.note(f"serving terrain from {args.serve_terrain} for up to {args.terrain_timeout:g} s")
     rate = 50.0 if link.kind == "serial" else None

@@ -1,7 +1,7 @@
 """The mavsdk 4 backend (``--backend mavsdk``): MAVSDK's C++ mission transfer through its Python binding.
 
 mavsdk >= 4 is a ctypes binding to ``libcmavsdk.so`` (no ``mavsdk_server``, no gRPC). This session offers the
-same operations as :class:`~nica_mission.link.PymavlinkSession`, so :func:`nica_mission.link.upload` applies
+same operations as :class:`~nica_mission.link.pymavlink_backend.PymavlinkSession`, so :func:`nica_mission.link.upload` applies
 the same autopilot rules and the same verification to both.
 
 Differences from the pymavlink backend, all MAVSDK's own:
@@ -22,9 +22,10 @@ import ctypes
 import threading
 import time
 
-from .errors import LinkError
-from .link import LinkOptions, NoSpaceError, TransferStats, Vehicle, item_from_wire, parse_connection
-from .mission import MissionItem
+from ..errors import LinkError
+from ..mission import MissionItem
+from .items import item_from_wire
+from .types import LinkOptions, NoSpaceError, TransferStats, Vehicle, parse_connection
 
 # mavsdk.Autopilot -> HEARTBEAT.autopilot (MAV_AUTOPILOT)
 _AUTOPILOT_CODE = {1: 12, 2: 3}  # PX4, ArduPilot; UNKNOWN/GENERIC -> 0

@@ -115,7 +115,7 @@ def serve_terrain(link, terrain, *, timeout_s: float = 60.0, system: int | None 
                   progress=None) -> TerrainStats:
     """Answer TERRAIN_REQUEST from ``terrain`` until a TERRAIN_REPORT shows nothing pending, or ``timeout_s``.
 
-    ``link`` is a :class:`nica_mission.link.MavlinkConnection`. A sub-block is sent again only when it is
+    ``link`` is a :class:`nica_mission.link.pymavlink_backend.MavlinkConnection`. A sub-block is sent again only when it is
     requested again more than ``resend_s`` after it was sent (ArduPilot repeats its request every 2 s while
     data is missing, so a lost TERRAIN_DATA is re-sent, and a request crossing our data is not answered
     twice). Done means: a TERRAIN_REPORT with pending 0 and no request for ``quiet_s``. ``max_rate_hz``

@@ -1,0 +1,126 @@
+"""Mission items on the wire: what is sent to which autopilot, how a downloaded item reads, and how an upload
+is compared with its read-back (:func:`compare_items`, knowing what ArduPilot stores differently)."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from ..errors import MissionError
+from ..mission import MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_TERRAIN_ALT, Mission, MissionItem, renumber
+
+TERRAIN_FRAMES = frozenset({MAV_FRAME_GLOBAL_TERRAIN_ALT, 11})
+# The superseded _INT frames are stored as their plain twins (ArduPilot returns 0/3/10 for 5/6/11).
+_FRAME_TWIN = {5: 0, 6: 3, 11: 10}
+
+
+def items_for_autopilot(mission: Mission, autopilot: str) -> tuple[MissionItem, ...]:
+    """The items to upload to ``autopilot``: ArduPilot gets a home item at seq 0, PX4 and generic do not.
+
+    A mission made for one autopilot is adapted (home item added from ``Mission.home`` or dropped). PX4
+    rejects terrain-frame items with MAV_MISSION_UNSUPPORTED_FRAME, so that is refused before anything is sent.
+    """
+    from ..formats._fields import home_item
+
+    items = list(mission.mission_items)
+    if autopilot == "px4":
+        bad = [it.seq for it in items if it.frame in TERRAIN_FRAMES]
+        if bad:
+            raise MissionError(f"PX4 rejects terrain-frame items (MAV_MISSION_UNSUPPORTED_FRAME), and this mission "
+                               f"has {len(bad)}: re-plan with --frame amsl (or --frame relative)")
+    if autopilot == "ardupilot":
+        items.insert(0, mission.items[0] if mission.has_home_item else home_item(mission.home))
+    return renumber(items)
+
+
+def _f32(v: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", v))[0]
+
+
+def f32_shortest(v: float) -> float:
+    """The shortest decimal that is the same float32 as ``v``: 902.395 rather than 902.39501953125.
+
+    Parameters and altitudes travel as float32; a downloaded mission written to a file should show the value
+    the planner or the user wrote, not the binary artefact.
+    """
+    v = float(v)
+    if not math.isfinite(v):
+        return v
+    target = _f32(v)
+    for digits in range(1, 10):
+        candidate = float(f"{target:.{digits}g}")
+        if _f32(candidate) == target:
+            return candidate
+    return target
+
+
+def item_from_wire(seq, frame, command, current, autocontinue, p1, p2, p3, p4, x, y, z, mission_type=0):
+    """A downloaded MISSION_ITEM_INT as a :class:`MissionItem` (float32 fields in their shortest form)."""
+    return MissionItem(int(seq), int(frame), int(command), int(current), int(autocontinue), f32_shortest(p1),
+                       f32_shortest(p2), f32_shortest(p3), f32_shortest(p4), int(x), int(y), f32_shortest(z),
+                       int(mission_type))
+
+
+def _same_f32(a: float, b: float) -> bool:
+    a, b = _f32(a), _f32(b)
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def compare_items(sent, received, autopilot: str) -> list[str]:
+    """Differences between uploaded and read-back items (empty: verified), one readable line each.
+
+    Floats are compared as the float32 they travel as; ``current`` is not compared (a vehicle reports its
+    own current item). ArduPilot normalisations (AP_Mission, seen on SITL, MAVLINK.md): seq 0 is the vehicle's
+    own home; altitudes are stored in whole centimetres; NAV_LAND param4 comes back as +1/-1 (only its sign is
+    kept); a NaN parameter ("use the default") that ArduPilot does not store comes back as 0; the superseded
+    ``_INT`` frames come back as their plain twins. Anything else is a difference.
+    """
+    out = []
+    if len(sent) != len(received):
+        out.append(f"item count: sent {len(sent)}, vehicle has {len(received)}")
+    ardupilot = autopilot == "ardupilot"
+    for a, b in zip(sent, received):
+        if ardupilot and a.seq == 0:
+            continue
+        diffs = []
+        if b.seq != a.seq:
+            diffs.append(f"seq {b.seq}")
+        if a.frame != b.frame and not (ardupilot and _FRAME_TWIN.get(a.frame) == b.frame):
+            diffs.append(f"frame {a.frame} -> {b.frame}")
+        for name in ("command", "autocontinue", "x", "y", "mission_type"):
+            if getattr(a, name) != getattr(b, name):
+                diffs.append(f"{name} {getattr(a, name)} -> {getattr(b, name)}")
+        for i in range(1, 5):
+            name = f"param{i}"
+            va, vb = getattr(a, name), getattr(b, name)
+            if _same_f32(va, vb):
+                continue
+            if ardupilot and i == 4 and a.command == MAV_CMD_NAV_LAND and vb in (1.0, -1.0) and (
+                    math.isnan(va) or math.copysign(1.0, va) == vb):
+                continue
+            if ardupilot and math.isnan(va) and vb == 0.0:
+                continue
+            diffs.append(f"{name} {va!r} -> {vb!r}")
+        if not _same_f32(a.z, b.z):
+            # AP_Mission keeps whole centimetres (float metres * 100 truncated to int32)
+            if not (ardupilot and math.isfinite(a.z) and abs(a.z - b.z) < 0.0101):
+                diffs.append(f"z {a.z!r} -> {b.z!r}")
+        if diffs:
+            out.append(f"item {a.seq}: " + ", ".join(diffs))
+    return out
+
+
+def mission_from_items(items, autopilot: str) -> Mission:
+    """Downloaded items -> Mission. ArduPilot's seq 0 is its home; otherwise the home is the first position."""
+    items = renumber(items)
+    if autopilot == "ardupilot" and items:
+        h = items[0]
+        home = (h.x / 1e7, h.y / 1e7, float(h.z))
+    else:
+        pos = next((it for it in items if it.frame in (0, 3, 5, 6, 10, 11) and (it.x or it.y)), None)
+        home = (pos.x / 1e7, pos.y / 1e7, 0.0) if pos else (0.0, 0.0, 0.0)
+    if autopilot == "ardupilot" and not items:
+        from ..formats._fields import home_item
+
+        items = renumber([home_item(home)])
+    return Mission(items=items, home=home, autopilot=autopilot)
