@@ -338,3 +338,26 @@ def fake_vehicle():
     yield make
     for v in made:
         v.close()
+
+
+# ----- sitl's: the real ArduCopter SITL (tests/sitl.py) ------------------------------------------------------
+@pytest.fixture
+def arducopter_sitl():
+    """``arducopter_sitl(home, speedup=20)`` -> a booted :class:`sitl.ArduCopterSitl`, stopped by its PID after
+    the test whatever happens; the test is skipped where the binary is absent."""
+    import sitl
+
+    if sitl.arducopter_binary() is None:
+        pytest.skip(sitl.MISSING)
+    started = []
+
+    def start(home, **kwargs):
+        s = sitl.start_arducopter(home, **kwargs)
+        started.append(s)
+        return s
+
+    try:
+        yield start
+    finally:
+        for s in started:
+            s.stop()
