@@ -125,6 +125,32 @@ def _plan_with(**changes):
 _DELETE = object()
 _GOOD = json.dumps(QGC_PX4_PLAN, indent=2)
 
+
+
+# DO_DIGICAM_CONTROL (203): param5 is the shooting command, param6 the command id (MAV_CMD in common.xml).
+_DIGICAM_PLAN = _plan_with(mission__items__3={"autoContinue": True, "command": 203, "doJumpId": 4, "frame": 2,
+                                              "params": [0, 0, 0, 0, 1, 4000, 0], "type": "SimpleItem"})
+
+
+def test_frame_2_param5_param6_travel_unscaled_through_plan_and_wpl(tmp_path):
+    """MAV_FRAME_MISSION items carry plain numbers in MISSION_ITEM_INT x/y (QGC PlanManager, MAVSDK
+    mission_import.cpp, ArduPilot AP_Mission): 1 stays 1, and 4000 (> 214.7, once refused) fits."""
+    m = loads_plan(_DIGICAM_PLAN)
+    cam = m.items[3]
+    assert (cam.frame, cam.command, cam.x, cam.y) == (2, 203, 1, 4000)
+    assert json.loads(dumps_plan(m))["mission"]["items"][3]["params"][4:6] == [1, 4000]
+    path = tmp_path / "cam.waypoints"
+    write_mission(path, replace(m, autopilot="ardupilot", items=(m.items[0], *m.items)))
+    line = [ln for ln in path.read_text().splitlines() if "\t203\t" in ln][0].split("\t")
+    assert line[8:10] == ["1.0", "4000.0"]
+    back = read_mission(path)
+    assert (back.items[4].x, back.items[4].y) == (1, 4000)
+
+
+def test_frame_2_fractional_param5_is_refused():
+    with pytest.raises(FormatError, match=r"mission item 4: param5 0\.5 in frame 2 \(MISSION\) travels unscaled"):
+        loads_plan(_DIGICAM_PLAN.replace('"params": [0, 0, 0, 0, 1, 4000, 0]', '"params": [0, 0, 0, 0, 0.5, 4000, 0]'))
+
 PLAN_ERRORS = [
     ("truncated", _GOOD[: len(_GOOD) // 2], "truncated JSON"),
     ("garbage", "{\"fileType\": \"Plan\",, }", "not valid JSON"),

@@ -89,8 +89,8 @@ def make_item(where: str, *, frame, command, params, x, y, z, autocontinue, text
     """Validated MissionItem (seq 0, not current: the reader renumbers the whole list).
 
     ``params`` are param1..4 (NaN allowed, as MAVLink's "use the default"); ``x``/``y`` are degrees for the
-    global frames and raw param5/param6 values otherwise (scaled by 1e7 either way, as MISSION_ITEM_INT does).
-    ``text``: the values are tokens of a text file, not JSON values.
+    global frames (scaled by 1e7 into MISSION_ITEM_INT's x/y) and plain param5/param6 otherwise
+    (:func:`wire_xy`). ``text``: the values are tokens of a text file, not JSON values.
     """
     frame = as_int(where, "frame", frame, 0, 255, text=text)
     if frame not in FRAME_NAMES:
@@ -105,13 +105,36 @@ def make_item(where: str, *, frame, command, params, x, y, z, autocontinue, text
     xf, yf = (0.0 if math.isnan(xf) else xf), (0.0 if math.isnan(yf) else yf)
     if is_global:
         check_latlon(where, xf, yf)
-    elif max(abs(xf), abs(yf)) * 1e7 > 2**31 - 1:
-        fail(where, "param5/param6 do not fit MISSION_ITEM_INT's int32 after scaling by 1e7")
+    else:
+        for name, v in (("param5", xf), ("param6", yf)):
+            if not v.is_integer() or abs(v) > 2**31 - 1:
+                fail(where, f"{name} {v:g} in frame {frame} ({FRAME_NAMES[frame]}) travels unscaled in "
+                            "MISSION_ITEM_INT's int32 x/y: it must be a whole number within int32")
     zf = as_float(where, "altitude", z, nan_ok=not is_global, text=text)
     if isinstance(autocontinue, bool):
         autocontinue = int(autocontinue)
     autocontinue = as_int(where, "autocontinue", autocontinue, 0, 1, text=text)
-    return MissionItem(0, frame, command, 0, autocontinue, p[0], p[1], p[2], p[3], deg_e7(xf), deg_e7(yf), zf)
+    x, y = wire_xy(frame, xf, yf)
+    return MissionItem(0, frame, command, 0, autocontinue, p[0], p[1], p[2], p[3], x, y, zf)
+
+
+def wire_xy(frame: int, param5: float, param6: float) -> tuple[int, int]:
+    """MISSION_ITEM_INT's x/y for a file's (or MISSION_ITEM's float) param5/param6.
+
+    Global frames carry degrees * 1e7; every other frame (MAV_FRAME_MISSION for DO_ commands) carries the
+    plain number, as QGC's PlanManager, MAVSDK's mission_import.cpp and ArduPilot's AP_Mission (e.g.
+    ``digicam_control.shooting_cmd = packet.x``) read it.
+    """
+    if frame in GLOBAL_FRAMES:
+        return deg_e7(param5), deg_e7(param6)
+    return int(round(param5)), int(round(param6))
+
+
+def file_xy(item: MissionItem) -> tuple[float, float]:
+    """A file's param5/param6 of an item: the inverse of :func:`wire_xy`."""
+    if item.frame in GLOBAL_FRAMES:
+        return item.x / 1e7, item.y / 1e7
+    return float(item.x), float(item.y)
 
 
 def home_item(home) -> MissionItem:

@@ -16,6 +16,7 @@ import math
 from ..mission import (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
                        AUTOPILOT_CODES, VEHICLE_CODES, Mission)
 from . import atomic_write
+from ._fields import file_xy
 
 # QGroundControlQmlGlobal::AltMode (QGC source): 1 Relative, 2 Absolute, 4 TerrainFrame; 0 Mixed.
 ALT_MODE_FOR_FRAME = {MAV_FRAME_GLOBAL_RELATIVE_ALT: 1, MAV_FRAME_GLOBAL: 2, MAV_FRAME_GLOBAL_TERRAIN_ALT: 4}
@@ -47,7 +48,7 @@ def plan_dict(mission: Mission) -> dict:
             "doJumpId": n,
             "frame": it.frame,
             "params": [_num(it.param1), _num(it.param2), _num(it.param3), _num(it.param4),
-                       _num(it.x / 1e7), _num(it.y / 1e7), _num(it.z)],
+                       *(_num(v) for v in file_xy(it)), _num(it.z)],
             "type": "SimpleItem",
         }
         if mode is None:  # a frame QGC has no altitude mode for: leave the decision to the frame field

@@ -23,6 +23,7 @@ import os
 
 from ..mission import Mission, MissionItem, renumber
 from . import atomic_write
+from ._fields import GLOBAL_FRAMES, file_xy
 
 HEADER = "QGC WPL 110"
 
@@ -39,7 +40,8 @@ def _num(v: float) -> str:
 def _line(index: int, it: MissionItem) -> str:
     fields = [str(index), "1" if index == 0 else "0", str(it.frame), str(it.command),
               _num(it.param1), _num(it.param2), _num(it.param3), _num(it.param4),
-              f"{it.x / 1e7:.8f}", f"{it.y / 1e7:.8f}", _num(it.z), str(int(it.autocontinue))]
+              *(f"{v:.8f}" if it.frame in GLOBAL_FRAMES else _num(v) for v in file_xy(it)), _num(it.z),
+              str(int(it.autocontinue))]
     return "\t".join(fields)
 
 

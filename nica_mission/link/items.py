@@ -5,13 +5,31 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import replace
+
+from pymavlink.dialects.v20 import ardupilotmega as _dialect
 
 from ..errors import MissionError
+from ..formats._fields import GLOBAL_FRAMES, home_item
 from ..mission import MAV_CMD_NAV_LAND, MAV_FRAME_GLOBAL_TERRAIN_ALT, Mission, MissionItem, renumber
 
 TERRAIN_FRAMES = frozenset({MAV_FRAME_GLOBAL_TERRAIN_ALT, 11})
 # The superseded _INT frames are stored as their plain twins (ArduPilot returns 0/3/10 for 5/6/11).
 _FRAME_TWIN = {5: 0, 6: 3, 11: 10}
+MAV_FRAME_MISSION = 2
+# The commands ArduPilot stores with a Location (AP_Mission::stored_in_location). It reads every other
+# command back in MAV_FRAME_GLOBAL (0), its default in mission_cmd_to_mavlink_int, whatever frame it was sent
+# in; x/y are still the plain param5/param6 (seen on ArduCopter 4.7 SITL).
+ARDUPILOT_LOCATION_COMMANDS = frozenset(getattr(_dialect, "MAV_CMD_" + name) for name in (
+    "NAV_WAYPOINT", "NAV_LOITER_UNLIM", "NAV_LOITER_TURNS", "NAV_LOITER_TIME", "NAV_LAND", "NAV_TAKEOFF",
+    "NAV_CONTINUE_AND_CHANGE_ALT", "NAV_LOITER_TO_ALT", "NAV_SPLINE_WAYPOINT", "NAV_GUIDED_ENABLE",
+    "DO_SET_HOME", "DO_LAND_START", "DO_GO_AROUND", "DO_SET_ROI", "NAV_VTOL_TAKEOFF", "NAV_VTOL_LAND",
+    "NAV_PAYLOAD_PLACE"))
+
+
+def _ardupilot_frame_2(sent_frame: int, item: MissionItem) -> bool:
+    """An item sent in MAV_FRAME_MISSION that ArduPilot reads back as ``item`` in frame 0."""
+    return sent_frame == MAV_FRAME_MISSION and item.frame == 0 and item.command not in ARDUPILOT_LOCATION_COMMANDS
 
 
 def items_for_autopilot(mission: Mission, autopilot: str) -> tuple[MissionItem, ...]:
@@ -20,8 +38,6 @@ def items_for_autopilot(mission: Mission, autopilot: str) -> tuple[MissionItem, 
     A mission made for one autopilot is adapted (home item added from ``Mission.home`` or dropped). PX4
     rejects terrain-frame items with MAV_MISSION_UNSUPPORTED_FRAME, so that is refused before anything is sent.
     """
-    from ..formats._fields import home_item
-
     items = list(mission.mission_items)
     if autopilot == "px4":
         bad = [it.seq for it in items if it.frame in TERRAIN_FRAMES]
@@ -73,7 +89,8 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
     own current item). ArduPilot normalisations (AP_Mission, seen on SITL, MAVLINK.md): seq 0 is the vehicle's
     own home; altitudes are stored in whole centimetres; NAV_LAND param4 comes back as +1/-1 (only its sign is
     kept); a NaN parameter ("use the default") that ArduPilot does not store comes back as 0; the superseded
-    ``_INT`` frames come back as their plain twins. Anything else is a difference.
+    ``_INT`` frames come back as their plain twins, and an item sent in MAV_FRAME_MISSION comes back in frame 0
+    unless ArduPilot stores it with a location. Anything else is a difference.
     """
     out = []
     if len(sent) != len(received):
@@ -85,7 +102,8 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
         diffs = []
         if b.seq != a.seq:
             diffs.append(f"seq {b.seq}")
-        if a.frame != b.frame and not (ardupilot and _FRAME_TWIN.get(a.frame) == b.frame):
+        if a.frame != b.frame and not (ardupilot and (_FRAME_TWIN.get(a.frame) == b.frame
+                                                      or _ardupilot_frame_2(a.frame, b))):
             diffs.append(f"frame {a.frame} -> {b.frame}")
         for name in ("command", "autocontinue", "x", "y", "mission_type"):
             if getattr(a, name) != getattr(b, name):
@@ -111,16 +129,21 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
 
 
 def mission_from_items(items, autopilot: str) -> Mission:
-    """Downloaded items -> Mission. ArduPilot's seq 0 is its home; otherwise the home is the first position."""
+    """Downloaded items -> Mission. ArduPilot's seq 0 is its home; otherwise the home is the first position.
+
+    ArduPilot reads commands it keeps without a location back in frame 0 (:data:`ARDUPILOT_LOCATION_COMMANDS`):
+    they are given MAV_FRAME_MISSION again, so that a file shows their x/y as the plain param5/param6 they are.
+    """
+    if autopilot == "ardupilot":
+        items = [replace(it, frame=MAV_FRAME_MISSION) if _ardupilot_frame_2(MAV_FRAME_MISSION, it)
+                 else it for it in items]
     items = renumber(items)
     if autopilot == "ardupilot" and items:
         h = items[0]
         home = (h.x / 1e7, h.y / 1e7, float(h.z))
     else:
-        pos = next((it for it in items if it.frame in (0, 3, 5, 6, 10, 11) and (it.x or it.y)), None)
+        pos = next((it for it in items if it.frame in GLOBAL_FRAMES and (it.x or it.y)), None)
         home = (pos.x / 1e7, pos.y / 1e7, 0.0) if pos else (0.0, 0.0, 0.0)
     if autopilot == "ardupilot" and not items:
-        from ..formats._fields import home_item
-
         items = renumber([home_item(home)])
     return Mission(items=items, home=home, autopilot=autopilot)

@@ -14,6 +14,7 @@ import threading
 import time
 
 from ..errors import LinkError
+from ..formats._fields import wire_xy
 from ..mission import MissionItem
 from .items import compare_items, item_from_wire
 from .types import (MAV_AUTOPILOT_INVALID, MAV_MISSION_ACCEPTED, MAV_MISSION_INVALID_SEQUENCE, MAV_MISSION_NO_SPACE,
@@ -315,8 +316,8 @@ class PymavlinkSession:
                                      getattr(m, "mission_type", 0) == mission_type)
             except _NoAnswer as exc:
                 raise _Stalled(str(exc)) from None
-            if msg.get_type() == "MISSION_ITEM":  # float degrees from an old vehicle
-                x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
+            if msg.get_type() == "MISSION_ITEM":  # floats from an old vehicle: degrees, or plain param5/6
+                x, y = wire_xy(msg.frame, msg.x, msg.y)
             else:
                 x, y = msg.x, msg.y
             items.append(item_from_wire(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,

@@ -1,0 +1,134 @@
+"""Against the real ArduCopter 4.7 SITL (tests/sitl.py): upload, download and verify every shipped mission in
+every frame ArduPilot takes, the NO_SPACE-after-boot retry, the legacy MISSION_REQUEST path, DO_ commands in
+MAV_FRAME_MISSION through the vehicle and back. Skipped where the SITL binary is absent."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+
+import sitl
+from conftest import REPO, shipped_specs, synthetic_mission
+from nica_mission.link import LinkOptions, download, upload
+from nica_mission.mission import MissionItem, renumber
+
+pytestmark = pytest.mark.skipif(sitl.arducopter_binary() is None, reason=sitl.MISSING)
+
+FRAMES = ("terrain", "amsl", "relative")   # the frames ArduPilot takes (MAVLINK.md)
+DEFAULT_HOME = (35.8, 51.5, 1601.75)
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    """One SITL for the round trips (a mission's home does not matter to a transfer); stopped by PID."""
+    s = sitl.start_arducopter(DEFAULT_HOME)
+    try:
+        # the first upload of the module meets the boot-time NO_SPACE; the tests below do not depend on it
+        upload(s.url, synthetic_mission(2), LinkOptions(no_space_retry_s=30.0))
+        yield s
+    finally:
+        s.stop()
+
+
+@pytest.fixture(scope="module")
+def shipped_missions():
+    """{(spec name, frame): Mission}: every shipped spec planned once, built in each frame for ArduPilot."""
+    from nica_mission.mission import build_mission
+    from nica_mission.planner import plan
+    from nica_mission.spec import load_spec
+
+    out = {}
+    for path in shipped_specs():
+        spec = load_spec(path)
+        for frame in FRAMES:
+            s = spec.replace("output", frame=frame, autopilot="ardupilot")
+            out[(spec.mission.name, frame)] = build_mission(plan(s))
+    return out
+
+
+def _names():
+    return [os.path.splitext(os.path.basename(p))[0] for p in shipped_specs()]
+
+
+def test_upload_right_after_boot_retries_no_space_and_answers_legacy_requests(arducopter_sitl):
+    s = arducopter_sitl(DEFAULT_HOME)
+    notes = []
+    rep = upload(s.url, synthetic_mission(5), LinkOptions(no_space_retry_s=30.0), notify=notes.append)
+    assert any("MAV_MISSION_NO_SPACE" in n and "retrying" in n for n in notes), notes
+    assert "legacy MISSION_REQUEST" in rep.notes
+    assert rep.verified, rep.differences
+    assert rep.autopilot == "ardupilot" and len(rep.items) == 8
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("name", _names())
+def test_every_shipped_mission_round_trips_through_the_vehicle(vehicle, shipped_missions, name, frame):
+    mission = shipped_missions[(name, frame)]
+    rep = upload(vehicle.url, mission, LinkOptions(), clear=True)
+    assert rep.verified, rep.differences
+    back = download(vehicle.url, LinkOptions())
+    sent = mission.mission_items
+    got = back.mission_items
+    assert len(got) == len(sent)
+    for a, b in zip(sent, got):
+        assert (b.frame, b.command, b.x, b.y) == (a.frame, a.command, a.x, a.y)
+        assert abs(b.z - a.z) < 0.0101  # AP_Mission stores whole centimetres
+    # the vehicle's own home at seq 0: where it booted, not the plan's home
+    assert abs(back.home[0] - DEFAULT_HOME[0]) < 1e-6 and abs(back.home[1] - DEFAULT_HOME[1]) < 1e-6
+
+
+def _with_frame_2_commands(mission):
+    """``mission`` with DO_ commands in MAV_FRAME_MISSION after the takeoff, their x/y plain numbers."""
+    do = [
+        # DO_CHANGE_SPEED: ground speed 9.5 m/s (ArduCopter takes param1 0/1, 2, 3)
+        MissionItem(0, 2, 178, param1=1.0, param2=9.5, param3=-1.0),
+        # DO_DIGICAM_CONTROL: AP_Mission keeps shooting_cmd = x, cmd_id = y (uint8 each)
+        MissionItem(0, 2, 203, x=1, y=7),
+        # NAV_SCRIPT_TIME: arg3 = x, arg4 = y (int16); 300 was refused while x/y were scaled by 1e7
+        MissionItem(0, 2, 42702, param1=3.0, param2=10.0, x=300, y=-5),
+    ]
+    items = list(mission.items)
+    return replace(mission, items=renumber(items[:2] + do + items[2:]))
+
+
+def test_do_commands_in_frame_2_survive_the_round_trip(vehicle, default_mission, tmp_path):
+    mission = _with_frame_2_commands(default_mission)
+    rep = upload(vehicle.url, mission, LinkOptions(), clear=True)
+    assert rep.verified, rep.differences
+    back = download(vehicle.url, LinkOptions())
+    got = {it.command: it for it in back.items if it.frame == 2}
+    assert (got[203].x, got[203].y) == (1, 7)
+    assert (got[42702].x, got[42702].y, got[42702].param1) == (300, -5, 3.0)
+    assert (got[178].param1, got[178].param2) == (1.0, 9.5)
+    # and through the files: the CLI's download writes plain numbers into a .plan, upload reads them back
+    from nica_mission.formats import read_mission, write_mission
+
+    plan = tmp_path / "with_do.plan"
+    write_mission(plan, back)
+    items = json.loads(plan.read_text())["mission"]["items"]
+    cam = next(it for it in items if it["command"] == 203)
+    assert cam["params"][4:6] == [1, 7]
+    again = upload(vehicle.url, read_mission(plan), LinkOptions(), clear=True)
+    assert again.verified, again.differences
+
+
+def test_cli_upload_and_download_against_the_vehicle(vehicle, tmp_path):
+    """The commands a user runs: plan (AMSL frame), upload with verification, download to .waypoints."""
+    env = {**os.environ, "PYTHONPATH": REPO}
+    out = tmp_path / "m.plan"
+    run = lambda *a: subprocess.run([sys.executable, "-m", "nica_mission", *a], env=env, capture_output=True,  # noqa: E731
+                                    text=True, timeout=120)
+    r = run("plan", "--frame", "amsl", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    r = run("upload", str(out), "--connect", vehicle.url)
+    assert r.returncode == 0, r.stderr
+    assert "verified 30 items (item 0 is the vehicle's home)" in r.stdout
+    wpl = tmp_path / "back.waypoints"
+    r = run("download", "--connect", vehicle.url, "-o", str(wpl))
+    assert r.returncode == 0, r.stderr
+    assert wpl.read_text().startswith("QGC WPL 110\n")
