@@ -132,3 +132,35 @@ def test_cli_upload_and_download_against_the_vehicle(vehicle, tmp_path):
     r = run("download", "--connect", vehicle.url, "-o", str(wpl))
     assert r.returncode == 0, r.stderr
     assert wpl.read_text().startswith("QGC WPL 110\n")
+
+
+def _cli(*args, timeout=180):
+    env = {**os.environ, "PYTHONPATH": REPO}
+    return subprocess.run([sys.executable, "-m", "nica_mission", *args], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_serve_terrain_alone_loads_the_default_mission(arducopter_sitl, default_mission, tmp_path):
+    """serve-terrain on its own link asks for the terrain messages; nothing else asked for streams."""
+    s = arducopter_sitl(default_mission.home)
+    rep = upload(s.url, default_mission, LinkOptions(no_space_retry_s=30.0))
+    assert rep.verified, rep.differences
+    r = _cli("serve-terrain", "--connect", s.url, "--dtm", os.path.join(REPO, "dtm", "north_tehran_globe30s.tif"),
+             "--timeout", "90")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "nothing pending" in r.stdout and "asked with MAV_CMD_SET_MESSAGE_INTERVAL" in r.stdout
+    assert "lie outside the DTM" not in r.stdout
+
+
+def test_upload_serve_terrain_from_a_plan(arducopter_sitl, default_mission, tmp_path):
+    from nica_mission.formats import write_mission
+
+    s = arducopter_sitl(default_mission.home)
+    plan = tmp_path / "north_tehran.plan"
+    write_mission(plan, default_mission)
+    r = _cli("upload", str(plan), "--connect", s.url, "--serve-terrain",
+             os.path.join(REPO, "dtm", "north_tehran_globe30s.tif"), "--json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout)
+    assert out["verified"] and out["terrain"]["done"] and out["terrain"]["pending"] == 0
+    assert out["terrain"]["loaded"] > 0 and out["terrain"]["nothing_pending_seconds"] < 60

@@ -53,7 +53,7 @@ def grid_info(lat_e7, lon_e7, spacing=SPACING):
 class TerrainVehicle:
     """The vehicle end: heartbeats as ArduPilot, sends TERRAIN_REQUEST, collects TERRAIN_DATA."""
 
-    def __init__(self):
+    def __init__(self, interval_result: int = 0):
         os.environ["MAVLINK20"] = "1"
         from pymavlink import mavutil
 
@@ -61,6 +61,9 @@ class TerrainVehicle:
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{self.port}", source_system=1,
                                                source_component=1, dialect="ardupilotmega")
         self.data = []
+        self.intervals = {}        # message id -> interval (us) asked with MAV_CMD_SET_MESSAGE_INTERVAL
+        self.streams = []          # (stream id, rate) asked with REQUEST_DATA_STREAM
+        self.interval_result = interval_result   # MAV_RESULT the vehicle answers SET_MESSAGE_INTERVAL with
         self.heard_gcs = threading.Event()
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -81,6 +84,13 @@ class TerrainVehicle:
                 self.heard_gcs.set()
             elif msg.get_type() == "TERRAIN_DATA":
                 self.data.append(msg)
+            elif msg.get_type() == "COMMAND_LONG" and msg.command == 511:
+                if self.interval_result == 0:
+                    self.intervals[int(msg.param1)] = msg.param2
+                self.send("command_ack", 511, self.interval_result, 0, 0, msg.get_srcSystem(),
+                          msg.get_srcComponent())
+            elif msg.get_type() == "REQUEST_DATA_STREAM":
+                self.streams.append((msg.req_stream_id, msg.req_message_rate))
 
     def send(self, name, *args):
         with self._lock:
@@ -192,3 +202,24 @@ def test_cli_serve_terrain(terrain_vehicle, default_mission, capsys):
     assert codes == [0]
     out = capsys.readouterr().out
     assert "56 TERRAIN_DATA sent" in out and "nothing pending" in out
+    # ArduPilot sends the terrain messages only on a link that asked for them: the CLI asks, at 50 Hz
+    assert terrain_vehicle.intervals == {133: 20000.0, 136: 20000.0}
+    assert "asked with MAV_CMD_SET_MESSAGE_INTERVAL" in out
+
+
+def test_request_data_stream_when_the_vehicle_refuses_set_message_interval():
+    from nica_mission.link.terrain_server import request_terrain_messages
+
+    v = TerrainVehicle(interval_result=3)   # MAV_RESULT_UNSUPPORTED
+    link = MavlinkConnection(f"udpout:127.0.0.1:{v.port}", LinkOptions())
+    link.open()
+    try:
+        assert v.heard_gcs.wait(5)
+        how = request_terrain_messages(link, 1, 1, 10.0)
+        deadline = time.monotonic() + 3
+        while not v.streams and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        link.close()
+        v.close()
+    assert how == "REQUEST_DATA_STREAM" and v.streams == [(12, 10)] and v.intervals == {}

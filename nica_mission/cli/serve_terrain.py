@@ -18,23 +18,15 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..link import MavlinkConnection, PymavlinkSession
+    from ..errors import LinkError
+    from ..link import PymavlinkSession
     from ..terrain import open_terrain
-    from ..link.terrain_server import serve_terrain
-    from .upload import Reporter, link_options
+    from .upload import Reporter, link_options, serve
 
-    terrain = open_terrain(args.dtm)
-    options = link_options(args)
-    rep = Reporter()
     if args.timeout <= 0:
-        from ..errors import LinkError
-
         raise LinkError("--timeout must be positive")
-    with PymavlinkSession(args.connect, options) as session:
-        link: MavlinkConnection = session.link
-        rep.note(f"system {session.vehicle.system}: serving terrain from {args.dtm} for up to "
-                 f"{args.timeout:g} s")
-        stats = serve_terrain(link, terrain, timeout_s=args.timeout, system=session.vehicle.system,
-                              max_rate_hz=50.0 if link.kind == "serial" else None)
+    terrain = open_terrain(args.dtm)
+    with PymavlinkSession(args.connect, link_options(args)) as session:
+        stats = serve(session.link, terrain, session.vehicle, args.timeout, Reporter(), args.dtm)
     print(f"terrain: {stats.summary()}")
     return 0 if stats.done else 1

@@ -144,13 +144,14 @@ def upload_and_report(args, mission, *, source: str, url: str | None = None, str
             rep.note(note)
         terrain_stats = None
         if terrain is not None and args.backend == "pymavlink":
-            terrain_stats = _serve(session.link, terrain, args, session.vehicle.system, rep)
+            terrain_stats = serve(session.link, terrain, session.vehicle, args.terrain_timeout, rep,
+                                  args.serve_terrain)
     if terrain is not None and args.backend != "pymavlink":
         # mavsdk 4 offers no raw message access to answer TERRAIN_REQUEST: serve over pymavlink instead.
         from ..link import MavlinkConnection
 
         with MavlinkConnection(url, options) as link:
-            terrain_stats = _serve(link, terrain, args, report.vehicle.system, rep)
+            terrain_stats = serve(link, terrain, report.vehicle, args.terrain_timeout, rep, args.serve_terrain)
     return _print_result(args, source, report, terrain_stats, as_json=as_json, stream=stream or sys.stdout)
 
 
@@ -160,12 +161,18 @@ def _open_dtm(path):
     return open_terrain(path)
 
 
-def _serve(link, terrain, args, system, rep):
+def serve(link, terrain, vehicle, timeout_s: float, rep, source: str):
+    """Serve terrain to ``vehicle`` on ``link`` (asking it for the terrain messages first) and return the stats.
+
+    A radio (serial link) gets requests at 2 Hz and TERRAIN_DATA paced at 50 a second (a 57600 baud radio
+    carries about 100); a network link gets requests at 50 Hz, answered as fast as they come.
+    """
     from ..link.terrain_server import serve_terrain
 
-    rep.note(f"serving terrain from {args.serve_terrain} for up to {args.terrain_timeout:g} s")
-    rate = 50.0 if link.kind == "serial" else None
-    return serve_terrain(link, terrain, timeout_s=args.terrain_timeout, system=system, max_rate_hz=rate)
+    rep.note(f"system {vehicle.system}: serving terrain from {source} for up to {timeout_s:g} s")
+    serial = link.kind == "serial"
+    return serve_terrain(link, terrain, timeout_s=timeout_s, system=vehicle.system, component=vehicle.component,
+                         request_rate_hz=2.0 if serial else 50.0, max_rate_hz=50.0 if serial else None)
 
 
 def _print_result(args, source, report, terrain_stats, *, as_json: bool, stream) -> int:
@@ -183,7 +190,9 @@ def _print_result(args, source, report, terrain_stats, *, as_json: bool, stream)
         if terrain_stats is not None:
             out["terrain"] = {"done": terrain_stats.done, "requests": terrain_stats.requests,
                               "blocks_sent": terrain_stats.blocks_sent, "pending": terrain_stats.pending,
-                              "outside_dtm": len(terrain_stats.outside_dtm)}
+                              "outside_dtm": len(terrain_stats.outside_dtm), "loaded": terrain_stats.loaded,
+                              "nothing_pending_seconds": terrain_stats.nothing_pending_s,
+                              "requested_with": terrain_stats.requested_with}
         print_json(out)
         return code
     line = (f"uploaded {n} items from {source} to system {v.system} ({report.autopilot}) "

@@ -11,6 +11,10 @@ asks the ground station for it (MAVLink terrain protocol; AP_Terrain, MAVProxy's
   (the vehicle matches them exactly), and 16 int16 heights in metres AMSL, ``data[4 * i + j]`` being the
   point ``i`` steps north and ``j`` steps east of the sub-block's corner.
 * ``TERRAIN_REPORT(pending, loaded)`` shows the vehicle's progress.
+* ArduPilot sends TERRAIN_REQUEST and TERRAIN_REPORT only on a link that asked for them, and asks at the
+  rate it is given (seen on ArduCopter 4.7 SITL): :func:`request_terrain_messages` sets both with
+  MAV_CMD_SET_MESSAGE_INTERVAL, or with REQUEST_DATA_STREAM (MAV_DATA_STREAM_EXTRA3, where GCS_MAVLink
+  schedules MSG_TERRAIN) when the vehicle does not accept that command.
 
 Where the points are
 --------------------
@@ -85,10 +89,49 @@ def block_heights(terrain, lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
     return [int(v) for v in np.clip(np.round(h), -32768, 32767)]
 
 
+MSG_ID_TERRAIN_REQUEST = 133
+MSG_ID_TERRAIN_REPORT = 136
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_DATA_STREAM_EXTRA3 = 12
+MAV_RESULT_ACCEPTED = 0
+
+
+def request_terrain_messages(link, system: int, component: int, rate_hz: float, *, ack_timeout_s: float = 1.5,
+                             retries: int = 2) -> str:
+    """Ask the vehicle to send TERRAIN_REQUEST and TERRAIN_REPORT on ``link`` at ``rate_hz``; return how.
+
+    MAV_CMD_SET_MESSAGE_INTERVAL for each message (repeated until a COMMAND_ACK, ``retries`` times); if the
+    vehicle refuses it or never answers, REQUEST_DATA_STREAM for the stream that carries them.
+    """
+    mav = link.mav
+    interval_us = 1e6 / rate_hz
+    for msg_id in (MSG_ID_TERRAIN_REQUEST, MSG_ID_TERRAIN_REPORT):
+        accepted = False
+        for confirmation in range(retries + 1):
+            link.send(mav.command_long_encode(system, component, MAV_CMD_SET_MESSAGE_INTERVAL, confirmation,
+                                              msg_id, interval_us, 0, 0, 0, 0, 0))
+            deadline = time.monotonic() + ack_timeout_s
+            ack = None
+            while ack is None and time.monotonic() < deadline:
+                got = link.recv(("COMMAND_ACK",), deadline - time.monotonic(), system=system)
+                if got is not None and got.command == MAV_CMD_SET_MESSAGE_INTERVAL:
+                    ack = got
+            if ack is not None:
+                accepted = ack.result == MAV_RESULT_ACCEPTED
+                break
+        if not accepted:
+            link.send(mav.request_data_stream_encode(system, component, MAV_DATA_STREAM_EXTRA3,
+                                                     max(1, int(round(rate_hz))), 1))
+            return "REQUEST_DATA_STREAM"
+    return "MAV_CMD_SET_MESSAGE_INTERVAL"
+
+
 @dataclass
 class TerrainStats:
     """What a terrain-serving run did."""
 
+    requested_with: str | None = None               # how the terrain messages were asked for
+    nothing_pending_s: float | None = None          # from the start to the report that showed nothing pending
     requests: int = 0
     blocks_sent: int = 0
     outside_dtm: set = field(default_factory=set)   # (lat, lon, spacing, bit) not answered
@@ -101,19 +144,27 @@ class TerrainStats:
     def summary(self) -> str:
         state = "nothing pending" if self.done else (
             "no TERRAIN_REPORT received" if self.reports == 0 else f"{self.pending} blocks still pending")
+        if self.done:
+            state += f" after {self.nothing_pending_s:.1f} s"
         text = (f"{self.requests} TERRAIN_REQUEST, {self.blocks_sent} TERRAIN_DATA sent in {self.seconds:.1f} s; "
                 f"{state}")
         if self.loaded is not None:
             text += f", {self.loaded} loaded"
         if self.outside_dtm:
             text += f"; {len(self.outside_dtm)} requested blocks lie outside the DTM"
+        if self.requested_with:
+            text += f" (asked with {self.requested_with})"
         return text
 
 
 def serve_terrain(link, terrain, *, timeout_s: float = 60.0, system: int | None = None,
+                  component: int | None = None, request_rate_hz: float | None = None,
                   max_rate_hz: float | None = None, resend_s: float = 3.0, quiet_s: float = 2.5,
                   progress=None) -> TerrainStats:
     """Answer TERRAIN_REQUEST from ``terrain`` until a TERRAIN_REPORT shows nothing pending, or ``timeout_s``.
+
+    With ``request_rate_hz`` (and the vehicle's ``system``/``component``) the terrain messages are first asked
+    for at that rate (:func:`request_terrain_messages`); without, another link must have asked for them.
 
     ``link`` is a :class:`nica_mission.link.pymavlink_backend.MavlinkConnection`. A sub-block is sent again only when it is
     requested again more than ``resend_s`` after it was sent (ArduPilot repeats its request every 2 s while
@@ -125,6 +176,9 @@ def serve_terrain(link, terrain, *, timeout_s: float = 60.0, system: int | None 
     stats = TerrainStats()
     t0 = time.monotonic()
     deadline = t0 + timeout_s
+    if request_rate_hz is not None:
+        stats.requested_with = request_terrain_messages(link, system, component, request_rate_hz)
+    zero_since = None
     sent_at: dict[tuple, float] = {}
     last_request = t0 - quiet_s
     gap = 1.0 / max_rate_hz if max_rate_hz else 0.0
@@ -140,12 +194,18 @@ def serve_terrain(link, terrain, *, timeout_s: float = 60.0, system: int | None 
         if msg.get_type() == "TERRAIN_REPORT":
             stats.reports += 1
             stats.pending, stats.loaded = int(msg.pending), int(msg.loaded)
+            if stats.pending != 0:
+                zero_since = None
+            elif zero_since is None:
+                zero_since = now
             if stats.pending == 0 and now - last_request >= quiet_s:
                 stats.done = True
+                stats.nothing_pending_s = zero_since - t0
                 break
             continue
         stats.requests += 1
         last_request = now
+        zero_since = None
         for bit in range(56):
             if not (msg.mask >> bit) & 1:
                 continue
