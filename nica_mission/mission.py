@@ -45,6 +45,11 @@ FRAME_NAMES = {v: k for k, v in FRAME_CODES.items()}
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_FRAME_MISSION = 2
+# DO_CHANGE_SPEED param1 (SPEED_TYPE): ArduCopter mode_auto.cpp do_change_speed takes 0/1 (horizontal),
+# 2 (climb) and 3 (descent); ArduPlane and PX4 take the horizontal ones.
+SPEED_TYPE_AIRSPEED, SPEED_TYPE_GROUNDSPEED, SPEED_TYPE_CLIMB, SPEED_TYPE_DESCENT = 0, 1, 2, 3
 NAV_COMMANDS = {MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT", MAV_CMD_NAV_LAND: "NAV_LAND",
                 MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF"}
 
@@ -289,7 +294,8 @@ def build_mission(plan_result) -> Mission:
     return items_from_waypoints(
         wps, frame=o.frame, autopilot=o.autopilot, vehicle_type=spec.vehicle.type,
         home=(home_lat, home_lon, home_alt), landing=(land_lat, land_lon, land_ground),
-        cruise_speed_mps=spec.vehicle.cruise_speed_mps, name=spec.mission.name,
+        cruise_speed_mps=spec.vehicle.cruise_speed_mps, climb_rate_mps=spec.vehicle.climb_rate_mps,
+        descent_rate_mps=spec.vehicle.descent_rate_mps, name=spec.mission.name,
         # QGC times multirotor missions with hoverSpeed: the spec's cruise speed is what the vehicle flies.
         hover_speed_mps=spec.vehicle.cruise_speed_mps if spec.vehicle.type == "multirotor" else 5.0,
         metadata={**notes, "waypoints": wps})
@@ -306,15 +312,62 @@ def frame_altitude(wp: Waypoint, frame: str, home_alt_amsl_m: float) -> float:
     return math.ceil(value * 1000.0 - 1e-6) / 1000.0
 
 
+def speed_items(vehicle_type: str, autopilot: str, cruise_speed_mps: float, climb_rate_mps: float,
+                descent_rate_mps: float) -> list[MissionItem]:
+    """DO_CHANGE_SPEED items that make the vehicle fly the plan's speeds instead of its parameters' defaults.
+
+    A multirotor gets its ground speed, and on ArduPilot its climb and descent rates (else WPNAV_SPEED,
+    WPNAV_SPEED_UP, WPNAV_SPEED_DN apply: 10, 2.5 and 1.5 m/s by default); a fixed wing its airspeed.
+    """
+    if vehicle_type == "fixed_wing":
+        return [MissionItem(0, MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, param1=float(SPEED_TYPE_AIRSPEED),
+                            param2=cruise_speed_mps, param3=-1.0)]
+    kinds = [(SPEED_TYPE_GROUNDSPEED, cruise_speed_mps)]
+    if autopilot == "ardupilot":
+        kinds += [(SPEED_TYPE_CLIMB, climb_rate_mps), (SPEED_TYPE_DESCENT, descent_rate_mps)]
+    return [MissionItem(0, MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, param1=float(kind), param2=float(v),
+                        param3=-1.0)
+            for kind, v in kinds]
+
+
+PARAMETER_UNITS = {"WPNAV_SPEED": "cm/s", "WPNAV_SPEED_UP": "cm/s", "WPNAV_SPEED_DN": "cm/s"}  # others m/s
+
+
+def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: float, climb_rate_mps: float,
+                       descent_rate_mps: float) -> dict[str, float]:
+    """The vehicle parameters (in their own units) whose values the plan's speeds stand for.
+
+    The mission sets these speeds (:func:`speed_items`), but the vehicle must be able to hold them, and they
+    are what it flies wherever the mission's DO_CHANGE_SPEED does not apply (ArduCopter: WPNAV_* in cm/s,
+    AC_WPNav.cpp; ArduPlane: AIRSPEED_CRUISE in m/s; PX4: MPC_XY_CRUISE, MPC_Z_V_AUTO_UP/DN, FW_AIRSPD_TRIM
+    in m/s).
+    """
+    if vehicle_type == "fixed_wing":
+        return {"AIRSPEED_CRUISE": cruise_speed_mps} if autopilot == "ardupilot" else {"FW_AIRSPD_TRIM":
+                                                                                          cruise_speed_mps}
+    if autopilot == "px4":
+        return {"MPC_XY_CRUISE": cruise_speed_mps, "MPC_Z_V_AUTO_UP": climb_rate_mps,
+                "MPC_Z_V_AUTO_DN": descent_rate_mps}
+    return {"WPNAV_SPEED": round(cruise_speed_mps * 100.0, 1), "WPNAV_SPEED_UP": round(climb_rate_mps * 100.0, 1),
+            "WPNAV_SPEED_DN": round(descent_rate_mps * 100.0, 1)}
+
+
 def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, home, landing,
                          cruise_speed_mps: float, hover_speed_mps: float = 5.0, name: str = "",
-                         metadata=None) -> Mission:
-    """Waypoints (the first at the launch at takeoff altitude, the last above the landing) -> Mission."""
+                         metadata=None, climb_rate_mps: float | None = None,
+                         descent_rate_mps: float | None = None) -> Mission:
+    """Waypoints (the first at the launch at takeoff altitude, the last above the landing) -> Mission.
+
+    Given the vertical rates, the mission starts with :func:`speed_items`, before NAV_TAKEOFF so that the
+    takeoff climbs at the planned rate too.
+    """
     code = FRAME_CODES[frame]
     items = []
     if autopilot == "ardupilot":
         items.append(MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, x=deg_e7(home[0]), y=deg_e7(home[1]),
                                  z=round(home[2], 3)))
+    if climb_rate_mps is not None and descent_rate_mps is not None:
+        items += speed_items(vehicle_type, autopilot, cruise_speed_mps, climb_rate_mps, descent_rate_mps)
     first = wps[0]
     pitch = 15.0 if vehicle_type == "fixed_wing" else 0.0
     items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=NAN, x=deg_e7(first.lat_deg),

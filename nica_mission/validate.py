@@ -290,7 +290,8 @@ class _Walk:
         for it in items:
             cmd = it.command
             if cmd == CMD_DO_CHANGE_SPEED:
-                if it.param2 > 0 and self.limits.speed_mps is None:
+                # speed types 0/1 are horizontal; 2/3 (climb, descent) leave the horizontal speed alone
+                if it.param2 > 0 and it.param1 in (0.0, 1.0) and self.limits.speed_mps is None:
                     self.speed = float(it.param2)
                 continue
             if cmd == CMD_DO_JUMP:

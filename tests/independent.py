@@ -58,7 +58,8 @@ def nav_points(plan_path):
         doc = json.load(fh)
     items = doc["mission"]["items"]
     home_alt = doc["mission"]["plannedHomePosition"][2]
-    pts = [(it["params"][4], it["params"][5], it["params"][6], it["frame"], it["command"]) for it in items]
+    pts = [(it["params"][4], it["params"][5], it["params"][6], it["frame"], it["command"]) for it in items
+           if it["frame"] != 2]  # MAV_FRAME_MISSION: DO_ commands, no position
     return pts, home_alt
 
 

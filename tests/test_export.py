@@ -66,7 +66,7 @@ def test_kml_of_the_planned_mission(default_mission, tmp_path):
     pms = placemarks(path.read_text())
     line = next(p for p in pms if p[1] == "LineString")
     assert line[2] == "relativeToGround"          # the default mission flies the terrain frame
-    wps = [it for it in default_mission.mission_items]
+    wps = [it for it in default_mission.mission_items if it.frame != 2]  # not the DO_CHANGE_SPEEDs
     assert len(line[3]) == len(wps)
     assert line[3][0][:2] == pytest.approx((wps[0].lon_deg, wps[0].lat_deg))
 

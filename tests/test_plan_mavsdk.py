@@ -95,4 +95,5 @@ def test_every_shipped_spec_plan_loads_in_mavsdk(offline_system, spec_path, tmp_
     ours = read_mission(out)
     imported = MissionRaw(offline_system(code)).import_qgroundcontrol_mission(str(out))
     _assert_same(ours.items, imported.mission_items)
-    assert {it.frame for it in ours.mission_items} == {{"terrain": 10, "amsl": 0, "relative": 3}[spec.output.frame]}
+    positioned = [it for it in ours.mission_items if it.command != 178]   # DO_CHANGE_SPEED is in frame 2
+    assert {it.frame for it in positioned} == {{"terrain": 10, "amsl": 0, "relative": 3}[spec.output.frame]}

@@ -127,7 +127,7 @@ def test_cli_upload_and_download_against_the_vehicle(vehicle, tmp_path):
     assert r.returncode == 0, r.stderr
     r = run("upload", str(out), "--connect", vehicle.url)
     assert r.returncode == 0, r.stderr
-    assert "verified 30 items (item 0 is the vehicle's home)" in r.stdout
+    assert "verified 33 items (item 0 is the vehicle's home)" in r.stdout  # home, 3 DO_CHANGE_SPEED, 29 nav
     wpl = tmp_path / "back.waypoints"
     r = run("download", "--connect", vehicle.url, "-o", str(wpl))
     assert r.returncode == 0, r.stderr

@@ -117,6 +117,8 @@ def dtm():
 def mission_grids(mission, limit=4):
     grids = {}
     for it in mission.items:
+        if it.frame == 2:  # DO_ commands have no position
+            continue
         corner, idx, ref = grid_info(it.x, it.y)
         grids.setdefault(corner, (idx, ref))
     return list(grids.items())[:limit]

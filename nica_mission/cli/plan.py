@@ -97,6 +97,7 @@ def run(args) -> int:
     from ..errors import MissionError
     from ..formats import write_mission
     from ..mission import build_mission
+    from ..mission import assumed_parameters
     from ..mission import summarize as mission_summary
 
     try:
@@ -108,6 +109,9 @@ def run(args) -> int:
         return 1
     figures = mission_summary(mission, spec)
     summary.update(figures)
+    v = spec.vehicle
+    summary["vehicle_parameters"] = assumed_parameters(v.type, mission.autopilot, v.cruise_speed_mps,
+                                                       v.climb_rate_mps, v.descent_rate_mps)
     summary["seconds"] = round(result.seconds, 3)
     if not figures["feasible"]:
         summary["output"] = None

@@ -33,6 +33,13 @@ def format_summary(summary: dict) -> str:
         if key == "max_alt_amsl_m" and "ceiling_amsl_m" in summary:
             text += f" (ceiling {summary['ceiling_amsl_m']:,.0f})"
         lines.append(f"{label:>15}: {text}")
+    params = summary.get("vehicle_parameters")
+    if params:
+        from ..mission import PARAMETER_UNITS
+
+        lines.append(f"{'assumes':>15}: " + ", ".join(f"{k} {v:g} {PARAMETER_UNITS.get(k, 'm/s')}"
+                                                       for k, v in params.items())
+                     + " (the mission sets these speeds with DO_CHANGE_SPEED; the vehicle must hold them)")
     for key, value in (summary.get("violations") or {}).items():
         if isinstance(value, str):
             lines.append(f"{'violation':>15}: {value}")
