@@ -330,7 +330,8 @@ def speed_items(vehicle_type: str, autopilot: str, cruise_speed_mps: float, clim
             for kind, v in kinds]
 
 
-PARAMETER_UNITS = {"WPNAV_SPEED": "cm/s", "WPNAV_SPEED_UP": "cm/s", "WPNAV_SPEED_DN": "cm/s"}  # others m/s
+PARAMETER_UNITS = {"WPNAV_SPEED": "cm/s", "WPNAV_SPEED_UP": "cm/s", "WPNAV_SPEED_DN": "cm/s",
+                   "LAND_SPEED_HIGH": "cm/s"}  # the others m/s
 
 
 def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: float, climb_rate_mps: float,
@@ -348,8 +349,11 @@ def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: floa
     if autopilot == "px4":
         return {"MPC_XY_CRUISE": cruise_speed_mps, "MPC_Z_V_AUTO_UP": climb_rate_mps,
                 "MPC_Z_V_AUTO_DN": descent_rate_mps}
+    # NAV_LAND descends at LAND_SPEED_HIGH (WPNAV_SPEED_DN's parameter value when 0), not at a DO_CHANGE_SPEED
+    # descent rate (mode_land.cpp land_run_vertical_control; seen on ArduCopter 4.7 SITL)
     return {"WPNAV_SPEED": round(cruise_speed_mps * 100.0, 1), "WPNAV_SPEED_UP": round(climb_rate_mps * 100.0, 1),
-            "WPNAV_SPEED_DN": round(descent_rate_mps * 100.0, 1)}
+            "WPNAV_SPEED_DN": round(descent_rate_mps * 100.0, 1),
+            "LAND_SPEED_HIGH": round(descent_rate_mps * 100.0, 1)}
 
 
 def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, home, landing,

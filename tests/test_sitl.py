@@ -149,7 +149,7 @@ def test_serve_terrain_alone_loads_the_default_mission(arducopter_sitl, default_
              "--timeout", "90")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "nothing pending" in r.stdout and "asked with MAV_CMD_SET_MESSAGE_INTERVAL" in r.stdout
-    assert "lie outside the DTM" not in r.stdout
+    assert "outside the DTM" not in r.stdout
 
 
 def test_upload_serve_terrain_from_a_plan(arducopter_sitl, default_mission, tmp_path):

@@ -17,7 +17,7 @@ import pytest
 
 from conftest import DEFAULT_DTM, free_udp_port
 from nica_mission.cli import main
-from nica_mission.link import LinkOptions, MavlinkConnection
+from nica_mission.link import LinkOptions, MavlinkConnection, Vehicle
 from nica_mission.terrain import open_terrain
 from nica_mission.link.terrain_server import serve_terrain
 
@@ -217,7 +217,7 @@ def test_request_data_stream_when_the_vehicle_refuses_set_message_interval():
     link.open()
     try:
         assert v.heard_gcs.wait(5)
-        how = request_terrain_messages(link, 1, 1, 10.0)
+        how = request_terrain_messages(link, Vehicle(1, 1, 3, 2), 10.0)
         deadline = time.monotonic() + 3
         while not v.streams and time.monotonic() < deadline:
             time.sleep(0.05)

@@ -15,7 +15,8 @@ import sys
 from ..errors import NicaError
 
 #: command modules, in the order ``--help`` lists them
-COMMANDS = ["plan", "validate", "show", "follow", "upload", "download", "convert", "serve_terrain", "benchmark"]
+COMMANDS = ["plan", "validate", "show", "follow", "upload", "download", "convert", "serve_terrain", "rehearse",
+            "benchmark"]
 
 EXIT_USAGE = 2
 

@@ -171,8 +171,8 @@ def serve(link, terrain, vehicle, timeout_s: float, rep, source: str):
 
     rep.note(f"system {vehicle.system}: serving terrain from {source} for up to {timeout_s:g} s")
     serial = link.kind == "serial"
-    return serve_terrain(link, terrain, timeout_s=timeout_s, system=vehicle.system, component=vehicle.component,
-                         request_rate_hz=2.0 if serial else 50.0, max_rate_hz=50.0 if serial else None)
+    return serve_terrain(link, terrain, timeout_s=timeout_s, vehicle=vehicle, request_rate_hz=2.0 if serial else 50.0,
+                         max_rate_hz=50.0 if serial else None)
 
 
 def _print_result(args, source, report, terrain_stats, *, as_json: bool, stream) -> int:

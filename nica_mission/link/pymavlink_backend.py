@@ -130,8 +130,9 @@ class MavlinkConnection:
     # -- receiving
     def recv(self, types, timeout_s: float, *, system: int | None = None, component: int | None = None):
         """The next message of one of ``types`` (from ``system``/``component`` if given, addressed to us or to
-        everyone), or None after ``timeout_s``. STATUSTEXT from ``system`` is kept in :attr:`statustext`."""
-        types = set(types)
+        everyone), or None after ``timeout_s``; ``types`` None takes any type. STATUSTEXT from ``system`` is kept
+        in :attr:`statustext`."""
+        types = set(types) if types is not None else None
         deadline = time.monotonic() + timeout_s
         me = self.options.source_system
         while True:
@@ -153,7 +154,7 @@ class MavlinkConnection:
             if kind == "STATUSTEXT":
                 self.statustext.append((time.monotonic(), msg.severity, msg.text))
                 del self.statustext[:-20]
-            if kind not in types:
+            if types is not None and kind not in types:
                 continue
             if component is not None and msg.get_srcComponent() != component and kind != "HEARTBEAT":
                 continue

@@ -39,6 +39,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .commands import MAV_RESULT_ACCEPTED, set_message_interval
+
 LOCATION_SCALING_FACTOR = 0.011131884502145034   # metres per 1e-7 degree of latitude (ArduPilot)
 LOCATION_SCALING_FACTOR_INV = 89.83204953368922  # 1e-7 degree per metre
 BLOCK_SPACING_X = 24   # grid steps between block corners, north (TERRAIN_GRID_BLOCK_SPACING_X)
@@ -80,48 +82,39 @@ def block_points(lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
     return lat * 1e-7, lon * 1e-7
 
 
-def block_heights(terrain, lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
-    """The 16 int16 heights of a sub-block, or None when a point is outside the DTM."""
+def block_heights(terrain, lat_e7: int, lon_e7: int, spacing_m: int, bit: int, *, fill_outside: bool = False):
+    """The 16 int16 heights of a sub-block, or None when a point is outside the DTM.
+
+    ``fill_outside``: points outside the DTM get the highest DTM height of the sub-block's other points (the
+    DTM's highest where none is inside) instead. ArduPilot asks for whole 3.2 x 2.8 km blocks (at 100 m)
+    around the mission and the vehicle and never loads the rest while one is missing (seen on ArduCopter 4.7
+    SITL with the Damavand DTM); a higher ground than the real one only makes terrain following climb.
+    """
     lat, lon = block_points(lat_e7, lon_e7, spacing_m, bit)
     h = np.asarray(terrain.height_at_latlon(lat, lon), float)
-    if not np.all(np.isfinite(h)):
-        return None
+    inside = np.isfinite(h)
+    if not inside.all():
+        if not fill_outside:
+            return None
+        h = np.where(inside, h, h[inside].max() if inside.any() else terrain.max_height_m)
     return [int(v) for v in np.clip(np.round(h), -32768, 32767)]
 
 
 MSG_ID_TERRAIN_REQUEST = 133
 MSG_ID_TERRAIN_REPORT = 136
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_DATA_STREAM_EXTRA3 = 12
-MAV_RESULT_ACCEPTED = 0
 
 
-def request_terrain_messages(link, system: int, component: int, rate_hz: float, *, ack_timeout_s: float = 1.5,
-                             retries: int = 2) -> str:
-    """Ask the vehicle to send TERRAIN_REQUEST and TERRAIN_REPORT on ``link`` at ``rate_hz``; return how.
+def request_terrain_messages(link, vehicle, rate_hz: float) -> str:
+    """Ask ``vehicle`` to send TERRAIN_REQUEST and TERRAIN_REPORT on ``link`` at ``rate_hz``; return how.
 
-    MAV_CMD_SET_MESSAGE_INTERVAL for each message (repeated until a COMMAND_ACK, ``retries`` times); if the
-    vehicle refuses it or never answers, REQUEST_DATA_STREAM for the stream that carries them.
+    MAV_CMD_SET_MESSAGE_INTERVAL for each message; if the vehicle refuses it or never answers,
+    REQUEST_DATA_STREAM for the stream that carries them.
     """
-    mav = link.mav
-    interval_us = 1e6 / rate_hz
     for msg_id in (MSG_ID_TERRAIN_REQUEST, MSG_ID_TERRAIN_REPORT):
-        accepted = False
-        for confirmation in range(retries + 1):
-            link.send(mav.command_long_encode(system, component, MAV_CMD_SET_MESSAGE_INTERVAL, confirmation,
-                                              msg_id, interval_us, 0, 0, 0, 0, 0))
-            deadline = time.monotonic() + ack_timeout_s
-            ack = None
-            while ack is None and time.monotonic() < deadline:
-                got = link.recv(("COMMAND_ACK",), deadline - time.monotonic(), system=system)
-                if got is not None and got.command == MAV_CMD_SET_MESSAGE_INTERVAL:
-                    ack = got
-            if ack is not None:
-                accepted = ack.result == MAV_RESULT_ACCEPTED
-                break
-        if not accepted:
-            link.send(mav.request_data_stream_encode(system, component, MAV_DATA_STREAM_EXTRA3,
-                                                     max(1, int(round(rate_hz))), 1))
+        if set_message_interval(link, vehicle, msg_id, rate_hz) != MAV_RESULT_ACCEPTED:
+            link.send(link.mav.request_data_stream_encode(vehicle.system, vehicle.component, MAV_DATA_STREAM_EXTRA3,
+                                                          max(1, int(round(rate_hz))), 1))
             return "REQUEST_DATA_STREAM"
     return "MAV_CMD_SET_MESSAGE_INTERVAL"
 
@@ -131,6 +124,7 @@ class TerrainStats:
     """What a terrain-serving run did."""
 
     requested_with: str | None = None               # how the terrain messages were asked for
+    filled_outside: bool = False                    # outside_dtm blocks were answered (fill_outside)
     nothing_pending_s: float | None = None          # from the start to the report that showed nothing pending
     requests: int = 0
     blocks_sent: int = 0
@@ -151,38 +145,99 @@ class TerrainStats:
         if self.loaded is not None:
             text += f", {self.loaded} loaded"
         if self.outside_dtm:
-            text += f"; {len(self.outside_dtm)} requested blocks lie outside the DTM"
+            text += (f"; {len(self.outside_dtm)} requested blocks reach outside the DTM"
+                     + (" (filled with the highest DTM height near them)" if self.filled_outside else ""))
         if self.requested_with:
             text += f" (asked with {self.requested_with})"
         return text
 
 
-def serve_terrain(link, terrain, *, timeout_s: float = 60.0, system: int | None = None,
-                  component: int | None = None, request_rate_hz: float | None = None,
-                  max_rate_hz: float | None = None, resend_s: float = 3.0, quiet_s: float = 2.5,
-                  progress=None) -> TerrainStats:
+class TerrainServer:
+    """Answers TERRAIN_REQUEST on ``link`` from ``terrain`` and follows TERRAIN_REPORT, message by message, so
+    that a caller's own receive loop (``rehearse``) can serve terrain while it does other things.
+
+    A sub-block is sent again only when it is requested again more than ``resend_s`` after it was sent
+    (ArduPilot repeats its request every 2 s while data is missing, so a lost TERRAIN_DATA is re-sent, and a
+    request crossing our data is not answered twice). ``max_rate_hz`` paces TERRAIN_DATA (a 57600 baud radio
+    carries about 100 a second); None sends as fast as asked.
+    """
+
+    def __init__(self, link, terrain, *, max_rate_hz: float | None = None, resend_s: float = 3.0,
+                 fill_outside: bool = False):
+        self.link, self.terrain = link, terrain
+        self.fill_outside = fill_outside
+        self.stats = TerrainStats(filled_outside=fill_outside)
+        self.resend_s = resend_s
+        self._gap = 1.0 / max_rate_hz if max_rate_hz else 0.0
+        self._sent_at: dict[tuple, float] = {}
+        self.last_request: float | None = None    # monotonic time of the last TERRAIN_REQUEST
+        self.zero_since: float | None = None      # since when TERRAIN_REPORT has said nothing is pending
+
+    def handle(self, msg) -> None:
+        """Take a TERRAIN_REQUEST (answer it) or a TERRAIN_REPORT (note it); other messages are ignored."""
+        now = time.monotonic()
+        kind = msg.get_type()
+        stats = self.stats
+        if kind == "TERRAIN_REPORT":
+            stats.reports += 1
+            stats.pending, stats.loaded = int(msg.pending), int(msg.loaded)
+            if stats.pending != 0:
+                self.zero_since = None
+            elif self.zero_since is None:
+                self.zero_since = now
+            return
+        if kind != "TERRAIN_REQUEST":
+            return
+        stats.requests += 1
+        self.last_request = now
+        self.zero_since = None
+        for bit in range(56):
+            if not (msg.mask >> bit) & 1:
+                continue
+            key = (msg.lat, msg.lon, msg.grid_spacing, bit)
+            if now - self._sent_at.get(key, -math.inf) < self.resend_s or (key in stats.outside_dtm
+                                                                            and not self.fill_outside):
+                continue
+            data = block_heights(self.terrain, msg.lat, msg.lon, msg.grid_spacing, bit)
+            if data is None:
+                stats.outside_dtm.add(key)
+                if self.fill_outside:
+                    data = block_heights(self.terrain, msg.lat, msg.lon, msg.grid_spacing, bit, fill_outside=True)
+            if data is None:
+                stats.outside_dtm.add(key)
+                continue
+            self.link.send(self.link.mav.terrain_data_encode(msg.lat, msg.lon, msg.grid_spacing, bit, data))
+            self._sent_at[key] = time.monotonic()
+            stats.blocks_sent += 1
+            if self._gap:
+                time.sleep(self._gap)
+
+    def nothing_pending(self, quiet_s: float) -> bool:
+        """A TERRAIN_REPORT said nothing is pending, and no request came for ``quiet_s``."""
+        now = time.monotonic()
+        return (self.zero_since is not None and self.stats.pending == 0
+                and (self.last_request is None or now - self.last_request >= quiet_s))
+
+
+def serve_terrain(link, terrain, *, timeout_s: float = 60.0, vehicle=None, system: int | None = None,
+                  request_rate_hz: float | None = None, max_rate_hz: float | None = None, resend_s: float = 3.0,
+                  quiet_s: float = 2.5, fill_outside: bool = False, progress=None) -> TerrainStats:
     """Answer TERRAIN_REQUEST from ``terrain`` until a TERRAIN_REPORT shows nothing pending, or ``timeout_s``.
 
-    With ``request_rate_hz`` (and the vehicle's ``system``/``component``) the terrain messages are first asked
-    for at that rate (:func:`request_terrain_messages`); without, another link must have asked for them.
-
-    ``link`` is a :class:`nica_mission.link.pymavlink_backend.MavlinkConnection`. A sub-block is sent again only when it is
-    requested again more than ``resend_s`` after it was sent (ArduPilot repeats its request every 2 s while
-    data is missing, so a lost TERRAIN_DATA is re-sent, and a request crossing our data is not answered
-    twice). Done means: a TERRAIN_REPORT with pending 0 and no request for ``quiet_s``. ``max_rate_hz``
-    paces TERRAIN_DATA (a 57600 baud radio carries about 100 a second); None sends as fast as asked.
-    ``progress(stats)`` is called after each request.
+    ``link`` is a :class:`nica_mission.link.pymavlink_backend.MavlinkConnection`. With ``request_rate_hz`` and
+    the ``vehicle`` the terrain messages are first asked for at that rate (:func:`request_terrain_messages`);
+    without, another link must have asked for them. Done means: a TERRAIN_REPORT with pending 0 and no
+    request for ``quiet_s`` (see :class:`TerrainServer` for the rest). ``progress(stats)`` is called after
+    each request.
     """
-    stats = TerrainStats()
+    server = TerrainServer(link, terrain, max_rate_hz=max_rate_hz, resend_s=resend_s, fill_outside=fill_outside)
+    stats = server.stats
     t0 = time.monotonic()
     deadline = t0 + timeout_s
-    if request_rate_hz is not None:
-        stats.requested_with = request_terrain_messages(link, system, component, request_rate_hz)
-    zero_since = None
-    sent_at: dict[tuple, float] = {}
-    last_request = t0 - quiet_s
-    gap = 1.0 / max_rate_hz if max_rate_hz else 0.0
-    mav = link.mav
+    if vehicle is not None:
+        system = vehicle.system
+        if request_rate_hz is not None:
+            stats.requested_with = request_terrain_messages(link, vehicle, request_rate_hz)
     while True:
         now = time.monotonic()
         if now >= deadline:
@@ -190,38 +245,12 @@ def serve_terrain(link, terrain, *, timeout_s: float = 60.0, system: int | None 
         msg = link.recv(("TERRAIN_REQUEST", "TERRAIN_REPORT"), min(0.25, deadline - now), system=system)
         if msg is None:
             continue
-        now = time.monotonic()
-        if msg.get_type() == "TERRAIN_REPORT":
-            stats.reports += 1
-            stats.pending, stats.loaded = int(msg.pending), int(msg.loaded)
-            if stats.pending != 0:
-                zero_since = None
-            elif zero_since is None:
-                zero_since = now
-            if stats.pending == 0 and now - last_request >= quiet_s:
-                stats.done = True
-                stats.nothing_pending_s = zero_since - t0
-                break
-            continue
-        stats.requests += 1
-        last_request = now
-        zero_since = None
-        for bit in range(56):
-            if not (msg.mask >> bit) & 1:
-                continue
-            key = (msg.lat, msg.lon, msg.grid_spacing, bit)
-            if now - sent_at.get(key, -math.inf) < resend_s or key in stats.outside_dtm:
-                continue
-            data = block_heights(terrain, msg.lat, msg.lon, msg.grid_spacing, bit)
-            if data is None:
-                stats.outside_dtm.add(key)
-                continue
-            link.send(mav.terrain_data_encode(msg.lat, msg.lon, msg.grid_spacing, bit, data))
-            sent_at[key] = time.monotonic()
-            stats.blocks_sent += 1
-            if gap:
-                time.sleep(gap)
-        if progress:
+        server.handle(msg)
+        if msg.get_type() == "TERRAIN_REPORT" and server.nothing_pending(quiet_s):
+            stats.done = True
+            stats.nothing_pending_s = server.zero_since - t0
+            break
+        if msg.get_type() == "TERRAIN_REQUEST" and progress:
             progress(stats)
     stats.seconds = time.monotonic() - t0
     return stats
