@@ -152,11 +152,13 @@ def decode_altitude(kind: str, z: float, ground_m: float, home_amsl_m: float) ->
 
 def fly(mission, terrain: Terrain, *, vehicle_type: str | None = None, speed_mps: float | None = None,
         climb_rate_mps: float | None = None, descent_rate_mps: float | None = None,
-        starts_in_flight: bool = False) -> FlownPath:
+        starts_in_flight: bool = False, defaults: tuple[float, float, float] | None = None) -> FlownPath:
     """Walk ``mission``'s items as its autopilot flies them over ``terrain`` (module docstring).
 
     ``speed_mps`` (and the rates) fix what the vehicle flies regardless of DO_CHANGE_SPEED; None: the
     mission's own (DO_CHANGE_SPEED, else the plan's cruise speed for fixed wings, hover speed otherwise).
+    ``defaults`` (speed, climb, descent): what the vehicle flies until the mission's DO_CHANGE_SPEED says
+    otherwise (its parameters: e.g. WPNAV_SPEED, WPNAV_SPEED_UP, WPNAV_SPEED_DN).
     ``starts_in_flight``: the mission is started with the vehicle already flying at its first positioned item
     (AUTO engaged in the air), so it needs no takeoff. Raises :class:`FormatError` for an unknown command or
     relative altitudes without a home.
@@ -164,6 +166,10 @@ def fly(mission, terrain: Terrain, *, vehicle_type: str | None = None, speed_mps
     walk = _Walk(mission, terrain, vehicle_type or mission.vehicle_type, speed_mps, climb_rate_mps,
                  descent_rate_mps)
     walk.in_flight = starts_in_flight
+    if defaults is not None:
+        walk.speed = speed_mps or defaults[0]
+        walk.climb = climb_rate_mps or defaults[1]
+        walk.descent = descent_rate_mps or defaults[2]
     walk.run()
     return FlownPath(paths=tuple(tuple(p) for p in walk.paths if p), touchdowns=tuple(walk.touchdowns),
                      takeoffs=tuple(walk.takeoffs), jumps=tuple(walk.resolve_jumps()), loiters=tuple(walk.loiters),

@@ -1,0 +1,52 @@
+"""The planned flight time of a mission, from its items and the speeds it sets.
+
+:func:`planned_flight_time_s` is the one place ``rehearse`` gets the figure it compares the flown time with:
+the flight model's (:func:`nica_mission.flight.checks.flight_time_s`, the same figure ``plan`` and
+``validate`` print), over the path the vehicle flies, with the mission's own DO_CHANGE_SPEED items (speed
+types 0/1 horizontal, 2 climb, 3 descent), else the vehicle's defaults given by the caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..mavlink import MAV_CMD_DO_CHANGE_SPEED
+
+
+@dataclass(frozen=True)
+class Speeds:
+    """Horizontal speed, climb and descent rates in m/s."""
+
+    horizontal_mps: float
+    climb_mps: float
+    descent_mps: float
+
+
+def changed_speeds(speeds: Speeds, item) -> Speeds:
+    """``speeds`` after a DO_CHANGE_SPEED item (speed type 0/1 horizontal, 2 climb, 3 descent; -1 or 0 keeps)."""
+    if item.command != MAV_CMD_DO_CHANGE_SPEED or not item.param2 > 0:
+        return speeds
+    kind, v = int(item.param1), float(item.param2)
+    if kind in (0, 1):
+        return Speeds(v, speeds.climb_mps, speeds.descent_mps)
+    if kind == 2:
+        return Speeds(speeds.horizontal_mps, v, speeds.descent_mps)
+    if kind == 3:
+        return Speeds(speeds.horizontal_mps, speeds.climb_mps, v)
+    return speeds
+
+
+def mission_speeds(mission, default: Speeds) -> Speeds:
+    """The speeds in force once all the mission's DO_CHANGE_SPEED items have run."""
+    for it in mission.mission_items:
+        default = changed_speeds(default, it)
+    return default
+
+
+def planned_flight_time_s(mission, terrain, default: Speeds) -> float:
+    """Seconds from the start of the takeoff to the touchdown (module docstring), speed changes in order."""
+    from ..flight.checks import flight_time_s
+    from ..flight.model import fly
+
+    flown = fly(mission, terrain, defaults=(default.horizontal_mps, default.climb_mps, default.descent_mps))
+    return flight_time_s(flown, terrain)
