@@ -3,8 +3,8 @@
 Plans every spec whose autopilot takes the terrain frame (white_mountains as an ArduPilot mission) in the
 terrain frame, seeds 0..N-1, with this tree and with a baseline revision of the project (default: the one
 before the flight model, whose terrain-frame proof only kept the waypoints' AGL >= S_d), and judges both
-missions with *this* tree's flight model: flight time and the minimum clearance over the conservative terrain
-along the flown path. Prints medians over the seeds.
+missions with *this* tree's flight model: flight time (median over the seeds) and the minimum clearance over
+the conservative terrain along the flown path (the worst seed, and how many missions fall below S_d).
 
     python benchmarks/terrain_frame_cost.py [--seeds 5] [--baseline-rev 3856124]
 """
@@ -59,7 +59,7 @@ def main() -> int:
         print(f"terrain frame, seeds 0-{args.seeds - 1}; both missions judged by this tree's flight model "
               f"(baseline: {args.baseline_rev}); medians")
         print(f"{'spec':<22}{'S_d':>6}{'baseline time':>15}{'time now':>11}{'added':>9}"
-              f"{'baseline min clr':>18}{'min clr now':>13}{'emitted':>12}")
+              f"{'baseline worst clr':>20}{'worst clr now':>15}{'below S_d':>11}{'emitted':>10}")
         for name, extra in SPECS:
             path = os.path.join(REPO, "missions", name)
             spec = load_spec(path)
@@ -77,10 +77,12 @@ def main() -> int:
                 continue
             tb = statistics.median(r[0] for r in rows["base"])
             tn = statistics.median(r[0] for r in rows["now"])
-            cb = statistics.median(r[1] for r in rows["base"])
-            cn = statistics.median(r[1] for r in rows["now"])
-            print(f"{name:<22}{spec.constraints.clearance_m:>6g}{tb:>13.0f} s{tn:>9.0f} s{100 * (tn / tb - 1):>+8.1f}%"
-                  f"{cb:>16.1f} m{cn:>11.1f} m{counts['base']:>5}/{counts['now']}")
+            cb = min(r[1] for r in rows["base"])
+            cn = min(r[1] for r in rows["now"])
+            sd = spec.constraints.clearance_m
+            below = f"{sum(r[1] < sd for r in rows['base'])}/{sum(r[1] < sd for r in rows['now'])}"
+            print(f"{name:<22}{sd:>6g}{tb:>13.0f} s{tn:>9.0f} s{100 * (tn / tb - 1):>+8.1f}%"
+                  f"{cb:>18.1f} m{cn:>13.1f} m{below:>11}{counts['base']:>6}/{counts['now']}")
     return 0
 
 
