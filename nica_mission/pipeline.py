@@ -17,9 +17,6 @@ from dataclasses import dataclass, field
 
 from .errors import MissionError
 
-#: how many validate findings a refused mission's summary lists
-MAX_LISTED_VIOLATIONS = 5
-
 
 @dataclass(frozen=True)
 class PlannedMission:
@@ -61,8 +58,14 @@ def plan_mission(spec, terrain=None, *, callback=None) -> PlannedMission:
                "optimizer_seconds": round(float(result.optimize.seconds), 4)}
     seconds = round(result.seconds, 3)
     if not result.feasible:
-        summary.update(feasible=False, output=None, violations=result.violations, seconds=seconds)
-        return PlannedMission(summary, None, "no feasible trajectory found", result)
+        from .infeasible import binding_constraints
+
+        binding = binding_constraints(result.problem, result.optimize.x)
+        summary.update(feasible=False, output=None, violations=result.violations,
+                       binding=[b.describe() for b in binding], seconds=seconds)
+        where = (f": the best curve breaks the {binding[0].constraint} most {binding[0].dist_m / 1000:.1f} km "
+                 f"along the path" if binding else "")
+        return PlannedMission(summary, None, f"no feasible trajectory found{where}", result)
     try:
         mission = build_mission(result)
     except MissionError as exc:
@@ -78,7 +81,7 @@ def plan_mission(spec, terrain=None, *, callback=None) -> PlannedMission:
         summary["feasible"] = False
         summary["output"] = None
         summary["violations"] = {f"validate {i + 1}": v.describe()
-                                 for i, v in enumerate(report.violations[:MAX_LISTED_VIOLATIONS])}
+                                 for i, v in enumerate(report.violations)}
         return PlannedMission(summary, None, f"the mission fails validate ({len(report.violations)} violations)",
                               result)
     return PlannedMission(summary, mission, None, result)

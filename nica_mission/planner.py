@@ -77,11 +77,27 @@ class Violations:
 
 
 @dataclass(frozen=True)
+class SampleViolations:
+    """Per-sample constraint excesses behind :class:`Violations` (``details(U, per_sample=True)``), to locate
+    where a curve breaks a constraint: shapes (pop, S) for the samples, (pop, S - 2) for the turns at interior
+    samples, (pop, S - 1) for the segments' gradients."""
+
+    points: np.ndarray            # (pop, S, 3) local metres, z AMSL
+    terrain_top_m: np.ndarray     # what the sample must clear by S_d (NaN off the DTM)
+    clearance_deficit_m: np.ndarray
+    turn_excess_deg: np.ndarray
+    ceiling_excess_m: np.ndarray
+    outside: np.ndarray           # bool
+    gradient_excess_deg: np.ndarray
+
+
+@dataclass(frozen=True)
 class Details:
     time_s: np.ndarray
     length_m: np.ndarray
     violations: Violations
     cost: np.ndarray
+    samples: SampleViolations | None = None
 
 
 class PlanningProblem:
@@ -162,7 +178,7 @@ class PlanningProblem:
         return tr.Trajectory.from_control_points(self.control_points(u[None, :])[0])
 
     # ----- cost ----------------------------------------------------------------------------------------
-    def details(self, U: np.ndarray) -> Details:
+    def details(self, U: np.ndarray, *, per_sample: bool = False) -> Details:
         cp = self.control_points(U)
         pts = self._basis @ cp                                         # (pop, S, 3), eq. (15)
         seg_t = tr.segment_times_s(pts, self.spec.vehicle.cruise_speed_mps, self.spec.vehicle.climb_rate_mps,
@@ -178,19 +194,24 @@ class PlanningProblem:
         agl = pts[..., 2] - np.where(off, 0.0, terrain_top)
         deficit = np.where(off, 0.0, np.maximum(0.0, self.clearance_m - agl))
         clearance = deficit.max(axis=1) + deficit.mean(axis=1)
-        turn = np.maximum(0.0, tr.turn_angles_deg(pts) - self.max_turn_deg).max(axis=1)
-        ceiling = np.maximum(0.0, pts[..., 2] - self.ceiling_amsl_m).max(axis=1)
+        turn_excess = np.maximum(0.0, tr.turn_angles_deg(pts) - self.max_turn_deg)
+        turn = turn_excess.max(axis=1)
+        ceiling_excess = np.maximum(0.0, pts[..., 2] - self.ceiling_amsl_m)
+        ceiling = ceiling_excess.max(axis=1)
         outside = off.mean(axis=1)
         if self.max_gradient_deg is None:
-            gradient = np.zeros(pts.shape[0])
+            gradient_excess = np.zeros((pts.shape[0], pts.shape[1] - 1))
         else:
             up, down = self.max_gradient_deg
             angle = tr.climb_angles_deg(pts)
-            gradient = np.maximum(0.0, np.maximum(angle - up, -angle - down)).max(axis=1)
+            gradient_excess = np.maximum(0.0, np.maximum(angle - up, -angle - down))
+        gradient = gradient_excess.max(axis=1)
         viol = Violations(clearance, turn, ceiling, outside, gradient)
         total = viol.total
         cost = np.where(total > 0, INFEASIBLE_S + time_s + PENALTY_S * total, time_s)
-        return Details(time_s, length, viol, cost)
+        samples = SampleViolations(pts, np.where(off, np.nan, terrain_top), deficit, turn_excess, ceiling_excess,
+                                   off, gradient_excess) if per_sample else None
+        return Details(time_s, length, viol, cost, samples)
 
     def evaluate(self, U: np.ndarray) -> np.ndarray:
         return self.details(U).cost

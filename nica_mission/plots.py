@@ -1,18 +1,32 @@
-"""Figures people can check a mission with: map, altitude profile, 3-D view and (for a plan) convergence.
+"""Figures people can check a mission with: map, altitude profile, clearance strip, findings, convergence.
 
-Everything is drawn from a :class:`~nica_mission.flight.ValidationReport`, i.e. from the path as the
-autopilot flies it (terrain-frame legs follow the terrain, straight legs are straight), so the picture shows
-what the validator checked. matplotlib runs on the Agg backend (no display needed) and is imported only here,
-inside the functions.
+A mission's figure (:func:`mission_figure`) is drawn from a :class:`~nica_mission.flight.ValidationReport`:
+the path as the autopilot flies it (``report.flown``, sampled by :func:`nica_mission.flight.legs.sample`), so
+the picture shows what the validator checked, and its numbers are the report's (the ones ``plan``,
+``validate`` and ``show`` print). :func:`figure_data` holds everything drawn, for tests and other renderers.
 
-* map: the DTM hillshaded (matplotlib's LightSource on the cell grid, heights in colour), the flown path,
-  waypoints, launch, landing, violations, a scale bar;
-* profile: along the horizontal distance flown, the DTM (bilinear) and the conservative terrain the leg
-  check uses (highest corner of each crossed cell quad), the clearance band S_d above it, the flown altitude,
-  the ceiling, the waypoints and every violation;
-* 3-D: the DTM surface around the mission with the flown path;
-* convergence: the optimizer's best and population-mean cost per iteration (log scale; costs above the
-  infeasibility offset are penalised infeasible curves).
+* map: the DTM hillshaded, the flown path (orange where it is below the clearance S_d over the conservative
+  terrain, red where it is in the terrain), every positioned item with its seq number, launch, landing, the
+  violations numbered V1, V2, ... as in the findings, a scale bar;
+* profile: along the horizontal distance flown, the DTM (bilinear), the conservative terrain the check uses
+  (highest corner of each crossed cell quad), the clearance band, the flown altitude coloured as on the map,
+  the takeoff climbs and landing descents as the flight model flies them, the items by seq, the highest
+  flown altitude, the ceiling (a limit, drawn dashed), the violations;
+* clearance strip: the flown height above the conservative terrain against S_d and the terrain itself;
+* findings: the figures of the report in words, every violation as ``validate`` prints it (or the first
+  ones and how many more);
+* convergence (``plan --plot``): the optimizer's best and population-mean cost per iteration; the best is
+  the optimizer's model of the curve's mission time, and the findings give the converted mission's.
+
+Why no 3-D view: matplotlib's mplot3d has no depth buffer (a line is drawn wholly over or under a surface,
+so the path is wrongly occluded), and a 40 km route over 3 km of relief needs a vertical exaggeration of about
+5 to show any relief, which misstates the clearance; the profile and the clearance strip show the same path at
+true altitudes with the exact numbers.
+
+A plan with no feasible trajectory has no mission to fly: :func:`curve_figure` draws the planner's best curve
+as the planner judged it (its samples, the terrain it must clear, the binding constraints of
+:func:`nica_mission.infeasible.binding_constraints`). matplotlib runs on the Agg backend (no display needed)
+and is imported only inside the functions.
 """
 
 from __future__ import annotations
@@ -20,12 +34,18 @@ from __future__ import annotations
 import io
 import math
 import os
+import textwrap
 
 import numpy as np
 
 _INFEASIBLE_S = 1.0e6   # planner.INFEASIBLE_S (not imported: the planner pulls in the optimizers)
 _PATH_COLOR = "#1f4e9c"
+_LOW_COLOR = "#ff8c00"
 _BAD_COLOR = "#d62728"
+#: violations the findings panel lists before "and N more"
+MAX_LISTED = 8
+#: QGroundControl's names of the altitude frames (QGroundControlQmlGlobal::altitudeModeShortDescription)
+QGC_FRAME_NAMES = {"terrain": "Terrain Frame", "amsl": "AMSL", "relative": "Relative To Launch"}
 
 
 def _mpl():
@@ -37,29 +57,208 @@ def _mpl():
     return matplotlib, plt
 
 
-# ----- geometry shared by the panels ---------------------------------------------------------------------------
+def items_phrase(n_items: int, has_home_item: bool) -> str:
+    """How many items a mission holds and how they are numbered, the same in every output."""
+    if has_home_item:
+        return f"{n_items} items (seq 0 home, seq 1-{n_items - 1} the mission)"
+    return f"{n_items} items (seq 0-{n_items - 1})"
+
+
+# ----- the data behind the figures -------------------------------------------------------------------------------
 def sample_profile(report, terrain, *, step_m: float | None = None) -> dict:
     """The flown path sampled along its horizontal distance by the flight model
     (:func:`nica_mission.flight.legs.sample`): terrain, conservative terrain and flown altitude.
 
     Returns arrays ``dist_m``, ``ground_m`` (bilinear), ``top_m`` (quad maximum), ``alt_m`` (flown AMSL),
-    and the distances of the points (``point_dist_m``, ``points``).
+    ``clearance_m`` (flown minus conservative terrain), ``lat_deg``, ``lon_deg``; per flown point (every
+    polyline's points in order) ``points`` and ``point_dist_m``; per polyline ``path_start_m`` and
+    ``path_end_m``.
     """
     from .flight.legs import sample
     from .flight.model import legs_of
 
     pairs = [(a, b) for path in report.paths for a, b in zip(path[:-1], path[1:])]
+    empty = np.zeros(0)
     if not pairs:
-        return {"dist_m": np.zeros(0), "ground_m": np.zeros(0), "top_m": np.zeros(0), "alt_m": np.zeros(0),
-                "point_dist_m": np.zeros(0), "points": []}
+        return {"dist_m": empty, "ground_m": empty, "top_m": empty, "alt_m": empty, "clearance_m": empty,
+                "lat_deg": empty, "lon_deg": empty, "point_dist_m": empty, "points": [], "path_start_m": [],
+                "path_end_m": []}
     step = step_m or max(5.0, 0.25 * terrain.cell_size_m)
     s = sample(terrain, legs_of(pairs), step_cells=step / terrain.cell_size_m)
     ends = np.concatenate(([0.0], np.cumsum(s.leg_length_m)))
+    points, dists, starts, stops, k = [], [], [], [], 0
+    for path in report.paths:
+        starts.append(float(ends[k]))
+        for j, p in enumerate(path):
+            points.append(p)
+            dists.append(float(ends[k + j]) if j else float(ends[k]))
+        k += len(path) - 1
+        stops.append(float(ends[k]))
     return {"dist_m": s.dist_m, "ground_m": s.ground_m, "top_m": s.top_m, "alt_m": s.alt_m,
-            "lat_deg": s.lat_deg, "lon_deg": s.lon_deg, "point_dist_m": ends,
-            "points": [pairs[0][0]] + [b for _, b in pairs]}
+            "clearance_m": s.alt_m - s.top_m, "lat_deg": s.lat_deg, "lon_deg": s.lon_deg,
+            "point_dist_m": np.array(dists), "points": points, "path_start_m": starts, "path_end_m": stops}
 
 
+def flown_state(clearance_m: np.ndarray, limit_m: float) -> np.ndarray:
+    """Per sample: 0 clear, 1 below the clearance limit, 2 in the terrain (below the conservative terrain)."""
+    c = np.nan_to_num(np.asarray(clearance_m, float), nan=-np.inf)
+    return np.where(c < 0, 2, np.where(c < limit_m - 1e-6, 1, 0))
+
+
+def violation_groups(report) -> list[dict]:
+    """The report's violations numbered V1, V2, ... in its order, grouped by position (one marker per place)."""
+    groups: dict = {}
+    for n, v in enumerate(report.violations, 1):
+        if v.lat_deg is None:
+            continue
+        key = (round(v.lat_deg, 6), round(v.lon_deg, 6))
+        g = groups.setdefault(key, {"numbers": [], "violations": [], "lat_deg": v.lat_deg, "lon_deg": v.lon_deg})
+        g["numbers"].append(n)
+        g["violations"].append(v)
+    for g in groups.values():
+        g["label"] = ",".join(f"V{n}" for n in g["numbers"])
+    return list(groups.values())
+
+
+def short_violation(v, limits) -> str:
+    """A violation in a few words, with the number stdout gives (``Violation.describe``)."""
+    if v.kind == "clearance" and v.margin is not None:
+        c = limits.clearance_m + v.margin
+        return (f"{-c:.0f} m into the terrain" if c < 0 else
+                f"{c:.0f} m above the terrain (S_d {limits.clearance_m:g})")
+    if v.margin is not None:
+        return f"{v.kind} {-v.margin:.{2 if v.unit == 'deg' else 0}f} {v.unit} over"
+    return v.kind
+
+
+def figure_data(mission, terrain, report) -> dict:
+    """Everything :func:`mission_figure` draws, from the report and the flight model: the profile samples
+    (:func:`sample_profile`), their state (:func:`flown_state`), the item labels (seq, distance, altitude), the
+    takeoff climbs and landing descents, the highest flown point, the violation groups with their positions on
+    the profile, and the findings lines."""
+    lim = report.limits
+    prof = sample_profile(report, terrain)
+    state = flown_state(prof["clearance_m"], lim.clearance_m)
+    labels, seen = [], set()
+    for p, d in zip(prof["points"], prof["point_dist_m"]):
+        if p.seq in seen:
+            continue
+        seen.add(p.seq)
+        labels.append({"seq": p.seq, "dist_m": float(d), "alt_amsl_m": p.alt_amsl_m, "lat_deg": p.lat_deg,
+                       "lon_deg": p.lon_deg, "role": p.role})
+    climbs = [{"dist_m": prof["path_start_m"][i], "from_m": g.alt_amsl_m, "to_m": path[0].alt_amsl_m}
+              for i, (g, path) in enumerate(zip(report.flown.takeoffs, report.paths))]
+    descents = []
+    for td in report.touchdowns:
+        i = next((i for i, path in enumerate(report.paths) if path[-1].seq == td.seq), len(report.paths) - 1)
+        if i >= 0:
+            descents.append({"seq": td.seq, "dist_m": prof["path_end_m"][i], "from_m": report.paths[i][-1].alt_amsl_m,
+                             "to_m": td.alt_amsl_m})
+    highest = None
+    if prof["alt_m"].size:
+        k = int(np.nanargmax(prof["alt_m"]))
+        highest = {"dist_m": float(prof["dist_m"][k]), "alt_amsl_m": float(report.max_amsl_m)}
+    groups = violation_groups(report)
+    if groups and prof["dist_m"].size:
+        d, z = _place_on_profile([(g["lat_deg"], g["lon_deg"]) for g in groups], prof, terrain)
+        for g, dd, zz in zip(groups, d, z):
+            alt = g["violations"][0].alt_amsl_m
+            g["dist_m"], g["alt_amsl_m"] = float(dd), float(alt if alt is not None and math.isfinite(alt) else zz)
+            g["short"] = "; ".join(dict.fromkeys(short_violation(v, lim) for v in g["violations"]))
+    return {"profile": prof, "state": state, "items": labels, "climbs": climbs, "descents": descents,
+            "highest": highest, "violations": groups, "findings": findings(mission, report)}
+
+
+def findings(mission, report, *, planned_time_s: float | None = None, max_listed: int = MAX_LISTED) -> list[str]:
+    """The figure's findings panel, line by line: the report's figures and its violations as ``validate``
+    prints them (``Violation.describe``), the first ``max_listed`` and then "and N more"."""
+    from .mavlink import FRAME_KIND, MAV_CMD_NAV_WAYPOINT, POSITIONED
+
+    lim = report.limits
+    items = mission.mission_items
+    n_wp = sum(it.command == MAV_CMD_NAV_WAYPOINT for it in items)
+    frames = sorted({FRAME_KIND[it.frame] for it in items if it.command in POSITIONED and it.frame in FRAME_KIND})
+    lines = [f"{items_phrase(len(mission.items), mission.has_home_item)}, {n_wp} waypoints",
+             f"{report.autopilot}, {report.vehicle_type.replace('_', ' ')}; frame: "
+             + ", ".join(f"{f} (QGC: {QGC_FRAME_NAMES[f]})" for f in frames)]
+    t = report.flight_time_s
+    lines.append(f"flown {report.length_m / 1000:.1f} km" + (f", flight time {_hms(t)} (flight model)" if t else ""))
+    if planned_time_s is not None:
+        lines.append(f"optimizer's best curve: {planned_time_s:,.0f} s (its own time model of the curve, before "
+                     f"conversion to items)")
+    lines.append(f"min clearance {report.min_clearance_m:,.1f} m above the conservative terrain "
+                 f"(S_d {lim.clearance_m:g} m)")
+    ceiling = f" (ceiling {lim.ceiling_amsl_m:,.0f} m AMSL: a limit)" if lim.ceiling_amsl_m is not None else ""
+    lines.append(f"max altitude {report.max_amsl_m:,.0f} m AMSL flown{ceiling}")
+    turn = f" (limit {lim.max_turn_deg:g})" if lim.max_turn_deg is not None else ""
+    lines.append(f"max turn {report.max_turn_deg:.1f} deg{turn}")
+    if report.ok:
+        lines.append("validate: OK, no violation")
+    else:
+        lines.append(f"validate: {len(report.violations)} violation(s)")
+        for n, v in enumerate(report.violations[:max_listed], 1):
+            lines.append(f"V{n} {v.describe()}")
+        if len(report.violations) > max_listed:
+            lines.append(f"and {len(report.violations) - max_listed} more (validate FILE lists all)")
+    lines += [f"note: {n}" for n in report.notes]
+    return lines
+
+
+def _hms(s: float) -> str:
+    m, sec = divmod(int(round(s)), 60)
+    h, m = divmod(m, 60)
+    return f"{s:,.0f} s ({h}:{m:02d}:{sec:02d})"
+
+
+def _place_on_profile(latlons, prof, terrain):
+    """Distance along the flown path and altitude of each (lat, lon): the nearest profile sample."""
+    x, y = terrain.local_from_latlon(prof["lat_deg"], prof["lon_deg"])
+    x, y = np.asarray(x), np.asarray(y)
+    out_d, out_z = [], []
+    for lat, lon in latlons:
+        vx, vy = terrain.local_from_latlon(lat, lon)
+        i = int(np.argmin(np.hypot(x - float(vx), y - float(vy))))
+        out_d.append(prof["dist_m"][i])
+        out_z.append(prof["alt_m"][i])
+    return np.array(out_d), np.array(out_z, float)
+
+
+def spread(x, min_gap: float, lo: float, hi: float) -> np.ndarray:
+    """Positions as near to ``x`` (sorted or not) as possible, at least ``min_gap`` apart, inside [lo, hi]:
+    where label anchors go so that labels do not overlap (order kept)."""
+    x = np.asarray(x, float)
+    order = np.argsort(x, kind="stable")
+    y = x[order].copy()
+    n = y.size
+    if n == 0:
+        return y
+    min_gap = min(min_gap, (hi - lo) / max(n - 1, 1))
+    for _ in range(50):   # forward and backward passes until nothing moves
+        y[0] = max(y[0], lo)
+        for i in range(1, n):
+            y[i] = max(y[i], y[i - 1] + min_gap)
+        y[-1] = min(y[-1], hi)
+        for i in range(n - 2, -1, -1):
+            y[i] = min(y[i], y[i + 1] - min_gap)
+        if y[0] >= lo - 1e-9:
+            break
+    out = np.empty(n)
+    out[order] = y
+    return out
+
+
+def thin_labels(xy, min_gap: float, keep=()) -> list[int]:
+    """Indices of the points to label so that no two labels are closer than ``min_gap`` (in the units of
+    ``xy``, e.g. axes fractions); the ``keep`` indices first, then the others in order."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    chosen: list[int] = []
+    for i in [*keep, *[i for i in range(len(xy)) if i not in set(keep)]]:
+        if all(np.hypot(*(xy[i] - xy[j])) >= min_gap for j in chosen):
+            chosen.append(i)
+    return sorted(chosen)
+
+
+# ----- map ------------------------------------------------------------------------------------------------------
 def _affine(t, col, row):
     """Pixel (col, row) -> DTM CRS through the affine transform (written out: affine's ``*`` is deprecated)."""
     return t.c + t.a * col + t.b * row, t.f + t.d * col + t.e * row
@@ -72,10 +271,9 @@ def _xy_dtm(terrain, lat, lon):
     return np.asarray(X), np.asarray(Y)
 
 
-def _crop(terrain, report, margin_frac=0.12, min_cells=6, min_aspect=0.75):
-    """Row/column window of the DTM around the mission (with a margin), as slices; grown in its short
+def _crop(terrain, lat, lon, margin_frac=0.12, min_cells=6, min_aspect=0.75):
+    """Row/column window of the DTM around the positions (with a margin), as slices; grown in its short
     direction so the map is at least ``min_aspect`` as wide as high (and as high as wide) on the ground."""
-    lat, lon = _all_latlon(report)
     u, v = terrain.pixel_from_latlon(lat, lon)
     rows, cols = terrain.shape
     u0, u1, v0, v1 = float(np.nanmin(u)), float(np.nanmax(u)), float(np.nanmin(v)), float(np.nanmax(v))
@@ -111,58 +309,114 @@ def _all_latlon(report):
     return lat, lon
 
 
-# ----- panels ---------------------------------------------------------------------------------------------------
-def draw_map(ax, terrain, report, *, title: str | None = None, colorbar: bool = True):
+def terrain_map(ax, terrain, lat, lon, *, colorbar: bool = True):
+    """The hillshaded DTM around the positions (lat, lon arrays); returns the map's (left, right, bottom, top).
+
+    The colour scale starts a fifth of the relief below the lowest cell, so the lowest terrain is mid-blue
+    rather than near-black and the markers drawn on it stay visible."""
     from matplotlib.colors import LightSource, Normalize
 
     _, plt = _mpl()
-    rs, cs = _crop(terrain, report)
+    rs, cs = _crop(terrain, lat, lon)
     h = terrain.heights_m[rs, cs]
     finite = np.isfinite(h)
     fill = np.where(finite, h, np.nanmin(h) if finite.any() else 0.0)
     lo, hi = float(np.nanmin(h)), float(np.nanmax(h))
-    norm = Normalize(lo, hi)
+    norm = Normalize(lo - 0.2 * (hi - lo + 1.0), hi)
     ls = LightSource(azdeg=315, altdeg=40)
     cell = terrain.cell_size_m
     rgb = ls.shade(fill, cmap=plt.get_cmap("gist_earth"), norm=norm, blend_mode="soft", vert_exag=2.0,
                    dx=cell, dy=cell)
-    # Pixel edges in the DTM CRS: extent = (left, right, bottom, top).
     t = terrain.transform
     left, top = _affine(t, cs.start, rs.start)
     right, bottom = _affine(t, cs.stop, rs.stop)
     ax.imshow(rgb, extent=(left, right, bottom, top), origin="upper", interpolation="bilinear")
     if colorbar:
-        sm = plt.cm.ScalarMappable(norm=norm, cmap="gist_earth")
-        cb = ax.figure.colorbar(sm, ax=ax, fraction=0.035, pad=0.02)
+        sm = plt.cm.ScalarMappable(norm=Normalize(lo, hi), cmap=_truncated_cmap(plt, norm, lo, hi))
+        cb = ax.figure.colorbar(sm, ax=ax, fraction=0.04, pad=0.02, shrink=0.9)
         cb.set_label("terrain, m AMSL")
-    for path in report.paths:
-        X, Y = _xy_dtm(terrain, [p.lat_deg for p in path], [p.lon_deg for p in path])
-        ax.plot(X, Y, color="white", lw=4.0, solid_capstyle="round", zorder=3)
-        ax.plot(X, Y, color=_PATH_COLOR, lw=2.0, zorder=4, label="flown path")
-        ax.plot(X[1:-1], Y[1:-1], "o", ms=3.2, mfc="white", mec=_PATH_COLOR, mew=1.0, zorder=5,
-                label="waypoints")
+        cb.ax.tick_params(labelsize=8)
+    map_axes(ax, left, right, bottom, top, geographic=terrain.crs.is_geographic)
+    return left, right, bottom, top
+
+
+def _truncated_cmap(plt, norm, lo, hi):
+    from matplotlib.colors import ListedColormap
+
+    base = plt.get_cmap("gist_earth")
+    return ListedColormap(base(np.linspace(norm(lo), 1.0, 256)))
+
+
+def _coloured_line(ax, x, y, state, *, lw=2.0, zorder=4, labels=True):
+    """A line drawn blue where ``state`` is 0, orange where 1 (below S_d) and red where 2 (in the terrain)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ax.plot(x, y, color=_PATH_COLOR, lw=lw, zorder=zorder, label="flown path" if labels else None)
+    for level, color, width, name in ((1, _LOW_COLOR, lw + 1.0, "below the clearance S_d"),
+                                      (2, _BAD_COLOR, lw + 1.8, "in the terrain")):
+        mask = state >= level
+        if not mask.any():
+            continue
+        # widen each stretch by a sample on either side so that a short one still shows
+        grown = mask | np.r_[mask[1:], False] | np.r_[False, mask[:-1]]
+        ax.plot(np.where(grown, x, np.nan), np.where(grown, y, np.nan), color=color, lw=width,
+                zorder=zorder + 0.1 * level, solid_capstyle="round", label=name if labels else None)
+
+
+def draw_map(ax, terrain, report, *, data: dict, title: str | None = None, colorbar: bool = True):
+    """The map panel; ``data`` is :func:`figure_data`'s."""
+    lat, lon = _all_latlon(report)
+    left, right, bottom, top = terrain_map(ax, terrain, lat, lon, colorbar=colorbar)
+    prof = data["profile"]
+    if prof["dist_m"].size:
+        X, Y = _xy_dtm(terrain, prof["lat_deg"], prof["lon_deg"])
+        ax.plot(X, Y, color="white", lw=4.2, solid_capstyle="round", zorder=3)
+        _coloured_line(ax, X, Y, data["state"])
+    _item_markers(ax, terrain, data["items"], (left, right, bottom, top))
     home = report.home
     if any(home[:2]):
         X, Y = _xy_dtm(terrain, [home[0]], [home[1]])
-        ax.plot(X, Y, "^", ms=11, mfc="#2ca02c", mec="black", zorder=6, label="launch / home")
+        ax.plot(X, Y, "^", ms=13, mfc="#2ca02c", mec="white", mew=1.6, zorder=8, label="launch / home")
     for p in report.touchdowns:
         X, Y = _xy_dtm(terrain, [p.lat_deg], [p.lon_deg])
-        ax.plot(X, Y, "s", ms=10, mfc="#ff7f0e", mec="black", zorder=6, label="landing")
-    bad = [v for v in report.violations if v.lat_deg is not None]
-    if bad:
-        X, Y = _xy_dtm(terrain, [v.lat_deg for v in bad], [v.lon_deg for v in bad])
-        ax.plot(X, Y, "X", ms=11, mfc=_BAD_COLOR, mec="white", zorder=7, label="violation")
-        for x, y, v in zip(X, Y, bad):
-            ax.annotate(f"{v.seq}", (x, y), xytext=(5, 5), textcoords="offset points", color=_BAD_COLOR,
-                        fontsize=8, weight="bold", zorder=8)
-    map_axes(ax, left, right, bottom, top, geographic=terrain.crs.is_geographic)
-    lat, lon = _all_latlon(report)
+        ax.plot(X, Y, "s", ms=11, mfc="#ff7f0e", mec="white", mew=1.6, zorder=8, label="landing")
+    _violation_markers_map(ax, terrain, data["violations"], (left, right, bottom, top))
     corners = _free_corners(*_xy_dtm(terrain, lat, lon), left, right, bottom, top)
     _scale_bar(ax, terrain, left, right, bottom, top, corners[1])
     handles, labels = ax.get_legend_handles_labels()
     uniq = dict(zip(labels, handles))
     ax.legend(uniq.values(), uniq.keys(), loc=corners[0], fontsize=8, framealpha=0.85)
-    ax.set_title(title or "map (hillshaded DTM)")
+    ax.set_title(title or "map: flown path over the hillshaded DTM", fontsize=11)
+
+
+def _item_markers(ax, terrain, items, extent):
+    if not items:
+        return
+    left, right, bottom, top = extent
+    X, Y = _xy_dtm(terrain, [i["lat_deg"] for i in items], [i["lon_deg"] for i in items])
+    ax.plot(X, Y, "o", ms=4.5, mfc="white", mec=_PATH_COLOR, mew=1.2, zorder=6, ls="none",
+            label="items (seq numbers)")
+    frac = np.column_stack([(X - left) / (right - left), (Y - bottom) / (top - bottom)])
+    for i in thin_labels(frac, 0.045, keep=(0, len(items) - 1)):
+        ax.annotate(str(items[i]["seq"]), (X[i], Y[i]), xytext=(4, 3), textcoords="offset points", fontsize=7,
+                    color="black", zorder=7, bbox=dict(boxstyle="round,pad=0.1", fc="white", ec="none",
+                                                       alpha=0.75))
+
+
+def _violation_markers_map(ax, terrain, groups, extent):
+    if not groups:
+        return
+    left, right, bottom, top = extent
+    X, Y = _xy_dtm(terrain, [g["lat_deg"] for g in groups], [g["lon_deg"] for g in groups])
+    ax.plot(X, Y, "X", ms=12, mfc=_BAD_COLOR, mec="white", mew=1.2, zorder=9, ls="none", label="violation")
+    # Labels on a column at the map's right or left edge (whichever is farther), spread so they never overlap.
+    side_right = np.mean((X - left) / (right - left)) < 0.5
+    ly = spread((Y - bottom) / (top - bottom), 0.06, 0.05, 0.95)
+    lx = 0.97 if side_right else 0.03
+    for x, y, yy, g in zip(X, Y, ly, groups):
+        ax.annotate(g["label"], (x, y), xytext=(lx, yy), textcoords="axes fraction", ha="right" if side_right
+                    else "left", va="center", fontsize=8, color=_BAD_COLOR, weight="bold", zorder=10,
+                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=_BAD_COLOR, alpha=0.9),
+                    arrowprops=dict(arrowstyle="-", color=_BAD_COLOR, lw=0.8))
 
 
 def map_axes(ax, left, right, bottom, top, *, geographic: bool) -> None:
@@ -215,145 +469,152 @@ def _scale_bar(ax, terrain, left, right, bottom, top, corner: str = "lower right
             zorder=9, bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
 
 
-def draw_profile(ax, terrain, report, *, prof: dict | None = None):
-    prof = prof or sample_profile(report, terrain)
+# ----- profile and clearance strip ----------------------------------------------------------------------------
+def draw_profile(ax, terrain, report, *, data: dict):
+    prof = data["profile"]
     d = prof["dist_m"] / 1000.0
     if d.size == 0:
         ax.text(0.5, 0.5, "no flown legs", ha="center", va="center", transform=ax.transAxes)
         return
     lim = report.limits
     g, q, z = prof["ground_m"], prof["top_m"], prof["alt_m"]
-    floor = float(np.nanmin(g)) - 0.08 * (float(np.nanmax(z)) - float(np.nanmin(g)) + 1.0)
+    climbs, descents = data["climbs"], data["descents"]
+    lows = [float(np.nanmin(g))] + [c["from_m"] for c in climbs] + [c["to_m"] for c in descents]
+    low = min(v for v in lows if math.isfinite(v))
+    high = max(float(np.nanmax(z)), float(np.nanmax(q)) + lim.clearance_m)
+    ceiling = lim.ceiling_amsl_m
+    show_ceiling = ceiling is not None and ceiling < high + 0.5 * (high - low)
+    if show_ceiling:
+        high = max(high, ceiling)
+    floor = low - 0.06 * (high - low + 1.0)
     ax.fill_between(d, floor, g, color="#b5a27a", alpha=0.9, lw=0, label="terrain (DTM, bilinear)")
     ax.plot(d, q, color="#5b4a2a", lw=0.8, label="conservative terrain (cell-quad max)")
     if lim.clearance_m > 0:
-        ax.fill_between(d, q, q + lim.clearance_m, color="#ff9f1c", alpha=0.28, lw=0,
+        ax.fill_between(d, q, q + lim.clearance_m, color="#ff9f1c", alpha=0.25, lw=0,
                         label=f"clearance band S_d = {lim.clearance_m:g} m")
-    ax.plot(d, z, color=_PATH_COLOR, lw=2.0, label="flown altitude")
-    pd = prof["point_dist_m"] / 1000.0
-    pz = np.array([p.alt_amsl_m for p in prof["points"]])
-    ax.plot(pd, pz, "o", ms=3.0, mfc="white", mec=_PATH_COLOR, zorder=5, label="waypoints")
-    # Vertical takeoff and landing: drawn at the path's ends.
-    first = prof["points"][0]
-    g0 = float(terrain.height_at_latlon(first.lat_deg, first.lon_deg))
-    ax.plot([pd[0], pd[0]], [g0, pz[0]], color=_PATH_COLOR, lw=2.0, ls=(0, (2, 1)))
-    ax.plot(pd[0], g0, "^", ms=10, mfc="#2ca02c", mec="black", zorder=6, label="launch")
-    for td in report.touchdowns:
-        k = max(i for i, p in enumerate(prof["points"]) if p.seq == td.seq) if any(
-            p.seq == td.seq for p in prof["points"]) else len(pd) - 1
-        ax.plot([pd[k], pd[k]], [pz[k], td.alt_amsl_m], color=_PATH_COLOR, lw=2.0, ls=(0, (2, 1)))
-        ax.plot(pd[k], td.alt_amsl_m, "s", ms=9, mfc="#ff7f0e", mec="black", zorder=6, label="landing")
-    bad = [v for v in report.violations if v.lat_deg is not None]
-    if bad:
-        vd, vz = _place_violations(bad, prof, terrain)
-        ax.plot(vd / 1000.0, vz, "X", ms=11, mfc=_BAD_COLOR, mec="white", zorder=7, label="violation")
-        last_x, stack = None, 0
-        span = d[-1] - d[0] or 1.0
-        for x, y, v in sorted(zip(vd / 1000.0, vz, bad), key=lambda t: t[0]):
-            # Labels of neighbouring violations are stacked downwards instead of printed over each other.
-            stack = stack + 1 if last_x is not None and x - last_x < 0.06 * span else 0
-            last_x = x
-            right = x > d[0] + 0.8 * span   # keep labels near the end inside the axes
-            ax.annotate(f"seq {v.seq}: {v.kind} {v.margin:+.0f} {v.unit}" if v.margin is not None else
-                        f"seq {v.seq}: {v.kind}", (x, y), xytext=(-6 if right else 6, -12 - 11 * stack),
-                        textcoords="offset points", ha="right" if right else "left", color=_BAD_COLOR,
-                        fontsize=8, weight="bold")
-    top = max(float(np.nanmax(z)), float(np.nanmax(q + lim.clearance_m)))
-    ceiling = lim.ceiling_amsl_m
-    if ceiling is not None and ceiling < top + 0.3 * (top - floor):
-        top = max(top, ceiling)
-    top += 0.12 * (top - floor)  # room for the legend above the path
-    if ceiling is not None and ceiling <= top:
-        ax.axhline(ceiling, color=_BAD_COLOR, ls="--", lw=1.0, label=f"ceiling {ceiling:g} m")
+    _coloured_line(ax, d, z, data["state"])
+    for c in climbs:
+        x = c["dist_m"] / 1000.0
+        ax.plot([x, x], [c["from_m"], c["to_m"]], color=_PATH_COLOR, lw=2.0, ls=(0, (2, 1)),
+                label="takeoff climb / landing descent (vertical, as modelled)")
+        ax.plot(x, c["from_m"], "^", ms=12, mfc="#2ca02c", mec="white", mew=1.5, zorder=8, label="launch")
+    for c in descents:
+        x = c["dist_m"] / 1000.0
+        ax.plot([x, x], [c["from_m"], c["to_m"]], color=_PATH_COLOR, lw=2.0, ls=(0, (2, 1)))
+        ax.plot(x, c["to_m"], "s", ms=10, mfc="#ff7f0e", mec="white", mew=1.5, zorder=8, label="landing")
+    items = data["items"]
+    if items:
+        xs = np.array([i["dist_m"] for i in items]) / 1000.0
+        zs = np.array([i["alt_amsl_m"] for i in items])
+        ax.plot(xs, zs, "o", ms=4.0, mfc="white", mec=_PATH_COLOR, mew=1.1, zorder=6, ls="none",
+                label="items (seq numbers)")
+        span = (d[-1] - d[0]) or 1.0
+        frac = np.column_stack([(xs - d[0]) / span, np.zeros_like(xs)])
+        for i in thin_labels(frac, 0.022, keep=(0, len(items) - 1)):
+            ax.annotate(str(items[i]["seq"]), (xs[i], zs[i]), xytext=(0, 5), textcoords="offset points",
+                        ha="center", va="bottom", fontsize=7, zorder=7)
+    hi_pt = data["highest"]
+    if hi_pt:
+        ax.annotate(f"highest flown {hi_pt['alt_amsl_m']:,.0f} m", (hi_pt["dist_m"] / 1000.0, hi_pt["alt_amsl_m"]),
+                    xytext=(0, 16), textcoords="offset points", ha="center", fontsize=8, color=_PATH_COLOR,
+                    arrowprops=dict(arrowstyle="-", color=_PATH_COLOR, lw=0.8))
+    top = high + 0.16 * (high - floor)   # room for the violation labels and the highest-point label
+    if show_ceiling:
+        ax.axhline(ceiling, color=_BAD_COLOR, ls="--", lw=1.0, label=f"ceiling {ceiling:,.0f} m AMSL (limit)")
     elif ceiling is not None:
-        ax.text(0.995, 0.985, f"ceiling {ceiling:g} m AMSL: above the plot", transform=ax.transAxes,
+        ax.text(0.995, 0.985, f"ceiling {ceiling:,.0f} m AMSL (limit): above the plot", transform=ax.transAxes,
                 ha="right", va="top", fontsize=8, color=_BAD_COLOR)
+    groups = data["violations"]
+    if groups:
+        vx = np.array([gr["dist_m"] for gr in groups]) / 1000.0
+        vz = np.array([gr["alt_amsl_m"] for gr in groups])
+        ax.plot(vx, vz, "X", ms=12, mfc=_BAD_COLOR, mec="white", mew=1.2, zorder=9, ls="none", label="violation")
+        span = (d[-1] - d[0]) or 1.0
+        lx = spread((vx - d[0]) / span, 0.16, 0.08, 0.92)
+        for x, y, fx, gr in zip(vx, vz, lx, groups):
+            ax.annotate(f"{gr['label']} seq {gr['violations'][0].seq}: {gr['short']}", (x, y),
+                        xytext=(fx, 0.955), textcoords="axes fraction", ha="center", va="top", fontsize=8,
+                        color=_BAD_COLOR, weight="bold", zorder=10,
+                        bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=_BAD_COLOR, alpha=0.9),
+                        arrowprops=dict(arrowstyle="-", color=_BAD_COLOR, lw=0.8))
+    if report.vehicle_type == "fixed_wing":
+        ax.text(0.005, 0.02, "fixed wing: the flight model checks the climb-out and the landing as vertical "
+                "at the launch and the landing point (glide slope and flare not modelled)", transform=ax.transAxes,
+                fontsize=7.5, style="italic", va="bottom", bbox=dict(fc="white", ec="none", alpha=0.7))
     ax.set_ylim(floor, top)
-    pad = 0.012 * (d[-1] - d[0] or 1.0)
+    pad = 0.012 * ((d[-1] - d[0]) or 1.0)
     ax.set_xlim(d[0] - pad, d[-1] + pad)
-    ax.set_xlabel("horizontal distance flown, km")
     ax.set_ylabel("altitude, m AMSL")
+    ax.tick_params(labelbottom=False)
     status = "OK" if report.ok else f"{len(report.violations)} violation(s)"
-    ax.set_title(f"altitude profile: min clearance {report.min_clearance_m:.0f} m "
-                 f"(S_d {lim.clearance_m:g} m), {status}")
+    ax.set_title(f"altitude profile as flown: min clearance {report.min_clearance_m:,.0f} m "
+                 f"(S_d {lim.clearance_m:g} m), {status}", fontsize=11)
     handles, labels = ax.get_legend_handles_labels()
     uniq = dict(zip(labels, handles))
-    ax.legend(uniq.values(), uniq.keys(), loc="upper left", fontsize=7.5, ncol=3, framealpha=0.85)
+    ax.legend(uniq.values(), uniq.keys(), loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8,
+              borderaxespad=0.0)
     ax.grid(alpha=0.25)
 
 
-def _place_violations(bad, prof, terrain):
-    """Distance along the path and altitude for each violation: the nearest profile sample."""
-    # Profile samples back to lat/lon would need the legs again: the points' positions are enough to find
-    # the leg, then the position along it by projection in the local frame.
-    pts = prof["points"]
-    pd = prof["point_dist_m"]
-    x, y = terrain.local_from_latlon(np.array([p.lat_deg for p in pts]), np.array([p.lon_deg for p in pts]))
-    x, y = np.asarray(x), np.asarray(y)
-    out_d, out_z = [], []
-    for v in bad:
-        vx, vy = terrain.local_from_latlon(v.lat_deg, v.lon_deg)
-        vx, vy = float(vx), float(vy)
-        best = (math.inf, 0.0)
-        for k in range(len(pts) - 1):
-            ax_, ay_, bx, by = x[k], y[k], x[k + 1], y[k + 1]
-            L2 = (bx - ax_) ** 2 + (by - ay_) ** 2
-            t = 0.0 if L2 == 0 else min(1.0, max(0.0, ((vx - ax_) * (bx - ax_) + (vy - ay_) * (by - ay_)) / L2))
-            dd = math.hypot(ax_ + t * (bx - ax_) - vx, ay_ + t * (by - ay_) - vy)
-            if dd < best[0] - 1e-6:
-                best = (dd, pd[k] + t * (pd[k + 1] - pd[k]))
-        out_d.append(best[1])
-        i = int(np.clip(np.searchsorted(prof["dist_m"], best[1]), 0, prof["dist_m"].size - 1))
-        out_z.append(v.alt_amsl_m if v.alt_amsl_m is not None else prof["alt_m"][i])
-    return np.array(out_d), np.array(out_z, float)
+def draw_clearance(ax, report, *, data: dict):
+    """The flown height above the conservative terrain along the path, against S_d and 0 (the terrain)."""
+    prof = data["profile"]
+    d = prof["dist_m"] / 1000.0
+    lim = report.limits
+    c = prof["clearance_m"]
+    ax.set_xlabel("horizontal distance flown, km")
+    ax.set_ylabel("clearance, m")
+    if d.size == 0:
+        return
+    ax.plot(d, c, color=_PATH_COLOR, lw=1.5, label="height above the conservative terrain")
+    ax.fill_between(d, np.minimum(c, lim.clearance_m), lim.clearance_m, where=c < lim.clearance_m,
+                    color=_LOW_COLOR, alpha=0.4, lw=0, interpolate=True)
+    ax.fill_between(d, np.minimum(c, 0.0), 0.0, where=c < 0, color=_BAD_COLOR, alpha=0.6, lw=0, interpolate=True)
+    ax.axhline(lim.clearance_m, color=_LOW_COLOR, ls="--", lw=1.0, label=f"S_d {lim.clearance_m:g} m")
+    ax.axhline(0.0, color="#5b4a2a", lw=1.0, label="terrain (0 m)")
+    lo = min(0.0, float(np.nanmin(c)))
+    hi = max(float(np.nanmax(c)), lim.clearance_m)
+    ax.set_ylim(lo - 0.1 * (hi - lo + 1.0), hi + 0.1 * (hi - lo + 1.0))
+    for gr in data["violations"]:
+        ax.axvline(gr["dist_m"] / 1000.0, color=_BAD_COLOR, lw=0.8, alpha=0.7)
+    k = int(np.nanargmin(c))
+    ax.annotate(f"min {report.min_clearance_m:,.0f} m", (d[k], c[k]), xytext=(6, -12), textcoords="offset points",
+                fontsize=8, color=_BAD_COLOR if report.min_clearance_m < lim.clearance_m else _PATH_COLOR)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, borderaxespad=0.0)
+    ax.grid(alpha=0.25)
 
 
-def draw_3d(ax, terrain, report, *, max_grid: int = 90):
-    _, plt = _mpl()
-    rs, cs = _crop(terrain, report)
-    step = max(1, int(math.ceil(max(rs.stop - rs.start, cs.stop - cs.start) / max_grid)))
-    rows = np.arange(rs.start, rs.stop, step)
-    cols = np.arange(cs.start, cs.stop, step)
-    C, R = np.meshgrid(cols, rows)
-    X, Y = _affine(terrain.transform, C + 0.5, R + 0.5)
-    from pyproj import Transformer
-
-    to_local = Transformer.from_crs(terrain.crs, terrain.local_crs, always_xy=True)
-    gx, gy = to_local.transform(X, Y)
-    Z = terrain.heights_m[R, C]
-    x0, y0 = float(np.nanmean(gx)), float(np.nanmean(gy))
-    ax.plot_surface((gx - x0) / 1000.0, (gy - y0) / 1000.0, Z, cmap="gist_earth", linewidth=0, antialiased=True,
-                    alpha=0.85, rstride=1, cstride=1, zorder=1)
-    prof = sample_profile(report, terrain)
-    if prof["dist_m"].size:
-        fx, fy = terrain.local_from_latlon(prof["lat_deg"], prof["lon_deg"])
-        ax.plot((np.asarray(fx) - x0) / 1000.0, (np.asarray(fy) - y0) / 1000.0, prof["alt_m"], color=_BAD_COLOR
-                if not report.ok else "#e8175d", lw=2.2, zorder=10)
-    for path in report.paths:
-        px, py = terrain.local_from_latlon(np.array([p.lat_deg for p in path]), np.array([p.lon_deg for p in path]))
-        ax.scatter((np.asarray(px) - x0) / 1000.0, (np.asarray(py) - y0) / 1000.0,
-                   [p.alt_amsl_m for p in path], s=6, color="black", depthshade=False, zorder=11)
-    zr = float(np.nanmax(Z) - np.nanmin(Z)) or 1.0
-    xr = float(np.ptp(gx)) / 1000.0 or 1.0
-    yr = float(np.ptp(gy)) / 1000.0 or 1.0
-    ax.set_box_aspect((xr, yr, 0.35 * max(xr, yr)))
-    ax.set_xlabel("east, km", fontsize=8, labelpad=-2)
-    ax.set_ylabel("north, km", fontsize=8, labelpad=-2)
-    ax.set_zlabel("m AMSL", fontsize=8, labelpad=2)
-    ax.tick_params(labelsize=7, pad=0)
-    ax.view_init(elev=32, azim=-120)
-    ax.set_title(f"3-D view (vertical x{0.35 * max(xr, yr) * 1000.0 / zr:.1f})")
+def draw_findings(ax, lines, *, width_chars: int = 62, title: str = "findings"):
+    """Lines of text in a panel of its own, wrapped; violation lines in red."""
+    ax.axis("off")
+    ax.set_title(title, fontsize=11, loc="left")
+    out = []
+    for line in lines:
+        bad = line.startswith(("V", "and ", "validate: ")) and "OK" not in line
+        for k, part in enumerate(textwrap.wrap(line, width_chars, subsequent_indent="    ")):
+            out.append((part, bad))
+    size = 8.5 if len(out) <= 24 else max(6.0, 8.5 * 24 / len(out))
+    step = 1.0 / max(len(out), 24)
+    for k, (text, bad) in enumerate(out):
+        ax.text(0.0, 1.0 - k * step, text, transform=ax.transAxes, va="top", ha="left", fontsize=size,
+                family="DejaVu Sans Mono", color=_BAD_COLOR if bad else "black")
 
 
-def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""):
+# ----- convergence -----------------------------------------------------------------------------------------------
+def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = "",
+                     mission_time_s: float | None = None):
     """Best cost per iteration on a linear scale once feasible (infeasible iterations shaded) and, under it,
-    best and population mean on a log scale, where the penalised infeasible costs show."""
+    best and population mean on a log scale, where the penalised infeasible costs show. The best is the
+    optimizer's model of the curve's mission time; ``mission_time_s`` (the converted mission's, from the
+    flight model) is drawn beside it when given."""
+    from matplotlib.patches import Patch
+
     best = np.asarray(history_best, float)
     it = np.arange(best.size)
     fig = ax.figure
     spec = ax.get_subplotspec()
     ax.remove()
-    inner = spec.subgridspec(2, 1, height_ratios=[1.6, 1.0], hspace=0.08)
+    inner = spec.subgridspec(2, 1, height_ratios=[1.6, 1.0], hspace=0.05)
     top = fig.add_subplot(inner[0])
     low = fig.add_subplot(inner[1], sharex=top)
     feasible = best < _INFEASIBLE_S
@@ -361,65 +622,196 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
     if feasible.any():
         k = int(np.flatnonzero(feasible)[0])
         top.plot(it[feasible], best[feasible], color=_PATH_COLOR, lw=2.0, drawstyle="steps-post",
-                 label="best (feasible)")
+                 label="best curve (optimizer's time model)")
+        handles = []
         if k > 0:
-            top.axvspan(0, k, color=_BAD_COLOR, alpha=0.08, lw=0)
-            top.text(k / 2, 0.5, "no feasible\ncurve yet", transform=top.get_xaxis_transform(), ha="center",
-                     va="center", fontsize=7.5, color=_BAD_COLOR)
+            top.axvspan(0, k, color=_BAD_COLOR, alpha=0.12, lw=0)
+            handles.append(Patch(color=_BAD_COLOR, alpha=0.12, label=f"no feasible curve yet (iterations 0-{k - 1})"))
+        if mission_time_s is not None:
+            top.axhline(mission_time_s, color="#2ca02c", ls="--", lw=1.2,
+                        label=f"mission as converted: {mission_time_s:,.0f} s (flight model)")
         gain = best[k] - best[-1]
         after = f", then -{gain:,.0f} s" if gain >= 0.5 else ", no gain after"
-        top.set_title(f"convergence{name}: best {best[-1]:,.0f} s\n(feasible from iteration {k}{after})",
+        top.set_title(f"convergence{name}: best curve {best[-1]:,.0f} s\n(feasible from iteration {k}{after})",
                       fontsize=10)
-        span = max(best[feasible].max() - best[-1], 0.01 * abs(best[-1]), 1.0)
-        top.set_ylim(best[-1] - 0.15 * span, best[feasible].max() + 0.15 * span)
+        values = best[feasible].tolist() + ([mission_time_s] if mission_time_s is not None else [])
+        lo_v, hi_v = min(values), max(values)
+        span = max(hi_v - lo_v, 0.01 * abs(lo_v), 1.0)
+        top.set_ylim(lo_v - 0.15 * span, hi_v + 0.15 * span)
         top.ticklabel_format(axis="y", style="plain", useOffset=False)
+        h, lab = top.get_legend_handles_labels()
+        top.legend(h + handles, lab + [p.get_label() for p in handles], fontsize=7.5, loc="upper right")
     else:
         top.text(0.5, 0.5, "no feasible curve found", transform=top.transAxes, ha="center", color=_BAD_COLOR)
         top.set_title(f"convergence{name}: no feasible curve", fontsize=10)
     top.set_ylabel("mission time, s")
     top.grid(alpha=0.25)
-    top.legend(fontsize=7.5, loc="upper right")
     top.tick_params(labelbottom=False)
     if history_mean is not None:
         low.plot(it, np.asarray(history_mean, float), color="#888888", lw=1.2, label="population mean")
     low.plot(it, best, color=_PATH_COLOR, lw=1.5, label="best")
     low.set_yscale("log")
-    low.axhline(_INFEASIBLE_S, color=_BAD_COLOR, lw=0.8, ls=":")
-    low.text(it[-1], _INFEASIBLE_S, "infeasible above (penalised)", ha="right", va="bottom", fontsize=7,
-             color=_BAD_COLOR)
+    low.axhline(_INFEASIBLE_S, color=_BAD_COLOR, lw=0.8, ls=":", label="infeasible above (penalised)")
     low.set_xlabel("iteration")
-    low.set_ylabel("cost (log)")
+    low.set_ylabel("cost, s (log)")
     low.legend(fontsize=7, loc="center right")
     low.grid(alpha=0.25, which="both")
     return top, low
 
 
 # ----- whole figures --------------------------------------------------------------------------------------------
-def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "", three_d: bool = True):
-    """The mission's figure: map and 3-D view above, profile (and convergence when ``history``) below.
+def _layout(plt, has_history: bool, title: str):
+    """Top row: map, (convergence), findings; below, the profile over the clearance strip (shared distance)."""
+    top = [("map", 1.25)] + ([("conv", 1.0)] if has_history else []) + [("text", 1.0)]
+    fig = plt.figure(figsize=(7.5 + 5.0 * (len(top) - 1), 11.5), dpi=100, layout="constrained")
+    fig.get_layout_engine().set(h_pad=0.06, w_pad=0.06, hspace=0.04, wspace=0.03)
+    outer = fig.add_gridspec(2, 1, height_ratios=[1.15, 1.0])
+    row = outer[0].subgridspec(1, len(top), width_ratios=[w for _, w in top])
+    low = outer[1].subgridspec(2, 1, height_ratios=[2.7, 1.0])
+    fig.suptitle(title, fontsize=13)
+    axes = {kind: fig.add_subplot(row[0, k]) for k, (kind, _) in enumerate(top)}
+    prof = fig.add_subplot(low[0])
+    axes["profile"] = prof
+    axes["clearance"] = fig.add_subplot(low[1], sharex=prof)
+    widths = dict(top)
+    axes["text_chars"] = int(fig.get_figwidth() * widths["text"] / sum(widths.values()) * 72 / (8.5 * 0.62))
+    return fig, axes
 
-    ``history`` is ``(history_best, history_mean)`` of the optimizer (the plan result's ``optimize``).
+
+def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "",
+                   planned_time_s: float | None = None):
+    """The mission's figure: map, (convergence), findings above; profile and clearance strip below.
+
+    ``history`` is ``(history_best, history_mean)`` of the optimizer (the plan result's ``optimize``);
+    ``planned_time_s`` the optimizer's time of its best curve (defaults to the history's last best).
     """
     _, plt = _mpl()
-    from matplotlib.gridspec import GridSpec
-
-    top = [("map", 1.25)] + ([("3d", 1.0)] if three_d else []) + ([("conv", 1.0)] if history is not None else [])
-    fig = plt.figure(figsize=(6.0 + 4.2 * len(top), 10.5), dpi=100)
-    gs = GridSpec(2, len(top), figure=fig, height_ratios=[1.2, 1.0], width_ratios=[w for _, w in top],
-                  hspace=0.25, wspace=0.18, left=0.055, right=0.975, top=0.91, bottom=0.06)
     name = mission.name or "mission"
-    status = "passes validation" if report.ok else f"{len(report.violations)} violation(s)"
-    fig.suptitle(f"{name}: {len(mission.mission_items)} items, {report.length_m / 1000:.1f} km flown, "
-                 f"{report.autopilot}, {report.vehicle_type.replace('_', ' ')}: {status}  "
-                 f"(DTM {os.path.basename(terrain.path)})", fontsize=13)
-    for k, (kind, _) in enumerate(top):
-        if kind == "map":
-            draw_map(fig.add_subplot(gs[0, k]), terrain, report)
-        elif kind == "3d":
-            draw_3d(fig.add_subplot(gs[0, k], projection="3d"), terrain, report)
-        else:
-            draw_convergence(fig.add_subplot(gs[0, k]), history[0], history[1], algorithm=algorithm)
-    draw_profile(fig.add_subplot(gs[1, :]), terrain, report)
+    status = "passes validate" if report.ok else f"{len(report.violations)} violation(s)"
+    title = (f"{name}: {items_phrase(len(mission.items), mission.has_home_item)}, {report.length_m / 1000:.1f} km "
+             f"flown, {report.autopilot}, {report.vehicle_type.replace('_', ' ')}: {status}  "
+             f"(DTM {os.path.basename(terrain.path)})")
+    fig, axes = _layout(plt, history is not None, title)
+    data = figure_data(mission, terrain, report)
+    if history is not None and planned_time_s is None and len(history[0]):
+        planned_time_s = float(history[0][-1]) if history[0][-1] < _INFEASIBLE_S else None
+    draw_map(axes["map"], terrain, report, data=data)
+    if history is not None:
+        draw_convergence(axes["conv"], history[0], history[1], algorithm=algorithm,
+                         mission_time_s=report.flight_time_s)
+    draw_findings(axes["text"], findings(mission, report, planned_time_s=planned_time_s),
+                  width_chars=axes["text_chars"])
+    draw_profile(axes["profile"], terrain, report, data=data)
+    draw_clearance(axes["clearance"], report, data=data)
+    return fig
+
+
+def curve_data(result, binding) -> dict:
+    """What :func:`curve_figure` draws: the planner's best curve as it judged it (its samples, the terrain
+    they must clear by S_d, the per-sample clearance deficit) and the binding constraints' positions."""
+    problem = result.problem
+    d = problem.details(np.asarray(result.optimize.x, float)[None, :], per_sample=True)
+    s = d.samples
+    pts = s.points[0]
+    dist = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(pts[:, :2], axis=0).T))))
+    lat, lon = problem.terrain.latlon_from_local(pts[:, 0], pts[:, 1])
+    ground = problem.terrain.height(pts[:, 0], pts[:, 1], exact=False)
+    need = s.terrain_top_m[0]
+    deficit = s.clearance_deficit_m[0]
+    state = np.where(pts[:, 2] < need, 2, np.where(deficit > 0, 1, 0))
+    return {"dist_m": dist, "lat_deg": np.asarray(lat), "lon_deg": np.asarray(lon), "alt_m": pts[:, 2],
+            "ground_m": np.asarray(ground), "terrain_top_m": need, "deficit_m": deficit, "state": state,
+            "binding": list(binding)}
+
+
+def curve_figure(result, binding, *, algorithm: str = ""):
+    """A plan with no feasible trajectory: the planner's best curve, where it breaks which constraint (the
+    ``binding`` list of :func:`nica_mission.infeasible.binding_constraints`, as ``plan`` prints it) and the
+    convergence. Drawn from the planner's own evaluation: there is no mission to fly."""
+    _, plt = _mpl()
+    spec, terrain = result.spec, result.terrain
+    c = spec.constraints
+    data = curve_data(result, binding)
+    title = (f"{spec.mission.name}: no feasible trajectory ({algorithm or spec.planner.algorithm}, "
+             f"seed {spec.planner.seed}): the best curve breaks "
+             + ", ".join(dict.fromkeys(b.constraint for b in binding)) + f"  (DTM {os.path.basename(terrain.path)})")
+    fig, axes = _layout(plt, True, title)
+    # map
+    ax = axes["map"]
+    launch, landing = spec.mission.launch, spec.mission.landing
+    lat = np.r_[data["lat_deg"], launch[0], landing[0]]
+    lon = np.r_[data["lon_deg"], launch[1], landing[1]]
+    left, right, bottom, top = terrain_map(ax, terrain, lat, lon)
+    X, Y = _xy_dtm(terrain, data["lat_deg"], data["lon_deg"])
+    ax.plot(X, Y, color="white", lw=4.2, zorder=3)
+    _coloured_line(ax, X, Y, data["state"], labels=False)
+    ax.plot([], [], color=_PATH_COLOR, lw=2, label="best curve (planner)")
+    for (la, lo_), marker, color, label in ((launch, "^", "#2ca02c", "launch"), (landing, "s", "#ff7f0e", "landing")):
+        x, y = _xy_dtm(terrain, [la], [lo_])
+        ax.plot(x, y, marker, ms=12, mfc=color, mec="white", mew=1.5, zorder=8, label=label)
+    groups = [{"lat_deg": b.lat_deg, "lon_deg": b.lon_deg, "label": f"B{i}"} for i, b in enumerate(binding, 1)]
+    _violation_markers_map(ax, terrain, groups, (left, right, bottom, top))
+    corners = _free_corners(X, Y, left, right, bottom, top)
+    _scale_bar(ax, terrain, left, right, bottom, top, corners[1])
+    h, lab = ax.get_legend_handles_labels()
+    uniq = dict(zip(lab, h))
+    ax.legend(uniq.values(), uniq.keys(), loc=corners[0], fontsize=8, framealpha=0.85)
+    ax.set_title("map: the planner's best curve over the hillshaded DTM", fontsize=11)
+    opt = result.optimize
+    draw_convergence(axes["conv"], opt["history_best"], opt["history_mean"], algorithm=algorithm)
+    lines = [f"no feasible trajectory: nothing written",
+             f"the planner's best curve after {int(opt.nit)} iterations, {int(opt.nfev):,} evaluations "
+             f"(seed {spec.planner.seed}); binding constraints, most binding first:"]
+    lines += [f"B{i} {b.describe()}" for i, b in enumerate(binding, 1)]
+    lines += ["what helps: more --iterations or --population, another --seed or --algorithm, a lower "
+              "--clearance, or launch/landing elsewhere"]
+    draw_findings(axes["text"], lines, width_chars=axes["text_chars"], title="why it is infeasible")
+    # profile of the curve as the planner judged it
+    ax = axes["profile"]
+    d = data["dist_m"] / 1000.0
+    need = data["terrain_top_m"]
+    floor = float(np.nanmin(data["ground_m"])) - 100.0
+    ax.fill_between(d, floor, data["ground_m"], color="#b5a27a", alpha=0.9, lw=0, label="terrain (DTM, bilinear)")
+    ax.plot(d, need, color="#5b4a2a", lw=0.8, label="terrain the planner makes it clear (envelope)")
+    ax.fill_between(d, need, need + c.clearance_m, color="#ff9f1c", alpha=0.25, lw=0,
+                    label=f"clearance band S_d = {c.clearance_m:g} m")
+    _coloured_line(ax, d, data["alt_m"], data["state"], labels=False)
+    ax.plot([], [], color=_PATH_COLOR, lw=2, label="best curve")
+    ax.axhline(c.ceiling_amsl_m, color=_BAD_COLOR, ls="--", lw=1.0, label=f"ceiling {c.ceiling_amsl_m:,.0f} m AMSL "
+                                                                          "(limit)")
+    if binding:
+        bx = np.array([b.dist_m for b in binding]) / 1000.0
+        bz = np.array([b.alt_amsl_m for b in binding])
+        ax.plot(bx, bz, "X", ms=12, mfc=_BAD_COLOR, mec="white", mew=1.2, zorder=9, ls="none",
+                label="worst sample of a constraint")
+        span = (d[-1] - d[0]) or 1.0
+        lx = spread((bx - d[0]) / span, 0.2, 0.1, 0.9)
+        for i, (x, y, fx, b) in enumerate(zip(bx, bz, lx, binding), 1):
+            ax.annotate(f"B{i} {b.constraint}: {b.amount:,.{1 if b.unit == 'deg' else 0}f} {b.unit}".rstrip(),
+                        (x, y), xytext=(fx, 0.955), textcoords="axes fraction", ha="center", va="top",
+                        fontsize=8, color=_BAD_COLOR, weight="bold",
+                        bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=_BAD_COLOR, alpha=0.9),
+                        arrowprops=dict(arrowstyle="-", color=_BAD_COLOR, lw=0.8))
+    high = max(float(np.nanmax(data["alt_m"])), float(np.nanmax(need + c.clearance_m)))
+    ax.set_ylim(floor, high + 0.2 * (high - floor))
+    ax.set_xlim(d[0], d[-1])
+    ax.set_ylabel("altitude, m AMSL")
+    ax.tick_params(labelbottom=False)
+    ax.set_title("altitude profile of the best curve (planner's samples; not a flown mission)", fontsize=11)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, borderaxespad=0.0)
+    ax.grid(alpha=0.25)
+    ax = axes["clearance"]
+    margin = data["alt_m"] - need
+    ax.plot(d, margin, color=_PATH_COLOR, lw=1.5, label="height above that terrain")
+    ax.fill_between(d, np.minimum(margin, c.clearance_m), c.clearance_m, where=margin < c.clearance_m,
+                    color=_LOW_COLOR, alpha=0.4, lw=0, interpolate=True)
+    ax.fill_between(d, np.minimum(margin, 0), 0, where=margin < 0, color=_BAD_COLOR, alpha=0.6, lw=0, interpolate=True)
+    ax.axhline(c.clearance_m, color=_LOW_COLOR, ls="--", lw=1.0, label=f"S_d {c.clearance_m:g} m")
+    ax.axhline(0.0, color="#5b4a2a", lw=1.0, label="terrain (0 m)")
+    ax.set_xlabel("horizontal distance along the curve, km")
+    ax.set_ylabel("clearance, m")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, borderaxespad=0.0)
+    ax.grid(alpha=0.25)
     return fig
 
 

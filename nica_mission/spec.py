@@ -268,7 +268,7 @@ def known_planner_keys(algorithm: str) -> list[str]:
     from .optimizers import ALGORITHMS
 
     base = [f.name for f in dataclasses.fields(PlannerSection) if f.name != "options"]
-    return base + list(ALGORITHMS[algorithm].option_names())
+    return list(dict.fromkeys(base + list(ALGORITHMS[algorithm].option_names())))   # population is in both
 
 
 def _read_toml(path: str) -> dict:

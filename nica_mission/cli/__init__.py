@@ -29,7 +29,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
-    parser = _Parser(prog="nica-mission", description="Terrain-safe MAVLink missions planned with NICA.")
+    parser = _Parser(prog="nica-mission", description="Terrain-safe MAVLink missions over real DTMs, planned with an imperialist competitive algorithm (ICA by default; NICA, PSO, GA on request).")
     parser.add_argument("--version", action="version", version=f"nica-mission {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)

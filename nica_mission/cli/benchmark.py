@@ -172,7 +172,8 @@ def _run(runs, args, label):
     bar = Progress(len(runs), label)
     t0 = time.perf_counter()
     try:
-        results = cmp.run_all(runs, workers=args.workers, dask=args.dask, progress=bar)
+        # progress(done, total): the bar knows its total, so the second number is not shown again
+        results = cmp.run_all(runs, workers=args.workers, dask=args.dask, progress=lambda done, _total: bar(done))
     finally:
         bar.close()
     return results, time.perf_counter() - t0

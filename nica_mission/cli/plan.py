@@ -17,7 +17,9 @@ def register(sub) -> None:
     from .show import image_path
 
     p.add_argument("--plot", type=image_path, metavar="IMAGE",
-                   help="also draw the mission (map, profile, 3-D) and the convergence curve (.png/.svg/.pdf)")
+                   help="also draw the mission (map, profile, clearance, findings) and the convergence curve "
+                        "(.png/.svg/.pdf); with no feasible trajectory, the best curve and where it breaks which "
+                        "constraint")
     from .upload import add_plan_upload_arguments
 
     add_plan_upload_arguments(p)
@@ -26,16 +28,23 @@ def register(sub) -> None:
 
 def add_override_arguments(p, *, seed_help: str | None = None) -> None:
     """The flags that override spec values (:func:`apply_overrides`)."""
-    p.add_argument("--algorithm", help="optimizer: nica, ica, ...")
-    p.add_argument("--seed", type=int, help=seed_help)
-    p.add_argument("--population", type=int)
-    p.add_argument("--iterations", type=int)
-    p.add_argument("--max-evaluations", type=int, dest="max_evaluations")
+    p.add_argument("--algorithm", help="optimizer: ica, nica, pso or ga (default: the spec's planner.algorithm, "
+                                       "ica in the shipped specs)")
+    p.add_argument("--seed", type=int, help=seed_help or "random seed of the optimizer (default: the spec's)")
+    p.add_argument("--population", type=int, metavar="N", help="candidate curves per iteration (default: the "
+                                                               "spec's)")
+    p.add_argument("--iterations", type=int, metavar="N", help="optimizer iterations (default: the spec's)")
+    p.add_argument("--max-evaluations", type=int, dest="max_evaluations", metavar="N",
+                   help="stop after this many curve evaluations (default: the spec's, else no limit)")
     p.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
-                   help="an algorithm option, e.g. --option zeta0=10 (repeatable)")
-    p.add_argument("--clearance", type=float, help="clearance above terrain S_d, metres")
-    p.add_argument("--frame", choices=["terrain", "amsl", "relative"])
-    p.add_argument("--autopilot", choices=["ardupilot", "px4"])
+                   help="an option of the algorithm, repeatable: e.g. --option n_imperialists=8 (ica), "
+                        "--algorithm nica --option zeta0=10")
+    p.add_argument("--clearance", type=float, metavar="M", help="clearance above terrain S_d, metres")
+    p.add_argument("--frame", choices=["terrain", "amsl", "relative"],
+                   help="altitude frame of the items: terrain (QGC: Terrain Frame, the vehicle follows the "
+                        "terrain), amsl (QGC: AMSL), relative (QGC: Relative To Launch); default: the spec's")
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"], help="autopilot the mission is written for "
+                                                                      "(default: the spec's)")
 
 
 def apply_overrides(spec, args):
@@ -93,21 +102,29 @@ def run(args) -> int:
     bar.close()
     summary, mission = planned.summary, planned.mission
     if planned.refused:
-        _report(summary, args.json, error=f"{planned.refused}; nothing written")
+        if getattr(args, "plot", None):
+            _plot(args.plot, planned, summary)
+        _report(summary, args.json, error=f"{planned.refused}; no mission written")
         return 1
     write_mission(out, mission)
     summary["output"] = out
     if getattr(args, "plot", None):
-        from .show import plot_plan
-
-        plot_plan(args.plot, planned.plan, mission)
-        summary["plot"] = args.plot
+        _plot(args.plot, planned, summary)
     _report(summary, args.json)
     if getattr(args, "upload", None):
         from .upload import upload_after_plan
 
         return upload_after_plan(args, mission, out, dtm=spec.mission.dtm)
     return 0
+
+
+def _plot(path: str, planned, summary: dict) -> None:
+    from .show import plot_plan
+
+    if sys.stderr.isatty():
+        print(f"drawing {path} ...", file=sys.stderr, flush=True)
+    plot_plan(path, planned)
+    summary["plot"] = path
 
 
 def _report(summary: dict, as_json: bool, error: str | None = None) -> None:

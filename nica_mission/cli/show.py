@@ -1,4 +1,4 @@
-"""``nica-mission show FILE --dtm DTM -o fig.png``: draw a mission over its DTM (map, profile, 3-D view).
+"""``nica-mission show FILE --dtm DTM -o fig.png``: draw a mission over its DTM (map, profile, clearance).
 
 The mission is validated first (same flags as ``validate``), so the picture marks every violation and the
 clearance band; the exit code is validate's (0 safe, 1 violations, 2 bad input) and the figure is written
@@ -8,17 +8,19 @@ either way: a picture of a bad mission is what a reviewer needs.
 from __future__ import annotations
 
 import os
+import sys
 
-HELP = "draw a mission over its DTM: hillshaded map, altitude profile, 3-D view (PNG, SVG or PDF)"
+HELP = ("draw a mission over its DTM: hillshaded map, altitude profile, clearance along the path, findings "
+        "(PNG, SVG or PDF)")
 
 
 def register(sub) -> None:
     from .validate import add_limit_arguments
 
-    p = sub.add_parser("show", help=HELP, description=HELP + ". Violations found by validate are marked.")
+    p = sub.add_parser("show", help=HELP, description=HELP + ". Violations found by validate are marked and "
+                       "listed as validate prints them.")
     p.add_argument("file", metavar="FILE", help="mission file (.plan, .waypoints, .txt)")
     p.add_argument("-o", "--output", help="image file (.png, .svg, .pdf); default FILE with .png")
-    p.add_argument("--no-3d", action="store_true", dest="no_3d", help="leave out the 3-D view")
     add_limit_arguments(p)
     p.set_defaults(func=run)
 
@@ -38,15 +40,35 @@ def image_path(text: str) -> str:
     return text
 
 
-def plot_plan(path: str, result, mission) -> None:
-    """``plan --plot``: the mission as validate sees it under the spec's limits, plus the convergence."""
-    from ..plots import save_mission_figure
-    from ..flight import Limits, validate
+def plot_plan(path: str, planned) -> None:
+    """``plan --plot``: the figure a planned mission needs.
 
-    report = validate(mission, result.terrain, Limits.from_spec(result.spec))
+    A mission (written, or refused by the validate gate): the mission as validate sees it under the spec's
+    limits, plus the convergence. No mission (no feasible curve, or a curve the conversion could not make
+    safe): the planner's best curve with its binding constraints, plus the convergence."""
+    from ..flight import Limits, validate
+    from ..plots import curve_figure, save_figure, save_mission_figure
+
+    result = planned.plan
     opt = result.optimize
-    save_mission_figure(path, mission, result.terrain, report, history=(opt["history_best"], opt["history_mean"]),
-                        algorithm=result.spec.planner.algorithm)
+    mission = planned.mission
+    if mission is None and result.feasible:
+        from ..errors import MissionError
+        from ..mission import build_mission
+
+        try:  # refused by the validate gate: the same conversion again gives the mission it refused
+            mission = build_mission(result)
+        except MissionError:
+            mission = None
+    if mission is not None:
+        report = validate(mission, result.terrain, Limits.from_spec(result.spec))
+        save_mission_figure(path, mission, result.terrain, report, history=(opt["history_best"], opt["history_mean"]),
+                            algorithm=result.spec.planner.algorithm, planned_time_s=result.time_s)
+        return
+    from ..infeasible import binding_constraints
+
+    save_figure(curve_figure(result, binding_constraints(result.problem, opt.x),
+                             algorithm=result.spec.planner.algorithm), path)
 
 
 def run(args) -> int:
@@ -66,10 +88,14 @@ def run(args) -> int:
     mission = read_mission(args.file, autopilot=args.autopilot)
     terrain = terrains.for_mission(mission)
     report = validate(mission, terrain, limits)
+    if sys.stderr.isatty():
+        print(f"drawing {out} ...", file=sys.stderr, flush=True)
 
     from ..plots import save_mission_figure  # matplotlib only now: the other commands start fast
 
-    save_mission_figure(out, mission, terrain, report, three_d=not args.no_3d)
+    save_mission_figure(out, mission, terrain, report)
     status = "OK" if report.ok else f"{len(report.violations)} violation(s)"
     print(f"{args.file}: {status}; figure written to {out}")
+    for v in report.violations:
+        print(f"  {v.describe()}")
     return 0 if report.ok else 1

@@ -1,0 +1,95 @@
+"""Why a plan is infeasible: where the planner's best curve breaks which constraint, and by how much.
+
+The planner's cost folds each constraint into one number per curve (:class:`nica_mission.planner.Violations`:
+for the clearance, max + mean deficit over the samples); a pilot needs the place. :func:`binding_constraints`
+reads the per-sample excesses of the same evaluation (``PlanningProblem.details(U, per_sample=True)``) and
+returns, for every constraint the curve breaks, its worst sample: position, distance along the curve, amount.
+They are ordered by their weight in the planner's total violation (``Violations.total``), the first being the
+one that binds most.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: weights of the constraints in ``Violations.total`` (planner.py), and their units
+_WEIGHT = {"clearance_m": 1.0, "turn_deg": 10.0, "ceiling_m": 1.0, "outside": 1.0e4, "gradient_deg": 10.0}
+_NAME = {"clearance_m": "clearance", "turn_deg": "turn", "ceiling_m": "ceiling", "outside": "outside",
+         "gradient_deg": "gradient"}
+
+
+@dataclass(frozen=True)
+class BindingConstraint:
+    """The worst sample of one broken constraint of a curve.
+
+    ``amount`` is how far the sample breaks the limit (metres below the clearance or above the ceiling,
+    degrees beyond the turn or gradient limit; for ``outside`` the share of the samples off the DTM);
+    ``dist_m`` the horizontal distance from the launch along the curve, ``length_m`` the curve's.
+    """
+
+    constraint: str          # "clearance", "turn", "ceiling", "outside", "gradient"
+    amount: float
+    unit: str
+    sample: int
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    dist_m: float
+    length_m: float
+    limit: float | None
+    terrain_top_m: float | None = None
+
+    def describe(self) -> str:
+        where = (f"at {self.lat_deg:.5f}, {self.lon_deg:.5f}, {self.dist_m / 1000:.1f} of "
+                 f"{self.length_m / 1000:.1f} km along the path")
+        if self.constraint == "clearance":
+            above = self.alt_amsl_m - self.terrain_top_m
+            depth = (f"{-above:.0f} m into the terrain" if above < 0 else f"{above:.0f} m above the terrain")
+            return (f"clearance: {self.amount:.0f} m short of S_d {self.limit:g} m ({depth}: curve at "
+                    f"{self.alt_amsl_m:,.0f} m AMSL, terrain to clear {self.terrain_top_m:,.0f} m) {where}")
+        if self.constraint == "ceiling":
+            return (f"ceiling: {self.amount:.0f} m above the ceiling {self.limit:,.0f} m AMSL "
+                    f"(curve at {self.alt_amsl_m:,.0f} m) {where}")
+        if self.constraint == "turn":
+            return f"turn: {self.amount:.1f} deg beyond the {self.limit:g} deg turn limit {where}"
+        if self.constraint == "gradient":
+            return f"gradient: {self.amount:.1f} deg steeper than the vehicle can climb or descend {where}"
+        return f"outside: {self.amount:.0%} of the path off the DTM or over nodata, first {where}"
+
+
+def binding_constraints(problem, u) -> list[BindingConstraint]:
+    """Every constraint the curve ``u`` (decision vector) breaks, at its worst sample, most binding first."""
+    d = problem.details(np.asarray(u, float)[None, :], per_sample=True)
+    s = d.samples
+    pts = s.points[0]
+    dist = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(pts[:, :2], axis=0).T))))
+    total = float(dist[-1])
+    found = []
+
+    def add(key, amount, unit, i, limit, top=None):
+        lat, lon = problem.terrain.latlon_from_local(pts[i, 0], pts[i, 1])
+        found.append((_WEIGHT[key] * float(getattr(d.violations, key)[0]), BindingConstraint(
+            _NAME[key], float(amount), unit, int(i), float(lat), float(lon), float(pts[i, 2]), float(dist[i]),
+            total, limit, None if top is None or not math.isfinite(top) else float(top))))
+
+    deficit = s.clearance_deficit_m[0]
+    if deficit.max() > 0:
+        i = int(np.argmax(deficit))
+        add("clearance_m", deficit[i], "m", i, problem.clearance_m, s.terrain_top_m[0, i])
+    turn = s.turn_excess_deg[0]
+    if turn.size and turn.max() > 0:
+        add("turn_deg", turn.max(), "deg", int(np.argmax(turn)) + 1, problem.max_turn_deg)
+    ceiling = s.ceiling_excess_m[0]
+    if ceiling.max() > 0:
+        add("ceiling_m", ceiling.max(), "m", int(np.argmax(ceiling)), problem.ceiling_amsl_m)
+    off = s.outside[0]
+    if off.any():
+        add("outside", off.mean(), "", int(np.argmax(off)), None)
+    grad = s.gradient_excess_deg[0]
+    if grad.size and grad.max() > 0:
+        i = int(np.argmax(grad))
+        add("gradient_deg", grad[i], "deg", i + 1 if i + 1 < pts.shape[0] else i, None)
+    return [b for _, b in sorted(found, key=lambda t: -t[0])]
