@@ -42,6 +42,16 @@ class BindingConstraint:
     limit: float | None
     terrain_top_m: float | None = None
 
+    def short(self) -> str:
+        """A few words for a figure label (the numbers of :meth:`describe`)."""
+        if self.constraint == "clearance":
+            above = self.alt_amsl_m - self.terrain_top_m
+            depth = f"{-above:.0f} m into the terrain" if above < 0 else f"{above:.0f} m above it"
+            return f"clearance {self.amount:.0f} m short of S_d ({depth})"
+        if self.constraint == "outside":
+            return f"outside: {self.amount:.0%} off the DTM"
+        return f"{self.constraint} {self.amount:.{1 if self.unit == 'deg' else 0}f} {self.unit} over"
+
     def describe(self) -> str:
         where = (f"at {self.lat_deg:.5f}, {self.lon_deg:.5f}, {self.dist_m / 1000:.1f} of "
                  f"{self.length_m / 1000:.1f} km along the path")

@@ -75,6 +75,7 @@ def plan_mission(spec, terrain=None, *, callback=None) -> PlannedMission:
     # a terrain-following fixed wing, which depend on the terrain and not only on the plan).
     report = validate(mission, result.terrain, Limits.from_spec(spec))
     summary.update(summarize(mission, spec, report))
+    summary["curve_time_s"] = round(result.time_s, 1)   # the optimizer's model of the curve, before conversion
     summary["seconds"] = seconds
     summary["validated"] = report.ok
     if not report.ok:

@@ -178,7 +178,7 @@ def findings(mission, report, *, planned_time_s: float | None = None, max_listed
     items = mission.mission_items
     n_wp = sum(it.command == MAV_CMD_NAV_WAYPOINT for it in items)
     frames = sorted({FRAME_KIND[it.frame] for it in items if it.command in POSITIONED and it.frame in FRAME_KIND})
-    lines = [f"{items_phrase(len(mission.items), mission.has_home_item)}, {n_wp} waypoints",
+    lines = [f"{items_phrase(len(mission.items), mission.has_home_item)}, {n_wp} of them NAV_WAYPOINT",
              f"{report.autopilot}, {report.vehicle_type.replace('_', ' ')}; frame: "
              + ", ".join(f"{f} (QGC: {QGC_FRAME_NAMES[f]})" for f in frames)]
     t = report.flight_time_s
@@ -186,8 +186,9 @@ def findings(mission, report, *, planned_time_s: float | None = None, max_listed
     if planned_time_s is not None:
         lines.append(f"optimizer's best curve: {planned_time_s:,.0f} s (its own time model of the curve, before "
                      f"conversion to items)")
-    lines.append(f"min clearance {report.min_clearance_m:,.1f} m above the conservative terrain "
-                 f"(S_d {lim.clearance_m:g} m)")
+    mc = report.min_clearance_m
+    lines.append(f"min clearance {mc:,.1f} m above the conservative terrain (S_d {lim.clearance_m:g} m)" if mc >= 0
+                 else f"min clearance: {-mc:,.1f} m into the conservative terrain (S_d {lim.clearance_m:g} m)")
     ceiling = f" (ceiling {lim.ceiling_amsl_m:,.0f} m AMSL: a limit)" if lim.ceiling_amsl_m is not None else ""
     lines.append(f"max altitude {report.max_amsl_m:,.0f} m AMSL flown{ceiling}")
     turn = f" (limit {lim.max_turn_deg:g})" if lim.max_turn_deg is not None else ""
@@ -381,11 +382,17 @@ def draw_map(ax, terrain, report, *, data: dict, title: str | None = None, color
         ax.plot(X, Y, "s", ms=11, mfc="#ff7f0e", mec="white", mew=1.6, zorder=8, label="landing")
     _violation_markers_map(ax, terrain, data["violations"], (left, right, bottom, top))
     corners = _free_corners(*_xy_dtm(terrain, lat, lon), left, right, bottom, top)
-    _scale_bar(ax, terrain, left, right, bottom, top, corners[1])
+    _scale_bar(ax, terrain, left, right, bottom, top, corners[0])
+    _map_legend(ax)
+    ax.set_title(title or "map: flown path over the hillshaded DTM", fontsize=11)
+
+
+def _map_legend(ax):
+    """Below the map, outside it: a legend inside would hide part of the route on some map."""
     handles, labels = ax.get_legend_handles_labels()
     uniq = dict(zip(labels, handles))
-    ax.legend(uniq.values(), uniq.keys(), loc=corners[0], fontsize=8, framealpha=0.85)
-    ax.set_title(title or "map: flown path over the hillshaded DTM", fontsize=11)
+    ax.legend(uniq.values(), uniq.keys(), loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8,
+              frameon=False)
 
 
 def _item_markers(ax, terrain, items, extent):
@@ -408,13 +415,14 @@ def _violation_markers_map(ax, terrain, groups, extent):
     left, right, bottom, top = extent
     X, Y = _xy_dtm(terrain, [g["lat_deg"] for g in groups], [g["lon_deg"] for g in groups])
     ax.plot(X, Y, "X", ms=12, mfc=_BAD_COLOR, mec="white", mew=1.2, zorder=9, ls="none", label="violation")
-    # Labels on a column at the map's right or left edge (whichever is farther), spread so they never overlap.
-    side_right = np.mean((X - left) / (right - left)) < 0.5
-    ly = spread((Y - bottom) / (top - bottom), 0.06, 0.05, 0.95)
-    lx = 0.97 if side_right else 0.03
-    for x, y, yy, g in zip(X, Y, ly, groups):
-        ax.annotate(g["label"], (x, y), xytext=(lx, yy), textcoords="axes fraction", ha="right" if side_right
-                    else "left", va="center", fontsize=8, color=_BAD_COLOR, weight="bold", zorder=10,
+    # Labels beside their markers, spread apart vertically so that none overlaps another.
+    fx = (X - left) / (right - left)
+    ly = spread((Y - bottom) / (top - bottom) + 0.09, 0.07, 0.04, 0.96)
+    for x, y, f, yy, g in zip(X, Y, fx, ly, groups):
+        right_side = f < 0.8
+        ax.annotate(g["label"], (x, y), xytext=(min(f + 0.04, 0.97) if right_side else f - 0.04, yy),
+                    textcoords="axes fraction", ha="left" if right_side else "right", va="center", fontsize=8,
+                    color=_BAD_COLOR, weight="bold", zorder=10,
                     bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=_BAD_COLOR, alpha=0.9),
                     arrowprops=dict(arrowstyle="-", color=_BAD_COLOR, lw=0.8))
 
@@ -578,8 +586,11 @@ def draw_clearance(ax, report, *, data: dict):
     for gr in data["violations"]:
         ax.axvline(gr["dist_m"] / 1000.0, color=_BAD_COLOR, lw=0.8, alpha=0.7)
     k = int(np.nanargmin(c))
-    ax.annotate(f"min {report.min_clearance_m:,.0f} m", (d[k], c[k]), xytext=(6, -12), textcoords="offset points",
-                fontsize=8, color=_BAD_COLOR if report.min_clearance_m < lim.clearance_m else _PATH_COLOR)
+    near_end = d[k] > d[0] + 0.85 * ((d[-1] - d[0]) or 1.0)
+    ax.annotate(f"min {report.min_clearance_m:,.0f} m", (d[k], c[k]), xytext=(-8 if near_end else 8, 0),
+                textcoords="offset points", ha="right" if near_end else "left", va="center", fontsize=8,
+                color=_BAD_COLOR if report.min_clearance_m < lim.clearance_m else _PATH_COLOR,
+                bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
     ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, borderaxespad=0.0)
     ax.grid(alpha=0.25)
 
@@ -614,11 +625,17 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
     fig = ax.figure
     spec = ax.get_subplotspec()
     ax.remove()
+    feasible = best < _INFEASIBLE_S
+    name = f" ({algorithm})" if algorithm else ""
+    if not feasible.any():   # only penalised costs: the log panel alone
+        low = fig.add_subplot(spec)
+        _log_panel(low, it, best, history_mean)
+        low.set_title(f"convergence{name}: no feasible curve (iterations 0-{best.size - 1})\n(every best cost is "
+                      f"above the infeasibility offset {_INFEASIBLE_S:,.0f})", fontsize=10)
+        return None, low
     inner = spec.subgridspec(2, 1, height_ratios=[1.6, 1.0], hspace=0.05)
     top = fig.add_subplot(inner[0])
     low = fig.add_subplot(inner[1], sharex=top)
-    feasible = best < _INFEASIBLE_S
-    name = f" ({algorithm})" if algorithm else ""
     if feasible.any():
         k = int(np.flatnonzero(feasible)[0])
         top.plot(it[feasible], best[feasible], color=_PATH_COLOR, lw=2.0, drawstyle="steps-post",
@@ -647,6 +664,11 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
     top.set_ylabel("mission time, s")
     top.grid(alpha=0.25)
     top.tick_params(labelbottom=False)
+    _log_panel(low, it, best, history_mean)
+    return top, low
+
+
+def _log_panel(low, it, best, history_mean):
     if history_mean is not None:
         low.plot(it, np.asarray(history_mean, float), color="#888888", lw=1.2, label="population mean")
     low.plot(it, best, color=_PATH_COLOR, lw=1.5, label="best")
@@ -656,16 +678,25 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
     low.set_ylabel("cost, s (log)")
     low.legend(fontsize=7, loc="center right")
     low.grid(alpha=0.25, which="both")
-    return top, low
 
 
 # ----- whole figures --------------------------------------------------------------------------------------------
-def _layout(plt, has_history: bool, title: str):
-    """Top row: map, (convergence), findings; below, the profile over the clearance strip (shared distance)."""
-    top = [("map", 1.25)] + ([("conv", 1.0)] if has_history else []) + [("text", 1.0)]
-    fig = plt.figure(figsize=(7.5 + 5.0 * (len(top) - 1), 11.5), dpi=100, layout="constrained")
+def map_shape(terrain, lat, lon) -> float:
+    """Height over width, on the ground, of the map :func:`terrain_map` draws around the positions."""
+    rs, cs = _crop(terrain, np.asarray(lat, float), np.asarray(lon, float))
+    mu, mv = _metres_per_pixel(terrain, float(np.nanmean(lat)))
+    return ((rs.stop - rs.start) * mv) / max((cs.stop - cs.start) * mu, 1e-9)
+
+
+def _layout(plt, has_history: bool, title: str, aspect: float = 1.0):
+    """Top row: map, (convergence), findings; below, the profile over the clearance strip (shared distance).
+    A wide map (``aspect`` = height / width) gets a wider column and a lower row."""
+    map_w = float(np.clip(1.1 / max(aspect, 1e-3), 1.25, 2.6))
+    top = [("map", map_w)] + ([("conv", 1.0)] if has_history else []) + [("text", 1.0)]
+    row_h = float(np.clip(1.25 * aspect * 1.25 / map_w * 1.1, 0.75, 1.15))
+    fig = plt.figure(figsize=(5.0 * sum(w for _, w in top) + 1.5, 11.5), dpi=100, layout="constrained")
     fig.get_layout_engine().set(h_pad=0.06, w_pad=0.06, hspace=0.04, wspace=0.03)
-    outer = fig.add_gridspec(2, 1, height_ratios=[1.15, 1.0])
+    outer = fig.add_gridspec(2, 1, height_ratios=[row_h, 1.0])
     row = outer[0].subgridspec(1, len(top), width_ratios=[w for _, w in top])
     low = outer[1].subgridspec(2, 1, height_ratios=[2.7, 1.0])
     fig.suptitle(title, fontsize=13)
@@ -691,7 +722,7 @@ def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "
     title = (f"{name}: {items_phrase(len(mission.items), mission.has_home_item)}, {report.length_m / 1000:.1f} km "
              f"flown, {report.autopilot}, {report.vehicle_type.replace('_', ' ')}: {status}  "
              f"(DTM {os.path.basename(terrain.path)})")
-    fig, axes = _layout(plt, history is not None, title)
+    fig, axes = _layout(plt, history is not None, title, map_shape(terrain, *_all_latlon(report)))
     data = figure_data(mission, terrain, report)
     if history is not None and planned_time_s is None and len(history[0]):
         planned_time_s = float(history[0][-1]) if history[0][-1] < _INFEASIBLE_S else None
@@ -735,12 +766,11 @@ def curve_figure(result, binding, *, algorithm: str = ""):
     title = (f"{spec.mission.name}: no feasible trajectory ({algorithm or spec.planner.algorithm}, "
              f"seed {spec.planner.seed}): the best curve breaks "
              + ", ".join(dict.fromkeys(b.constraint for b in binding)) + f"  (DTM {os.path.basename(terrain.path)})")
-    fig, axes = _layout(plt, True, title)
-    # map
-    ax = axes["map"]
     launch, landing = spec.mission.launch, spec.mission.landing
     lat = np.r_[data["lat_deg"], launch[0], landing[0]]
     lon = np.r_[data["lon_deg"], launch[1], landing[1]]
+    fig, axes = _layout(plt, True, title, map_shape(terrain, lat, lon))
+    ax = axes["map"]
     left, right, bottom, top = terrain_map(ax, terrain, lat, lon)
     X, Y = _xy_dtm(terrain, data["lat_deg"], data["lon_deg"])
     ax.plot(X, Y, color="white", lw=4.2, zorder=3)
@@ -752,10 +782,8 @@ def curve_figure(result, binding, *, algorithm: str = ""):
     groups = [{"lat_deg": b.lat_deg, "lon_deg": b.lon_deg, "label": f"B{i}"} for i, b in enumerate(binding, 1)]
     _violation_markers_map(ax, terrain, groups, (left, right, bottom, top))
     corners = _free_corners(X, Y, left, right, bottom, top)
-    _scale_bar(ax, terrain, left, right, bottom, top, corners[1])
-    h, lab = ax.get_legend_handles_labels()
-    uniq = dict(zip(lab, h))
-    ax.legend(uniq.values(), uniq.keys(), loc=corners[0], fontsize=8, framealpha=0.85)
+    _scale_bar(ax, terrain, left, right, bottom, top, corners[0])
+    _map_legend(ax)
     ax.set_title("map: the planner's best curve over the hillshaded DTM", fontsize=11)
     opt = result.optimize
     draw_convergence(axes["conv"], opt["history_best"], opt["history_mean"], algorithm=algorithm)
@@ -787,12 +815,14 @@ def curve_figure(result, binding, *, algorithm: str = ""):
         span = (d[-1] - d[0]) or 1.0
         lx = spread((bx - d[0]) / span, 0.2, 0.1, 0.9)
         for i, (x, y, fx, b) in enumerate(zip(bx, bz, lx, binding), 1):
-            ax.annotate(f"B{i} {b.constraint}: {b.amount:,.{1 if b.unit == 'deg' else 0}f} {b.unit}".rstrip(),
+            ax.annotate(f"B{i} {b.short()}",
                         (x, y), xytext=(fx, 0.955), textcoords="axes fraction", ha="center", va="top",
                         fontsize=8, color=_BAD_COLOR, weight="bold",
                         bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=_BAD_COLOR, alpha=0.9),
                         arrowprops=dict(arrowstyle="-", color=_BAD_COLOR, lw=0.8))
     high = max(float(np.nanmax(data["alt_m"])), float(np.nanmax(need + c.clearance_m)))
+    if c.ceiling_amsl_m < high + 0.5 * (high - floor):
+        high = max(high, c.ceiling_amsl_m)
     ax.set_ylim(floor, high + 0.2 * (high - floor))
     ax.set_xlim(d[0], d[-1])
     ax.set_ylabel("altitude, m AMSL")

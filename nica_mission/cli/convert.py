@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-HELP = "convert a mission file between formats, chosen by extension (.plan, .waypoints, .txt)"
+HELP = ("convert a mission file between formats, chosen by extension: reads .plan, .waypoints, .txt; writes "
+        "those and .kml (Google Earth), .geojson (QGIS)")
 
 
 def register(sub) -> None:
     p = sub.add_parser("convert", help=HELP, description=HELP + ". A QGC WPL file records no autopilot: "
                        "its line 0 is read as ArduPilot's home item unless --autopilot px4 is given.")
-    p.add_argument("source", help="input mission file")
-    p.add_argument("target", help="output mission file (written atomically)")
+    p.add_argument("source", help="input mission file (.plan, .waypoints, .txt)")
+    p.add_argument("target", help="output file (.plan, .waypoints, .txt, .kml, .geojson; written atomically)")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"],
                    help="autopilot of an input that does not record it (QGC WPL); default ardupilot")
     p.set_defaults(func=run)

@@ -9,9 +9,10 @@ _LABELS = [
     ("feasible", "feasible", "{}"), ("mission", "mission", "{}"), ("output", "written", "{}"),
     ("plot", "figure", "{}"),
     ("length_m", "path length", "{:,.0f} m"), ("flight_time_s", "flight time", None),
+    ("curve_time_s", "curve time", "{:,.0f} s (the optimizer's time model of its best curve, before conversion)"),
     ("min_clearance_m", "min clearance", "{:.1f} m"), ("max_turn_deg", "max turn", "{:.1f} deg"),
     ("max_alt_amsl_m", "max altitude", "{:,.0f} m AMSL flown"), ("waypoints", "waypoints", "{}"),
-    ("items", "mission items", "{}"), ("frame", "frame", "{}"), ("autopilot", "autopilot", "{}"),
+    ("items", "items", "{}"), ("frame", "frame", "{}"), ("autopilot", "autopilot", "{}"),
     ("algorithm", "algorithm", "{}"), ("seed", "seed", "{}"), ("evaluations", "evaluations", "{:,}"),
     ("seconds", "seconds", "{:.2f}"),
 ]
@@ -54,7 +55,9 @@ def format_summary(summary: dict) -> str:
             from ..mavlink import rules_for
             from ..plots import items_phrase
 
-            text = items_phrase(int(value), rules_for(summary["autopilot"]).home_item)
+            text = items_phrase(int(value), rules_for(summary["autopilot"]).home_item).replace(" items", "", 1)
+        if key == "waypoints" and "curve_time_s" in summary and value > 1:   # plan's: the curve's points
+            text = f"{value} (the takeoff point and {value - 1} NAV_WAYPOINT)"
         if key == "frame":
             text = frame_text(value)
         lines.append(f"{label:>15}: {text}")
