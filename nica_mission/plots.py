@@ -524,7 +524,7 @@ def draw_profile(ax, terrain, report, *, data: dict):
     hi_pt = data["highest"]
     if hi_pt:
         ax.annotate(f"highest flown {hi_pt['alt_amsl_m']:,.0f} m", (hi_pt["dist_m"] / 1000.0, hi_pt["alt_amsl_m"]),
-                    xytext=(0, 16), textcoords="offset points", ha="center", fontsize=8, color=_PATH_COLOR,
+                    xytext=(14, 7), textcoords="offset points", ha="left", fontsize=8, color=_PATH_COLOR,
                     arrowprops=dict(arrowstyle="-", color=_PATH_COLOR, lw=0.8))
     top = high + 0.16 * (high - floor)   # room for the violation labels and the highest-point label
     if show_ceiling:
@@ -693,7 +693,9 @@ def _layout(plt, has_history: bool, title: str, aspect: float = 1.0):
     A wide map (``aspect`` = height / width) gets a wider column and a lower row."""
     map_w = float(np.clip(1.1 / max(aspect, 1e-3), 1.25, 2.6))
     top = [("map", map_w)] + ([("conv", 1.0)] if has_history else []) + [("text", 1.0)]
-    row_h = float(np.clip(1.25 * aspect * 1.25 / map_w * 1.1, 0.75, 1.15))
+    # the top row as high as the map at its column's width needs, plus its labels and legend (inches)
+    frac = float(np.clip((aspect * 5.0 * map_w * 0.85 + 1.4) / 11.5, 0.38, 0.56))
+    row_h = frac / (1.0 - frac)
     fig = plt.figure(figsize=(5.0 * sum(w for _, w in top) + 1.5, 11.5), dpi=100, layout="constrained")
     fig.get_layout_engine().set(h_pad=0.06, w_pad=0.06, hspace=0.04, wspace=0.03)
     outer = fig.add_gridspec(2, 1, height_ratios=[row_h, 1.0])
