@@ -299,3 +299,18 @@ def test_cli_start_up_does_not_import_matplotlib():
             "print(any(m.startswith('matplotlib') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_lowest_terrain_leaves_the_launch_marker_visible(default_report):
+    """gist_earth starts at black: the map's colour scale starts below the lowest cell, so the lowest terrain
+    (where launch sites usually are) is mid-blue under the dark-edged, white-rimmed launch marker."""
+    from nica_mission.plots import _all_latlon, _mpl, terrain_map
+
+    terrain, report = default_report
+    _, plt = _mpl()
+    fig, ax = plt.subplots()
+    terrain_map(ax, terrain, *_all_latlon(report))
+    rgb = np.asarray(ax.images[0].get_array())[..., :3]
+    luminance = rgb @ np.array([0.2126, 0.7152, 0.0722])
+    plt.close(fig)
+    assert luminance.min() > 0.15
