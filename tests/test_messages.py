@@ -201,3 +201,17 @@ def test_benchmark_progress_shows_one_total(monkeypatch):
     assert seen["ok"]
     bars = [chunk for chunk in stream.getvalue().split("\r") if "/3" in chunk]
     assert bars and bars[-1].rstrip().endswith("3/3"), bars   # "3/3", not "3/3 3"
+
+
+def test_shipped_specs_by_name_from_anywhere(tmp_path, monkeypatch, capsys):
+    from nica_mission.cli._common import shipped_specs
+
+    monkeypatch.chdir(tmp_path)
+    assert "damavand" in shipped_specs() and "white_mountains_network" not in shipped_specs()
+    for arg in ("damavand", "missions/damavand.toml"):
+        assert main(["plan", arg, "--iterations", "3", "--population", "10", "-o", "d.plan"]) == 0
+        assert (tmp_path / "d.plan").exists()
+        (tmp_path / "d.plan").unlink()
+    assert main(["plan", "nowhere", "-o", "d.plan"]) == 2
+    err = capsys.readouterr().err
+    assert "nowhere: no such spec file" in err and "damavand" in err and "north_tehran" in err

@@ -10,18 +10,52 @@ import time
 DEFAULT_SPEC = "north_tehran.toml"
 
 
+def _shipped_dirs() -> list[str]:
+    """Where shipped specs are: ./missions, beside the source tree, in the installed data."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    return [d for d in ("missions", os.path.join(here, "..", "..", "missions"),
+                        os.path.join(sys.prefix, "share", "nica-mission", "missions")) if os.path.isdir(d)]
+
+
+def shipped_specs() -> list[str]:
+    """Names of the shipped single-mission specs (``plan NAME`` plans one from anywhere); a network spec is
+    plan-batch's input."""
+    names = set()
+    for d in _shipped_dirs():
+        for f in os.listdir(d):
+            if f.endswith(".toml"):
+                with open(os.path.join(d, f), encoding="utf-8") as fh:
+                    if "[network]" not in fh.read():
+                        names.add(f[:-5])
+    return sorted(names)
+
+
 def default_spec_path() -> str:
     """The shipped north Tehran spec: in ./missions, beside the source tree, or in the installed data."""
     from ..errors import SpecError
 
-    here = os.path.dirname(os.path.abspath(__file__))
-    candidates = [os.path.join("missions", DEFAULT_SPEC),
-                  os.path.join(here, "..", "..", "missions", DEFAULT_SPEC),
-                  os.path.join(sys.prefix, "share", "nica-mission", "missions", DEFAULT_SPEC)]
-    for c in candidates:
+    for d in _shipped_dirs():
+        c = os.path.join(d, DEFAULT_SPEC)
         if os.path.isfile(c):
             return os.path.normpath(c)
     raise SpecError(f"no default spec found (looked for missions/{DEFAULT_SPEC}); give a spec path")
+
+
+def resolve_spec(text: str) -> str:
+    """A spec argument: a file that exists, else the shipped spec of that name (``damavand``,
+    ``missions/damavand.toml`` from outside the clone); otherwise a one-line error naming the shipped ones."""
+    from ..errors import SpecError
+
+    if os.path.isfile(text):
+        return text
+    name = os.path.basename(text)
+    name = name[:-5] if name.endswith(".toml") else name
+    for d in _shipped_dirs():
+        c = os.path.join(d, name + ".toml")
+        if os.path.isfile(c):
+            return os.path.normpath(c)
+    raise SpecError(f"{text}: no such spec file, and no shipped spec of that name (shipped: "
+                    f"{', '.join(shipped_specs()) or 'none found'})")
 
 
 class Progress:

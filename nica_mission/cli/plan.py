@@ -10,7 +10,10 @@ HELP = "plan a terrain-safe mission from a spec (default: the shipped north Tehr
 
 def register(sub) -> None:
     p = sub.add_parser("plan", help=HELP, description=HELP)
-    p.add_argument("spec", nargs="?", help="mission spec (TOML); default missions/north_tehran.toml")
+    from ._common import shipped_specs
+
+    p.add_argument("spec", nargs="?", help="mission spec (TOML file), or the name of a shipped one: "
+                   f"{', '.join(shipped_specs())}; default north_tehran")
     p.add_argument("-o", "--output", help="output file (.plan); default <mission name>.plan")
     add_override_arguments(p)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -73,9 +76,9 @@ def apply_overrides(spec, args):
 def run(args) -> int:
     from ..errors import SpecError
     from ..spec import load_spec
-    from ._common import Progress, default_spec_path
+    from ._common import Progress, default_spec_path, resolve_spec
 
-    spec_path = args.spec or default_spec_path()
+    spec_path = resolve_spec(args.spec) if args.spec else default_spec_path()
     try:
         spec = apply_overrides(load_spec(spec_path), args)
     except SpecError as exc:
