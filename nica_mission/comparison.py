@@ -299,10 +299,11 @@ def plot_convergence(curves: dict, path, *, title: str, ylabel: str = "mean best
                      dashed_label: str = "median") -> None:
     """One line per algorithm over the generations (``dashed``: a second set, e.g. medians, drawn dashed in
     the same colours); written atomically as PNG."""
-    import os
-    import tempfile
+    import io
 
     import matplotlib
+
+    from .formats import atomic_write
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -327,15 +328,9 @@ def plot_convergence(curves: dict, path, *, title: str, ylabel: str = "mean best
         ax.grid(True, alpha=0.3)
         ax.legend()
         fig.tight_layout()
-        directory = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(suffix=".png", dir=directory)
-        os.close(fd)
-        try:
-            fig.savefig(tmp, format="png")
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        atomic_write(path, buf.getvalue())   # the one writer: atomic, and readable like any other file
     finally:
         plt.close(fig)
 

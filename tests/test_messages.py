@@ -215,3 +215,19 @@ def test_shipped_specs_by_name_from_anywhere(tmp_path, monkeypatch, capsys):
     assert main(["plan", "nowhere", "-o", "d.plan"]) == 2
     err = capsys.readouterr().err
     assert "nowhere: no such spec file" in err and "damavand" in err and "north_tehran" in err
+
+
+def test_benchmark_json_and_png_are_as_readable_as_missions(tmp_path):
+    import stat
+
+    from nica_mission.cli.benchmark import _write_json
+    from nica_mission.comparison import plot_convergence
+
+    umask = os.umask(0o022)
+    try:
+        _write_json(str(tmp_path / "b.json"), {"a": 1})
+        plot_convergence({"ica": ([0, 1], [2.0, 1.0], None)}, str(tmp_path / "c.png"), title="t")
+    finally:
+        os.umask(umask)
+    for name in ("b.json", "c.png"):
+        assert stat.S_IMODE(os.stat(tmp_path / name).st_mode) == 0o644, name

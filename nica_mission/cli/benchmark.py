@@ -101,22 +101,9 @@ def _write_json(path: str, obj) -> None:
     if path == "-":
         print(text)
         return
-    _atomic_write(path, text + "\n")
+    from ..formats import atomic_write   # the one writer: atomic, and as readable as any other file
 
-
-def _atomic_write(path: str, text: str) -> None:
-    import tempfile
-
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, text + "\n")
 
 
 def run_functions(args) -> int:
