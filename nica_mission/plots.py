@@ -701,7 +701,8 @@ def _layout(plt, has_history: bool, title: str, aspect: float = 1.0):
     outer = fig.add_gridspec(2, 1, height_ratios=[row_h, 1.0])
     row = outer[0].subgridspec(1, len(top), width_ratios=[w for _, w in top])
     low = outer[1].subgridspec(2, 1, height_ratios=[2.7, 1.0])
-    fig.suptitle(title, fontsize=13)
+    # wrapped to the page (about 0.55 em per character of DejaVu Sans at 13 pt)
+    fig.suptitle(textwrap.fill(title, int(fig.get_figwidth() * 72 / (13 * 0.55))), fontsize=13)
     axes = {kind: fig.add_subplot(row[0, k]) for k, (kind, _) in enumerate(top)}
     prof = fig.add_subplot(low[0])
     axes["profile"] = prof

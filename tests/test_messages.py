@@ -120,7 +120,7 @@ def test_summary_numbers_agree_with_the_figure(default_mission):
     assert f"items: {phrase.replace(' items', '', 1)}" in text            # the figure title's count
     assert findings(default_mission, report)[0].startswith(phrase)
     assert f"max altitude: {report.max_amsl_m:,.0f} m AMSL flown (ceiling 4,800 m AMSL: a limit)" in text
-    assert "(the converted mission, flight model)" in text
+    assert ", the converted mission as the flight model flies it" in text
     assert "curve time: 1,234 s (the optimizer's time model of its best curve" in text
     assert "frame: terrain (QGC: Terrain Frame; MAV_FRAME_GLOBAL_TERRAIN_ALT)" in text
 

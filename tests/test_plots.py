@@ -314,3 +314,22 @@ def test_lowest_terrain_leaves_the_launch_marker_visible(default_report):
     luminance = rgb @ np.array([0.2126, 0.7152, 0.0722])
     plt.close(fig)
     assert luminance.min() > 0.15
+
+
+def test_fixed_wing_profile_says_how_takeoff_and_landing_are_modelled(default_mission, default_report):
+    """The flight model climbs and descends vertically at launch and landing for every vehicle; a fixed
+    wing's profile draws that and says that the climb-out and glide slope are not modelled."""
+    from nica_mission.flight import Limits, validate
+    from nica_mission.plots import figure_data, mission_figure
+
+    terrain, report = default_report
+    fw = validate(default_mission, terrain, Limits(**{**report.limits.to_dict(), "vehicle_type": "fixed_wing",
+                                                      "check_gradients": False}))
+    assert fw.vehicle_type == "fixed_wing"
+    data = figure_data(default_mission, terrain, fw)
+    (climb,) = data["climbs"]
+    assert climb["from_m"] == fw.flown.takeoffs[0].alt_amsl_m and climb["to_m"] == fw.paths[0][0].alt_amsl_m
+    fig = mission_figure(default_mission, terrain, fw)
+    prof = next(ax for ax in fig.axes if ax.get_title().startswith("altitude profile"))
+    assert any(t.get_text().startswith("fixed wing: the flight model checks the climb-out") for t in prof.texts)
+    _check_layout(fig)

@@ -44,7 +44,7 @@ def format_summary(summary: dict) -> str:
         value = summary[key]
         text = _duration(value) if key == "flight_time_s" else fmt.format(value)
         if key == "flight_time_s":
-            text += " (the converted mission, flight model)"
+            text += ", the converted mission as the flight model flies it"
         if key == "min_clearance_m" and "clearance_m" in summary:
             text += f" above the conservative terrain along the flown path (S_d {summary['clearance_m']:g} m)"
         if key == "max_turn_deg" and "max_turn_limit_deg" in summary:
