@@ -546,9 +546,10 @@ def draw_profile(ax, terrain, report, *, data: dict):
                         bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=_BAD_COLOR, alpha=0.9),
                         arrowprops=dict(arrowstyle="-", color=_BAD_COLOR, lw=0.8))
     if report.vehicle_type == "fixed_wing":
-        ax.text(0.005, 0.02, "fixed wing: the flight model checks the climb-out and the landing as vertical "
+        # centred: the launch and landing markers sit at the ends
+        ax.text(0.5, 0.02, "fixed wing: the flight model checks the climb-out and the landing as vertical "
                 "at the launch and the landing point (glide slope and flare not modelled)", transform=ax.transAxes,
-                fontsize=7.5, style="italic", va="bottom", bbox=dict(fc="white", ec="none", alpha=0.7))
+                fontsize=7.5, style="italic", ha="center", va="bottom", bbox=dict(fc="white", ec="none", alpha=0.7))
     ax.set_ylim(floor, top)
     pad = 0.012 * ((d[-1] - d[0]) or 1.0)
     ax.set_xlim(d[0] - pad, d[-1] + pad)
