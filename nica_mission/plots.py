@@ -248,6 +248,35 @@ def spread(x, min_gap: float, lo: float, hi: float) -> np.ndarray:
     return out
 
 
+def label_lanes(candidates, x_frac, width_pt: float, fontsize: float = 8.0):
+    """Texts, lanes and x positions (axes fractions) for labels along the top of a panel ``width_pt`` wide,
+    none overlapping another on its lane: the first of ``candidates`` (lists of texts, longest first) that fits
+    on one lane, else on two alternating lanes; the last candidate on two lanes, squeezed, if none fits."""
+    x = np.asarray(x_frac, float)
+    order = np.argsort(x, kind="stable")
+    for texts in candidates:
+        width = max(len(t) for t in texts) * fontsize * 0.62 / width_pt + 0.01
+        for n_lanes in (1, 2):
+            lanes = np.empty(x.size, int)
+            lanes[order] = np.arange(x.size) % n_lanes
+            if max(np.sum(lanes == k) for k in range(n_lanes)) * width <= 1.0:
+                pos = np.empty(x.size)
+                for k in range(n_lanes):
+                    m = lanes == k
+                    if m.any():
+                        pos[m] = spread(x[m], width, width / 2, 1.0 - width / 2)
+                return list(texts), lanes, pos
+    texts = list(candidates[-1])
+    lanes = np.empty(x.size, int)
+    lanes[order] = np.arange(x.size) % 2
+    pos = np.empty(x.size)
+    for k in range(2):
+        m = lanes == k
+        if m.any():
+            pos[m] = spread(x[m], 1.0 / max(m.sum(), 1), 0.02, 0.98)
+    return texts, lanes, pos
+
+
 def thin_labels(xy, min_gap: float, keep=()) -> list[int]:
     """Indices of the points to label so that no two labels are closer than ``min_gap`` (in the units of
     ``xy``, e.g. axes fractions); the ``keep`` indices first, then the others in order."""
@@ -538,11 +567,12 @@ def draw_profile(ax, terrain, report, *, data: dict):
         vz = np.array([gr["alt_amsl_m"] for gr in groups])
         ax.plot(vx, vz, "X", ms=12, mfc=_BAD_COLOR, mec="white", mew=1.2, zorder=9, ls="none", label="violation")
         span = (d[-1] - d[0]) or 1.0
-        lx = spread((vx - d[0]) / span, 0.16, 0.08, 0.92)
-        for x, y, fx, gr in zip(vx, vz, lx, groups):
-            ax.annotate(f"{gr['label']} seq {gr['violations'][0].seq}: {gr['short']}", (x, y),
-                        xytext=(fx, 0.955), textcoords="axes fraction", ha="center", va="top", fontsize=8,
-                        color=_BAD_COLOR, weight="bold", zorder=10,
+        full = [f"{gr['label']} seq {gr['violations'][0].seq}: {gr['short']}" for gr in groups]
+        texts, lanes, lx = label_lanes([full, [gr["label"] for gr in groups]], (vx - d[0]) / span,
+                                       ax.figure.get_figwidth() * 0.72 * 72.0)
+        for x, y, fx, lane, text in zip(vx, vz, lx, lanes, texts):
+            ax.annotate(text, (x, y), xytext=(fx, 0.955 - 0.075 * lane), textcoords="axes fraction", ha="center",
+                        va="top", fontsize=8, color=_BAD_COLOR, weight="bold", zorder=10,
                         bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=_BAD_COLOR, alpha=0.9),
                         arrowprops=dict(arrowstyle="-", color=_BAD_COLOR, lw=0.8))
     if report.vehicle_type == "fixed_wing":

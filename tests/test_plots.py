@@ -136,6 +136,8 @@ def _shown_ticklabels(ax):
     """Tick labels matplotlib draws: those of ticks inside the view limits (on a log axis, a tick position
     is compared in the axis' own scale)."""
     out = []
+    if not ax.axison:   # a text panel: no axis drawn
+        return out
     for axis, k, lim in ((ax.xaxis, 0, ax.get_xlim()), (ax.yaxis, 1, ax.get_ylim())):
         lo, hi = min(lim), max(lim)
         span = (hi - lo) * 1e-9
@@ -147,6 +149,7 @@ def _check_layout(fig):
     """No two panels overlap, no tick label, axis label, title or annotation reaches outside the figure, and
     no violation label overlaps another."""
     import matplotlib.pyplot as plt
+    from matplotlib.text import Text
 
     r = _render(fig)
     page = fig.bbox
@@ -169,7 +172,8 @@ def _check_layout(fig):
         if leg is not None:
             b = leg.get_window_extent(r)
             assert page.x0 - 1 <= b.x0 and b.x1 <= page.x1 + 1 and page.y0 - 1 <= b.y0, "legend clipped"
-        labels = [t.get_window_extent(r) for t in ax.texts if t.get_text().startswith(("V", "B"))
+        # the label boxes (Text's extent: an Annotation's own also spans its leader line)
+        labels = [Text.get_window_extent(t, r) for t in ax.texts if t.get_text().startswith(("V", "B"))
                   and t.get_color() != "black"]
         for i in range(len(labels)):
             for j in range(i + 1, len(labels)):
@@ -333,3 +337,23 @@ def test_fixed_wing_profile_says_how_takeoff_and_landing_are_modelled(default_mi
     prof = next(ax for ax in fig.axes if ax.get_title().startswith("altitude profile"))
     assert any(t.get_text().startswith("fixed wing: the flight model checks the climb-out") for t in prof.texts)
     _check_layout(fig)
+
+
+def test_many_violations_keep_their_labels_apart(default_mission, default_report):
+    """Seven violations along the profile (a 700 m clearance the mission was not planned for): the labels
+    fall back to their numbers, on two lanes if need be, and none overlaps another."""
+    from dataclasses import replace
+
+    from nica_mission.flight import validate
+    from nica_mission.plots import label_lanes, mission_figure
+
+    terrain, report = default_report
+    strict = validate(default_mission, terrain, replace(report.limits, clearance_m=700.0))
+    assert len(strict.violations) >= 5
+    fig = mission_figure(default_mission, terrain, strict)
+    prof = next(ax for ax in fig.axes if ax.get_title().startswith("altitude profile"))
+    assert sum(t.get_text().startswith("V") for t in prof.texts) == len({(v.lat_deg, v.lon_deg)
+                                                                          for v in strict.violations})
+    _check_layout(fig)
+    texts, lanes, pos = label_lanes([["a long label " * 5] * 6, ["V1"] * 6], np.linspace(0, 1, 6), 600.0)
+    assert texts == ["V1"] * 6 and np.all(np.diff(pos[lanes == 0]) > 0)
