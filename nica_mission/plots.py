@@ -200,7 +200,7 @@ def findings(mission, report, *, planned_time_s: float | None = None, max_listed
         for n, v in enumerate(report.violations[:max_listed], 1):
             lines.append(f"V{n} {v.describe()}")
         if len(report.violations) > max_listed:
-            lines.append(f"and {len(report.violations) - max_listed} more (validate FILE lists all)")
+            lines.append(f"and {len(report.violations) - max_listed} more")
     lines += [f"note: {n}" for n in report.notes]
     return lines
 
@@ -626,20 +626,29 @@ def draw_clearance(ax, report, *, data: dict):
     ax.grid(alpha=0.25)
 
 
-def draw_findings(ax, lines, *, width_chars: int = 62, title: str = "findings"):
-    """Lines of text in a panel of its own, wrapped; violation lines in red."""
+def draw_findings(ax, lines, *, width_chars: int = 62, height_pt: float = 400.0, title: str = "findings"):
+    """Lines of text in a panel of its own (``height_pt`` high), wrapped; violation lines in red. Lines are
+    spaced in points, at a size that fits them all (down to 6 pt; below that the last ones are left out and
+    counted)."""
     ax.axis("off")
     ax.set_title(title, fontsize=11, loc="left")
-    out = []
-    for line in lines:
-        bad = line.startswith(("V", "and ", "validate: ")) and "OK" not in line
-        for k, part in enumerate(textwrap.wrap(line, width_chars, subsequent_indent="    ")):
-            out.append((part, bad))
-    size = 8.5 if len(out) <= 24 else max(6.0, 8.5 * 24 / len(out))
-    step = 1.0 / max(len(out), 24)
+    size = 8.5
+    while True:
+        width = int(width_chars * 8.5 / size)
+        out = []
+        for line in lines:
+            bad = line.startswith(("V", "B", "and ", "validate: ")) and "OK" not in line
+            out += [(part, bad) for part in textwrap.wrap(line, width, subsequent_indent="    ")]
+        if len(out) * size * 1.3 <= height_pt or size <= 6.0:
+            break
+        size -= 0.5
+    fit = int(height_pt // (size * 1.3))
+    if len(out) > fit:
+        out = out[:max(fit - 1, 0)] + [(f"... and {len(out) - fit + 1} more lines", True)]
     for k, (text, bad) in enumerate(out):
-        ax.text(0.0, 1.0 - k * step, text, transform=ax.transAxes, va="top", ha="left", fontsize=size,
-                family="DejaVu Sans Mono", color=_BAD_COLOR if bad else "black")
+        ax.annotate(text, (0.0, 1.0), xycoords="axes fraction", xytext=(0.0, -k * size * 1.3),
+                    textcoords="offset points", va="top", ha="left", fontsize=size, family="DejaVu Sans Mono",
+                    color=_BAD_COLOR if bad else "black")
 
 
 # ----- convergence -----------------------------------------------------------------------------------------------
@@ -740,6 +749,7 @@ def _layout(plt, has_history: bool, title: str, aspect: float = 1.0):
     axes["clearance"] = fig.add_subplot(low[1], sharex=prof)
     widths = dict(top)
     axes["text_chars"] = int(fig.get_figwidth() * widths["text"] / sum(widths.values()) * 72 / (8.5 * 0.62))
+    axes["text_height_pt"] = frac * fig.get_figheight() * 72.0 - 40.0   # less the title and the padding
     return fig, axes
 
 
@@ -765,7 +775,7 @@ def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "
         draw_convergence(axes["conv"], history[0], history[1], algorithm=algorithm,
                          mission_time_s=report.flight_time_s)
     draw_findings(axes["text"], findings(mission, report, planned_time_s=planned_time_s),
-                  width_chars=axes["text_chars"])
+                  width_chars=axes["text_chars"], height_pt=axes["text_height_pt"])
     draw_profile(axes["profile"], terrain, report, data=data)
     draw_clearance(axes["clearance"], report, data=data)
     return fig
@@ -827,7 +837,8 @@ def curve_figure(result, binding, *, algorithm: str = ""):
     lines += [f"B{i} {b.describe()}" for i, b in enumerate(binding, 1)]
     lines += ["what helps: more --iterations or --population, another --seed or --algorithm, a lower "
               "--clearance, or launch/landing elsewhere"]
-    draw_findings(axes["text"], lines, width_chars=axes["text_chars"], title="why it is infeasible")
+    draw_findings(axes["text"], lines, width_chars=axes["text_chars"], height_pt=axes["text_height_pt"],
+                  title="why it is infeasible")
     # profile of the curve as the planner judged it
     ax = axes["profile"]
     d = data["dist_m"] / 1000.0

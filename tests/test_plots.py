@@ -105,7 +105,7 @@ def test_findings_list_all_or_say_how_many_more(ridge_case):
     many = replace(report, violations=report.violations * 7)        # 14 violations
     lines = findings(mission, many, max_listed=5)
     assert sum(line.startswith("V") for line in lines) == 5
-    assert "and 9 more (validate FILE lists all)" in lines
+    assert "and 9 more" in lines
     assert sum(line.startswith("V") for line in findings(mission, many, max_listed=20)) == 14
 
 
