@@ -101,22 +101,9 @@ def _write_json(path: str, obj) -> None:
     if path == "-":
         print(text)
         return
-    _atomic_write(path, text + "\n")
+    from ..formats import atomic_write   # the one writer: atomic, and as readable as any other file
 
-
-def _atomic_write(path: str, text: str) -> None:
-    import tempfile
-
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, text + "\n")
 
 
 def run_functions(args) -> int:
@@ -172,7 +159,8 @@ def _run(runs, args, label):
     bar = Progress(len(runs), label)
     t0 = time.perf_counter()
     try:
-        results = cmp.run_all(runs, workers=args.workers, dask=args.dask, progress=bar)
+        # progress(done, total): the bar knows its total, so the second number is not shown again
+        results = cmp.run_all(runs, workers=args.workers, dask=args.dask, progress=lambda done, _total: bar(done))
     finally:
         bar.close()
     return results, time.perf_counter() - t0
