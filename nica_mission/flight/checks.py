@@ -400,8 +400,7 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
             continue
         if clearance[k] < limits.clearance_m - TOLERANCE.clearance_m:
             msg = (f"{-clearance[k]:.1f} m into the conservative terrain" if clearance[k] < 0 else
-                   f"clearance {clearance[k]:.1f} m above the conservative terrain is below the "
-                   f"{limits.clearance_m:g} m limit")
+                   f"{clearance[k]:.1f} m above the conservative terrain, below the {limits.clearance_m:g} m limit")
             viol.append(_at(terrain, legs, k, a, b, float(fig.t_clearance[k]), "clearance",
                             clearance[k] - limits.clearance_m, "m", f"{msg} on the leg {a.seq}->{b.seq} ({how})", leg))
         if limits.ceiling_amsl_m is not None and fig.max_alt_m[k] > limits.ceiling_amsl_m + TOLERANCE.altitude_m:
