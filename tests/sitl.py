@@ -61,6 +61,19 @@ def _claim_instance():
     raise RuntimeError(f"no free ArduCopter SITL instance in {INSTANCES.start}..{INSTANCES.stop - 1}")
 
 
+def stop_process(p: subprocess.Popen, grace_s: float) -> None:
+    """End a simulator by its PID: SIGTERM, then SIGKILL after ``grace_s``."""
+    if p.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(p.pid, signal.SIGTERM)
+        try:
+            p.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(p.pid, signal.SIGKILL)
+            p.wait(timeout=5)
+
+
 @dataclass
 class ArduCopterSitl:
     """A running SITL: ``url`` is SERIAL0 (connect there first), ``url2`` SERIAL1 for a second client."""
@@ -88,16 +101,7 @@ class ArduCopterSitl:
 
     def stop(self, grace_s: float = 5.0) -> None:
         """SIGTERM, then SIGKILL after ``grace_s``; the folder and the instance lock are released."""
-        p = self.process
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(p.pid, signal.SIGTERM)
-            try:
-                p.wait(timeout=grace_s)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(p.pid, signal.SIGKILL)
-                p.wait(timeout=5)
+        stop_process(self.process, grace_s)
         if self._lock is not None:
             self._lock.close()
             self._lock = None

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 
 from ..errors import FormatError
-from ..mission import (AUTOPILOT_CODES, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, NAN, VEHICLE_CODES,
-                       MissionItem, deg_e7)
+from ..mission import (AUTOPILOT_CODES, MAV_CMD_DO_JUMP, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, NAN,
+                       VEHICLE_CODES, MissionItem, deg_e7)
 
 #: MAV_FRAME values a mission item may use: the global frames and MAV_FRAME_MISSION (commands with no position)
 FRAME_NAMES = {0: "GLOBAL", 2: "MISSION", 3: "GLOBAL_RELATIVE_ALT", 5: "GLOBAL_INT",
@@ -159,3 +159,22 @@ def vehicle_name(where: str, code) -> str:
     if code in _FIXED_WING_TYPES:
         return "fixed_wing"
     fail(where, f"vehicleType {code} is not supported (1 fixed wing, 2 quadrotor, or another multirotor/VTOL)")
+
+
+def file_jump_offset(has_home_item: bool) -> int:
+    """What a file's DO_JUMP target adds to the vehicle's seq: files count the planned home as item 0.
+
+    QGC numbers a mission from its planned home (item 0) for every firmware: a .plan's DO_JUMP param1 is the
+    target's ``doJumpId`` (QGC's MissionController resolves it to that numbering on load), a QGC WPL 110
+    file's line 0 is home; for a vehicle without a home item (PX4) QGC subtracts 1 from DO_JUMP param1 when
+    it uploads (PlanManager::writeMissionItems). With a home item (ArduPilot) the numberings agree. PX4 jumps
+    to the seq its param1 names, counted from 0 without home (seen on PX4 1.15 SITL).
+    """
+    return 0 if has_home_item else 1
+
+
+def shift_jumps(items, delta: int) -> list[MissionItem]:
+    """``items`` with every DO_JUMP target (param1) moved by ``delta``."""
+    from dataclasses import replace
+
+    return [replace(it, param1=it.param1 + delta) if it.command == MAV_CMD_DO_JUMP else it for it in items]

@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 from ..mission import (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
                        AUTOPILOT_CODES, VEHICLE_CODES, Mission)
 from . import atomic_write
+from ._fields import file_jump_offset, shift_jumps
 from ._fields import file_xy
 
 # QGroundControlQmlGlobal::AltMode (QGC source): 1 Relative, 2 Absolute, 4 TerrainFrame; 0 Mixed.
@@ -36,7 +38,9 @@ def _num(v: float):
 def plan_dict(mission: Mission) -> dict:
     items = []
     modes = set()
-    for n, it in enumerate(mission.mission_items, start=1):
+    # doJumpId n is the n-th listed item; a DO_JUMP names its target by that id (file_jump_offset).
+    listed = shift_jumps(mission.mission_items, file_jump_offset(mission.has_home_item))
+    for n, it in enumerate(listed, start=1):
         mode = ALT_MODE_FOR_FRAME.get(it.frame)
         modes.add(mode)
         entry = {
@@ -122,7 +126,7 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
     """Parse the text of a .plan file; see :func:`read_plan`. ``where`` prefixes every error message."""
     from ..errors import FormatError
     from ..mission import renumber
-    from ._fields import as_float, autopilot_name, check_latlon, fail, home_item, make_item, vehicle_name
+    from ._fields import as_float, as_int, autopilot_name, check_latlon, fail, home_item, make_item, vehicle_name
 
     if not text.strip():
         fail(where, "empty file")
@@ -170,6 +174,7 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
     if not isinstance(raw_items, list):
         fail(where, "mission.items must be a list")
     items = [home_item(home)] if autopilot == "ardupilot" else []
+    jump_ids = []
     for n, entry in enumerate(raw_items, start=1):
         iw = f"{where}: mission item {n}"
         if not isinstance(entry, dict):
@@ -189,12 +194,36 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
         auto = entry.get("autoContinue", True)
         if not isinstance(auto, bool):
             fail(iw, f"autoContinue must be true or false, not {json.dumps(auto)}")
+        jump_ids.append(as_int(iw, "doJumpId", entry.get("doJumpId", n), 0, 2**31 - 1))
         items.append(make_item(iw, frame=entry["frame"], command=entry["command"], params=params[:4],
                                x=params[4], y=params[5], z=params[6], autocontinue=auto))
     if not items:
         fail(where, "the mission has no items")
+    items = _resolve_jumps(where, items, jump_ids, home_first=autopilot == "ardupilot")
     return Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
                    **speeds)
+
+
+def _resolve_jumps(where: str, items: list, jump_ids: list[int], *, home_first: bool) -> list:
+    """DO_JUMP param1 (the target's doJumpId, as QGC writes it) -> the target's seq on the vehicle."""
+    from ..mission import MAV_CMD_DO_JUMP
+    from ._fields import fail
+
+    first = 1 if home_first else 0
+    out = list(items)
+    for k in range(first, len(items)):
+        it = items[k]
+        if it.command != MAV_CMD_DO_JUMP:
+            continue
+        iw = f"{where}: mission item {k - first + 1}"
+        if not float(it.param1).is_integer():
+            fail(iw, f"DO_JUMP target {it.param1:g} is not a whole number (a doJumpId)")
+        hits = jump_ids.count(int(it.param1))
+        if hits != 1:
+            fail(iw, f"DO_JUMP to doJumpId {int(it.param1)}, which " +
+                 ("no item has" if not hits else f"{hits} items have"))
+        out[k] = replace(it, param1=float(jump_ids.index(int(it.param1)) + first))
+    return out
 
 
 def _require(obj: dict, where: str, label: str, expected, key: str | None = None) -> None:

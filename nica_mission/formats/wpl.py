@@ -23,7 +23,7 @@ import os
 
 from ..mission import Mission, MissionItem, renumber
 from . import atomic_write
-from ._fields import GLOBAL_FRAMES, file_xy
+from ._fields import GLOBAL_FRAMES, file_jump_offset, file_xy, shift_jumps
 
 HEADER = "QGC WPL 110"
 
@@ -49,7 +49,9 @@ def dumps_wpl(mission: Mission) -> str:
     """The QGC WPL 110 text of ``mission`` (line 0 is home)."""
     from ._fields import home_item
 
-    items = list(mission.items) if mission.has_home_item else [home_item(mission.home), *mission.items]
+    # Line 0 is home for every autopilot: without a home item, DO_JUMP targets move by one (file_jump_offset).
+    items = list(mission.items) if mission.has_home_item else [home_item(mission.home),
+                                                               *shift_jumps(mission.items, file_jump_offset(False))]
     return "\n".join([HEADER, *(_line(i, it) for i, it in enumerate(items))]) + "\n"
 
 
@@ -99,5 +101,5 @@ def loads_wpl(text: str, *, where: str = "<waypoints>", autopilot: str | None = 
     h = items[0]
     home = (h.x / 1e7, h.y / 1e7, h.z)
     if autopilot != "ardupilot":
-        items = items[1:]
+        items = shift_jumps(items[1:], -file_jump_offset(False))
     return Mission(items=renumber(items), home=home, autopilot=autopilot, name=name)

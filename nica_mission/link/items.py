@@ -1,5 +1,5 @@
 """Mission items on the wire: what is sent to which autopilot, how a downloaded item reads, and how an upload
-is compared with its read-back (:func:`compare_items`, knowing what ArduPilot stores differently)."""
+is compared with its read-back (:func:`compare_items`, knowing what ArduPilot and PX4 store differently)."""
 
 from __future__ import annotations
 
@@ -27,6 +27,31 @@ ARDUPILOT_LOCATION_COMMANDS = frozenset(getattr(_dialect, "MAV_CMD_" + name) for
     "NAV_PAYLOAD_PLACE"))
 
 
+# PX4 v1.15 (src/modules/mavlink/mavlink_mission.cpp, measured on its SITL, README "PX4 rules"):
+# * a global item is read back in the _INT twin of its frame (MAV_FRAME_GLOBAL_INT for 0, _RELATIVE_ALT_INT
+#   for 3): format_mavlink_mission_item writes the _INT frames whenever the read-back uses MISSION_ITEM_INT;
+# * a positioned NAV command keeps only the parameters PX4 stores for it (format_mavlink_mission_item's
+#   switch); the others read 0 whatever was sent, NaN included;
+# * NAV_LOITER_TIME's param4 (exit cross-track) is kept as a flag: NaN or <= 0 reads 0, > 0 reads 1;
+# * DO_JUMP's repeat count is a uint16: -1 reads 65535;
+# * RTL, DO_JUMP and DO_CHANGE_SPEED are taken only in MAV_FRAME_MISSION (2); in frame 0 or 3 the upload is
+#   answered MAV_MISSION_UNSUPPORTED. Items in frame 2 come back unchanged (params, x, y, z, NaN).
+PX4_FRAME_STORED = {0: 5, 3: 6}
+PX4_KEPT_PARAMS = {_dialect.MAV_CMD_NAV_WAYPOINT: (1, 2, 4), _dialect.MAV_CMD_NAV_TAKEOFF: (4,),
+                   _dialect.MAV_CMD_NAV_LAND: (2, 4), _dialect.MAV_CMD_NAV_LOITER_TIME: (1, 2, 3)}
+PX4_MISSION_FRAME_ONLY = frozenset({_dialect.MAV_CMD_NAV_RETURN_TO_LAUNCH, _dialect.MAV_CMD_DO_JUMP,
+                                    _dialect.MAV_CMD_DO_CHANGE_SPEED})
+
+
+def _px4_param_stored(command: int, index: int, sent: float, back: float) -> bool:
+    """Is ``back`` what PX4 stores for parameter ``index`` sent as ``sent`` (see the notes above)?"""
+    if command in PX4_KEPT_PARAMS and index not in PX4_KEPT_PARAMS[command]:
+        if command == _dialect.MAV_CMD_NAV_LOITER_TIME and index == 4:
+            return back == (1.0 if sent > 0 else 0.0)
+        return back == 0.0
+    return command == _dialect.MAV_CMD_DO_JUMP and index == 2 and sent == -1.0 and back == 65535.0
+
+
 def _ardupilot_frame_2(sent_frame: int, item: MissionItem) -> bool:
     """An item sent in MAV_FRAME_MISSION that ArduPilot reads back as ``item`` in frame 0."""
     return sent_frame == MAV_FRAME_MISSION and item.frame == 0 and item.command not in ARDUPILOT_LOCATION_COMMANDS
@@ -36,7 +61,9 @@ def items_for_autopilot(mission: Mission, autopilot: str) -> tuple[MissionItem, 
     """The items to upload to ``autopilot``: ArduPilot gets a home item at seq 0, PX4 and generic do not.
 
     A mission made for one autopilot is adapted (home item added from ``Mission.home`` or dropped). PX4
-    rejects terrain-frame items with MAV_MISSION_UNSUPPORTED_FRAME, so that is refused before anything is sent.
+    answers a terrain-frame item with MAV_MISSION_UNSUPPORTED_FRAME (seen on PX4 1.15 SITL), so that is
+    refused before anything is sent; RTL, DO_JUMP and DO_CHANGE_SPEED, which PX4 takes only in
+    MAV_FRAME_MISSION and whose frame means nothing, are sent in frame 2.
     """
     items = list(mission.mission_items)
     if autopilot == "px4":
@@ -44,6 +71,8 @@ def items_for_autopilot(mission: Mission, autopilot: str) -> tuple[MissionItem, 
         if bad:
             raise MissionError(f"PX4 rejects terrain-frame items (MAV_MISSION_UNSUPPORTED_FRAME), and this mission "
                                f"has {len(bad)}: re-plan with --frame amsl (or --frame relative)")
+        items = [replace(it, frame=MAV_FRAME_MISSION) if it.command in PX4_MISSION_FRAME_ONLY and
+                 it.frame in GLOBAL_FRAMES and not (it.x or it.y) else it for it in items]
     if autopilot == "ardupilot":
         items.insert(0, mission.items[0] if mission.has_home_item else home_item(mission.home))
     return renumber(items)
@@ -90,12 +119,14 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
     own home; altitudes are stored in whole centimetres; NAV_LAND param4 comes back as +1/-1 (only its sign is
     kept); a NaN parameter ("use the default") that ArduPilot does not store comes back as 0; the superseded
     ``_INT`` frames come back as their plain twins, and an item sent in MAV_FRAME_MISSION comes back in frame 0
-    unless ArduPilot stores it with a location. Anything else is a difference.
+    unless ArduPilot stores it with a location. PX4 normalisations (:data:`PX4_FRAME_STORED`,
+    :data:`PX4_KEPT_PARAMS`, measured on PX4 1.15 SITL): frames 0/3 come back as 5/6, a NAV command's unstored
+    parameters as 0, DO_JUMP's repeat count -1 as 65535. Anything else is a difference.
     """
     out = []
     if len(sent) != len(received):
         out.append(f"item count: sent {len(sent)}, vehicle has {len(received)}")
-    ardupilot = autopilot == "ardupilot"
+    ardupilot, px4 = autopilot == "ardupilot", autopilot == "px4"
     for a, b in zip(sent, received):
         if ardupilot and a.seq == 0:
             continue
@@ -103,7 +134,8 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
         if b.seq != a.seq:
             diffs.append(f"seq {b.seq}")
         if a.frame != b.frame and not (ardupilot and (_FRAME_TWIN.get(a.frame) == b.frame
-                                                      or _ardupilot_frame_2(a.frame, b))):
+                                                      or _ardupilot_frame_2(a.frame, b))) \
+                and not (px4 and PX4_FRAME_STORED.get(a.frame) == b.frame):
             diffs.append(f"frame {a.frame} -> {b.frame}")
         for name in ("command", "autocontinue", "x", "y", "mission_type"):
             if getattr(a, name) != getattr(b, name):
@@ -117,6 +149,8 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
                     math.isnan(va) or math.copysign(1.0, va) == vb):
                 continue
             if ardupilot and math.isnan(va) and vb == 0.0:
+                continue
+            if px4 and a.command == b.command and _px4_param_stored(a.command, i, va, vb):
                 continue
             diffs.append(f"{name} {va!r} -> {vb!r}")
         if not _same_f32(a.z, b.z):
@@ -133,10 +167,15 @@ def mission_from_items(items, autopilot: str) -> Mission:
 
     ArduPilot reads commands it keeps without a location back in frame 0 (:data:`ARDUPILOT_LOCATION_COMMANDS`):
     they are given MAV_FRAME_MISSION again, so that a file shows their x/y as the plain param5/param6 they are.
+    PX4 reads global items back in frames 5/6 (:data:`PX4_FRAME_STORED`): they are given the frames 0/3 they
+    stand for, the ones QGC's altitude modes and our files name.
     """
     if autopilot == "ardupilot":
         items = [replace(it, frame=MAV_FRAME_MISSION) if _ardupilot_frame_2(MAV_FRAME_MISSION, it)
                  else it for it in items]
+    elif autopilot == "px4":
+        plain = {v: k for k, v in PX4_FRAME_STORED.items()}
+        items = [replace(it, frame=plain[it.frame]) if it.frame in plain else it for it in items]
     items = renumber(items)
     if autopilot == "ardupilot" and items:
         h = items[0]
