@@ -1,0 +1,161 @@
+"""Against the real PX4 1.15 SITL (SIH quadrotor, tests/px4_sitl.py): the PX4 rules we rely on, and every
+mission we write for PX4 uploaded, verified and downloaded (AMSL and relative frames, DO_ commands, DO_JUMP,
+DO_CHANGE_SPEED, through the .plan file as QGC numbers it). One PX4 for the module, at the shipped PX4
+mission's launch; skipped where the SITL is absent."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+
+import px4_sitl
+from conftest import MISSIONS, REPO
+from nica_mission.errors import LinkError
+from nica_mission.link import LinkOptions, PymavlinkSession, download, upload
+from nica_mission.mission import MissionItem, renumber
+
+pytestmark = pytest.mark.skipif(px4_sitl.px4_root() is None, reason=px4_sitl.MISSING)
+
+WHITE_MOUNTAINS = os.path.join(MISSIONS, "white_mountains.toml")
+OPTIONS = LinkOptions(heartbeat_timeout_s=20.0)
+
+
+@pytest.fixture(scope="module")
+def px4_missions():
+    """{frame: Mission}: the shipped PX4 mission planned once, built in the frames PX4 takes."""
+    from nica_mission.mission import build_mission
+    from nica_mission.planner import plan
+    from nica_mission.spec import load_spec
+
+    spec = load_spec(WHITE_MOUNTAINS)
+    return {frame: build_mission(plan(spec.replace("output", frame=frame))) for frame in ("amsl", "relative")}
+
+
+@pytest.fixture(scope="module")
+def px4(px4_missions):
+    """One PX4 at the mission's home (SIH_LOC_H0 = the launch's terrain height); stopped by PID."""
+    s = px4_sitl.start_px4(px4_missions["amsl"].home)
+    try:
+        yield s
+    finally:
+        s.stop()
+
+
+def _raw_upload(url, items):
+    """Items sent as they are (no PX4 adaptation), to see PX4's own answer."""
+    with PymavlinkSession(url, OPTIONS) as session:
+        return session.upload_items(renumber(items))
+
+
+def test_px4_rules_as_measured(px4, px4_missions):
+    mission = px4_missions["amsl"]
+    with PymavlinkSession(px4.url, OPTIONS) as session:
+        assert session.vehicle.autopilot == "px4"
+        session.clear()
+        assert session.download_items() == []          # an empty mission: MISSION_COUNT 0
+    # terrain frame: refused by PX4 itself with UNSUPPORTED_FRAME when the item is requested
+    takeoff, *rest = mission.mission_items
+    with pytest.raises(LinkError, match="after item 1: MAV_MISSION_UNSUPPORTED_FRAME"):
+        _raw_upload(px4.url, [takeoff, replace(rest[0], frame=10, z=120.0), *rest[1:]])
+    # RTL / DO_CHANGE_SPEED in a global frame: MAV_MISSION_UNSUPPORTED; the uploader sends them in frame 2
+    rtl = MissionItem(0, 0, 20)
+    with pytest.raises(LinkError, match="MAV_MISSION_UNSUPPORTED\\b"):
+        _raw_upload(px4.url, [takeoff, rtl])
+    speed = MissionItem(0, 3, 178, param1=1.0, param2=9.0, param3=-1.0)
+    rep = upload(px4.url, replace(mission, items=renumber([takeoff, speed, rest[0], rtl])), OPTIONS)
+    assert rep.verified, rep.differences
+    assert [it.frame for it in rep.items] == [0, 2, 0, 2]
+    # no home item: seq 0 is the takeoff; the read-back is in frames 5, and download gives 0 again
+    with PymavlinkSession(px4.url, OPTIONS) as session:
+        back = session.download_items()
+    assert [(it.seq, it.frame, it.command) for it in back] == [(0, 5, 22), (1, 2, 178), (2, 5, 16), (3, 2, 20)]
+    assert [it.frame for it in download(px4.url, OPTIONS).items] == [0, 2, 0, 2]
+
+
+def test_px4_normalisations_verify_and_nothing_else(px4, px4_missions):
+    """PX4 zeroes the NAV parameters it does not store; verify forgives exactly those."""
+    mission = px4_missions["relative"]
+    items = list(mission.mission_items)
+    items[0] = replace(items[0], param1=15.0)                    # takeoff pitch: not stored by PX4
+    items[1] = replace(items[1], param3=5.0, param1=2.0)         # pass radius not stored, hold time is
+    items[-1] = replace(items[-1], param1=30.0, param2=1.0)      # land abort alt not stored, precision is
+    jump = MissionItem(0, 2, 177, param1=1.0, param2=-1.0)       # repeat "forever": a uint16 on PX4
+    rep = upload(px4.url, replace(mission, items=renumber([*items[:-1], jump, items[-1]])), OPTIONS)
+    assert rep.verified, rep.differences
+    with PymavlinkSession(px4.url, OPTIONS) as session:
+        back = session.download_items()
+    assert (back[0].param1, back[1].param3, back[1].param1, back[-1].param1, back[-1].param2) == (0, 0, 2, 0, 1)
+    assert back[-2].param2 == 65535.0
+    # a parameter PX4 keeps that comes back different is a difference: a NaN yaw sent as 90 degrees
+    from nica_mission.link import compare_items
+
+    sent = list(rep.items)
+    sent[1] = replace(sent[1], param4=90.0)
+    assert compare_items(sent, back, "px4") == ["item 1: param4 90.0 -> nan"]
+
+
+@pytest.mark.parametrize("frame", ["amsl", "relative"])
+def test_every_px4_mission_round_trips_through_px4(px4, px4_missions, frame):
+    mission = px4_missions[frame]
+    rep = upload(px4.url, mission, OPTIONS, clear=True)
+    assert rep.verified, rep.differences
+    assert rep.autopilot == "px4" and len(rep.items) == len(mission.items)
+    back = download(px4.url, OPTIONS)
+    assert [(it.frame, it.command, it.x, it.y, it.z) for it in back.items] == \
+        [(it.frame, it.command, it.x, it.y, it.z) for it in mission.items]
+
+
+def _with_do_commands(mission):
+    """``mission`` with DO_CHANGE_SPEED after the takeoff and a DO_JUMP back to waypoint 2 before landing."""
+    items = list(mission.mission_items)
+    speed = MissionItem(0, 2, 178, param1=1.0, param2=12.0, param3=-1.0)
+    target = 3          # seq of the second waypoint once DO_CHANGE_SPEED sits at seq 1
+    jump = MissionItem(0, 2, 177, param1=float(target), param2=1.0)
+    return replace(mission, items=renumber([items[0], speed, *items[1:-1], jump, items[-1]])), target
+
+
+def test_do_commands_and_do_jump_through_the_plan_file(px4, px4_missions, tmp_path):
+    from nica_mission.formats import read_mission, write_mission
+
+    mission, target = _with_do_commands(px4_missions["amsl"])
+    path = tmp_path / "with_do.plan"
+    write_mission(path, mission)
+    listed = json.loads(path.read_text())["mission"]["items"]
+    jump = next(it for it in listed if it["command"] == 177)
+    # QGC numbers from the planned home: the file names the target by its doJumpId, seq + 1 on PX4
+    assert jump["params"][0] == target + 1 == listed[target]["doJumpId"]
+    back_from_file = read_mission(path)
+    assert next(it for it in back_from_file.items if it.command == 177).param1 == target
+    rep = upload(px4.url, back_from_file, OPTIONS, clear=True)
+    assert rep.verified, rep.differences
+    got = download(px4.url, OPTIONS)
+    assert next(it for it in got.items if it.command == 177).param1 == target
+    assert next(it for it in got.items if it.command == 178).param2 == 12.0
+    # and the downloaded mission written again names the same doJumpId
+    again = tmp_path / "downloaded.plan"
+    write_mission(again, got)
+    listed = json.loads(again.read_text())["mission"]["items"]
+    assert next(it for it in listed if it["command"] == 177)["params"][0] == target + 1
+
+
+def test_cli_upload_of_the_shipped_px4_plan_exits_0(px4, tmp_path):
+    """What a user runs: plan the shipped PX4 mission, upload it to PX4 with verification."""
+    env = {**os.environ, "PYTHONPATH": REPO}
+    run = lambda *a: subprocess.run([sys.executable, "-m", "nica_mission", *a], env=env, capture_output=True,  # noqa: E731
+                                    text=True, timeout=120, cwd=tmp_path)
+    r = run("plan", WHITE_MOUNTAINS, "-o", "white_mountains.plan")
+    assert r.returncode == 0, r.stderr
+    r = run("upload", "white_mountains.plan", "--connect", px4_sitl.GCS_URL)
+    assert r.returncode == 0, r.stderr
+    n = len(json.loads((tmp_path / "white_mountains.plan").read_text())["mission"]["items"])
+    assert "(px4) in " in r.stdout and f"verified {n} items" in r.stdout, r.stdout
+    r = run("download", "--connect", px4_sitl.GCS_URL, "-o", "back.plan")
+    assert r.returncode == 0, r.stderr
+    back = json.loads((tmp_path / "back.plan").read_text())["mission"]
+    assert back["firmwareType"] == 12 and len(back["items"]) == n
+    assert {it["frame"] for it in back["items"]} == {0}
