@@ -159,3 +159,9 @@ def test_cli_upload_of_the_shipped_px4_plan_exits_0(px4, tmp_path):
     back = json.loads((tmp_path / "back.plan").read_text())["mission"]
     assert back["firmwareType"] == 12 and len(back["items"]) == n
     assert {it["frame"] for it in back["items"]} == {0}
+    # an empty mission (PX4: MISSION_COUNT 0) is said so, and nothing is written
+    with PymavlinkSession(px4.url, OPTIONS) as session:
+        session.clear()
+    r = run("download", "--connect", px4_sitl.GCS_URL, "-o", "empty.plan")
+    assert r.returncode == 1 and "holds no mission" in r.stderr, r.stderr
+    assert not (tmp_path / "empty.plan").exists()

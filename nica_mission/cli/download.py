@@ -9,7 +9,8 @@ def register(sub) -> None:
     from .upload import add_link_arguments
 
     p = sub.add_parser("download", help=HELP, description=HELP + ". For ArduPilot, item 0 is the vehicle's home "
-                       "and becomes the plan's planned home position.")
+                       "and becomes the plan's planned home position. Exit 1, writing nothing, when the vehicle "
+                       "holds no mission.")
     p.add_argument("-o", "--output", required=True, help="output file; the extension picks the format")
     add_link_arguments(p)
     p.set_defaults(func=run)
@@ -17,6 +18,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     import os
+    import sys
 
     from ..errors import FormatError
     from ..formats import _writers
@@ -34,6 +36,11 @@ def run(args) -> int:
     mission = download(args.connect, link_options(args), backend=args.backend, progress=rep.progress,
                        notify=rep.note)
     rep.close()
+    if not mission.mission_items:
+        # PX4 answers MISSION_COUNT 0 (ArduPilot: its home alone); a file without items could not be read back.
+        print(f"nica-mission: the vehicle holds no mission ({mission.autopilot}): nothing written to "
+              f"{args.output}", file=sys.stderr)
+        return 1
 
     from ..formats import write_mission
 

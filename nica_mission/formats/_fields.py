@@ -9,8 +9,10 @@ from __future__ import annotations
 import math
 
 from ..errors import FormatError
-from ..mission import (AUTOPILOT_CODES, MAV_CMD_DO_JUMP, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, NAN,
-                       VEHICLE_CODES, MissionItem, deg_e7)
+from ..mission import (AUTOPILOT_CODES, MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, NAN, VEHICLE_CODES,
+                       MissionItem, deg_e7)
+
+MAV_CMD_DO_JUMP = 177
 
 #: MAV_FRAME values a mission item may use: the global frames and MAV_FRAME_MISSION (commands with no position)
 FRAME_NAMES = {0: "GLOBAL", 2: "MISSION", 3: "GLOBAL_RELATIVE_ALT", 5: "GLOBAL_INT",

@@ -206,8 +206,7 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
 
 def _resolve_jumps(where: str, items: list, jump_ids: list[int], *, home_first: bool) -> list:
     """DO_JUMP param1 (the target's doJumpId, as QGC writes it) -> the target's seq on the vehicle."""
-    from ..mission import MAV_CMD_DO_JUMP
-    from ._fields import fail
+    from ._fields import MAV_CMD_DO_JUMP, fail
 
     first = 1 if home_first else 0
     out = list(items)
