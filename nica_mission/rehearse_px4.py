@@ -151,7 +151,7 @@ def check_home(home: SihHome, plan_home, *, horizontal_m: float = 5.0, vertical_
 
 
 def configure(vehicle: Px4Vehicle, *, cruise_speed_mps: float, climb_rate_mps: float,
-              descent_rate_mps: float) -> list[str]:
+              descent_rate_mps: float, settle_s: float = 1.5) -> list[str]:
     """Set the simulated vehicle to the plan's rates (module docstring); returns what was changed."""
     notes = []
 
@@ -163,14 +163,18 @@ def configure(vehicle: Px4Vehicle, *, cruise_speed_mps: float, climb_rate_mps: f
             vehicle.set_param(name, value)
             notes.append(f"{name} {old:g} -> {value:g} ({why})")
 
-    setting("MPC_Z_V_AUTO_UP", climb_rate_mps, "the plan's climb rate")
-    setting("MPC_Z_V_AUTO_DN", descent_rate_mps, "the plan's descent rate")
-    setting("MPC_TKO_SPEED", climb_rate_mps, "the plan's takeoff at its climb rate")
+    # Caps first: PX4's position controller constrains a rate above its cap back to the cap afterwards
+    # ("Ascent speed has been constrained by max speed"), even once the PARAM_VALUE echo said otherwise.
     for name, rate in (("MPC_Z_VEL_MAX_UP", climb_rate_mps), ("MPC_Z_VEL_MAX_DN", descent_rate_mps),
                        ("MPC_XY_VEL_MAX", cruise_speed_mps)):
         cap = vehicle.param(name)
         if cap is not None and cap < rate:
             setting(name, rate, "its cap was below the plan's rate")
+    rates = {"MPC_Z_V_AUTO_UP": (climb_rate_mps, "the plan's climb rate"),
+             "MPC_Z_V_AUTO_DN": (descent_rate_mps, "the plan's descent rate"),
+             "MPC_TKO_SPEED": (climb_rate_mps, "the plan's takeoff at its climb rate")}
+    for name, (value, why) in rates.items():
+        setting(name, value, why)
     mass, kdv, tilt = (vehicle.param(n) for n in ("SIH_MASS", "SIH_KDV", "MPC_TILTMAX_AIR"))
     if None not in (mass, kdv, tilt) and kdv > 0:
         # level flight at full tilt: drag kdv * v balances mass * g * tan(tilt); keep 30 % in hand
@@ -178,6 +182,12 @@ def configure(vehicle: Px4Vehicle, *, cruise_speed_mps: float, climb_rate_mps: f
         if top < 1.3 * cruise_speed_mps:
             setting("SIH_KDV", round(mass * GRAVITY * math.tan(math.radians(tilt)) / (1.3 * cruise_speed_mps), 3),
                     f"SIH's drag held its quadrotor to {top:.1f} m/s, below the plan's {cruise_speed_mps:g} m/s")
+    time.sleep(settle_s)  # the controller applies (and may constrain) new values on its next update
+    for name, (value, _) in rates.items():
+        now = vehicle.param(name)
+        if now is None or abs(now - value) > 1e-4:
+            raise LinkError(f"system {vehicle.system} holds {name} = {now} after it was set to {value:g}"
+                            f"{vehicle.link.vehicle_says(time.monotonic() - 10)}")
     return notes
 
 

@@ -42,7 +42,8 @@ def short_px4_mission():
     v = spec.vehicle
     mission = items_from_waypoints([a, Waypoint(lat, lon, alt, alt - ground)], frame="amsl", autopilot="px4",
                                    vehicle_type=v.type, home=full.home, landing=(lat, lon, ground),
-                                   cruise_speed_mps=v.cruise_speed_mps)
+                                   cruise_speed_mps=v.cruise_speed_mps, climb_rate_mps=v.climb_rate_mps,
+                                   descent_rate_mps=v.descent_rate_mps)
     x, y = result.terrain.local_from_latlon(np.array([a.lat_deg, lat]), np.array([a.lon_deg, lon]))
     leg = segment_times_s(np.column_stack([x, y, [a.alt_amsl_m, alt]]), v.cruise_speed_mps, v.climb_rate_mps,
                           v.descent_rate_mps).sum()

@@ -59,15 +59,15 @@ def test_px4_rules_as_measured(px4, px4_missions):
         session.clear()
         assert session.download_items() == []          # an empty mission: MISSION_COUNT 0
     # terrain frame: refused by PX4 itself with UNSUPPORTED_FRAME when the item is requested
-    takeoff, *rest = mission.mission_items
+    takeoff, wp = (next(it for it in mission.mission_items if it.command == c) for c in (22, 16))
     with pytest.raises(LinkError, match="after item 1: MAV_MISSION_UNSUPPORTED_FRAME"):
-        _raw_upload(px4.url, [takeoff, replace(rest[0], frame=10, z=120.0), *rest[1:]])
+        _raw_upload(px4.url, [takeoff, replace(wp, frame=10, z=120.0), wp])
     # RTL / DO_CHANGE_SPEED in a global frame: MAV_MISSION_UNSUPPORTED; the uploader sends them in frame 2
     rtl = MissionItem(0, 0, 20)
     with pytest.raises(LinkError, match="MAV_MISSION_UNSUPPORTED\\b"):
         _raw_upload(px4.url, [takeoff, rtl])
     speed = MissionItem(0, 3, 178, param1=1.0, param2=9.0, param3=-1.0)
-    rep = upload(px4.url, replace(mission, items=renumber([takeoff, speed, rest[0], rtl])), OPTIONS)
+    rep = upload(px4.url, replace(mission, items=renumber([takeoff, speed, wp, rtl])), OPTIONS)
     assert rep.verified, rep.differences
     assert [it.frame for it in rep.items] == [0, 2, 0, 2]
     # no home item: seq 0 is the takeoff; the read-back is in frames 5, and download gives 0 again
@@ -81,22 +81,23 @@ def test_px4_normalisations_verify_and_nothing_else(px4, px4_missions):
     """PX4 zeroes the NAV parameters it does not store; verify forgives exactly those."""
     mission = px4_missions["relative"]
     items = list(mission.mission_items)
-    items[0] = replace(items[0], param1=15.0)                    # takeoff pitch: not stored by PX4
-    items[1] = replace(items[1], param3=5.0, param1=2.0)         # pass radius not stored, hold time is
+    t, w = (next(k for k, it in enumerate(items) if it.command == c) for c in (22, 16))
+    items[t] = replace(items[t], param1=15.0)                    # takeoff pitch: not stored by PX4
+    items[w] = replace(items[w], param3=5.0, param1=2.0)         # pass radius not stored, hold time is
     items[-1] = replace(items[-1], param1=30.0, param2=1.0)      # land abort alt not stored, precision is
-    jump = MissionItem(0, 2, 177, param1=1.0, param2=-1.0)       # repeat "forever": a uint16 on PX4
+    jump = MissionItem(0, 2, 177, param1=float(w), param2=-1.0)  # repeat "forever": a uint16 on PX4
     rep = upload(px4.url, replace(mission, items=renumber([*items[:-1], jump, items[-1]])), OPTIONS)
     assert rep.verified, rep.differences
     with PymavlinkSession(px4.url, OPTIONS) as session:
         back = session.download_items()
-    assert (back[0].param1, back[1].param3, back[1].param1, back[-1].param1, back[-1].param2) == (0, 0, 2, 0, 1)
+    assert (back[t].param1, back[w].param3, back[w].param1, back[-1].param1, back[-1].param2) == (0, 0, 2, 0, 1)
     assert back[-2].param2 == 65535.0
     # a parameter PX4 keeps that comes back different is a difference: a NaN yaw sent as 90 degrees
     from nica_mission.link import compare_items
 
     sent = list(rep.items)
-    sent[1] = replace(sent[1], param4=90.0)
-    assert compare_items(sent, back, "px4") == ["item 1: param4 90.0 -> nan"]
+    sent[w] = replace(sent[w], param4=90.0)
+    assert compare_items(sent, back, "px4") == [f"item {w}: param4 90.0 -> nan"]
 
 
 @pytest.mark.parametrize("frame", ["amsl", "relative"])
@@ -111,12 +112,15 @@ def test_every_px4_mission_round_trips_through_px4(px4, px4_missions, frame):
 
 
 def _with_do_commands(mission):
-    """``mission`` with DO_CHANGE_SPEED after the takeoff and a DO_JUMP back to waypoint 2 before landing."""
+    """``mission`` with another DO_CHANGE_SPEED after the takeoff and a DO_JUMP back to the second waypoint
+    before landing; returns it and the jump's target seq."""
     items = list(mission.mission_items)
+    t = next(k for k, it in enumerate(items) if it.command == 22)
     speed = MissionItem(0, 2, 178, param1=1.0, param2=12.0, param3=-1.0)
-    target = 3          # seq of the second waypoint once DO_CHANGE_SPEED sits at seq 1
+    items = [*items[:t + 1], speed, *items[t + 1:]]
+    target = [k for k, it in enumerate(items) if it.command == 16][1]
     jump = MissionItem(0, 2, 177, param1=float(target), param2=1.0)
-    return replace(mission, items=renumber([items[0], speed, *items[1:-1], jump, items[-1]])), target
+    return replace(mission, items=renumber([*items[:-1], jump, items[-1]])), target
 
 
 def test_do_commands_and_do_jump_through_the_plan_file(px4, px4_missions, tmp_path):
@@ -135,7 +139,7 @@ def test_do_commands_and_do_jump_through_the_plan_file(px4, px4_missions, tmp_pa
     assert rep.verified, rep.differences
     got = download(px4.url, OPTIONS)
     assert next(it for it in got.items if it.command == 177).param1 == target
-    assert next(it for it in got.items if it.command == 178).param2 == 12.0
+    assert [it.param2 for it in got.items if it.command == 178][-1] == 12.0
     # and the downloaded mission written again names the same doJumpId
     again = tmp_path / "downloaded.plan"
     write_mission(again, got)
@@ -158,7 +162,7 @@ def test_cli_upload_of_the_shipped_px4_plan_exits_0(px4, tmp_path):
     assert r.returncode == 0, r.stderr
     back = json.loads((tmp_path / "back.plan").read_text())["mission"]
     assert back["firmwareType"] == 12 and len(back["items"]) == n
-    assert {it["frame"] for it in back["items"]} == {0}
+    assert {it["frame"] for it in back["items"]} == {0, 2}     # the DO_CHANGE_SPEED in frame 2
     # an empty mission (PX4: MISSION_COUNT 0) is said so, and nothing is written
     with PymavlinkSession(px4.url, OPTIONS) as session:
         session.clear()
