@@ -15,10 +15,11 @@ rates, flies the mission and returns its track. Measured on PX4 v1.15.4 SITL wit
 * SIH's quadrotor is held back by its linear drag SIH_KDV (1.0 N/(m/s) with 1 kg and 45 degrees tilt: about
   10 m/s seen for any faster DO_CHANGE_SPEED); :func:`configure` lowers SIH_KDV so that the plan's cruise
   speed is reachable, and says so. SIH takes it at run time (14.9 m/s seen for 15 after SIH_KDV 0.5).
-* Waypoints: PX4 passes a waypoint at speed only when the next one is at the same altitude (within
-  NAV_MC_ALT_RAD; FlightTaskAutoLineSmoothVel / TrajectoryConstraints ``altitude_stays_same``); otherwise it
-  slows to about 2 m/s there and accelerates again (MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO 4 m/s^3). A terrain
-  following AMSL mission changes altitude at every waypoint, so each costs about 6 s more than the plan's
+* Waypoints: where the next waypoint is at another altitude (beyond NAV_MC_ALT_RAD; TrajectoryConstraints
+  ``altitude_stays_same``) PX4 slows to about 2 m/s at the waypoint and accelerates again (MPC_ACC_HOR
+  3 m/s^2, MPC_JERK_AUTO 4 m/s^3); at the same altitude it passes a 10 degree turn at 6 m/s, which is
+  sqrt(MPC_XY_TRAJ_P * MPC_ACC_HOR * NAV_ACC_RAD * tan(alpha / 2)) with NAV_ACC_RAD 2 m. A terrain-following
+  AMSL mission changes altitude at every waypoint, so each costs about 6 s more than the plan's
   constant-speed model; that is measured and reported, not tuned away.
 * Flying: DO_SET_MODE with PX4's custom mode AUTO (4) / MISSION (4), then COMPONENT_ARM_DISARM; PX4 refuses to
   arm for a few seconds after boot ("Resolve system health failures first") and the arm is retried. The
