@@ -109,6 +109,9 @@ def test_every_px4_mission_round_trips_through_px4(px4, px4_missions, frame):
     back = download(px4.url, OPTIONS)
     assert [(it.frame, it.command, it.x, it.y, it.z) for it in back.items] == \
         [(it.frame, it.command, it.x, it.y, it.z) for it in mission.items]
+    # the home is PX4's HOME_POSITION: where SIH started it, at the launch's terrain height (estimated)
+    assert abs(back.home[0] - mission.home[0]) < 1e-5 and abs(back.home[1] - mission.home[1]) < 1e-5
+    assert abs(back.home[2] - mission.home[2]) < 3.0, (back.home, mission.home)
 
 
 def _with_do_commands(mission):

@@ -150,4 +150,6 @@ def download(url: str, options: LinkOptions | None = None, *, backend: str = "py
     notify = notify or (lambda text: None)
     with _vehicle(url, options, backend, session, None, notify) as (session, autopilot):
         items = session.download_items(progress=progress)
-    return mission_from_items(items, autopilot)
+        # Without a home item (PX4) the mission does not hold its home: ask the vehicle (pymavlink backend).
+        home = session.home_position() if autopilot != "ardupilot" and hasattr(session, "home_position") else None
+    return mission_from_items(items, autopilot, home=home)

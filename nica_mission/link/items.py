@@ -162,8 +162,9 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
     return out
 
 
-def mission_from_items(items, autopilot: str) -> Mission:
-    """Downloaded items -> Mission. ArduPilot's seq 0 is its home; otherwise the home is the first position.
+def mission_from_items(items, autopilot: str, home=None) -> Mission:
+    """Downloaded items -> Mission. ArduPilot's seq 0 is its home; otherwise ``home`` (the vehicle's
+    HOME_POSITION) or, without one, the first position at altitude 0.
 
     ArduPilot reads commands it keeps without a location back in frame 0 (:data:`ARDUPILOT_LOCATION_COMMANDS`):
     they are given MAV_FRAME_MISSION again, so that a file shows their x/y as the plain param5/param6 they are.
@@ -180,7 +181,7 @@ def mission_from_items(items, autopilot: str) -> Mission:
     if autopilot == "ardupilot" and items:
         h = items[0]
         home = (h.x / 1e7, h.y / 1e7, float(h.z))
-    else:
+    elif home is None:
         pos = next((it for it in items if it.frame in GLOBAL_FRAMES and (it.x or it.y)), None)
         home = (pos.x / 1e7, pos.y / 1e7, 0.0) if pos else (0.0, 0.0, 0.0)
     if autopilot == "ardupilot" and not items:

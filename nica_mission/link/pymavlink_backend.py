@@ -21,6 +21,9 @@ from .types import (MAV_AUTOPILOT_INVALID, MAV_MISSION_ACCEPTED, MAV_MISSION_INV
                     MAV_STATE_ACTIVE, MAV_TYPE_GCS, MISSION_OPERATION_CANCELLED, LinkOptions, NoSpaceError,
                     TransferStats, Vehicle, parse_connection, result_name)
 
+MAV_CMD_REQUEST_MESSAGE = 512
+MSG_HOME_POSITION = 242
+
 
 class _Stalled(LinkError):
     """The vehicle stopped answering in the middle of a transfer (it gave up its side)."""
@@ -62,6 +65,7 @@ class MavlinkConnection:
         self._stop = threading.Event()
         self._thread = None
         self.statustext: list[tuple[float, int, str]] = []  # (time, severity, text) from the vehicle
+        self.home_position: tuple[float, float, float] | None = None  # the last HOME_POSITION heard
 
     # -- lifetime
     def open(self) -> "MavlinkConnection":
@@ -153,6 +157,8 @@ class MavlinkConnection:
             if kind == "STATUSTEXT":
                 self.statustext.append((time.monotonic(), msg.severity, msg.text))
                 del self.statustext[:-20]
+            elif kind == "HOME_POSITION":
+                self.home_position = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3)
             if kind not in types:
                 continue
             if component is not None and msg.get_srcComponent() != component and kind != "HEARTBEAT":
@@ -326,6 +332,15 @@ class PymavlinkSession:
                 progress("download", seq + 1, n)
         self.link.send(mav.mission_ack_encode(*self._target(), MAV_MISSION_ACCEPTED, mission_type))
         return items
+
+    def home_position(self) -> tuple[float, float, float] | None:
+        """The vehicle's HOME_POSITION (lat, lon, alt AMSL), asked for with MAV_CMD_REQUEST_MESSAGE when none
+        was heard yet (PX4 sends it unasked, but not often); None when the vehicle sends none."""
+        if self.link.home_position is None:
+            self.link.send(self.link.mav.command_long_encode(*self._target(), MAV_CMD_REQUEST_MESSAGE, 0,
+                                                             MSG_HOME_POSITION, 0, 0, 0, 0, 0, 0))
+            self._recv(("HOME_POSITION",), self.options.ack_timeout_s)
+        return self.link.home_position
 
     def clear(self, *, mission_type: int = 0) -> None:
         """MISSION_CLEAR_ALL, answered by MISSION_ACK."""
