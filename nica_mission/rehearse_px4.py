@@ -24,8 +24,9 @@ rates, flies the mission and returns its track. Measured on PX4 v1.15.4 SITL wit
 * Flying: DO_SET_MODE with PX4's custom mode AUTO (4) / MISSION (4), then COMPONENT_ARM_DISARM; PX4 refuses to
   arm for a few seconds after boot ("Resolve system health failures first") and the arm is retried. The
   vehicle takes off as the mission starts, lands at NAV_LAND and disarms itself ("Disarmed by landing").
-* Time: SITL runs on a lockstep clock (PX4_SIM_SPEED_FACTOR); every time here is the vehicle's
-  (GLOBAL_POSITION_INT.time_boot_ms), so a speed-up changes nothing but the wall time.
+* Time: SITL runs on a lockstep clock (PX4_SIM_SPEED_FACTOR, fixed at start; 10 ran 9.2x the wall clock on
+  a loaded 2-core machine); every time here is the vehicle's (GLOBAL_POSITION_INT.time_boot_ms). PX4's
+  mission-protocol timeouts run on that clock too: at 20x an upload was dropped ("Operation timeout").
 """
 
 from __future__ import annotations

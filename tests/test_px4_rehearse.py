@@ -18,7 +18,9 @@ from nica_mission.trajectory import segment_times_s
 
 pytestmark = pytest.mark.skipif(px4_sitl.px4_root() is None, reason=px4_sitl.MISSING)
 
-SPEEDUP = 10.0
+# PX4's mission-protocol timeouts run on the lockstep clock: at 20x an upload on the loaded 2-core machine was
+# dropped ("Operation timeout"); 5x leaves our answers a second of wall time.
+SPEEDUP = 5.0
 
 
 @pytest.fixture(scope="module")
