@@ -1,6 +1,7 @@
-"""A short PX4 mission flown on the real PX4 1.15 SITL (SIH) in AUTO.MISSION (nica_mission.rehearse_px4):
-uploaded and verified, the simulator checked and configured, flown, landed, and judged against the plan.
-The shipped PX4 mission is flown in full by benchmarks/rehearse_px4.py. Skipped where the SITL is absent."""
+"""A short PX4 mission rehearsed on the real PX4 1.15 SITL (SIH) in AUTO.MISSION (nica_mission.rehearse, its
+PX4 adapter rehearse/px4.py): uploaded and verified, the simulator checked and configured, flown, landed,
+and judged against the plan. The shipped PX4 mission is flown in full by benchmarks/rehearse_px4.py.
+Skipped where the SITL is absent."""
 
 from __future__ import annotations
 
@@ -11,9 +12,8 @@ import pytest
 
 import px4_sitl
 from conftest import MISSIONS
-from nica_mission.errors import LinkError
-from nica_mission.link import LinkOptions, PymavlinkSession, upload
-from nica_mission.mission import MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, Waypoint, items_from_waypoints
+from nica_mission.link import LinkOptions, PymavlinkSession
+from nica_mission.mission import Waypoint, items_from_waypoints
 from nica_mission.trajectory import segment_times_s
 
 pytestmark = pytest.mark.skipif(px4_sitl.px4_root() is None, reason=px4_sitl.MISSING)
@@ -54,33 +54,29 @@ def short_px4_mission():
 
 
 def test_short_px4_mission_flies_clear_and_on_time(short_px4_mission):
-    from nica_mission.rehearse_px4 import Px4Vehicle, check_home, configure, fly, rehearsal, sih_home
+    from nica_mission.rehearse import rehearse
+    from nica_mission.rehearse.planned import Speeds
 
     mission, spec, terrain, planned_s, landing_ground = short_px4_mission
+    v = spec.vehicle
     sitl = px4_sitl.start_px4(mission.home, speedup=SPEEDUP)
+    notes = []
     try:
-        options = LinkOptions(heartbeat_timeout_s=20.0)
-        with PymavlinkSession(sitl.url, options) as session:
-            rep = upload(sitl.url, mission, options, session=session, clear=True)
-            assert rep.verified, rep.differences
-            v = Px4Vehicle(session.link, session.vehicle.system, session.vehicle.component)
-            home = sih_home(v)
-            check_home(home, mission.home)
-            with pytest.raises(LinkError, match="simulator's home"):
-                check_home(home, (mission.home[0] + 0.001, *mission.home[1:]))
-            notes = configure(v, cruise_speed_mps=spec.vehicle.cruise_speed_mps,
-                              climb_rate_mps=spec.vehicle.climb_rate_mps,
-                              descent_rate_mps=spec.vehicle.descent_rate_mps)
-            assert any(n.startswith("MPC_Z_V_AUTO_UP 3 -> 5") for n in notes), notes
-            commands = [it.command for it in rep.items]
-            takeoff_seq, land_seq = commands.index(MAV_CMD_NAV_TAKEOFF), commands.index(MAV_CMD_NAV_LAND)
-            track = fly(v, land_seq=land_seq, timeout_s=150.0)
+        r = rehearse(sitl.url, mission, terrain, clearance_m=spec.constraints.clearance_m, speedup=SPEEDUP,
+                     options=LinkOptions(heartbeat_timeout_s=20.0), notify=notes.append,
+                     rates=Speeds(v.cruise_speed_mps, v.climb_rate_mps, v.descent_rate_mps))
     finally:
         sitl.stop()
-    r = rehearsal(track, terrain, clearance_m=spec.constraints.clearance_m, planned_s=planned_s,
-                  takeoff_seq=takeoff_seq, land_seq=land_seq, landing_ground_m=landing_ground)
-    assert r.completed, track.notes
-    assert r.samples > 50 and r.samples_below == 0, r
-    assert r.min_clearance_m >= spec.constraints.clearance_m
-    # a short flight is dominated by PX4's takeoff and landing phases; the full mission is within 10 %
-    assert abs(r.time_error) < 0.25, r
+    assert r.autopilot == "px4" and r.upload.verified and r.terrain is None
+    assert r.configured["MPC_Z_V_AUTO_UP"] == v.climb_rate_mps and "SIH_KDV" in r.configured, r.configured
+    assert r.planned_time_s == pytest.approx(planned_s, abs=0.5)   # the plan's model, the spec's rates
+    assert r.completed, notes
+    assert len(r.track) > 50 and r.figures.below == 0, r.figures
+    assert r.figures.min_clearance_m >= spec.constraints.clearance_m
+    # the takeoff climbed at the plan's rate, not PX4's default 3 m/s (median over the ramp up and down)
+    assert 0.75 * v.climb_rate_mps < r.figures.climb_median_mps < 1.1 * v.climb_rate_mps, r.figures
+    # this landing station lies below SIH's flat ground (the home's height): the flight ends on SIH's ground
+    assert landing_ground < mission.home[2] and r.track.alt_amsl_m[-1] == pytest.approx(mission.home[2], abs=3.0)
+    # a short flight is dominated by PX4's takeoff and landing; the full mission is benchmarks/rehearse_px4.py
+    assert abs(r.time_error) < 0.25, (r.flown_time_s, r.planned_time_s)
+

@@ -126,3 +126,33 @@ def test_do_jump_in_a_waypoints_file_counts_line_0_as_home(make_mission):
     assert next(it for it in back.items if it.command == 177).param1 == target
     a, _ = _jump_mission(make_mission, "ardupilot")       # ArduPilot's seq is its line number already
     assert items_equal(loads_wpl(dumps_wpl(a)).items, a.items)
+
+
+def test_px4_adapter_refuses_a_vehicle_without_sih_parameters(fake_vehicle):
+    from nica_mission.link import LinkOptions, PymavlinkSession
+    from nica_mission.rehearse import NotASimulator
+    from nica_mission.rehearse.px4 import Px4Sih
+
+    v = fake_vehicle()   # answers no parameter
+    with PymavlinkSession(v.url, LinkOptions(heartbeat_timeout_s=5.0)) as session:
+        with pytest.raises(NotASimulator, match="no SIH_ parameters"):
+            Px4Sih().check_simulator(session.link, session.vehicle)
+
+
+def test_px4_flight_ends_at_the_landing_stations_height():
+    """SIH's ground is flat at home: over a higher landing station the touchdown is where the vehicle reaches
+    the station's terrain height while landing, not SIH's ground below it."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from nica_mission.rehearse.px4 import Px4Sih
+
+    terrain = SimpleNamespace(height_at_latlon=lambda lat, lon: 600.0)
+    land = MissionItem(5, 0, 21, x=442570000, y=-712530000, z=600.0)
+    t = np.arange(10) * 1000
+    alt = np.array([700, 690, 660, 630, 605, 600.4, 590, 560, 520, 507.0])
+    track = SimpleNamespace(time_boot_ms=t, alt_amsl_m=alt, seq=np.array([4, 4] + [5] * 8))
+    assert Px4Sih().touchdown_ms(track, land, 5, terrain, end_ms=9000) == 5000
+    low = SimpleNamespace(height_at_latlon=lambda lat, lon: 480.0)   # below SIH's ground: it lands there
+    assert Px4Sih().touchdown_ms(track, land, 5, low, end_ms=9000) == 9000

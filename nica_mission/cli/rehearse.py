@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-HELP = "fly a mission on a simulator (ArduPilot SITL): upload, serve terrain, arm in AUTO, record and judge the track"
+HELP = ("fly a mission on a simulator (ArduPilot SITL, PX4 SITL with SIH): upload, serve terrain, arm in AUTO, "
+        "record and judge the track")
 
 
 def register(sub) -> None:
@@ -17,7 +18,8 @@ def register(sub) -> None:
     p.add_argument("--spec", metavar="TOML", help="the spec the mission file was planned from (its DTM and S_d)")
     p.add_argument("--dtm", help="DTM (GeoTIFF, heights AMSL) to serve and to judge against (default: the spec's)")
     p.add_argument("--clearance", type=float, metavar="M", help="clearance limit S_d (default: the spec's)")
-    p.add_argument("--speedup", type=float, metavar="N", help="simulation speed-up (ArduPilot SIM_SPEEDUP)")
+    p.add_argument("--speedup", type=float, metavar="N", help="simulation speed-up (ArduPilot SIM_SPEEDUP; PX4 fixes it at start with "
+                   "PX4_SIM_SPEED_FACTOR and it is checked)")
     p.add_argument("-o", "--output", metavar="TRACK", help="write the flown track (.csv or .kml)")
     p.add_argument("--plot", metavar="PNG", help="write the profile figure (planned and flown altitude)")
     p.add_argument("--rate", type=float, default=4.0, metavar="HZ",
@@ -60,7 +62,13 @@ def _inputs(args):
     if clearance is None:
         raise SpecError(f"{args.plan}: give --clearance (or --spec): a mission file does not carry S_d")
     name = mission.name or os.path.splitext(os.path.basename(args.plan))[0]
-    return mission, terrain, clearance, name
+    rates = None
+    if spec is not None:   # what the plan assumed, for what no mission item sets (PX4's vertical rates)
+        from ..rehearse.planned import Speeds
+
+        v = spec.vehicle
+        rates = Speeds(v.cruise_speed_mps, v.climb_rate_mps, v.descent_rate_mps)
+    return mission, terrain, clearance, name, rates
 
 
 def run(args) -> int:
@@ -73,14 +81,14 @@ def run(args) -> int:
             raise SpecError(f"{flag} {value}: expected a {' or '.join(exts)} file")
     if args.speedup is not None and not args.speedup > 0:
         raise SpecError("--speedup must be positive")
-    mission, terrain, clearance, name = _inputs(args)
+    mission, terrain, clearance, name, rates = _inputs(args)
     rep = Reporter(quiet=args.json)
     options = link_options(args)
     from dataclasses import replace
 
     options = replace(options, no_space_retry_s=30.0)
     r = rehearse(args.connect, mission, terrain, clearance_m=clearance, speedup=args.speedup, options=options,
-                 position_rate_hz=args.rate, notify=rep.note)
+                 position_rate_hz=args.rate, notify=rep.note, rates=rates)
     if args.output:
         from ..rehearse.track import write_track
 

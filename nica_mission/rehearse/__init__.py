@@ -88,9 +88,12 @@ def _distance_m(a, b) -> float:
 
 def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float | None = None,
              options: LinkOptions | None = None, position_rate_hz: float = 4.0, arm_timeout_s: float = 90.0,
-             terrain_timeout_s: float = 120.0, time_tolerance: float = 0.10, notify=None) -> Rehearsal:
+             terrain_timeout_s: float = 120.0, time_tolerance: float = 0.10, notify=None,
+             rates: Speeds | None = None) -> Rehearsal:
     """Fly ``mission`` on the simulator at ``url`` (module docstring). ``position_rate_hz`` is in simulated
-    time. Raises :class:`NotASimulator` for a real vehicle and LinkError when it cannot get airborne."""
+    time. ``rates``: the plan's speeds where known (its spec), for what the mission sets no item for (PX4's
+    climb and descent), instead of the vehicle's defaults. Raises :class:`NotASimulator` for a real vehicle
+    and LinkError when it cannot get airborne."""
     options = options or LinkOptions(no_space_retry_s=30.0)
     notify = notify or (lambda text: None)
     t_wall = time.monotonic()
@@ -102,7 +105,7 @@ def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float |
         adapter = adapter_for(autopilot)
         adapter.check_simulator(link, v)
         factor = adapter.set_speedup(link, v, speedup) if speedup else adapter.speedup(link, v)
-        defaults = adapter.default_speeds(link, v)
+        defaults = rates or adapter.default_speeds(link, v)
         planned_speeds = mission_speeds(mission, defaults)
         planned_s = planned_flight_time_s(mission, terrain, defaults)
         params = assumed_parameters(mission.vehicle_type, autopilot, planned_speeds.horizontal_mps,
@@ -127,9 +130,12 @@ def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float |
             if not terrain_stats.done:
                 raise LinkError(f"the vehicle's terrain did not load: {terrain_stats.summary()}")
         for msg_id, rate in ((MSG_ID_GLOBAL_POSITION_INT, position_rate_hz), (MSG_ID_MISSION_CURRENT, 2.0)):
-            if set_message_interval(link, v, msg_id, rate) != MAV_RESULT_ACCEPTED:
+            if set_message_interval(link, v, msg_id, rate) != MAV_RESULT_ACCEPTED and \
+                    msg_id not in getattr(adapter, "sent_unasked", ()):
                 raise LinkError(f"system {v.system} refused MAV_CMD_SET_MESSAGE_INTERVAL for message {msg_id}")
         _check_position(link, v, mission.home)
+        if hasattr(adapter, "check_home"):   # PX4 SIH: its flat ground must be at the home's height
+            adapter.check_home(link, v, mission.home)
         server = TerrainServer(link, terrain, fill_outside=True) if adapter.serves_terrain else None
         flight = _Flight(adapter, server, land_seq)
         adapter.start_auto(link, v, arm_timeout_s, on_other=flight.take)
@@ -148,6 +154,8 @@ def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float |
     end_ms = int(flight.end_ms or track.time_boot_ms[-1])
     last = (float(track.lat_deg[-1]), float(track.lon_deg[-1]))
     land = next(it for it in up.items if it.seq == land_seq)
+    if hasattr(adapter, "touchdown_ms"):   # PX4 SIH: its flat ground is not the landing station's
+        end_ms = adapter.touchdown_ms(track, land, land_seq, terrain, end_ms)
     landed_near = _distance_m(last, (land.lat_deg, land.lon_deg)) <= HOME_TOLERANCE_M
     completed = flight.disarmed and flight.current == land_seq and landed_near
     figs = figures(track, terrain, clearance_m=clearance_m, takeoff_seq=takeoff_seq, land_seq=land_seq,

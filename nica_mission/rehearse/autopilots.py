@@ -1,7 +1,7 @@
 """What ``rehearse`` needs to know per autopilot: is it a simulator, how to speed it up, how to fly AUTO.
 
 An adapter implements :class:`SimulatorAutopilot`; :data:`ADAPTERS` maps the autopilot name the link resolves
-("ardupilot", "px4") to it. Everything else in a rehearsal (upload, terrain, the track, the report) is shared.
+("ardupilot", "px4") to it (PX4 SITL with SIH: :mod:`.px4`). Everything else in a rehearsal (upload, terrain, the track, the report) is shared.
 
 ArduPilot (measured on ArduCopter 4.7 SITL, ../shared/sitl/README.md)
 --------------------------------------------------------------------
@@ -61,6 +61,26 @@ class SimulatorAutopilot(Protocol):
         """Whether a HEARTBEAT says the vehicle is armed."""
 
 
+def arm_in_mode(link, vehicle, mode_params: tuple, mode_name: str, timeout_s: float, on_other=None) -> None:
+    """MAV_CMD_DO_SET_MODE with ``mode_params``, then arm; both retried each second until ``timeout_s``
+    (pre-arm checks pass within seconds of simulated time after boot)."""
+    deadline = time.monotonic() + timeout_s
+    since = time.monotonic()
+    last = None
+    while time.monotonic() < deadline:
+        mode = command(link, vehicle, MAV_CMD_DO_SET_MODE, *mode_params, on_other=on_other)
+        if mode == MAV_RESULT_ACCEPTED:
+            arm = command(link, vehicle, MAV_CMD_COMPONENT_ARM_DISARM, 1, on_other=on_other)
+            if arm == MAV_RESULT_ACCEPTED:
+                return
+            last = f"arming: {result_text(arm)}"
+        else:
+            last = f"mode {mode_name}: {result_text(mode)}"
+        time.sleep(1.0)
+    raise LinkError(f"system {vehicle.system} would not arm in {mode_name} within {timeout_s:g} s ({last})"
+                    f"{link.vehicle_says(since)}")
+
+
 class ArduPilotSitl:
     """ArduPilot SITL (see the module docstring)."""
 
@@ -105,28 +125,15 @@ class ArduPilotSitl:
         if set_param(link, vehicle, "AUTO_OPTIONS", 3) != 3:
             raise LinkError(f"system {vehicle.system} did not take AUTO_OPTIONS 3 (arm in AUTO, take off "
                             "without throttle)")
-        deadline = time.monotonic() + timeout_s
-        since = time.monotonic()
-        last = None
-        while time.monotonic() < deadline:
-            mode = command(link, vehicle, MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.AUTO_MODE,
-                           on_other=on_other)
-            if mode == MAV_RESULT_ACCEPTED:
-                arm = command(link, vehicle, MAV_CMD_COMPONENT_ARM_DISARM, 1, on_other=on_other)
-                if arm == MAV_RESULT_ACCEPTED:
-                    return
-                last = f"arming: {result_text(arm)}"
-            else:
-                last = f"mode AUTO: {result_text(mode)}"
-            time.sleep(1.0)   # pre-arm checks (EKF, GPS, terrain) pass within seconds of simulated time
-        raise LinkError(f"system {vehicle.system} would not arm in AUTO within {timeout_s:g} s ({last})"
-                        f"{link.vehicle_says(since)}")
+        arm_in_mode(link, vehicle, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.AUTO_MODE), "AUTO", timeout_s, on_other)
 
     def armed(self, heartbeat) -> bool:
         return bool(heartbeat.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
 
 
-ADAPTERS: dict[str, type] = {"ardupilot": ArduPilotSitl}
+from .px4 import Px4Sih  # noqa: E402  (it takes NotASimulator and the command numbers from above)
+
+ADAPTERS: dict[str, type] = {"ardupilot": ArduPilotSitl, "px4": Px4Sih}
 
 
 def adapter_for(autopilot: str) -> SimulatorAutopilot:
