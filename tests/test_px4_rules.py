@@ -109,9 +109,8 @@ def test_do_jump_in_a_qgc_plan_resolves_its_doJumpId():
                      "params": [12, 3, 0, 0, 0, 0, 0], "type": "SimpleItem"})
     m = loads_plan(json.dumps(doc))
     assert m.items[3].command == 177 and m.items[3].param1 == 2.0   # doJumpId 12 is the third item: seq 2
-    items[3]["params"][0] = 99
-    with pytest.raises(FormatError, match="mission item 4: DO_JUMP to doJumpId 99, which no item has"):
-        loads_plan(json.dumps(doc))
+    items[3]["params"][0] = 99                            # no item has it: kept by position, for validate
+    assert loads_plan(json.dumps(doc)).items[3].param1 == 98.0
     items[3]["params"][0] = 11.5
     with pytest.raises(FormatError, match="DO_JUMP target 11.5 is not a whole number"):
         loads_plan(json.dumps(doc))

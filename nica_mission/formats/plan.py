@@ -205,7 +205,8 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
 
 
 def _resolve_jumps(where: str, items: list, jump_ids: list[int], *, home_first: bool) -> list:
-    """DO_JUMP param1 (the target's doJumpId, as QGC writes it) -> the target's seq on the vehicle."""
+    """DO_JUMP param1 (the target's doJumpId, as QGC writes it) -> the target's seq on the vehicle
+    (MissionController's load: the first item with that doJumpId)."""
     from ._fields import MAV_CMD_DO_JUMP, fail
 
     first = 1 if home_first else 0
@@ -217,11 +218,11 @@ def _resolve_jumps(where: str, items: list, jump_ids: list[int], *, home_first: 
         iw = f"{where}: mission item {k - first + 1}"
         if not float(it.param1).is_integer():
             fail(iw, f"DO_JUMP target {it.param1:g} is not a whole number (a doJumpId)")
-        hits = jump_ids.count(int(it.param1))
-        if hits != 1:
-            fail(iw, f"DO_JUMP to doJumpId {int(it.param1)}, which " +
-                 ("no item has" if not hits else f"{hits} items have"))
-        out[k] = replace(it, param1=float(jump_ids.index(int(it.param1)) + first))
+        target = int(it.param1)
+        # QGC takes the first item with that doJumpId; an id no item has keeps the positional numbering
+        # (doJumpId n = the n-th listed item), so that validate reports the jump to nowhere
+        n = jump_ids.index(target) + 1 if target in jump_ids else target
+        out[k] = replace(it, param1=float(n - 1 + first))
     return out
 
 
