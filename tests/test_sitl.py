@@ -164,3 +164,66 @@ def test_upload_serve_terrain_from_a_plan(arducopter_sitl, default_mission, tmp_
     out = json.loads(r.stdout)
     assert out["verified"] and out["terrain"]["done"] and out["terrain"]["pending"] == 0
     assert out["terrain"]["loaded"] > 0 and out["terrain"]["nothing_pending_seconds"] < 60
+
+
+# ----- rehearse: flights ---------------------------------------------------------------------------------------
+def _speed_probe(home):
+    """Takeoff to 120 m, a level leg, a steep descent, a landing, after DO_CHANGE_SPEED of each type: which
+    ones ArduCopter honours (its defaults: WPNAV_SPEED 10, _UP 2.5, _DN 1.5 m/s)."""
+    from nica_mission.mission import Mission, MissionItem, deg_e7, renumber
+
+    lat, lon, alt = home
+    at = lambda north_m, east_m: (deg_e7(lat + north_m / 111_320.0),  # noqa: E731
+                                  deg_e7(lon + east_m / (111_320.0 * 0.8111)))
+    items = [MissionItem(0, 0, 16, x=deg_e7(lat), y=deg_e7(lon), z=alt),
+             MissionItem(0, 2, 178, param1=1.0, param2=7.0, param3=-1.0),     # ground speed
+             MissionItem(0, 2, 178, param1=2.0, param2=3.5, param3=-1.0),     # climb
+             MissionItem(0, 2, 178, param1=3.0, param2=2.0, param3=-1.0),     # descent
+             MissionItem(0, 3, 22, param4=float("nan"), x=deg_e7(lat), y=deg_e7(lon), z=120.0),
+             MissionItem(0, 3, 16, param4=float("nan"), x=at(-700, 0)[0], y=at(-700, 0)[1], z=120.0),   # level
+             MissionItem(0, 3, 16, param4=float("nan"), x=at(-720, 0)[0], y=at(-720, 0)[1], z=40.0),    # down
+             MissionItem(0, 3, 21, param4=float("nan"), x=at(-720, 0)[0], y=at(-720, 0)[1], z=0.0)]
+    return Mission(items=renumber(items), home=home, name="speed_probe")
+
+
+def test_arducopter_honours_do_change_speed_ground_climb_and_descent(arducopter_sitl, default_mission):
+    import numpy as np
+
+    from nica_mission.rehearse import rehearse
+    from nica_mission.terrain import open_terrain
+
+    mission = _speed_probe(default_mission.home)
+    s = arducopter_sitl(mission.home)
+    r = rehearse(s.url, mission, open_terrain(os.path.join(REPO, "dtm", "north_tehran_globe30s.tif")),
+                 clearance_m=0.0)
+    assert r.completed
+    tr = r.track
+    level = (tr.seq == 5) & (tr.ground_speed_mps > 1.0)
+    down = tr.seq == 6
+    assert np.median(tr.ground_speed_mps[level]) == pytest.approx(7.0, abs=0.4)        # not 10
+    assert r.figures.climb_median_mps == pytest.approx(3.5, abs=0.3)                    # not 2.5
+    assert np.percentile(tr.vz_mps[down], 75) == pytest.approx(2.0, abs=0.25)          # not 1.5
+    # NAV_LAND descends at LAND_SPEED_HIGH, which rehearse sets to the planned descent rate
+    assert r.configured == {"LAND_SPEED_HIGH": 200.0}
+    assert r.figures.descent_median_mps == pytest.approx(2.0, abs=0.25)
+
+
+DEFAULT_FLIGHT_REASON = (
+    "issue 9 (lead): the terrain-frame conversion is not yet proven against the conservative terrain; flown on "
+    "ArduCopter 4.7 SITL the default mission clears it by 245.9 m, 154 segments below S_d = 300 m")
+
+
+def test_rehearse_flies_the_default_mission_safely_and_on_time(arducopter_sitl, default_mission, tmp_path):
+    """The done-when of issues 9 and 10: terrain frame, speed-up 20, 0 segments below S_d over the conservative
+    terrain, flown time within 10 % of the planned one."""
+    s = arducopter_sitl(default_mission.home)
+    track, png = tmp_path / "track.csv", tmp_path / "profile.png"
+    r = _cli("rehearse", os.path.join(REPO, "missions", "north_tehran.toml"), "--connect", s.url, "--speedup", "20",
+             "-o", str(track), "--plot", str(png), "--json", timeout=1200)
+    assert r.returncode in (0, 1), r.stderr
+    out = json.loads(r.stdout)
+    assert track.read_text().startswith("time_s,time_boot_ms,seq,") and png.read_bytes()[:4] == b"\x89PNG"
+    assert out["completed"], out
+    assert out["segments_below"] == 0, (DEFAULT_FLIGHT_REASON, out["min_flown_clearance_m"], out["stretches_below"])
+    assert abs(out["time_error"]) <= 0.10, out
+    assert r.returncode == 0
