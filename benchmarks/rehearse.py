@@ -51,7 +51,13 @@ def main() -> int:
     rows = []
     for path in shipped_specs():
         spec = load_spec(path)
-        if spec.vehicle.type != "multirotor" or (args.missions and spec.mission.name not in args.missions):
+        if args.missions and spec.mission.name not in args.missions:
+            continue
+        if spec.vehicle.type != "multirotor":
+            # ArduCopter cannot fly a fixed wing's mission: upload, verify and terrain only
+            for frame in args.frames:
+                rows.append(_transfer_only(spec.replace("output", frame=frame, autopilot="ardupilot"), args))
+                print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
             continue
         for frame in args.frames:
             s = spec.replace("output", frame=frame, autopilot="ardupilot")
@@ -89,6 +95,11 @@ def main() -> int:
     print(head)
     print("|" + "|".join("---" for _ in range(12)) + "|")
     for r in rows:
+        if r.get("flown_s") is None:
+            print(f"| {r['mission']} | {r['frame']} | {r['items']} | {r['upload_verify_s']:.2f} | "
+                  f"{r['terrain_blocks']} ({r['terrain_loaded']}) | {r['nothing_pending_s']:.1f} | not flown "
+                  f"(fixed wing) | | | | | |")
+            continue
         print(f"| {r['mission']} | {r['frame']} | {r['items']} | {r['upload_verify_s']:.2f} | {r['terrain_blocks']} "
               f"({r['terrain_loaded']}) | {r['nothing_pending_s']:.1f} | {r['flown_s']:,} / {r['planned_s']:,} | "
               f"{r['time_error']:+.1%} | {r['min_clearance_m']:,.1f} m ({r['clearance_limit_m']:g}) | {r['below']} | "
@@ -96,6 +107,30 @@ def main() -> int:
               f"{'PASS' if r['passed'] else 'FAIL'}{'' if r['completed'] else ' (not completed)'} |")
     print(f"\ntracks and profile figures: {out}")
     return 0
+
+
+def _transfer_only(spec, args) -> dict:
+    import sitl
+    from nica_mission.link import LinkOptions, PymavlinkSession, upload
+    from nica_mission.link.terrain_server import serve_terrain
+    from nica_mission.mission import build_mission
+    from nica_mission.planner import plan
+
+    result = plan(spec)
+    mission = build_mission(result)
+    vehicle = sitl.start_arducopter(mission.home, speedup=args.speedup)
+    try:
+        options = LinkOptions(no_space_retry_s=30.0)
+        with PymavlinkSession(vehicle.url, options) as session:
+            up = upload(None, mission, options, session=session)
+            t = serve_terrain(session.link, result.terrain, timeout_s=120.0, vehicle=session.vehicle,
+                              request_rate_hz=50.0, fill_outside=True)
+    finally:
+        vehicle.stop()
+    return {"mission": spec.mission.name, "frame": spec.output.frame, "items": len(up.items),
+            "upload_s": round(up.upload.seconds, 2), "upload_verify_s": round(up.seconds, 2), "verified": up.verified,
+            "terrain_blocks": t.blocks_sent, "terrain_loaded": t.loaded,
+            "nothing_pending_s": round(t.nothing_pending_s, 1) if t.done else float("nan"), "flown_s": None}
 
 
 if __name__ == "__main__":
