@@ -13,6 +13,7 @@ import threading
 import time
 
 
+import numpy as np
 import pytest
 
 from conftest import DEFAULT_DTM, free_udp_port
@@ -225,3 +226,32 @@ def test_request_data_stream_when_the_vehicle_refuses_set_message_interval():
         link.close()
         v.close()
     assert how == "REQUEST_DATA_STREAM" and v.streams == [(12, 10)] and v.intervals == {}
+
+
+def test_fill_outside_answers_blocks_beyond_the_dtm_with_its_highest_height(dtm):
+    from nica_mission.link.terrain_server import block_heights
+
+    corner, _, _ = grid_info(int(10.5e7), int(10.5e7))  # far from the Alborz: wholly outside
+    assert block_heights(dtm, corner[0], corner[1], SPACING, 0) is None
+    assert block_heights(dtm, corner[0], corner[1], SPACING, 0, fill_outside=True) == [round(dtm.max_height_m)] * 16
+    # a sub-block across the DTM's west edge: the outside points take the highest inside point's height
+    lat = 35.9   # find the DTM's west edge along this parallel
+    lons = np.linspace(50.0, 52.0, 2001)
+    inside = np.isfinite(np.asarray(dtm.height_at_latlon(np.full_like(lons, lat), lons), float))
+    edge = lons[np.argmax(inside)]
+    c, _, _ = grid_info(int(lat * 1e7), int((edge - 0.001) * 1e7))
+    for bit in range(56):
+        h = block_heights(dtm, c[0], c[1], SPACING, bit)
+        filled = block_heights(dtm, c[0], c[1], SPACING, bit, fill_outside=True)
+        if h is None and filled != [round(dtm.max_height_m)] * 16:
+            from nica_mission.link.terrain_server import block_points
+
+            la, lo = block_points(c[0], c[1], SPACING, bit)
+            raw = np.asarray(dtm.height_at_latlon(la, lo), float)
+            ok = np.isfinite(raw)
+            assert ok.any() and not ok.all()
+            assert [v for v, k in zip(filled, ok) if k] == [int(x) for x in np.round(raw[ok])]
+            assert set(v for v, k in zip(filled, ok) if not k) == {int(np.round(raw[ok].max()))}
+            break
+    else:
+        pytest.fail("no sub-block across the DTM edge found")

@@ -6,13 +6,14 @@ HELP = "serve terrain data from a DTM to ArduPilot (TERRAIN_REQUEST -> TERRAIN_D
 
 
 def register(sub) -> None:
-    from .upload import add_link_arguments
+    from .upload import FILL_HELP, add_link_arguments
 
     p = sub.add_parser("serve-terrain", help=HELP, description=HELP + ". Exit 0 when the vehicle reports nothing "
                        "pending, 1 at the timeout with blocks still pending (or no TERRAIN_REPORT heard).")
     p.add_argument("--dtm", required=True, help="DTM (GeoTIFF, heights AMSL)")
     p.add_argument("--timeout", type=float, default=120.0, metavar="S",
                    help="seconds to serve at most (default 120)")
+    p.add_argument("--fill-outside-dtm", action="store_true", help=FILL_HELP)
     add_link_arguments(p, backend=False)  # served over pymavlink: mavsdk 4 exposes no raw message access
     p.set_defaults(func=run)
 
@@ -27,6 +28,7 @@ def run(args) -> int:
         raise LinkError("--timeout must be positive")
     terrain = open_terrain(args.dtm)
     with PymavlinkSession(args.connect, link_options(args)) as session:
-        stats = serve(session.link, terrain, session.vehicle, args.timeout, Reporter(), args.dtm)
+        stats = serve(session.link, terrain, session.vehicle, args.timeout, Reporter(), args.dtm,
+                      fill_outside=args.fill_outside_dtm)
     print(f"terrain: {stats.summary()}")
     return 0 if stats.done else 1

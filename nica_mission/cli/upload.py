@@ -114,6 +114,7 @@ def register(sub) -> None:
     p.add_argument("--clear", action="store_true", help="send MISSION_CLEAR_ALL before uploading")
     p.add_argument("--serve-terrain", metavar="DTM",
                    help="after the upload, answer the vehicle's TERRAIN_REQUEST from this DTM")
+    p.add_argument("--fill-outside-dtm", action="store_true", help=FILL_HELP)
     p.add_argument("--terrain-timeout", type=float, default=60.0, metavar="S",
                    help="seconds to serve terrain at most (default 60)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -145,13 +146,14 @@ def upload_and_report(args, mission, *, source: str, url: str | None = None, str
         terrain_stats = None
         if terrain is not None and args.backend == "pymavlink":
             terrain_stats = serve(session.link, terrain, session.vehicle, args.terrain_timeout, rep,
-                                  args.serve_terrain)
+                                  args.serve_terrain, fill_outside=getattr(args, "fill_outside_dtm", False))
     if terrain is not None and args.backend != "pymavlink":
         # mavsdk 4 offers no raw message access to answer TERRAIN_REQUEST: serve over pymavlink instead.
         from ..link import MavlinkConnection
 
         with MavlinkConnection(url, options) as link:
-            terrain_stats = serve(link, terrain, report.vehicle, args.terrain_timeout, rep, args.serve_terrain)
+            terrain_stats = serve(link, terrain, report.vehicle, args.terrain_timeout, rep, args.serve_terrain,
+                                  fill_outside=getattr(args, "fill_outside_dtm", False))
     return _print_result(args, source, report, terrain_stats, as_json=as_json, stream=stream or sys.stdout)
 
 
@@ -161,7 +163,11 @@ def _open_dtm(path):
     return open_terrain(path)
 
 
-def serve(link, terrain, vehicle, timeout_s: float, rep, source: str):
+FILL_HELP = ("answer terrain requests reaching outside the DTM with the highest DTM height of the same 4 x 4 "
+             "block (the DTM's highest where none is inside); ArduPilot loads nothing more while one is missing")
+
+
+def serve(link, terrain, vehicle, timeout_s: float, rep, source: str, *, fill_outside: bool = False):
     """Serve terrain to ``vehicle`` on ``link`` (asking it for the terrain messages first) and return the stats.
 
     A radio (serial link) gets requests at 2 Hz and TERRAIN_DATA paced at 50 a second (a 57600 baud radio
@@ -172,7 +178,7 @@ def serve(link, terrain, vehicle, timeout_s: float, rep, source: str):
     rep.note(f"system {vehicle.system}: serving terrain from {source} for up to {timeout_s:g} s")
     serial = link.kind == "serial"
     return serve_terrain(link, terrain, timeout_s=timeout_s, vehicle=vehicle, request_rate_hz=2.0 if serial else 50.0,
-                         max_rate_hz=50.0 if serial else None)
+                         max_rate_hz=50.0 if serial else None, fill_outside=fill_outside)
 
 
 def _print_result(args, source, report, terrain_stats, *, as_json: bool, stream) -> int:

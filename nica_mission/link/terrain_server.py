@@ -146,7 +146,8 @@ class TerrainStats:
             text += f", {self.loaded} loaded"
         if self.outside_dtm:
             text += (f"; {len(self.outside_dtm)} requested blocks reach outside the DTM"
-                     + (" (filled with the highest DTM height near them)" if self.filled_outside else ""))
+                     + (" (filled with the highest DTM height near them)" if self.filled_outside else
+                        ", not answered (--fill-outside-dtm answers them)"))
         if self.requested_with:
             text += f" (asked with {self.requested_with})"
         return text
