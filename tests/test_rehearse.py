@@ -64,3 +64,24 @@ def test_track_segments_below_s_d_over_the_conservative_terrain():
     others = np.delete(f.clearance_m, np.arange(19, 23))[1:-1]   # not the dip, not takeoff or landing
     assert np.all(others >= 300.0) and np.isnan(f.clearance_m[0]) and np.isnan(f.clearance_m[-1])
     assert math.isfinite(f.min_clearance_m) and f.ground_speed_median_mps == pytest.approx(12.0)
+
+
+def test_track_files(tmp_path):
+    from nica_mission.errors import FormatError
+    from nica_mission.rehearse.track import write_track
+    from nica_mission.terrain import open_terrain
+
+    terrain = open_terrain(DEFAULT_DTM)
+    lat = np.linspace(35.85, 35.86, 5)
+    lon = np.full_like(lat, 51.40)
+    tr = _track(np.full_like(lat, 4500.0), [4, 6, 6, 6, 9], lat, lon)
+    f = figures(tr, terrain, clearance_m=300.0, takeoff_seq=4, land_seq=9, start_ms=1000)
+    write_track(tmp_path / "t.csv", tr, terrain, f, 1000, "t")
+    rows = (tmp_path / "t.csv").read_text().splitlines()
+    assert rows[0].startswith("time_s,time_boot_ms,seq,lat_deg") and len(rows) == 6
+    assert rows[2].split(",")[:3] == ["0.250", "1250", "6"] and rows[2].split(",")[-1] != ""
+    write_track(tmp_path / "t.kml", tr, terrain, f, 1000, "t")
+    kml = (tmp_path / "t.kml").read_text()
+    assert "<altitudeMode>absolute</altitudeMode>" in kml and kml.count(",4500.0") == 5
+    with pytest.raises(FormatError, match="written as .csv or .kml"):
+        write_track(tmp_path / "t.gpx", tr, terrain, f, 1000, "t")
