@@ -81,9 +81,11 @@ def _seq_of(items, command: int, last: bool = False) -> int:
     return seqs[-1] if last else seqs[0]
 
 
-def _distance_m(a, b) -> float:
-    k = math.cos(math.radians((a[0] + b[0]) / 2))
-    return 111_320.0 * math.hypot(a[0] - b[0], (a[1] - b[1]) * k)
+def _distance_m(terrain, a, b) -> float:
+    """Horizontal distance between (lat, lon) points, in the terrain's local metric frame."""
+    xa, ya = terrain.local_from_latlon(a[0], a[1])
+    xb, yb = terrain.local_from_latlon(b[0], b[1])
+    return float(math.hypot(float(xb) - float(xa), float(yb) - float(ya)))
 
 
 def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float | None = None,
@@ -94,8 +96,8 @@ def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float |
     options = options or LinkOptions(no_space_retry_s=30.0)
     notify = notify or (lambda text: None)
     t_wall = time.monotonic()
-    _seq_of(mission.items, MAV_CMD_NAV_TAKEOFF)
-    _seq_of(mission.items, MAV_CMD_NAV_LAND)
+    for command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND):   # refuse before connecting
+        _seq_of(mission.items, command)
     with PymavlinkSession(url, options) as session:
         link, v = session.link, session.vehicle
         autopilot, _ = resolve_autopilot(v, options, mission)
@@ -129,7 +131,7 @@ def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float |
         for msg_id, rate in ((MSG_ID_GLOBAL_POSITION_INT, position_rate_hz), (MSG_ID_MISSION_CURRENT, 2.0)):
             if set_message_interval(link, v, msg_id, rate) != MAV_RESULT_ACCEPTED:
                 raise LinkError(f"system {v.system} refused MAV_CMD_SET_MESSAGE_INTERVAL for message {msg_id}")
-        _check_position(link, v, mission.home)
+        _check_position(link, v, mission.home, terrain)
         server = TerrainServer(link, terrain, fill_outside=True) if adapter.serves_terrain else None
         flight = _Flight(adapter, server, land_seq)
         adapter.start_auto(link, v, arm_timeout_s, on_other=flight.take)
@@ -148,7 +150,7 @@ def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float |
     end_ms = int(flight.end_ms or track.time_boot_ms[-1])
     last = (float(track.lat_deg[-1]), float(track.lon_deg[-1]))
     land = next(it for it in up.items if it.seq == land_seq)
-    landed_near = _distance_m(last, (land.lat_deg, land.lon_deg)) <= HOME_TOLERANCE_M
+    landed_near = _distance_m(terrain, last, (land.lat_deg, land.lon_deg)) <= HOME_TOLERANCE_M
     completed = flight.disarmed and flight.current == land_seq and landed_near
     figs = figures(track, terrain, clearance_m=clearance_m, takeoff_seq=takeoff_seq, land_seq=land_seq,
                    start_ms=start_ms)
@@ -157,7 +159,7 @@ def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float |
                      time.monotonic() - t_wall, time_tolerance, notes, configured)
 
 
-def _check_position(link, vehicle, home, timeout_s: float = 30.0) -> None:
+def _check_position(link, vehicle, home, terrain, timeout_s: float = 30.0) -> None:
     """The simulated vehicle stands at the plan's home (else the takeoff is somewhere else)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -165,7 +167,7 @@ def _check_position(link, vehicle, home, timeout_s: float = 30.0) -> None:
         if msg is None or (msg.lat == 0 and msg.lon == 0):
             continue   # no position fix yet
         here = (msg.lat / 1e7, msg.lon / 1e7)
-        off = _distance_m(here, home[:2])
+        off = _distance_m(terrain, here, home[:2])
         if off > HOME_TOLERANCE_M:
             raise LinkError(f"the simulator stands at {here[0]:.6f}, {here[1]:.6f}, {off:,.0f} m from the plan's "
                             f"home: start it there (ArduPilot SITL: --home {home[0]:.7f},{home[1]:.7f},"
