@@ -104,7 +104,8 @@ def test_do_commands_in_frame_2_survive_the_round_trip(vehicle, default_mission,
     got = {it.command: it for it in back.items if it.frame == 2}
     assert (got[203].x, got[203].y) == (1, 7)
     assert (got[42702].x, got[42702].y, got[42702].param1) == (300, -5, 3.0)
-    assert (got[178].param1, got[178].param2) == (1.0, 9.5)
+    speeds = [(it.param1, it.param2) for it in back.items if it.command == 178]
+    assert (1.0, 9.5) in speeds and len(speeds) == 4   # ours and the mission's three
     # and through the files: the CLI's download writes plain numbers into a .plan, upload reads them back
     from nica_mission.formats import read_mission, write_mission
 
@@ -127,7 +128,10 @@ def test_cli_upload_and_download_against_the_vehicle(vehicle, tmp_path):
     assert r.returncode == 0, r.stderr
     r = run("upload", str(out), "--connect", vehicle.url)
     assert r.returncode == 0, r.stderr
-    assert "verified 33 items (item 0 is the vehicle's home)" in r.stdout  # home, 3 DO_CHANGE_SPEED, 29 nav
+    from nica_mission.formats import read_mission
+
+    n = len(read_mission(out).items)   # home, 3 DO_CHANGE_SPEED, the takeoff, waypoints and landing
+    assert f"verified {n} items (item 0 is the vehicle's home)" in r.stdout
     wpl = tmp_path / "back.waypoints"
     r = run("download", "--connect", vehicle.url, "-o", str(wpl))
     assert r.returncode == 0, r.stderr
