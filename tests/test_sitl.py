@@ -104,7 +104,8 @@ def test_do_commands_in_frame_2_survive_the_round_trip(vehicle, default_mission,
     got = {it.command: it for it in back.items if it.frame == 2}
     assert (got[203].x, got[203].y) == (1, 7)
     assert (got[42702].x, got[42702].y, got[42702].param1) == (300, -5, 3.0)
-    assert (got[178].param1, got[178].param2) == (1.0, 9.5)
+    speeds = [(it.param1, it.param2) for it in back.items if it.command == 178]
+    assert (1.0, 9.5) in speeds and len(speeds) == 4   # ours and the mission's three
     # and through the files: the CLI's download writes plain numbers into a .plan, upload reads them back
     from nica_mission.formats import read_mission, write_mission
 
@@ -127,7 +128,10 @@ def test_cli_upload_and_download_against_the_vehicle(vehicle, tmp_path):
     assert r.returncode == 0, r.stderr
     r = run("upload", str(out), "--connect", vehicle.url)
     assert r.returncode == 0, r.stderr
-    assert "verified 33 items (item 0 is the vehicle's home)" in r.stdout  # home, 3 DO_CHANGE_SPEED, 29 nav
+    from nica_mission.formats import read_mission
+
+    n = len(read_mission(out).items)   # home, 3 DO_CHANGE_SPEED, the takeoff, waypoints and landing
+    assert f"verified {n} items (item 0 is the vehicle's home)" in r.stdout
     wpl = tmp_path / "back.waypoints"
     r = run("download", "--connect", vehicle.url, "-o", str(wpl))
     assert r.returncode == 0, r.stderr
@@ -164,3 +168,85 @@ def test_upload_serve_terrain_from_a_plan(arducopter_sitl, default_mission, tmp_
     out = json.loads(r.stdout)
     assert out["verified"] and out["terrain"]["done"] and out["terrain"]["pending"] == 0
     assert out["terrain"]["loaded"] > 0 and out["terrain"]["nothing_pending_seconds"] < 60
+
+
+# ----- rehearse: flights ---------------------------------------------------------------------------------------
+def _speed_probe(home):
+    """Takeoff to 120 m, a level leg, a steep descent, a landing, after DO_CHANGE_SPEED of each type: which
+    ones ArduCopter honours (its defaults: WPNAV_SPEED 10, _UP 2.5, _DN 1.5 m/s)."""
+    from nica_mission.mission import Mission, MissionItem, deg_e7, renumber
+
+    lat, lon, alt = home
+    at = lambda north_m, east_m: (deg_e7(lat + north_m / 111_320.0),  # noqa: E731
+                                  deg_e7(lon + east_m / (111_320.0 * 0.8111)))
+    items = [MissionItem(0, 0, 16, x=deg_e7(lat), y=deg_e7(lon), z=alt),
+             MissionItem(0, 2, 178, param1=1.0, param2=7.0, param3=-1.0),     # ground speed
+             MissionItem(0, 2, 178, param1=2.0, param2=3.5, param3=-1.0),     # climb
+             MissionItem(0, 2, 178, param1=3.0, param2=2.0, param3=-1.0),     # descent
+             MissionItem(0, 3, 22, param4=float("nan"), x=deg_e7(lat), y=deg_e7(lon), z=120.0),
+             MissionItem(0, 3, 16, param4=float("nan"), x=at(-700, 0)[0], y=at(-700, 0)[1], z=120.0),   # level
+             MissionItem(0, 3, 16, param4=float("nan"), x=at(-720, 0)[0], y=at(-720, 0)[1], z=40.0),    # down
+             MissionItem(0, 3, 21, param4=float("nan"), x=at(-720, 0)[0], y=at(-720, 0)[1], z=0.0)]
+    return Mission(items=renumber(items), home=home, name="speed_probe")
+
+
+def test_arducopter_honours_do_change_speed_ground_climb_and_descent(arducopter_sitl, default_mission):
+    import numpy as np
+
+    from nica_mission.rehearse import rehearse
+    from nica_mission.terrain import open_terrain
+
+    mission = _speed_probe(default_mission.home)
+    s = arducopter_sitl(mission.home)
+    r = rehearse(s.url, mission, open_terrain(os.path.join(REPO, "dtm", "north_tehran_globe30s.tif")),
+                 clearance_m=0.0)
+    assert r.completed
+    tr = r.track
+    level = (tr.seq == 5) & (tr.ground_speed_mps > 1.0)
+    down = tr.seq == 6
+    assert np.median(tr.ground_speed_mps[level]) == pytest.approx(7.0, abs=0.4)        # not 10
+    assert r.figures.climb_median_mps == pytest.approx(3.5, abs=0.3)                    # not 2.5
+    assert np.percentile(tr.vz_mps[down], 75) == pytest.approx(2.0, abs=0.25)          # not 1.5
+    # NAV_LAND descends at LAND_SPEED_HIGH, which rehearse sets to the planned descent rate
+    assert r.configured == {"LAND_SPEED_HIGH": 200.0}
+    assert r.figures.descent_median_mps == pytest.approx(2.0, abs=0.25)
+
+
+@pytest.fixture(scope="module")
+def default_flight(tmp_path_factory):
+    """``nica-mission rehearse`` of the default mission (terrain frame) at speed-up 20, flown once: about 3-4
+    minutes of wall time (3,870 s planned)."""
+    from nica_mission.mission import build_mission
+    from nica_mission.planner import plan
+    from nica_mission.spec import load_spec
+
+    spec_path = os.path.join(REPO, "missions", "north_tehran.toml")
+    home = build_mission(plan(load_spec(spec_path))).home
+    folder = tmp_path_factory.mktemp("default_flight")
+    track, png = folder / "track.csv", folder / "profile.png"
+    s = sitl.start_arducopter(home)
+    try:
+        r = _cli("rehearse", spec_path, "--connect", s.url, "--speedup", "20", "-o", str(track), "--plot", str(png),
+                 "--json", timeout=1200)
+    finally:
+        s.stop()
+    assert r.returncode in (0, 1), r.stderr
+    return json.loads(r.stdout), r.returncode, track, png
+
+
+def test_rehearse_flies_the_default_mission_clear_of_the_conservative_terrain(default_flight):
+    """Done-when of issues 9 and 10: 0 segments of the flown track below S_d over the conservative terrain."""
+    out, code, track, png = default_flight
+    assert track.read_text().startswith("time_s,time_boot_ms,seq,") and png.read_bytes()[:4] == b"\x89PNG"
+    assert out["completed"], out
+    assert out["segments_below"] == 0 and out["min_flown_clearance_m"] >= out["clearance_limit_m"], out
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "the plan's time model (trajectory.segment_times_s, as plan's summary) has no terrain following and no "
+    "ArduCopter acceleration: measured 4,649 s flown vs 3,868 s planned (+20.2 %), ground speed 10.9 m/s median "
+    "for 12; the flight model of issue 9 is to provide the planned time"))
+def test_rehearse_flies_the_default_mission_within_10_percent_of_the_planned_time(default_flight):
+    out, code, _, _ = default_flight
+    assert abs(out["time_error"]) <= 0.10, out
+    assert code == 0
