@@ -9,6 +9,8 @@ from __future__ import annotations
 import sys
 
 HELP = "upload a mission file (.plan, .waypoints) to a vehicle over MAVLink and verify it"
+FILL_HELP = ("answer terrain requests reaching outside the DTM with the highest DTM height of the same 4 x 4 "
+             "block (the DTM's highest where none is inside); ArduPilot loads nothing more while one is missing")
 CONNECT_HELP = ("connection string as pymavlink/MAVProxy: udp:HOST:PORT or udpin: (listen), udpout:HOST:PORT, "
                 "tcp:HOST:PORT, tcpin:, or a serial device DEV[,BAUD]")
 
@@ -42,6 +44,7 @@ def add_plan_upload_arguments(p) -> None:
                    help="MAVLink implementation for --upload (default pymavlink)")
     g.add_argument("--serve-terrain", nargs="?", const="", metavar="DTM",
                    help="after the upload, answer TERRAIN_REQUEST from DTM (default: the spec's DTM)")
+    g.add_argument("--fill-outside-dtm", action="store_true", help=FILL_HELP)
 
 
 def upload_after_plan(args, mission, path: str, *, dtm: str) -> int:
@@ -161,10 +164,6 @@ def _open_dtm(path):
     from ..terrain import open_terrain
 
     return open_terrain(path)
-
-
-FILL_HELP = ("answer terrain requests reaching outside the DTM with the highest DTM height of the same 4 x 4 "
-             "block (the DTM's highest where none is inside); ArduPilot loads nothing more while one is missing")
 
 
 def serve(link, terrain, vehicle, timeout_s: float, rep, source: str, *, fill_outside: bool = False):
