@@ -190,26 +190,33 @@ def _speed_probe(home):
     return Mission(items=renumber(items), home=home, name="speed_probe")
 
 
-def test_arducopter_honours_do_change_speed_ground_climb_and_descent(arducopter_sitl, default_mission):
+def test_arducopter_honours_do_change_speed_ground_climb_and_descent(arducopter_sitl, default_mission, tmp_path):
+    """Through ``rehearse FILE.plan --dtm --clearance``: the track's CSV per mission item."""
+    import csv
+
     import numpy as np
 
-    from nica_mission.rehearse import rehearse
-    from nica_mission.terrain import open_terrain
+    from nica_mission.formats import write_mission
 
     mission = _speed_probe(default_mission.home)
+    plan_path, track = tmp_path / "speed_probe.plan", tmp_path / "track.csv"
+    write_mission(plan_path, mission)
     s = arducopter_sitl(mission.home)
-    r = rehearse(s.url, mission, open_terrain(os.path.join(REPO, "dtm", "north_tehran_globe30s.tif")),
-                 clearance_m=0.0)
-    assert r.completed
-    tr = r.track
-    level = (tr.seq == 5) & (tr.ground_speed_mps > 1.0)
-    down = tr.seq == 6
-    assert np.median(tr.ground_speed_mps[level]) == pytest.approx(7.0, abs=0.4)        # not 10
-    assert r.figures.climb_median_mps == pytest.approx(3.5, abs=0.3)                    # not 2.5
-    assert np.percentile(tr.vz_mps[down], 75) == pytest.approx(2.0, abs=0.25)          # not 1.5
+    r = _cli("rehearse", str(plan_path), "--connect", s.url, "--dtm",
+             os.path.join(REPO, "dtm", "north_tehran_globe30s.tif"), "--clearance", "0", "-o", str(track), "--json")
+    assert r.returncode in (0, 1), r.stderr
+    out = json.loads(r.stdout)
+    assert out["completed"], out
+    rows = list(csv.DictReader(track.open()))
+    seq = np.array([int(x["seq"]) for x in rows])
+    gs = np.array([float(x["ground_speed_mps"]) for x in rows])
+    climb = np.array([float(x["climb_mps"]) for x in rows])
+    assert np.median(gs[(seq == 5) & (gs > 1.0)]) == pytest.approx(7.0, abs=0.4)      # not WPNAV_SPEED 10
+    assert out["climb_median_mps"] == pytest.approx(3.5, abs=0.3)                      # not WPNAV_SPEED_UP 2.5
+    assert np.percentile(-climb[seq == 6], 75) == pytest.approx(2.0, abs=0.25)        # not WPNAV_SPEED_DN 1.5
     # NAV_LAND descends at LAND_SPEED_HIGH, which rehearse sets to the planned descent rate
-    assert r.configured == {"LAND_SPEED_HIGH": 200.0}
-    assert r.figures.descent_median_mps == pytest.approx(2.0, abs=0.25)
+    assert out["configured"] == {"LAND_SPEED_HIGH": 200.0}
+    assert out["descent_median_mps"] == pytest.approx(2.0, abs=0.25)
 
 
 @pytest.fixture(scope="module")

@@ -119,7 +119,8 @@ def as_dict(r, name: str, args) -> dict:
             "terrain": None if r.terrain is None else {
                 "done": r.terrain.done, "blocks_sent": r.terrain.blocks_sent, "loaded": r.terrain.loaded,
                 "nothing_pending_seconds": rnd(r.terrain.nothing_pending_s, 2)},
-            "samples": len(r.track), "wall_seconds": round(r.wall_s, 1), "track": args.output, "plot": args.plot}
+            "configured": r.configured, "samples": len(r.track), "wall_seconds": round(r.wall_s, 1),
+            "track": args.output, "plot": args.plot}
 
 
 def format_rehearsal(r, name: str, args) -> str:
