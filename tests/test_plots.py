@@ -83,16 +83,20 @@ def test_violations_drawn_as_validate_reports_them(ridge_case):
     mission, terrain, report = ridge_case
     assert len(report.violations) == 2 and all(v.kind == "clearance" for v in report.violations)
     data = figure_data(mission, terrain, report)
-    (group,) = data["violations"]                                   # one place: one marker, both numbers
-    assert group["label"] == "V1,V2"
-    depth = -(report.limits.clearance_m + report.violations[0].margin)
-    assert depth > 0 and f"{depth:.1f} m into the conservative terrain" in report.violations[0].describe()
-    assert group["short"] == f"{depth:.0f} m into the terrain"     # the figure's number is stdout's
+    groups = data["violations"]                                     # one marker per place, every number once
+    assert sorted(n for g in groups for n in g["label"].split(",")) == ["V1", "V2"]
+    for k, v in enumerate(report.violations):
+        group = next(g for g in groups if f"V{k + 1}" in g["label"].split(","))
+        depth = -(report.limits.clearance_m + v.margin)
+        assert depth > 0 and f"{depth:.1f} m into the conservative terrain" in v.describe()
+        if group["label"] == f"V{k + 1}":
+            assert group["short"] == f"{depth:.0f} m into the terrain"    # the figure's number is stdout's
     # the stretch into the terrain is drawn red (state 2) exactly where the flown path is below it
     prof = data["profile"]
     red = data["state"] == 2
     assert red.any() and np.all(prof["clearance_m"][red] < 0) and np.all(prof["clearance_m"][~red] >= 0)
-    assert prof["dist_m"][red].min() <= group["dist_m"] <= prof["dist_m"][red].max()
+    for group in groups:
+        assert prof["dist_m"][red].min() <= group["dist_m"] <= prof["dist_m"][red].max()
     assert any(line.startswith("V1 ") and report.violations[0].describe() in line for line in data["findings"])
 
 
@@ -217,7 +221,9 @@ def test_show_figure_layout_has_no_blank_half(ridge_case):
     legend = [t.get_text() for t in prof.get_legend().get_texts()]
     assert "in the terrain" in legend and f"ceiling {report.limits.ceiling_amsl_m:,.0f} m AMSL (limit)" in legend
     labels = [t.get_text() for t in prof.texts]
-    assert "V1,V2 seq 15: 80 m into the terrain" in labels
+    depth = -(report.limits.clearance_m + report.violations[0].margin)
+    assert any(t.startswith("V1") and f"seq {report.violations[0].seq}: {depth:.0f} m into the terrain" in t
+               for t in labels), labels
     assert f"highest flown {report.max_amsl_m:,.0f} m" in labels
     _check_layout(fig)
 

@@ -250,9 +250,10 @@ def test_rehearse_flies_the_default_mission_clear_of_the_conservative_terrain(de
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "the plan's time model (trajectory.segment_times_s, as plan's summary) has no terrain following and no "
-    "ArduCopter acceleration: measured 4,649 s flown vs 3,868 s planned (+20.2 %), ground speed 10.9 m/s median "
-    "for 12; the flight model of issue 9 is to provide the planned time"))
+    "the flight model's time (nica_mission.flight: the terrain-following profile sampled every half cell, each "
+    "stretch at the slower of the speed and the climb/descent rate) has no ArduCopter acceleration limits: over "
+    "the terrain frame ArduCopter slows its track to keep the vertical error small (AC_WPNav track scaler, "
+    "WPNAV_ACCEL_Z); measured 4,649 s flown against 3,962 s planned (+17 %); AMSL frame within 3 %"))
 def test_rehearse_flies_the_default_mission_within_10_percent_of_the_planned_time(default_flight):
     out, code, _, _ = default_flight
     assert abs(out["time_error"]) <= 0.10, out
