@@ -80,7 +80,7 @@ class RasterWindow:
     col_off: int
     raster_shape: tuple[int, int]
     raster_transform: object
-    height_range_m: tuple[float, float]
+    height_range_m: object  # (low, high), or a function giving it when first needed (a scan of the raster)
 
 
 class RasterFrame:
@@ -282,7 +282,7 @@ class Terrain(RasterFrame):
         # affine: (col, row) of the loaded heights' pixel corners -> DTM CRS
         t = window.raster_transform
         self.transform = t @ type(t).translation(self._c0, self._r0) if (self._r0 or self._c0) else t
-        self.min_height_m, self.max_height_m = (float(v) for v in window.height_range_m)
+        self._height_range = window.height_range_m
         # Edge-replicated padding of the whole raster, seen through the window: padded[i + 1, j + 1] == h[i, j]
         # in raster indices, offset by (row_off, col_off). Where the window stops inside the raster the padding
         # ring is unknown terrain (NaN), where it meets the raster's edge the edge is replicated as for the whole.
@@ -309,6 +309,20 @@ class Terrain(RasterFrame):
         self.__dict__.update({k: v for k, v in frame.__dict__.items() if k not in ("_r0", "_c0", "path")})
 
     # ----- heights --------------------------------------------------------------------------------------
+    @property
+    def min_height_m(self) -> float:
+        """The lowest valid height of the whole raster (not only of the window)."""
+        return self._range()[0]
+
+    @property
+    def max_height_m(self) -> float:
+        return self._range()[1]
+
+    def _range(self) -> tuple[float, float]:
+        if callable(self._height_range):  # a window's: the raster is scanned only when a caller needs it
+            self._height_range = self._height_range()
+        return float(self._height_range[0]), float(self._height_range[1])
+
     def height_at_pixel(self, u, v):
         """Bilinear height AMSL at pixel-centre coordinates; NaN outside the footprint or next to nodata."""
         return self._raster_height(*self._to_raster(u, v))
@@ -508,16 +522,32 @@ class TerrainSource:
 
     @property
     def height_range_m(self) -> tuple[float, float]:
-        """Lowest and highest valid height of the whole raster, scanned once in strips of bounded size."""
+        """Lowest and highest valid height of the whole raster, scanned once in strips of whole block rows
+        (each block decoded once, memory bounded by a strip whatever the raster's size)."""
         if self._range is None:
-            rows, cols = self.shape
-            step = max(1, _SCAN_CELLS // max(1, cols))
-            low, high = math.inf, -math.inf
-            for r in range(0, rows, step):
-                h = self.read(r, 0, min(step, rows - r), cols)
-                finite = h[np.isfinite(h)]
-                if finite.size:
-                    low, high = min(low, float(finite.min())), max(high, float(finite.max()))
+            import rasterio
+            from rasterio.errors import RasterioIOError
+            from rasterio.windows import Window
+
+            # A window asks for the range when the planner first needs it, maybe after its source was closed.
+            ds = self._ds if not self._ds.closed else rasterio.open(self.path)
+            try:
+                rows, cols = self.shape
+                block = max(1, ds.block_shapes[0][0])
+                step = max(block, _SCAN_CELLS // max(1, cols) // block * block)
+                low, high = math.inf, -math.inf
+                for r in range(0, rows, step):
+                    # masked: GDAL's mask (nodata values and any internal mask), as read() applies it
+                    h = ds.read(1, window=Window(0, r, cols, min(step, rows - r)), masked=True)
+                    if np.issubdtype(h.dtype, np.floating):
+                        h = np.ma.masked_invalid(h)
+                    if h.count():
+                        low, high = min(low, float(h.min())), max(high, float(h.max()))
+            except RasterioIOError as exc:
+                raise TerrainError(f"{self.path}: not a readable raster ({str(exc).splitlines()[0]})") from None
+            finally:
+                if ds is not self._ds:
+                    ds.close()
             if low > high:
                 raise TerrainError(f"{self.path}: the raster holds no valid height")
             self._range = (low, high)
@@ -538,7 +568,7 @@ class TerrainSource:
         r0, c0, rows, cols = window_cells or frame.pixel_window(box, margin_cells)
         if rows == 0 or cols == 0:
             raise TerrainError(f"{self.path}: the DTM does not cover the mission's area")
-        window = RasterWindow(r0, c0, self.shape, self.transform, self.height_range_m)
+        window = RasterWindow(r0, c0, self.shape, self.transform, lambda: self.height_range_m)
         return Terrain(self.read(r0, c0, rows, cols), self.transform, self.crs_wkt, path=self.path,
                        window=window, frame=frame)
 

@@ -88,15 +88,13 @@ def test_a_plan_on_the_window_is_the_plan_on_the_whole_raster(name):
     assert a.violations == b.violations
 
 
-def test_the_height_range_is_scanned_in_strips(monkeypatch):
+def test_the_height_range_is_scanned_in_strips_and_only_when_needed(monkeypatch):
     import nica_mission.terrain as terrain
 
-    monkeypatch.setattr(terrain, "_SCAN_CELLS", 1201 * 7)  # 7 rows at a time: 172 strips
-    with open_source(N44) as src:
-        seen = []
-        read = src.read
-        src.read = lambda *a, **k: seen.append(a) or read(*a, **k)
-        low, high = src.height_range_m
+    monkeypatch.setattr(terrain, "_SCAN_CELLS", 1201 * 7)  # a block row (256 rows) at a time: 5 strips
     whole = open_terrain(N44)
-    assert (low, high) == (whole.min_height_m, whole.max_height_m)
-    assert len(seen) == 172 and max(a[2] for a in seen) == 7
+    with open_source(N44) as src:
+        t = terrain.terrain_around(src, [44.25, 44.27], [-71.44, -71.37], 500.0)
+        assert src._range is None  # a window for validate: no scan of the raster
+        assert (t.min_height_m, t.max_height_m) == (whole.min_height_m, whole.max_height_m)
+        assert src._range == (whole.min_height_m, whole.max_height_m)

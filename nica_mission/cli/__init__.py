@@ -52,8 +52,15 @@ def single_threaded_blas() -> None:
         os.environ.setdefault(var, "1")
 
 
+def bounded_gdal_cache() -> None:
+    """GDAL keeps decoded raster blocks up to 5 % of the machine's memory by default: a scan of a big DTM would
+    hold all of it. Each window is read once, so a small cache loses nothing (a caller's setting wins)."""
+    os.environ.setdefault("GDAL_CACHEMAX", "64")  # MB
+
+
 def main(argv=None) -> int:
     single_threaded_blas()
+    bounded_gdal_cache()
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv  # accepted anywhere on the line, not only before the command
     argv = [a for a in argv if a != "--debug"]
