@@ -3,8 +3,8 @@
 The tile is the shipped SRTM 3" tile N44W072 resampled to 1 arc-second (3601 x 3601, bilinear, int16 with
 the SRTM nodata, deflate, 256 x 256 blocks: the layout of a Copernicus GLO-30 or SRTM 1" tile). The mosaic
 is that tile and three copies of it placed as its neighbours N44W071, N45W072 and N45W071 (the same terrain
-repeated: only the shipped data are used), joined by a GDAL VRT (the file ``gdalbuildvrt`` writes: four
-SimpleSources), 7201 x 7201 cells. Each command runs as its own process, timed from start to exit, and its
+repeated: only the shipped data are used), given to the specs as a list of tiles (``dtm = [...]``, one VRT
+mosaic through :mod:`nica_mission.mosaic`), 7201 x 7201 cells. Each command runs as its own process, timed from start to exit, and its
 peak resident memory is the kernel's figure for that process (``getrusage``'s ``ru_maxrss``, read by the
 process itself at exit).
 
@@ -58,38 +58,12 @@ def make_neighbour(tile: str, path: str, dlat: int, dlon: int) -> None:
         dst.write(data, 1)
 
 
-def make_vrt(tiles: list[tuple[str, int, int]], path: str) -> None:
-    """A mosaic VRT of 3601-cell tiles that share their edge rows and columns (as SRTM tiles do)."""
-    n = 3601
-    size = 2 * n - 1
-    left, top = -72.0 - ARCSEC / 2, 46.0 + ARCSEC / 2
-    sources = []
-    for tile, row, col in tiles:
-        sources.append(f"""    <SimpleSource>
-      <SourceFilename relativeToVRT="1">{os.path.basename(tile)}</SourceFilename>
-      <SourceBand>1</SourceBand>
-      <SourceProperties RasterXSize="{n}" RasterYSize="{n}" DataType="Int16" BlockXSize="256" BlockYSize="256"/>
-      <SrcRect xOff="0" yOff="0" xSize="{n}" ySize="{n}"/>
-      <DstRect xOff="{col * (n - 1)}" yOff="{row * (n - 1)}" xSize="{n}" ySize="{n}"/>
-      <NODATA>-32768</NODATA>
-    </SimpleSource>""")
-    with open(path, "w") as fh:
-        fh.write(f"""<VRTDataset rasterXSize="{size}" rasterYSize="{size}">
-  <SRS>EPSG:4326</SRS>
-  <GeoTransform>{left!r}, {ARCSEC!r}, 0.0, {top!r}, 0.0, {-ARCSEC!r}</GeoTransform>
-  <VRTRasterBand dataType="Int16" band="1">
-    <NoDataValue>-32768</NoDataValue>
-{chr(10).join(sources)}
-  </VRTRasterBand>
-</VRTDataset>
-""")
-
-
-def spec(path: str, dtm: str, name: str, launch, landing) -> str:
+def spec(path: str, dtm, name: str, launch, landing) -> str:
+    dtm_toml = f'"{dtm}"' if isinstance(dtm, str) else "[" + ", ".join(f'"{t}"' for t in dtm) + "]"
     with open(path, "w") as fh:
         fh.write(f"""[mission]
 name = "{name}"
-dtm = "{dtm}"
+dtm = {dtm_toml}
 launch = [{launch[0]}, {launch[1]}]
 landing = [{landing[0]}, {landing[1]}]
 
@@ -149,16 +123,15 @@ def main() -> None:
     t0 = time.perf_counter()
     if not os.path.exists(tile):
         make_tile(tile)
-    tiles = [(tile, 1, 0)]
-    for name, dlat, dlon, row, col in (("n44w071_1s.tif", 0, 1, 1, 1), ("n45w072_1s.tif", 1, 0, 0, 0),
-                                       ("n45w071_1s.tif", 1, 1, 0, 1)):
+    tiles = [(tile, 0, 0)]
+    for name, dlat, dlon in (("n44w071_1s.tif", 0, 1), ("n45w072_1s.tif", 1, 0), ("n45w071_1s.tif", 1, 1)):
         path = os.path.join(work, name)
         if not os.path.exists(path):
             make_neighbour(tile, path, dlat, dlon)
-        tiles.append((path, row, col))
-    mosaic = os.path.join(work, "mosaic_2x2.vrt")
-    make_vrt(tiles, mosaic)
-    print(f"rasters in {work} ({time.perf_counter() - t0:.1f} s): tile 3601 x 3601, mosaic 7201 x 7201 (VRT)")
+        tiles.append((path, dlat, dlon))
+    mosaic = [t for t, _, _ in tiles]  # a spec's list of tiles: one VRT mosaic (nica_mission.mosaic)
+    print(f"rasters in {work} ({time.perf_counter() - t0:.1f} s): tile 3601 x 3601, mosaic of 4 tiles "
+          "7201 x 7201")
 
     short = ((44.2580, -71.4400), (44.2800, -71.3700))        # Bretton Woods to the Mt Washington road, ~6 km
     long = ((44.2270, -71.7470), (44.3900, -71.1750))         # Franconia to Gorham, ~47 km

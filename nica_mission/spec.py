@@ -2,7 +2,8 @@
 
 Sections and keys (``missions/north_tehran.toml`` is a complete example)::
 
-    [mission]     name, dtm (relative to the spec file), launch = [lat, lon], landing = [lat, lon],
+    [mission]     name, dtm (relative to the spec file; a list of tiles on one grid makes a mosaic),
+                  launch = [lat, lon], landing = [lat, lon],
                   search_margin_m (optional: how far around the launch-landing box the path may roam)
     [vehicle]     type ("multirotor" | "fixed_wing"), cruise_speed_mps, climb_rate_mps, descent_rate_mps
     [constraints] clearance_m (S_d), max_turn_deg (theta_s), ceiling_amsl_m (A^L), takeoff_agl_m
@@ -43,7 +44,7 @@ AUTOPILOTS = ("ardupilot", "px4")
 @dataclass(frozen=True)
 class MissionSection:
     name: str
-    dtm: str
+    dtm: str | tuple[str, ...]   # a DTM, or the tiles of a mosaic
     launch: tuple[float, float]
     landing: tuple[float, float]
     search_margin_m: float | None = None
@@ -144,6 +145,18 @@ def _latlon(path: str, value: Any) -> tuple[float, float]:
     return (lat, lon)
 
 
+def _dtm(value: Any, base_dir: str | None):
+    """A DTM path, or a list of tile paths (a mosaic), each relative to the spec's folder."""
+    def resolve(path: str) -> str:
+        return path if base_dir is None or os.path.isabs(path) else os.path.normpath(os.path.join(base_dir, path))
+
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise SpecError("mission.dtm: expected a DTM path or a non-empty list of tile paths, got []")
+        return tuple(resolve(_text(f"mission.dtm[{i}]", v)) for i, v in enumerate(value))
+    return resolve(_text("mission.dtm", value))
+
+
 _SECTIONS = ("mission", "vehicle", "constraints", "planner", "output")
 PATTERNS = ("all_pairs", "hub_and_spoke")
 
@@ -169,9 +182,7 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
     for key in ("name", "dtm", "launch", "landing"):
         if key not in m:
             raise SpecError(f"mission.{key}: missing")
-    dtm = _text("mission.dtm", m["dtm"])
-    if base_dir is not None and not os.path.isabs(dtm):
-        dtm = os.path.normpath(os.path.join(base_dir, dtm))
+    dtm = _dtm(m["dtm"], base_dir)
     margin = m.get("search_margin_m")
     mission = MissionSection(
         name=_text("mission.name", m["name"]), dtm=dtm,

@@ -467,12 +467,20 @@ class TerrainSource:
         import rasterio
         from rasterio.errors import RasterioIOError
 
-        path = os.fspath(path)
-        if not os.path.exists(path):
-            raise TerrainError(f"{path}: no such DTM file")
+        if isinstance(path, (list, tuple)):  # tiles: one raster through a VRT mosaic (nica_mission.mosaic)
+            from .mosaic import mosaic_vrt
+
+            tiles = tuple(os.fspath(t) for t in path)
+            dataset = mosaic_vrt(tiles)
+            path = f"mosaic of {len(tiles)} tiles ({', '.join(os.path.basename(t) for t in tiles)})"
+        else:
+            path = dataset = os.fspath(path)
+            if not os.path.exists(path):
+                raise TerrainError(f"{path}: no such DTM file")
         self.path = path
+        self._dataset = dataset
         try:
-            self._ds = rasterio.open(path)
+            self._ds = rasterio.open(dataset)
         except RasterioIOError as exc:
             raise TerrainError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") from None
         ds = self._ds
@@ -530,7 +538,7 @@ class TerrainSource:
             from rasterio.windows import Window
 
             # A window asks for the range when the planner first needs it, maybe after its source was closed.
-            ds = self._ds if not self._ds.closed else rasterio.open(self.path)
+            ds = self._ds if not self._ds.closed else rasterio.open(self._dataset)
             try:
                 rows, cols = self.shape
                 block = max(1, ds.block_shapes[0][0])
@@ -592,8 +600,9 @@ def terrain_around(source: TerrainSource, lat_deg, lon_deg, margin_m: float, *, 
 
 
 def open_source(path) -> TerrainSource:
-    """Open a single-band GeoTIFF DTM (heights in metres AMSL) for window reads. Raises :class:`TerrainError`
-    with a one-line message for a missing file, a non-raster, a raster without CRS or rotated."""
+    """Open a single-band DTM (heights in metres AMSL; a GeoTIFF, a VRT, or a list of tiles on one grid, see
+    :mod:`nica_mission.mosaic`) for window reads. Raises :class:`TerrainError` with a one-line message for a
+    missing file, a non-raster, a raster without CRS or rotated."""
     return TerrainSource(path)
 
 

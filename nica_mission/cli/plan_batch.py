@@ -172,7 +172,8 @@ def _draw_maps(out: str, routes, outcomes) -> list[str]:
         by_dtm.setdefault(r.spec.mission.dtm, []).append((r, o))
     written = []
     for dtm, pairs in by_dtm.items():
-        stem = os.path.splitext(os.path.basename(dtm))[0]
+        stem = os.path.splitext(os.path.basename(dtm if isinstance(dtm, str) else dtm[0]))[0] + \
+            ("" if isinstance(dtm, str) else f"_mosaic{len(dtm)}")
         path = os.path.join(out, "overview.png" if len(by_dtm) == 1 else f"overview_{stem}.png")
         groups = sorted({r.group for r, _ in pairs})
         n_ok = sum(o.feasible for _, o in pairs)

@@ -91,7 +91,9 @@ class _Terrains:
 
         self.dtm = dtm
         self._open = {}
-        if os.path.isdir(dtm):
+        if isinstance(dtm, tuple):  # a spec's mosaic of tiles
+            self.candidates = [dtm]
+        elif os.path.isdir(dtm):
             self.candidates = sorted(os.path.join(dtm, f) for f in os.listdir(dtm)
                                      if f.lower().endswith(DTM_EXTENSIONS))
             if not self.candidates:
