@@ -1,6 +1,6 @@
 """plan-batch throughput: all pairs among 10 stations (90 routes) on the shipped N44W072 tile.
 
-Runs ``nica-mission plan-batch missions/white_mountains_network.toml`` three times as a user would (a whole
+Runs ``nica-mission plan-batch missions/networks/white_mountains.toml`` three times as a user would (a whole
 process each, summary and overview map included): serially, with ``--workers 2`` and on a Dask LocalCluster
 (2 worker processes of 1 thread on 127.0.0.1, started here, the command given its address with ``--dask``).
 Then it times ``nica-mission plan`` as separate processes on a sample of the same routes (the shell loop a
@@ -28,7 +28,7 @@ import tempfile
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-NETWORK = os.path.join(REPO, "missions", "white_mountains_network.toml")
+NETWORK = os.path.join(REPO, "missions", "networks", "white_mountains.toml")
 
 
 def cli(*args, timeout=3600):

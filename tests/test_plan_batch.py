@@ -48,7 +48,7 @@ def test_all_pairs_and_hub_and_spoke_routes(tmp_path):
     hub = load_routes(network(tmp_path, f'pattern = "hub_and_spoke"\nhub = "pinkham_notch"\n{STATIONS}'))
     assert [r.name for r in hub] == ["pinkham_notch-to-franconia", "pinkham_notch-to-bretton_woods",
                                      "franconia-to-pinkham_notch", "bretton_woods-to-pinkham_notch"]
-    shipped = load_routes(f"{REPO}/missions/white_mountains_network.toml")
+    shipped = load_routes(f"{REPO}/missions/networks/white_mountains.toml")
     assert len(shipped) == 90 and len({r.name for r in shipped}) == 90
     single = load_routes(f"{REPO}/missions/damavand.toml")
     assert len(single) == 1 and single[0].name == "damavand"
@@ -147,7 +147,7 @@ def test_dask_gives_the_serial_batch():
     distributed = pytest.importorskip("distributed")
     from nica_mission.batch import plan_routes
 
-    routes = load_routes(f"{REPO}/missions/white_mountains_network.toml")[:3]
+    routes = load_routes(f"{REPO}/missions/networks/white_mountains.toml")[:3]
     routes = [r.__class__(r.name, r.origin, r.destination, r.spec.replace("planner", population=12, iterations=8),
                           r.group) for r in routes]
     serial = plan_routes(routes)
