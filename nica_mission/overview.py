@@ -62,6 +62,7 @@ def save_overview(path, routes, outcomes, *, title: str = "") -> None:
         elif w < MIN_ASPECT * h:
             grow = (MIN_ASPECT * h - w) / 2 / squash
             x0, x1 = x0 - grow, x1 + grow
+        view = (x0, x1, y0, y1)  # the map shows stations off the DTM too, on white
         win = from_bounds(x0, y0, x1, y1, src.transform)
         r0 = max(0, int(math.floor(win.row_off)))
         c0 = max(0, int(math.floor(win.col_off)))
@@ -90,6 +91,7 @@ def save_overview(path, routes, outcomes, *, title: str = "") -> None:
     fig.colorbar(sm, ax=ax, fraction=0.035, pad=0.02, shrink=0.8).set_label("terrain, m AMSL")
 
     n_ok = sum(o.feasible for o in outcomes)
+    drawn = set()
     for r, o in zip(routes, outcomes):
         if o.mission is not None:
             lat = [it.lat_deg for it in o.mission.items if it.x or it.y]
@@ -99,6 +101,10 @@ def save_overview(path, routes, outcomes, *, title: str = "") -> None:
             ax.plot(px, py, color=_OK_COLOR, lw=1.3, zorder=4, label=f"planned route ({n_ok})")
         else:
             m = r.spec.mission
+            pair = frozenset((m.launch, m.landing))
+            if pair in drawn:  # the way back lies on the way out: one dashed line shows both
+                continue
+            drawn.add(pair)
             px, py = to_dtm.transform(np.array([m.launch[1], m.landing[1]]), np.array([m.launch[0], m.landing[0]]))
             ax.plot(px, py, color=_BAD_COLOR, lw=1.4, ls=(0, (4, 3)), zorder=5,
                     label=f"refused route, straight line ({len(outcomes) - n_ok})")
@@ -109,6 +115,7 @@ def save_overview(path, routes, outcomes, *, title: str = "") -> None:
         ax.annotate(name, (sx, sy), xytext=(-6 if east else 6, 4), textcoords="offset points", fontsize=8,
                     weight="bold", ha="right" if east else "left", zorder=7,
                     bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.75))
+    left, right, bottom, top = min(left, view[0]), max(right, view[1]), min(bottom, view[2]), max(top, view[3])
     map_axes(ax, left, right, bottom, top, geographic=geographic)
     _scale_bar(ax, SimpleNamespace(crs=SimpleNamespace(is_geographic=geographic)), left, right, bottom, top,
                "lower right")
