@@ -389,20 +389,31 @@ class Envelope:
     """Quad maxima dilated by a radius: an upper bound of the terrain near a point, looked up in O(1)."""
 
     def __init__(self, terrain: Terrain, radius_quads: int):
-        from scipy.ndimage import maximum_filter
-
         r = max(0, int(radius_quads))
-        # The maximum over a (2r + 1)^2 square, beyond the grid +inf (not flyable): scipy's separable filter,
-        # two passes of 2r + 1 instead of (2r + 1)^2, and exactly the same maxima.
-        out = maximum_filter(terrain._quad_max, size=2 * r + 1, mode="constant", cval=np.inf)
         self.radius_quads = r
         self._terrain = terrain
-        self._grid = out
+        self._grid = _square_max(terrain._quad_max, r)
 
     def at_local(self, x_m, y_m):
         """Upper bound of the terrain AMSL near local points (fast lookup-table transform); +inf if outside."""
         t = self._terrain
         return t._lookup(self._grid, *t._raster_pixel_from_local(x_m, y_m, exact=False))
+
+
+def _square_max(q: np.ndarray, r: int) -> np.ndarray:
+    """The maximum over the (2r + 1) x (2r + 1) square around every cell, +inf (not flyable) beyond the grid.
+
+    Separable: the maximum along the rows, then along the columns, 2 (2r + 1) passes instead of (2r + 1)^2;
+    a maximum is exact, so the result is the same whatever the order."""
+    rows = np.pad(q, ((r, r), (0, 0)), mode="constant", constant_values=np.inf)
+    out = rows[:q.shape[0]].copy()
+    for d in range(1, 2 * r + 1):
+        np.maximum(out, rows[d:d + q.shape[0]], out=out)
+    cols = np.pad(out, ((0, 0), (r, r)), mode="constant", constant_values=np.inf)
+    out = cols[:, :q.shape[1]].copy()
+    for d in range(1, 2 * r + 1):
+        np.maximum(out, cols[:, d:d + q.shape[1]], out=out)
+    return out
 
 
 def _lookup(grid_q: np.ndarray, u, v, origin=(0, 0)):
