@@ -91,6 +91,10 @@ def main() -> None:
 
     import distributed
 
+    # The worker processes inherit this environment: one BLAS thread each, as the command line sets for
+    # itself (OpenBLAS threads spinning on the planner's small products oversubscribe the cores).
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   protocol="tcp", dashboard_address=None) as cluster:
         runs.append(batch("Dask LocalCluster (2 x 1 thread)", os.path.join(tmp, "dask"), "--dask",
