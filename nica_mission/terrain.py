@@ -318,6 +318,14 @@ class Terrain(RasterFrame):
     def max_height_m(self) -> float:
         return self._range()[1]
 
+    def __getstate__(self):
+        from dataclasses import replace
+
+        # A window's pending scan becomes its value: the open source it would use does not travel.
+        state = dict(self.__dict__, _height_range=self._range())
+        state["window"] = replace(self.window, height_range_m=state["_height_range"])
+        return state
+
     def _range(self) -> tuple[float, float]:
         if callable(self._height_range):  # a window's: the raster is scanned only when a caller needs it
             self._height_range = self._height_range()

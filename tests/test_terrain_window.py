@@ -98,3 +98,15 @@ def test_the_height_range_is_scanned_in_strips_and_only_when_needed(monkeypatch)
         assert src._range is None  # a window for validate: no scan of the raster
         assert (t.min_height_m, t.max_height_m) == (whole.min_height_m, whole.max_height_m)
         assert src._range == (whole.min_height_m, whole.max_height_m)
+
+
+def test_a_window_pickles_with_its_height_range(pair):
+    import pickle
+
+    whole, win, box = pair
+    again = pickle.loads(pickle.dumps(win))
+    x = np.linspace(box.x_min_m, box.x_max_m, 50)
+    y = np.linspace(box.y_min_m, box.y_max_m, 50)
+    assert np.array_equal(again.height(x, y), win.height(x, y))
+    assert (again.min_height_m, again.window.height_range_m) == (whole.min_height_m,
+                                                               (whole.min_height_m, whole.max_height_m))
