@@ -91,16 +91,17 @@ def main() -> None:
 
     import distributed
 
-    # The worker processes inherit this environment: one BLAS thread each, as the command line sets for
-    # itself (OpenBLAS threads spinning on the planner's small products oversubscribe the cores).
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    # The worker processes inherit this environment. Dask's nanny starts them with MALLOC_TRIM_THRESHOLD_
+    # (distributed.nanny.pre-spawn-environ), which turns off glibc's dynamic mmap threshold: every numpy
+    # temporary above 128 KiB is then mmap'ed and unmapped, and the planner ran 2-4x slower per route here.
+    # A fixed mmap threshold of 16 MiB keeps the population-sized arrays on the heap.
+    os.environ.setdefault("MALLOC_MMAP_THRESHOLD_", str(16 << 20))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   protocol="tcp", dashboard_address=None) as cluster:
         runs.append(batch("Dask LocalCluster (2 x 1 thread)", os.path.join(tmp, "dask"), "--dask",
                           cluster.scheduler_address))
 
-    step = max(1, len(routes) // args.sample)
+    step = max(1, len(routes) // args.sample + 1)  # not a multiple of the 9 routes per origin: a spread
     sample = routes[::step][:args.sample]
     plan_walls = []
     for r in sample:
