@@ -1,6 +1,6 @@
 """plan-batch throughput: all pairs among 10 stations (90 routes) on the shipped N44W072 tile.
 
-Runs ``nica-mission plan-batch missions/white_mountains_network.toml`` three times as a user would (a whole
+Runs ``nica-mission plan-batch missions/networks/white_mountains.toml`` three times as a user would (a whole
 process each, summary and overview map included): serially, with ``--workers 2`` and on a Dask LocalCluster
 (2 worker processes of 1 thread on 127.0.0.1, started here, the command given its address with ``--dask``).
 Then it times ``nica-mission plan`` as separate processes on a sample of the same routes (the shell loop a
@@ -28,7 +28,7 @@ import tempfile
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-NETWORK = os.path.join(REPO, "missions", "white_mountains_network.toml")
+NETWORK = os.path.join(REPO, "missions", "networks", "white_mountains.toml")
 
 
 def cli(*args, timeout=3600):
@@ -91,12 +91,17 @@ def main() -> None:
 
     import distributed
 
+    # The worker processes inherit this environment. Dask's nanny starts them with MALLOC_TRIM_THRESHOLD_
+    # (distributed.nanny.pre-spawn-environ), which turns off glibc's dynamic mmap threshold: every numpy
+    # temporary above 128 KiB is then mmap'ed and unmapped, and the planner ran 2-4x slower per route here.
+    # A fixed mmap threshold of 16 MiB keeps the population-sized arrays on the heap.
+    os.environ.setdefault("MALLOC_MMAP_THRESHOLD_", str(16 << 20))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   protocol="tcp", dashboard_address=None) as cluster:
         runs.append(batch("Dask LocalCluster (2 x 1 thread)", os.path.join(tmp, "dask"), "--dask",
                           cluster.scheduler_address))
 
-    step = max(1, len(routes) // args.sample)
+    step = max(1, len(routes) // args.sample + 1)  # not a multiple of the 9 routes per origin: a spread
     sample = routes[::step][:args.sample]
     plan_walls = []
     for r in sample:
