@@ -67,7 +67,7 @@ def run_mealpy(peer: str, problem, budget: int, population: int, seed: int):
 
     def objective(x):
         calls[0] += 1
-        return float(problem.evaluate(np.asarray(x, dtype=np.float64)[None, :])[0])
+        return _scalar(problem, np.asarray(x, dtype=np.float64)[None, :])
 
     spec = {"bounds": FloatVar(lb=problem.lower.tolist(), ub=problem.upper.tolist()), "obj_func": objective,
             "minmax": "min", "log_to": None}
@@ -81,10 +81,18 @@ def run_mealpy(peer: str, problem, budget: int, population: int, seed: int):
     return time.perf_counter() - t0, float(best.target.fitness), calls[0]
 
 
+def _scalar(problem, X) -> float:
+    """One number for mealpy, which has no constraint handling: the cost when feasible, else the static penalty
+    ``1e6 + cost + 100 cv`` (above every feasible mission time). Ours keep cost and violation apart."""
+    f, cv = problem.evaluate(X)
+    return float(f[0]) if cv[0] == 0 else 1.0e6 + float(f[0]) + 100.0 * float(cv[0])
+
+
 def run_ours(alg: str, problem, budget: int, population: int, seed: int):
     t0 = time.perf_counter()
     res = minimize(problem, alg, rng=seed, max_iterations=None, max_evaluations=budget, population=population)
-    return time.perf_counter() - t0, float(res.fun), int(res.nfev)
+    cost = float(res.fun) if res.maxcv == 0 else 1.0e6 + float(res.fun) + 100.0 * float(res.maxcv)
+    return time.perf_counter() - t0, cost, int(res.nfev)
 
 
 def objectives(kind: str):

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -67,11 +68,13 @@ class RunResult:
     algorithm: str
     seed: tuple
     fun: float
+    maxcv: float
     x: np.ndarray
     nfev: int
     nit: int
     seconds: float
     history_best: np.ndarray
+    history_maxcv: np.ndarray
     history_mean: np.ndarray
     history_nfev: np.ndarray
     final_mean: float
@@ -82,7 +85,9 @@ class RunResult:
         return (self.label == other.label and self.algorithm == other.algorithm and self.seed == other.seed
                 and self.nfev == other.nfev and self.nit == other.nit
                 and np.array_equal(self.x, other.x) and _same_float(self.fun, other.fun)
+                and _same_float(self.maxcv, other.maxcv)
                 and np.array_equal(self.history_best, other.history_best)
+                and np.array_equal(self.history_maxcv, other.history_maxcv)
                 and np.array_equal(self.history_mean, other.history_mean)
                 and np.array_equal(self.history_nfev, other.history_nfev) and self.extra == other.extra)
 
@@ -120,8 +125,9 @@ def execute(run: Run) -> RunResult:
         extra = {"feasible": bool(d.violations.feasible[0]), "time_s": float(d.time_s[0]),
                  "length_m": float(d.length_m[0])}
     return RunResult(label=run.label, algorithm=run.algorithm, seed=tuple(run.seed), fun=float(res.fun),
-                     x=None if res.x is None else np.asarray(res.x), nfev=int(res.nfev), nit=int(res.nit),
+                     maxcv=float(res.maxcv), x=None if res.x is None else np.asarray(res.x), nfev=int(res.nfev), nit=int(res.nit),
                      seconds=float(res.seconds), history_best=np.asarray(res.history_best),
+                     history_maxcv=np.asarray(res.history_maxcv),
                      history_mean=np.asarray(res.history_mean), history_nfev=np.asarray(res.history_nfev),
                      final_mean=float(res.history_mean[-1]), extra=extra)
 
@@ -333,16 +339,21 @@ def format_table3(summary: dict, runs: int) -> str:
 def convergence_curves(results: list[RunResult], label: str, key: str = "history_best",
                        stat: str = "mean") -> dict:
     """algorithm -> (generations, mean (or median) over runs of ``key`` per generation, mean evaluations per
-    generation). Runs that stopped at different generations are cut to the shortest."""
-    reduce = {"mean": np.mean, "median": np.median}[stat]
+    generation). Runs that stopped at different generations are cut to the shortest. For ``history_best`` a
+    run counts at a generation only once its best-so-far point is feasible (NaN while no run is)."""
+    reduce = {"mean": np.nanmean, "median": np.nanmedian}[stat]
     out = {}
     for (lab, alg), group in _groups(results).items():
         if lab != label:
             continue
         n = min(len(getattr(r, key)) for r in group)
-        curves = np.array([getattr(r, key)[:n] for r in group])
+        curves = np.array([getattr(r, key)[:n] for r in group], dtype=np.float64)
+        if key == "history_best":
+            curves[np.array([r.history_maxcv[:n] for r in group]) > 0] = np.nan
         nfev = np.array([r.history_nfev[:n] for r in group]).mean(axis=0)
-        out[alg] = (np.arange(n), reduce(curves, axis=0), nfev)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)             # all-NaN generations stay NaN
+            out[alg] = (np.arange(n), reduce(curves, axis=0), nfev)
     return out
 
 
@@ -421,15 +432,16 @@ def planner_runs(spec_path: str, algorithms=PAPER_ORDER, *, runs: int = 20, eval
 
 def summarize_planner(results: list[RunResult], seconds: float) -> dict:
     """``{"seconds": s, "scenarios": {label: {"NICA": {mean, median, best, feasible, runs, seconds_per_run,
-    evaluations, rank}, ...}}}``; rank 1 is the lowest mean cost."""
+    evaluations, rank}, ...}}}``. mean, median and best are over the runs that ended feasible (None when none
+    did); rank 1 has the most feasible runs, then the lowest median, then the lowest mean."""
     table: dict = {}
     for (label, alg), group in _groups(results).items():
-        cost = np.array([r.fun for r in group])
+        cost = np.array([r.fun for r in group if r.maxcv == 0])
         table.setdefault(label, {})[DISPLAY.get(alg, alg.upper())] = {
-            "mean": float(cost.mean()),
-            "median": float(np.median(cost)),
-            "best": float(cost.min()),
-            "feasible": int(sum(bool(r.extra.get("feasible", False)) for r in group)),
+            "mean": float(cost.mean()) if cost.size else None,
+            "median": float(np.median(cost)) if cost.size else None,
+            "best": float(cost.min()) if cost.size else None,
+            "feasible": int(sum(r.maxcv == 0 for r in group)),
             "runs": len(group),
             "seconds_per_run": float(np.mean([r.seconds for r in group])),
             "evaluations": float(np.mean([r.nfev for r in group])),
@@ -437,10 +449,15 @@ def summarize_planner(results: list[RunResult], seconds: float) -> dict:
                                                    if r.extra.get("feasible")]),
         }
     for per_alg in table.values():
-        order = sorted(per_alg, key=lambda a: (per_alg[a]["mean"], per_alg[a]["median"]))
+        order = sorted(per_alg, key=lambda a: (-per_alg[a]["feasible"], _or_inf(per_alg[a]["median"]),
+                                               _or_inf(per_alg[a]["mean"])))
         for rank, a in enumerate(order, start=1):
             per_alg[a]["rank"] = rank
     return {"seconds": float(seconds), "scenarios": table}
+
+
+def _or_inf(value):
+    return math.inf if value is None else value
 
 
 def _mean_or_none(values):
@@ -455,13 +472,17 @@ def format_planner(summary: dict) -> str:
                      f"{'s/run':>8s}{'evals':>9s}{'rank':>6s}")
         for a in sorted(per_alg, key=lambda a: per_alg[a]["rank"]):
             r = per_alg[a]
-            lines.append(f"  {a:10s}{r['mean']:14.6g}{r['median']:14.6g}{r['best']:14.6g}"
+            lines.append(f"  {a:10s}{_cell(r['mean'])}{_cell(r['median'])}{_cell(r['best'])}"
                          f"{str(r['feasible']) + '/' + str(r['runs']):>10s}{r['seconds_per_run']:8.2f}"
                          f"{r['evaluations']:9.0f}{r['rank']:6d}")
         lines.append("")
-    lines.append("Cost: mission time in seconds when feasible; an infeasible path costs 1e6 s plus penalties, so "
-                 "any feasible path ranks first.")
+    lines.append("Cost: mission time in seconds, over the runs that ended feasible (every algorithm ranks a "
+                 "feasible path before any infeasible one); rank: most feasible runs, then lowest median.")
     return "\n".join(lines)
+
+
+def _cell(value) -> str:
+    return f"{'-':>14s}" if value is None else f"{value:14.6g}"
 
 
 def elapsed(t0: float) -> float:

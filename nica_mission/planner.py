@@ -22,9 +22,10 @@ Objective and constraints (eq. 16, with the paper's stated goal of minimum missi
 * ``gradient_deg`` (fixed wing only): climb or descent angle beyond what the vehicle's vertical rate allows at
   cruise speed (a multirotor slows down instead, which the objective already charges).
 
-The scalar cost handed to the optimizers orders every feasible curve before every infeasible one:
-``cost = time`` when feasible, else ``INFEASIBLE_S + time + PENALTY_S * total_violation``; the violations are
-reported separately (:meth:`PlanningProblem.details`) so every result says whether it is feasible.
+The optimizers get the cost and the constraint violation apart (optimizers/base.py): ``evaluate(U) ->
+(time_s, cv)`` with ``cv = Violations.total`` (0 when feasible), and rank every feasible curve before every
+infeasible one by ``(cv, time)``; no sentinel cost. The violations one by one are in
+:meth:`PlanningProblem.details`.
 """
 
 from __future__ import annotations
@@ -40,8 +41,6 @@ from .errors import SpecError, TerrainError
 from .spec import MissionSpec
 from .terrain import LocalBox, Terrain
 
-INFEASIBLE_S = 1.0e6
-PENALTY_S = 100.0
 MIN_SAMPLES, MAX_SAMPLES = 64, 256
 
 
@@ -57,6 +56,8 @@ class Violations:
 
     @property
     def total(self) -> np.ndarray:
+        """The constraint violation handed to the optimizers: one weighted sum (m, with 10 m per degree and
+        1e4 for the whole curve off the DTM), 0 when feasible."""
         return (self.clearance_m + 10.0 * self.turn_deg + self.ceiling_m + 1.0e4 * self.outside
                 + 10.0 * self.gradient_deg)
 
@@ -74,7 +75,6 @@ class Details:
     time_s: np.ndarray
     length_m: np.ndarray
     violations: Violations
-    cost: np.ndarray
 
 
 class PlanningProblem:
@@ -184,12 +184,12 @@ class PlanningProblem:
         else:
             gradient = np.maximum(0.0, np.abs(tr.climb_angles_deg(pts)) - self.max_gradient_deg).max(axis=1)
         viol = Violations(clearance, turn, ceiling, outside, gradient)
-        total = viol.total
-        cost = np.where(total > 0, INFEASIBLE_S + time_s + PENALTY_S * total, time_s)
-        return Details(time_s, length, viol, cost)
+        return Details(time_s, length, viol)
 
-    def evaluate(self, U: np.ndarray) -> np.ndarray:
-        return self.details(U).cost
+    def evaluate(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(mission time s, constraint violation)`` of each decision vector (the optimizers' protocol)."""
+        d = self.details(U)
+        return d.time_s, d.violations.total
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ inside the functions.
   check uses (highest corner of each crossed cell quad), the clearance band S_d above it, the flown altitude,
   the ceiling, the waypoints and every violation;
 * 3-D: the DTM surface around the mission with the flown path;
-* convergence: the optimizer's best and population-mean cost per iteration (log scale; costs above the
-  infeasibility offset are penalised infeasible curves).
+* convergence: the optimizer's best and population-mean cost per iteration, and the constraint violation of
+  the best (the optimizers keep cost and violation apart: iterations whose best still violates are shaded).
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import os
 
 import numpy as np
 
-_INFEASIBLE_S = 1.0e6   # planner.INFEASIBLE_S (not imported: the planner pulls in the optimizers)
 _PATH_COLOR = "#1f4e9c"
 _BAD_COLOR = "#d62728"
 
@@ -385,10 +384,11 @@ def _dense_path(path, terrain):
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(zs)
 
 
-def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""):
+def draw_convergence(ax, history_best, history_mean=None, history_maxcv=None, *, algorithm: str = ""):
     """Best cost per iteration on a linear scale once feasible (infeasible iterations shaded) and, under it,
-    best and population mean on a log scale, where the penalised infeasible costs show."""
+    best and population mean on a log scale with the best's constraint violation (``history_maxcv``)."""
     best = np.asarray(history_best, float)
+    maxcv = np.zeros(best.size) if history_maxcv is None else np.asarray(history_maxcv, float)
     it = np.arange(best.size)
     fig = ax.figure
     spec = ax.get_subplotspec()
@@ -396,7 +396,7 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
     inner = spec.subgridspec(2, 1, height_ratios=[1.6, 1.0], hspace=0.08)
     top = fig.add_subplot(inner[0])
     low = fig.add_subplot(inner[1], sharex=top)
-    feasible = best < _INFEASIBLE_S
+    feasible = maxcv <= 0
     name = f" ({algorithm})" if algorithm else ""
     if feasible.any():
         k = int(np.flatnonzero(feasible)[0])
@@ -423,10 +423,10 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
     if history_mean is not None:
         low.plot(it, np.asarray(history_mean, float), color="#888888", lw=1.2, label="population mean")
     low.plot(it, best, color=_PATH_COLOR, lw=1.5, label="best")
+    if (maxcv > 0).any():
+        low.plot(it, np.where(maxcv > 0, maxcv, np.nan), color=_BAD_COLOR, lw=1.2, ls=":",
+                 label="violation of the best")
     low.set_yscale("log")
-    low.axhline(_INFEASIBLE_S, color=_BAD_COLOR, lw=0.8, ls=":")
-    low.text(it[-1], _INFEASIBLE_S, "infeasible above (penalised)", ha="right", va="bottom", fontsize=7,
-             color=_BAD_COLOR)
     low.set_xlabel("iteration")
     low.set_ylabel("cost (log)")
     low.legend(fontsize=7, loc="center right")
@@ -438,7 +438,8 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
 def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "", three_d: bool = True):
     """The mission's figure: map and 3-D view above, profile (and convergence when ``history``) below.
 
-    ``history`` is ``(history_best, history_mean)`` of the optimizer (the plan result's ``optimize``).
+    ``history`` is ``(history_best, history_mean[, history_maxcv])`` of the optimizer (the plan result's
+    ``optimize``).
     """
     _, plt = _mpl()
     from matplotlib.gridspec import GridSpec
@@ -458,7 +459,7 @@ def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "
         elif kind == "3d":
             draw_3d(fig.add_subplot(gs[0, k], projection="3d"), terrain, report)
         else:
-            draw_convergence(fig.add_subplot(gs[0, k]), history[0], history[1], algorithm=algorithm)
+            draw_convergence(fig.add_subplot(gs[0, k]), *history, algorithm=algorithm)
     draw_profile(fig.add_subplot(gs[1, :]), terrain, report)
     return fig
 

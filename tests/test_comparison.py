@@ -161,7 +161,10 @@ def test_benchmark_planner_command(tmp_path, capsys):
     assert set(rows) == {"ICA", "NICA", "PSO", "GA"}
     for row in rows.values():
         assert row["runs"] == 2 and row["evaluations"] == 300 and 0 <= row["feasible"] <= 2
-        assert row["best"] <= row["median"] <= max(row["mean"], row["median"])
+        if row["feasible"]:
+            assert row["best"] <= row["median"] == pytest.approx(row["mean"])     # 2 runs: median = mean
+        else:
+            assert row["best"] is row["median"] is row["mean"] is None
     assert sorted(r["rank"] for r in rows.values()) == [1, 2, 3, 4]
     assert data["budgets"]["north_tehran"]["evaluations"] == 300
     assert png.read_bytes()[:4] == b"\x89PNG"

@@ -100,7 +100,7 @@ def test_best_so_far_is_monotone_and_matches_the_best_point():
         res = minimize(FUNCTIONS["F1"], name, rng=2, max_iterations=40, population=30)
         assert np.all(np.diff(res.history_best) <= 0)
         assert res.history_best[-1] == res.fun
-        assert FUNCTIONS["F1"].evaluate(res.x[None, :])[0] == res.fun
+        assert FUNCTIONS["F1"](res.x[None, :])[0] == res.fun and res.maxcv == 0
 
 
 def test_unknown_algorithms_and_options_are_refused():
@@ -169,14 +169,70 @@ def test_nan_costs_count_as_infinitely_bad():
         assert np.isfinite(res.fun) and res.x[0] <= 3.0
 
 
+class Walled(Bowl):
+    """The bowl with the constraint x_0 >= 3 (its free minimum at x_0 = 1.25 is infeasible): cv = max(0, 3 - x_0).
+    Infeasible points are cheaper, so only a ranking that puts feasibility first ends at the wall."""
+
+    def evaluate(self, X):
+        return super().evaluate(X), np.maximum(0.0, 3.0 - X[:, 0])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_cost_and_violation_stay_apart_and_feasible_points_rank_first(name):
+    res = minimize(Walled(), name, rng=0, max_iterations=100, population=40)
+    assert res.maxcv == 0 and res.success and res.x[0] >= 3.0
+    assert res.fun == pytest.approx(1.75 ** 2, abs=0.05)            # at the wall: (3 - 1.25)^2, other axes at 0
+    assert np.all(res.population_cv >= 0) and res.population_cv.shape == res.population_fun.shape
+    cv = res.history_maxcv
+    assert np.all(np.diff(cv) <= 0) and cv[-1] == 0                  # the best's violation never grows
+    # Once feasible, the best cost only falls; before, it may rise (a feasible point beats a cheaper infeasible one)
+    feasible = cv == 0
+    assert np.all(np.diff(res.history_best[feasible]) <= 0)
+
+
+def test_evaluator_ranks_by_violation_then_cost():
+    from nica_mission.optimizers import Evaluator
+
+    class Pairs:
+        lower, upper = np.zeros(1), np.ones(1)
+
+        def __init__(self, f, cv):
+            self.out = (np.array(f, float), np.array(cv, float))
+
+        def evaluate(self, X):
+            return self.out
+
+    ev = Evaluator(Pairs([1.0, 5.0, 0.5, 7.0], [2.0, 0.0, 1.0, 0.0]), None)
+    ev(np.arange(4.0)[:, None])
+    assert (ev.best_fun, ev.best_cv, ev.best_x[0]) == (5.0, 0.0, 1.0)
+    ev = Evaluator(Pairs([1.0, 0.2, np.nan], [2.0, 1.0, 0.0]), None)
+    f, cv = ev(np.arange(3.0)[:, None])
+    assert (ev.best_fun, ev.best_cv) == (0.2, 1.0) and f[2] == cv[2] == np.inf      # a NaN is infinitely bad
+    with pytest.raises(OptimizerError, match="negative"):
+        Evaluator(Pairs([1.0], [-1.0]), None)(np.zeros((1, 1)))
+
+
+def test_merit_keeps_the_order_of_violation_then_cost():
+    from nica_mission.optimizers.base import merit, ranking
+
+    rng = np.random.default_rng(3)
+    f = rng.normal(size=200)
+    cv = np.where(rng.random(200) < 0.5, 0.0, rng.random(200))
+    m = merit(f, cv)
+    order = ranking(f, cv)
+    assert np.all(np.diff(m[order]) >= 0)
+    assert np.all(cv[order][:int((cv == 0).sum())] == 0)
+    assert merit(f, np.zeros(200)) is f
+
+
 # ----- F1-F4 -----------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", sorted(FUNCTIONS))
 def test_benchmark_functions_reach_their_true_minimum_at_argmin(name):
     f = FUNCTIONS[name]
-    assert f.evaluate(np.array([f.argmin]))[0] == pytest.approx(f.true_minimum, abs=2e-6)
+    assert f(np.array([f.argmin]))[0] == pytest.approx(f.true_minimum, abs=2e-6)
     g = np.linspace(-10, 10, 801)
     X = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
-    assert f.evaluate(X).min() >= f.true_minimum - 1e-6
+    assert f(X).min() >= f.true_minimum - 1e-6
     assert set(f.paper) == {"ICA", "NICA", "PSO", "GA"} and all(len(v) == 3 for v in f.paper.values())
     assert f.lower.shape == f.upper.shape == (2,)
 
@@ -184,18 +240,18 @@ def test_benchmark_functions_reach_their_true_minimum_at_argmin(name):
 def test_benchmark_functions_are_vectorised_and_check_their_input():
     X = np.random.default_rng(0).uniform(-10, 10, (50, 2))
     for f in FUNCTIONS.values():
-        assert np.allclose(f.evaluate(X), [f.evaluate(x[None, :])[0] for x in X])
+        assert np.allclose(f(X), [f(x[None, :])[0] for x in X])
     with pytest.raises(ValueError):
-        FUNCTIONS["F1"].evaluate(np.zeros(2))
+        FUNCTIONS["F1"](np.zeros(2))
 
 
 def test_f4_and_f3_closed_forms():
     F3, F4 = FUNCTIONS["F3"], FUNCTIONS["F4"]
     x = np.array([[0.3, -1.7]])
-    assert F4.evaluate(x)[0] == pytest.approx(0.3 * np.sin(1.2) + 1.1 * -1.7 * np.sin(-3.4))
-    assert F3.evaluate(x)[0] == pytest.approx(sum(abs(v) - 10 * np.cos(np.sqrt(abs(10 * v))) for v in x[0]))
+    assert F4(x)[0] == pytest.approx(0.3 * np.sin(1.2) + 1.1 * -1.7 * np.sin(-3.4))
+    assert F3(x)[0] == pytest.approx(sum(abs(v) - 10 * np.cos(np.sqrt(abs(10 * v))) for v in x[0]))
     # F3's trap: the second-best basin lies at about -16.13.
-    assert F3.evaluate(np.array([[0.0, 3.97]]))[0] < -16.0
+    assert F3(np.array([[0.0, 3.97]]))[0] < -16.0
 
 
 def test_bessel_j0_against_known_values():
@@ -205,4 +261,4 @@ def test_bessel_j0_against_known_values():
         assert bessel_j0(np.array([x]))[0] == pytest.approx(v, abs=1e-7)
     # F2 at its true minimum uses it: the table's minimum must come out of the function itself
     f2 = FUNCTIONS["F2"]
-    assert f2.evaluate(np.array([f2.argmin]))[0] == pytest.approx(f2.true_minimum, abs=1e-6)
+    assert f2(np.array([f2.argmin]))[0] == pytest.approx(f2.true_minimum, abs=1e-6)

@@ -70,7 +70,8 @@ def test_figure_panels(default_mission):
     spec = load_spec(DEFAULT_SPEC)
     terrain = open_terrain(spec.mission.dtm)
     rep = validate(default_mission, terrain, Limits.from_spec(spec))
-    fig = mission_figure(default_mission, terrain, rep, history=([2e6, 1.5e6, 5000, 4000], [3e6] * 4))
+    fig = mission_figure(default_mission, terrain, rep, history=([5200, 5100, 5000, 4000], [6000] * 4,
+                                                                [30.0, 2.0, 0.0, 0.0]))
     titles = [ax.get_title() for ax in fig.axes]
     assert any(t.startswith("map") for t in titles) and any(t.startswith("altitude profile") for t in titles)
     assert any(t.startswith("3-D") for t in titles) and any(t.startswith("convergence") for t in titles)

@@ -220,7 +220,7 @@ def run_planner(args) -> int:
             path = args.plot or f"fig8_{_slug(m['label'])}.png"
             cmp.plot_convergence(cmp.convergence_curves(results, m["label"]), path,
                                  title=f"{m['label']} (Fig. 8): best cost, mean of {args.runs} runs",
-                                 ylabel="best cost, s (infeasible: >= 1e6)",
+                                 ylabel="best mission time, s (feasible runs)",
                                  log=True, dashed=cmp.convergence_curves(results, m["label"], stat="median"))
             print(f"wrote {path}", file=out)
     if args.json:

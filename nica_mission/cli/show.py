@@ -45,7 +45,8 @@ def plot_plan(path: str, result, mission) -> None:
 
     report = validate(mission, result.terrain, Limits.from_spec(result.spec))
     opt = result.optimize
-    save_mission_figure(path, mission, result.terrain, report, history=(opt["history_best"], opt["history_mean"]),
+    save_mission_figure(path, mission, result.terrain, report, history=(opt["history_best"], opt["history_mean"],
+                                                                    opt["history_maxcv"]),
                         algorithm=result.spec.planner.algorithm)
 
 

@@ -2,10 +2,22 @@
 
     result = minimize(problem, "nica", rng=7, max_iterations=200)
 
-A *problem* has ``lower`` and ``upper`` bound arrays of shape (dim,) and ``evaluate(X) -> ndarray`` mapping a
-whole population X of shape (n, dim) to costs of shape (n,) in one call (minimisation). The
-:class:`Evaluator` is the only thing that calls it: it counts evaluated points (not calls), refuses to exceed
-the budget and tracks the best point ever evaluated, so every algorithm reports best-so-far the same way.
+A *problem* has ``lower`` and ``upper`` bound arrays of shape (dim,) and ``evaluate(X) -> (f, cv)`` mapping a
+whole population X of shape (n, dim) in one call to its costs ``f`` (minimisation) and its constraint
+violations ``cv`` >= 0, both of shape (n,); ``cv == 0`` is feasible. An unconstrained problem may return ``f``
+alone (cv = 0). The cost and the violation stay apart, as scipy's ``OptimizeResult.maxcv``: no sentinel cost
+folds feasibility into ``f``.
+
+Ranking (Deb, "An efficient constraint handling method for genetic algorithms", CMAME 186, 2000): a feasible
+point beats an infeasible one, two infeasible points compare by their violation, two feasible ones by their
+cost, i.e. the order of the pairs ``(cv, f)``. :func:`improves`, :func:`ranking` and :func:`best_index` apply it;
+algorithms that need one number per point (ICA's powers, NICA's masses) use :func:`merit`, Deb's
+parameter-less scalar with the same order. Without violations all of them reduce to plain comparisons of
+``f`` (and cost nothing more).
+
+The :class:`Evaluator` is the only thing that calls ``evaluate``: it counts evaluated points (not calls),
+refuses to exceed the budget and tracks the best point ever evaluated by that ranking, so every algorithm
+reports best-so-far the same way.
 
 An algorithm is a subclass of :class:`Optimizer` that declares its options (name -> default, check) and fills
 two hooks: ``initialize()`` (evaluate the first population) and ``step()`` (one generation). Randomness comes
@@ -26,11 +38,12 @@ from ..errors import OptimizerError
 class OptimizeResult(dict):
     """Result of :func:`minimize`: a dict with attribute access (as scipy's).
 
-    Keys: ``x`` (best point), ``fun`` (its cost), ``nit`` (generations run), ``nfev`` (points evaluated),
-    ``history_best`` / ``history_mean`` (best-so-far and population-mean cost after initialisation and after
-    each generation: ``nit + 1`` values), ``history_nfev`` (evaluations used at each of those points),
-    ``population`` / ``population_fun`` (final population), ``algorithm``, ``seconds``, ``success``,
-    ``message``.
+    Keys: ``x`` (best point), ``fun`` (its cost), ``maxcv`` (its constraint violation, 0 when feasible),
+    ``nit`` (generations run), ``nfev`` (points evaluated), ``history_best`` / ``history_maxcv`` /
+    ``history_mean`` (cost and violation of the best-so-far point and the population-mean cost after
+    initialisation and after each generation: ``nit + 1`` values), ``history_nfev`` (evaluations used at each
+    of those points), ``population`` / ``population_fun`` / ``population_cv`` (final population),
+    ``algorithm``, ``seconds``, ``success`` (a finite cost and no violation), ``message``.
     """
 
     def __getattr__(self, name):
@@ -42,12 +55,12 @@ class OptimizeResult(dict):
     __setattr__ = dict.__setitem__
 
     def __repr__(self) -> str:
-        keys = ("algorithm", "fun", "nit", "nfev", "seconds", "message")
+        keys = ("algorithm", "fun", "maxcv", "nit", "nfev", "seconds", "message")
         return "OptimizeResult(" + ", ".join(f"{k}={self.get(k)!r}" for k in keys) + ")"
 
 
 class Evaluator:
-    """Counts evaluations, enforces the budget exactly, and keeps the best point seen."""
+    """Counts evaluations, enforces the budget exactly, and keeps the best point seen (by ``(cv, f)``)."""
 
     def __init__(self, problem, max_evaluations: int | None):
         self.problem = problem
@@ -55,30 +68,73 @@ class Evaluator:
         self.nfev = 0
         self.best_x: np.ndarray | None = None
         self.best_fun = math.inf
+        self.best_cv = math.inf
 
     @property
     def remaining(self) -> int | float:
         return math.inf if self.max_evaluations is None else self.max_evaluations - self.nfev
 
-    def __call__(self, X: np.ndarray) -> np.ndarray:
+    def __call__(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(f, cv)`` of the points ``X`` (fresh arrays: callers keep them)."""
         X = np.asarray(X, dtype=np.float64)
         n = X.shape[0]
         if n > self.remaining:
             raise OptimizerError(f"evaluation budget exceeded: {n} asked, {self.remaining} left")
         if n == 0:
-            return np.empty(0)
-        f = np.array(self.problem.evaluate(X), dtype=np.float64)    # our own copy: callers keep it
-        if f.shape != (n,):
-            raise OptimizerError(f"problem.evaluate returned shape {f.shape}, expected ({n},)")
-        i = int(f.argmin())                      # the first NaN if there is one
-        if math.isnan(f[i]):                     # a failed evaluation counts as infinitely bad
-            f[np.isnan(f)] = np.inf
-            i = int(f.argmin())
+            return np.empty(0), np.empty(0)
+        out = self.problem.evaluate(X)
+        if isinstance(out, tuple):
+            if len(out) != 2:
+                raise OptimizerError(f"problem.evaluate returned a tuple of {len(out)}, expected (f, cv)")
+            f, cv = np.array(out[0], dtype=np.float64), np.array(out[1], dtype=np.float64)
+        else:
+            f, cv = np.array(out, dtype=np.float64), np.zeros(n)
+        if f.shape != (n,) or cv.shape != (n,):
+            raise OptimizerError(f"problem.evaluate returned shapes {f.shape} and {cv.shape}, expected ({n},)")
+        if math.isnan(f.sum() + cv.sum()):           # a failed evaluation counts as infinitely bad and infeasible
+            bad = np.isnan(f) | np.isnan(cv)
+            f[bad], cv[bad] = np.inf, np.inf
+        if cv.min() < 0:
+            raise OptimizerError("problem.evaluate returned a negative constraint violation")
         self.nfev += n
-        if f[i] < self.best_fun:
-            self.best_fun = float(f[i])
+        i = best_index(f, cv)
+        if (cv[i], f[i]) < (self.best_cv, self.best_fun):
+            self.best_fun, self.best_cv = float(f[i]), float(cv[i])
             self.best_x = X[i].copy()
+        return f, cv
+
+
+def improves(f: np.ndarray, cv: np.ndarray, f_ref: np.ndarray, cv_ref: np.ndarray) -> np.ndarray:
+    """Where ``(cv, f)`` ranks strictly before ``(cv_ref, f_ref)`` (Deb's rule), elementwise."""
+    if not (cv.any() or cv_ref.any()):
+        return f < f_ref
+    return (cv < cv_ref) | ((cv == cv_ref) & (f < f_ref))
+
+
+def ranking(f: np.ndarray, cv: np.ndarray) -> np.ndarray:
+    """Indices from best to worst by ``(cv, f)``; ties keep their order (a stable sort)."""
+    if not cv.any():
+        return np.argsort(f, kind="stable")
+    return np.lexsort((f, cv))
+
+
+def best_index(f: np.ndarray, cv: np.ndarray) -> int:
+    """The first best point by ``(cv, f)``."""
+    if not cv.any():
+        return int(f.argmin())
+    low = cv.min()
+    return int(np.where(cv == low, f, np.inf).argmin()) if math.isfinite(low) else int(f.argmin())
+
+
+def merit(f: np.ndarray, cv: np.ndarray) -> np.ndarray:
+    """One number per point in the order of ``(cv, f)`` (Deb 2000): ``f`` where feasible, the worst feasible
+    cost of the set plus ``cv`` where not (``cv`` alone when nothing is feasible). ``f`` itself when every
+    point is feasible. Two infeasible points with equal ``cv`` tie (their costs do not count)."""
+    if not cv.any():
         return f
+    feasible = (cv == 0) & np.isfinite(f)
+    worst = float(f[feasible].max()) if feasible.any() else 0.0
+    return np.where(cv == 0, f, worst + cv)
 
 
 def _positive_int(v):
@@ -166,6 +222,7 @@ class Optimizer:
         self.iteration = 0
         self.initialize()
         hist_best = [self.evaluate.best_fun]
+        hist_cv = [self.evaluate.best_cv]
         hist_mean = [self.population_mean()]
         hist_nfev = [self.evaluate.nfev]
         message = "maximum number of iterations reached"
@@ -176,6 +233,7 @@ class Optimizer:
             self.iteration += 1
             self.step()
             hist_best.append(self.evaluate.best_fun)
+            hist_cv.append(self.evaluate.best_cv)
             hist_mean.append(self.population_mean())
             hist_nfev.append(self.evaluate.nfev)
             if callback is not None and callback(self.iteration, self.evaluate.best_fun):
@@ -185,11 +243,15 @@ class Optimizer:
             if max_iterations is not None and self.evaluate.remaining <= 0:
                 message = "evaluation budget used"
         X, F = self.population_arrays()
+        ev = self.evaluate
+        if ev.best_cv > 0:
+            message += "; no feasible point found"
         return OptimizeResult(
-            x=self.evaluate.best_x, fun=self.evaluate.best_fun, nit=self.iteration, nfev=self.evaluate.nfev,
-            history_best=np.asarray(hist_best), history_mean=np.asarray(hist_mean),
-            history_nfev=np.asarray(hist_nfev), population=X, population_fun=F, algorithm=self.name,
-            seconds=time.perf_counter() - t0, success=bool(np.isfinite(self.evaluate.best_fun)), message=message)
+            x=ev.best_x, fun=ev.best_fun, maxcv=ev.best_cv, nit=self.iteration, nfev=ev.nfev,
+            history_best=np.asarray(hist_best), history_maxcv=np.asarray(hist_cv), history_mean=np.asarray(hist_mean),
+            history_nfev=np.asarray(hist_nfev), population=X, population_fun=F, population_cv=self.cv.copy(),
+            algorithm=self.name, seconds=time.perf_counter() - t0,
+            success=bool(math.isfinite(ev.best_fun) and ev.best_cv == 0), message=message)
 
     def population_arrays(self):
         return self.X, self.f
@@ -216,7 +278,8 @@ def minimize(problem, algorithm="nica", *, rng=None, max_iterations: int | None 
     ``rng`` is a seed or a ``numpy.random.Generator``; the same seed gives the same result bit for bit.
     The run stops after ``max_iterations`` generations or when ``max_evaluations`` points have been
     evaluated, whichever comes first (give ``max_iterations=None`` to run on budget alone).
-    ``callback(iteration, best_fun)`` is called after each generation; returning True stops the run.
+    ``callback(iteration, best_fun)`` is called after each generation; returning True stops the run. The result's
+    ``fun`` and ``maxcv`` are the cost and the constraint violation of the best point by ``(cv, f)``.
     """
     from . import ALGORITHMS
 

@@ -1,10 +1,11 @@
 """The paper's benchmark functions F1-F4 (its Table 1) as vectorised problems, with their true minima.
 
 Each problem is 2-D on [-10, 10]^2 (F3 takes any dimension) and evaluates a whole population at once:
-``evaluate(X)`` maps X of shape (n, dim) to (n,). ``true_minimum`` and ``argmin`` come from a 4001 x 4001
-grid plus local refinement (../shared/paper/NOTES.md), refined further by Nelder-Mead to 7 digits; ``paper`` holds the paper's Table 3 row for each
-algorithm as ``(average best-so-far, median best-so-far, average mean fitness)``; ``note`` says where our
-reading of the garbled formula, or the paper's numbers, differ and why.
+``f(X)`` maps X of shape (n, dim) to (n,) values; ``evaluate(X)`` gives the optimizers ``(values, zeros)``
+(no constraints). ``true_minimum`` and ``argmin`` come from a 4001 x 4001 grid plus local refinement
+(../shared/paper/NOTES.md), refined further by Nelder-Mead to 7 digits; ``paper`` holds the paper's Table 3
+row for each algorithm as ``(average best-so-far, median best-so-far, average mean fitness)``; ``note`` says
+where our reading of the garbled formula, or the paper's numbers, differ and why.
 
 The readings (they match Haupt & Haupt, *Practical Genetic Algorithms*, 2004, test functions f13, f14, f5,
 f7)::
@@ -51,14 +52,17 @@ class BenchmarkFunction:
     def upper(self) -> np.ndarray:
         return np.full(self.dim, self.bound)
 
-    def evaluate(self, X: np.ndarray) -> np.ndarray:
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        """The function's values at the points X, shape (n, dim) -> (n,)."""
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != self.dim:
             raise ValueError(f"{self.name}: expected points of shape (n, {self.dim}), got {X.shape}")
         return _FORMULAS[self.name](X)
 
-    def __call__(self, X):
-        return self.evaluate(X)
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The optimizers' protocol (base.py): ``(f, cv)``, unconstrained, so cv = 0."""
+        f = self(X)
+        return f, np.zeros(f.shape)
 
 
 def _f1(X):

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Optimizer, checks
+from .base import Optimizer, checks, merit, ranking
 
 
 def _non_negative_int(v):
@@ -51,18 +51,18 @@ class GA(Optimizer):
 
     def initialize(self) -> None:
         self.X = self.random_population(self.params["population"])
-        self.f = self.evaluate(self.X)
+        self.f, self.cv = self.evaluate(self.X)
 
     def step(self) -> None:
         p = self.params
         n, dim = self.X.shape
-        order = np.argsort(self.f, kind="stable")
+        order = ranking(self.f, self.cv)
         elite = order[:p["elite"]]
         k = int(min(n - elite.size, self.evaluate.remaining))
         pairs = (k + 1) // 2
         # Tournament selection of 2 * pairs parents.
         entrants = self.rng.integers(0, n, size=(2 * pairs, p["tournament"]))
-        winners = entrants[np.arange(2 * pairs), self.f[entrants].argmin(axis=1)]
+        winners = entrants[np.arange(2 * pairs), merit(self.f, self.cv)[entrants].argmin(axis=1)]
         parents = self.X.take(winners, axis=0).reshape(2, pairs, dim)     # parents[0] = p, parents[1] = q
         # Blend crossover on a share of the pairs: (child_1, child_2) = (p + b_1 (q - p), q + b_2 (p - q)).
         cross = self.rng.random((pairs, 1)) < p["crossover"]
@@ -73,8 +73,9 @@ class GA(Optimizer):
         noise = self.rng.standard_normal(children.shape) * (p["mutation_scale"] * self._width)
         children = np.where(mutate, children + noise, children)
         self.clip(children, out=children)
-        fc = self.evaluate(children)
+        fc, cvc = self.evaluate(children)
         survivors = order[elite.size:elite.size + (n - elite.size - k)]
         keep = np.concatenate([elite, survivors])
         self.X = np.concatenate([self.X.take(keep, axis=0), children])
         self.f = np.concatenate([self.f[keep], fc])
+        self.cv = np.concatenate([self.cv[keep], cvc])

@@ -15,7 +15,8 @@ proportion to the imperialists' normalised power. Each generation:
    weakest colony of the weakest empire moves to ``argmax D``. An empire left without colonies is
    eliminated and its imperialist becomes a colony of the winner.
 
-Normalised powers subtract the maximum cost (``C_n = c_n - max c``), so they are shift-invariant and keep the
+Every comparison and power uses the countries' merit (base.merit: the cost, or Deb's scalar for infeasible
+countries), so a feasible country always outranks an infeasible one. Normalised powers subtract the maximum cost (``C_n = c_n - max c``), so they are shift-invariant and keep the
 ranking for negative costs (mealpy 3.0.2's ``c - (max + min)`` does not). The population size is constant:
 a colony changes empire by relabelling, never by copying. Degenerate cases: when all costs in a comparison
 are equal, powers are uniform.
@@ -32,7 +33,7 @@ import math
 
 import numpy as np
 
-from .base import Optimizer, checks
+from .base import Optimizer, checks, merit
 
 
 def _normalised_power(cost: np.ndarray) -> np.ndarray:
@@ -61,9 +62,10 @@ class ICA(Optimizer):
         n = p["population"]
         n_imp = min(p["n_imperialists"], max(1, n - 1))
         X = self.random_population(n)
-        f = self.evaluate(X)
+        self.f, self.cv = self.evaluate(X)
+        self.m = f = merit(self.f, self.cv)
         order = np.argsort(f, kind="stable")
-        self.X, self.f = X, f
+        self.X = X
         self.imperialist = order[:n_imp].copy()
         colonies = order[n_imp:]
         share = _normalised_power(f[self.imperialist])
@@ -93,7 +95,8 @@ class ICA(Optimizer):
             moved = self.clip(self.assimilate(colonies))
             self.revolve(colonies, moved)
             self.X[colonies] = moved
-            self.f[colonies] = self.evaluate(moved)
+            self.f[colonies], self.cv[colonies] = self.evaluate(moved)
+            self.m = merit(self.f, self.cv)
         self.revolution_rate *= self.params["revolution_damping"]
         self.exchange(members)
         self.compete(members)
@@ -128,10 +131,10 @@ class ICA(Optimizer):
 
     def exchange(self, members: np.ndarray) -> None:
         """A colony better than its imperialist takes over the empire (step 3)."""
-        cost = np.where(members, self.f, np.inf)                     # (n_emp, n), inf outside the empire
+        cost = np.where(members, self.m, np.inf)                     # (n_emp, n), inf outside the empire
         best = cost.argmin(axis=1)                                    # first of equals, as a stable sort
         # The best *member's* cost: when every member costs inf, argmin points outside the empire.
-        better = cost[self._empire_ids, best] < self.f[self.imperialist]
+        better = cost[self._empire_ids, best] < self.m[self.imperialist]
         if better.any():
             self.imperialist[better] = best[better]
             self._colonies = None
@@ -139,10 +142,10 @@ class ICA(Optimizer):
     def total_cost(self, members: np.ndarray | None = None) -> np.ndarray:
         """``TC_n = c(imp_n) + xi * mean(c(colonies_n))`` for every empire (step 4)."""
         members = self.members() if members is None else members
-        imp_cost = self.f[self.imperialist]
+        imp_cost = self.m[self.imperialist]
         n_col = self.n_colonies
         with np.errstate(invalid="ignore", divide="ignore"):
-            col_mean = (np.where(members, self.f, 0.0).sum(axis=1) - imp_cost) / n_col
+            col_mean = (np.where(members, self.m, 0.0).sum(axis=1) - imp_cost) / n_col
             usual = math.isfinite(col_mean.sum())
         if not usual:                            # no colonies, or an infinitely bad country (rare)
             col_mean = np.where(n_col > 0, col_mean, 0.0)
@@ -167,7 +170,7 @@ class ICA(Optimizer):
         if n_col[weakest] > 0:
             col = members[weakest].nonzero()[0]
             col = col[col != self.imperialist[weakest]]
-            self.empire[col[int(self.f[col].argmax())]] = winner       # its weakest colony (first of equals)
+            self.empire[col[int(self.m[col].argmax())]] = winner       # its weakest colony (first of equals)
             n_col[weakest] -= 1
             n_col[winner] += 1
         # An empire without colonies (the weakest, or any other) is powerless: its imperialist joins the winner

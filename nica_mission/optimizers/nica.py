@@ -119,7 +119,7 @@ class NICA(ICA):
 
     def powers(self) -> np.ndarray:
         """C_i of eqs. (11)-(12) for every country, computed within its own empire."""
-        f, empire = self.f, self.empire
+        f, empire = self.m, self.empire
         member = getattr(self, "_members", None)                             # (n_emp, n), from step()
         if member is None:
             member = self.members()

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from .base import Optimizer, checks
+from .base import Optimizer, best_index, checks, improves
 
 
 class PSO(Optimizer):
@@ -54,8 +54,8 @@ class PSO(Optimizer):
     def initialize(self) -> None:
         n = self.params["population"]
         self.X = self.random_population(n)
-        self.f = self.evaluate(self.X)
-        self.P, self.pf = self.X.copy(), self.f.copy()
+        self.f, self.cv = self.evaluate(self.X)
+        self.P, self.pf, self.pcv = self.X.copy(), self.f.copy(), self.cv.copy()
         self.v_limit = self.params["v_max"] * self._width      # one number when the box is the same on every axis
         self.V = self.rng.uniform(-1.0, 1.0, self.X.shape) * self.v_limit
         self._c = np.array([self.params["c1"], self.params["c2"]])[:, None, None]
@@ -70,7 +70,7 @@ class PSO(Optimizer):
         if n > self.evaluate.remaining:
             return self._partial_step(int(self.evaluate.remaining))
         X, V, P = self.X, self.V, self.P
-        g = P[self.pf.argmin()]
+        g = P[best_index(self.pf, self.pcv)]
         r = self.rng.random((2,) + X.shape)
         r *= self._c                                               # c1 r1, c2 r2
         V *= self.inertia()
@@ -81,17 +81,18 @@ class PSO(Optimizer):
         out = (X < self._lo) | (X > self._hi)
         self.clip(X, out=X)
         V[out] = 0.0
-        self.f = f = self.evaluate(X)
-        better = f < self.pf
+        self.f, self.cv = f, cv = self.evaluate(X)
+        better = improves(f, cv, self.pf, self.pcv)
         np.copyto(P, X, where=better[:, None])                    # P[better] = X[better], in place
         np.copyto(self.pf, f, where=better)
+        np.copyto(self.pcv, cv, where=better)
 
     def _partial_step(self, k: int) -> None:
         """Under a budget that cannot cover the whole swarm, k random particles move; the rest wait."""
         p = self.params
         movers = np.sort(self.rng.choice(self.X.shape[0], k, replace=False))
         X, V, P = self.X[movers], self.V[movers], self.P[movers]
-        g = self.P[int(np.argmin(self.pf))]
+        g = self.P[best_index(self.pf, self.pcv)]
         r = self.rng.random((2,) + X.shape)
         V = self.inertia() * V + p["c1"] * r[0] * (P - X) + p["c2"] * r[1] * (g - X)
         V = np.clip(V, -self.v_limit, self.v_limit)
@@ -99,8 +100,8 @@ class PSO(Optimizer):
         out = (X < self.lower) | (X > self.upper)
         X = self.clip(X)
         V[out] = 0.0
-        f = self.evaluate(X)
-        better = f < self.pf[movers]
-        self.X[movers], self.V[movers], self.f[movers] = X, V, f
+        f, cv = self.evaluate(X)
+        better = improves(f, cv, self.pf[movers], self.pcv[movers])
+        self.X[movers], self.V[movers], self.f[movers], self.cv[movers] = X, V, f, cv
         idx = movers[better]
-        self.P[idx], self.pf[idx] = X[better], f[better]
+        self.P[idx], self.pf[idx], self.pcv[idx] = X[better], f[better], cv[better]
