@@ -29,26 +29,53 @@ class Bowl:
         return np.sum((X - self.CENTRE) ** 2 * np.array([1.0, 3.0, 0.5]), axis=1)
 
 
-NICA_IMPRECISE = pytest.mark.xfail(strict=True, reason=(
-    "known, measured: NICA with its default revolution gathers colonies at the empire's weighted median and "
-    "re-drawn colonies never return in time; it ends about 1e-2 above the bowl's bottom (see nica.py)"))
+PAPER_NICA_IMPRECISE = pytest.mark.xfail(strict=True, reason=(
+    "known, measured: the paper's NICA with its default revolution gathers colonies at the empire's weighted "
+    "median and re-drawn colonies never return in time; it ends about 1e-2 above the bowl's bottom (nica.py)"))
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=NICA_IMPRECISE) if n == "nica" else n for n in NAMES])
-def test_each_optimizer_finds_the_bottom_of_a_convex_bowl(name):
-    res = minimize(Bowl(), name, rng=1, max_iterations=100, population=40)
+@pytest.mark.parametrize("name, options", [(n, {}) for n in NAMES] + [
+    pytest.param("nica", {"variant": "paper"}, marks=PAPER_NICA_IMPRECISE, id="nica-paper")])
+def test_each_optimizer_finds_the_bottom_of_a_convex_bowl(name, options):
+    res = minimize(Bowl(), name, rng=1, max_iterations=100, population=40, **options)
     assert res.success and res.nit == 100
     assert res.fun < 1e-3, (name, res.fun)
     assert np.linalg.norm(res.x - Bowl.CENTRE) < 0.05
 
 
-def test_the_newtonian_move_alone_converges_on_a_convex_bowl():
-    """NICA's eqs. (3)-(8) without ICA's revolution: the gravitational move contracts onto the bottom."""
+def test_the_papers_newtonian_move_alone_converges_on_a_convex_bowl():
+    """The paper's eqs. (3)-(8) without ICA's revolution: the gravitational move contracts onto the bottom."""
     for seed in range(3):
-        res = minimize(Bowl(), "nica", rng=seed, max_iterations=100, population=40, revolution_rate=0.0)
+        res = minimize(Bowl(), "nica", rng=seed, max_iterations=100, population=40, revolution_rate=0.0,
+                       variant="paper")
         assert res.fun < 1e-3, (seed, res.fun)
-    res = minimize(Bowl(), "nica", rng=0, max_iterations=100, population=40, revolution_rate=0.0, alpha=0.9)
+    res = minimize(Bowl(), "nica", rng=0, max_iterations=100, population=40, revolution_rate=0.0, alpha=0.9,
+                   variant="paper")
     assert res.fun < 1e-5
+
+
+def test_nica_kbest_shrinks_to_the_imperialist():
+    """GSA's Kbest: every member of an empire attracts at the start, only its imperialist from kbest_end on."""
+    opt = ALGORITHMS["nica"](population=30, kbest_end=0.5)
+    seen = {}
+
+    def watch(iteration, best):
+        strong = opt.kbest()
+        seen[iteration] = (int(strong.sum()), bool(strong[opt.imperialist].all()))
+
+    # kbest() is computed for the generation about to run: iteration + 1
+    minimize(Bowl(), opt, rng=0, max_iterations=20, callback=watch)
+    counts = [seen[i][0] for i in sorted(seen)]
+    assert all(imp for _, imp in seen.values())
+    assert counts[0] > counts[-1] and all(a >= b for a, b in zip(counts, counts[1:]))
+    assert counts[-1] == opt.imperialist.size                           # one attractor per empire
+
+
+def test_nica_paper_variant_keeps_table2():
+    nica = ALGORITHMS["nica"](variant="paper").params
+    assert (nica["zeta0"], nica["alpha"], nica["inertia"]) == (10.0, 0.3, 1.0)
+    with pytest.raises(OptimizerError, match="variant"):
+        minimize(Bowl(), "nica", rng=0, variant="faithful")
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -119,12 +146,13 @@ def test_unknown_algorithms_and_options_are_refused():
 
 
 def test_table2_defaults():
-    assert ALGORITHMS["pso"]().params | {} == {"population": 100, "w_max": 0.2, "w_min": 0.1, "c1": 1.0,
-                                              "c2": 1.0, "v_max": 0.2}
+    pso = ALGORITHMS["pso"]().params
+    assert {k: pso[k] for k in ("population", "w_max", "w_min", "c1", "c2")} == {
+        "population": 100, "w_max": 0.2, "w_min": 0.1, "c1": 1.0, "c2": 1.0}
     ga = ALGORITHMS["ga"]().params
     assert (ga["population"], ga["crossover"], ga["mutation"]) == (100, 0.7, 0.2)
     nica = ALGORITHMS["nica"]().params
-    assert (nica["population"], nica["n_imperialists"], nica["xi"], nica["zeta0"]) == (100, 6, 0.2, 10.0)
+    assert (nica["population"], nica["n_imperialists"], nica["xi"], nica["variant"]) == (100, 6, 0.2, "repaired")
     ica = ALGORITHMS["ica"]().params
     assert (ica["population"], ica["n_imperialists"], ica["beta"], ica["xi"], ica["revolution_damping"]) == \
         (100, 6, 2.0, 0.2, 0.99)

@@ -219,6 +219,13 @@ class Optimizer:
         self._lo, self._hi = _same_on_every_axis(self.lower), _same_on_every_axis(self.upper)
         self._width = _same_on_every_axis(self.upper - self.lower)
         self.evaluate = Evaluator(problem, max_evaluations)
+        # The generations the run is planned for, for schedules that run from start to end (PSO's inertia,
+        # NICA's shrinking attractor set): the iteration limit, or what the budget allows.
+        planned = [] if max_iterations is None else [max_iterations]
+        if max_evaluations is not None:
+            per_step = self.evaluations_per_step()
+            planned.append(max(1, math.ceil((max_evaluations - self.params["population"]) / per_step)))
+        self.planned_iterations = min(planned)
         self.iteration = 0
         self.initialize()
         hist_best = [self.evaluate.best_fun]
@@ -255,6 +262,10 @@ class Optimizer:
 
     def population_arrays(self):
         return self.X, self.f
+
+    def evaluations_per_step(self) -> int:
+        """Points one generation evaluates (for :attr:`planned_iterations`)."""
+        return self.params["population"]
 
     def population_mean(self) -> float:
         """Mean cost of the population, over its finite costs when some are infinite."""

@@ -57,7 +57,7 @@ class BenchmarkFunction:
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != self.dim:
             raise ValueError(f"{self.name}: expected points of shape (n, {self.dim}), got {X.shape}")
-        return _FORMULAS[self.name](X)
+        return _FORMULAS[self.name.split()[0]](X)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The optimizers' protocol (base.py): ``(f, cv)``, unconstrained, so cv = 0."""
@@ -84,7 +84,27 @@ def _f4(X):
     return x * np.sin(4.0 * x) + 1.1 * y * np.sin(2.0 * y)
 
 
-_FORMULAS = {"F1": _f1, "F2": _f2, "F3": _f3, "F4": _f4}
+def _rastrigin(X):
+    return 10.0 * X.shape[1] + np.sum(X * X - 10.0 * np.cos(2.0 * np.pi * X), axis=1)
+
+
+def _ackley(X):
+    d = X.shape[1]
+    return (-20.0 * np.exp(-0.2 * np.sqrt(np.sum(X * X, axis=1) / d))
+            - np.exp(np.sum(np.cos(2.0 * np.pi * X), axis=1) / d) + 20.0 + np.e)
+
+
+def _griewank(X):
+    i = np.sqrt(np.arange(1, X.shape[1] + 1))
+    return 1.0 + np.sum(X * X, axis=1) / 4000.0 - np.prod(np.cos(X / i), axis=1)
+
+
+def _schwefel(X):
+    return 418.9828872724338 * X.shape[1] - np.sum(X * np.sin(np.sqrt(np.abs(X))), axis=1)
+
+
+_FORMULAS = {"F1": _f1, "F2": _f2, "F3": _f3, "F4": _f4, "Rastrigin": _rastrigin, "Ackley": _ackley,
+             "Griewank": _griewank, "Schwefel": _schwefel}
 
 F1 = BenchmarkFunction(
     "F1", "(x^2+y^2)^0.25 sin(30((x+0.5)^2+y^2)^0.1) + |x| + |y|", 2, -0.2474052, (-0.2021499, 0.0),
@@ -115,7 +135,20 @@ F4 = BenchmarkFunction(
 #: name -> function, in the paper's order
 FUNCTIONS: dict[str, BenchmarkFunction] = {f.name: f for f in (F1, F2, F3, F4)}
 
+
+def _held_out(kind: str, dim: int, bound: float, argmin: float, formula: str) -> BenchmarkFunction:
+    return BenchmarkFunction(f"{kind} {dim}", formula, dim, 0.0, (argmin,) * dim, bound=bound)
+
+
+#: Functions the paper did not use, in 2 and 10 dimensions (standard definitions and boxes, minimum 0): the
+#: optimizers' changes are checked on these as well, so nothing is tuned on F1-F4 or the missions alone.
+HELD_OUT: dict[str, BenchmarkFunction] = {f.name: f for dim in (2, 10) for f in (
+    _held_out("Rastrigin", dim, 5.12, 0.0, "10 d + sum_i (x_i^2 - 10 cos(2 pi x_i))"),
+    _held_out("Ackley", dim, 32.768, 0.0, "-20 exp(-0.2 sqrt(mean x_i^2)) - exp(mean cos(2 pi x_i)) + 20 + e"),
+    _held_out("Griewank", dim, 600.0, 0.0, "1 + sum_i x_i^2 / 4000 - prod_i cos(x_i / sqrt(i))"),
+    _held_out("Schwefel", dim, 500.0, 420.9687463, "418.98289 d - sum_i x_i sin(sqrt(|x_i|))"))}
+
 #: Table 3's row labels
 TABLE3_ROWS = ("Average best-so-far", "Median best-so-far", "Average mean fitness")
 
-__all__ = ["F1", "F2", "F3", "F4", "FUNCTIONS", "TABLE3_ROWS", "BenchmarkFunction", "bessel_j0"]
+__all__ = ["F1", "F2", "F3", "F4", "FUNCTIONS", "HELD_OUT", "TABLE3_ROWS", "BenchmarkFunction", "bessel_j0"]

@@ -85,17 +85,49 @@ def _alpha_below_one(v):
     return None if checks["positive"](v) is None and v < 1.0 else "a number in (0, 1)"
 
 
+def _variant(v):
+    return None if v in VARIANTS else f"one of {', '.join(map(repr, VARIANTS))}"
+
+
+def _or_default(check):
+    return lambda v: None if v is None else check(v)
+
+
+VARIANTS = ("repaired", "paper")
+#: option -> value per variant where the variants differ (an option left at None takes its variant's)
+_VARIANT_DEFAULTS = {
+    "paper": {"zeta0": 10.0, "alpha": 0.3, "inertia": 1.0},
+    "repaired": {"zeta0": 4.0, "alpha": 0.0, "inertia": 0.0},
+}
+
+
 class NICA(ICA):
     name = "nica"
     options = {
         "population": (100, checks["positive_int"]),
         "n_imperialists": (6, checks["positive_int"]),
+        "variant": ("repaired", _variant),
         "xi": (0.2, checks["non_negative"]),
-        "zeta0": (10.0, checks["positive"]),
-        "alpha": (0.3, _alpha_below_one),
+        "zeta0": (None, _or_default(checks["positive"])),
+        "alpha": (None, _or_default(lambda v: None if checks["non_negative"](v) is None and v < 1.0
+                                     else "a number in [0, 1)")),
+        "inertia": (None, _or_default(checks["non_negative"])),
+        "kbest_end": (0.5, checks["fraction"]),
         "revolution_rate": (0.3, checks["fraction"]),
         "revolution_damping": (0.99, checks["fraction"]),
     }
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        for key, value in _VARIANT_DEFAULTS[self.params["variant"]].items():
+            if self.params[key] is None:
+                self.params[key] = value
+        if self.params["variant"] == "paper" and _alpha_below_one(self.params["alpha"]) is not None:
+            raise ValueError(f"alpha: expected a number in (0, 1) for the paper's eq. (9), got "
+                             f"{self.params['alpha']!r}")
+
+    def evaluations_per_step(self) -> int:
+        return max(1, self.params["population"] - self.params["n_imperialists"])
 
     def initialize(self) -> None:
         super().initialize()
@@ -141,6 +173,53 @@ class NICA(ICA):
         return np.where(total > 0, c / np.where(total > 0, total, 1.0), 0.0)
 
     def assimilate(self, colonies: np.ndarray) -> np.ndarray:
+        if self.params["variant"] == "paper":
+            return self.assimilate_paper(colonies)
+        return self.assimilate_repaired(colonies)
+
+    def kbest(self) -> np.ndarray:
+        """``strong[i]``: country i is one of the Kbest strongest members of its empire (GSA's shrinking set of
+        attracting agents): every member at the first generation, falling linearly to the imperialist alone at
+        ``kbest_end`` of the planned run, and the imperialist alone after that."""
+        T = self.planned_iterations
+        frac = 1.0 - min(1.0, (self.iteration - 1) / max(self.params["kbest_end"] * (T - 1), 1.0))
+        empire = self.empire
+        order = np.lexsort((self.m, empire))                                 # by empire, then best first
+        sizes = np.bincount(empire, minlength=self.imperialist.size)
+        start = np.cumsum(sizes) - sizes
+        rank = np.empty(empire.size, dtype=np.intp)
+        rank[order] = np.arange(order.size) - np.repeat(start, sizes)
+        k = np.maximum(1, np.ceil(frac * sizes).astype(np.intp))
+        return rank < k[empire]
+
+    def assimilate_repaired(self, colonies: np.ndarray) -> np.ndarray:
+        """The repaired gravitational move (module docstring): a_i = G sum_{j in Kbest} rand_j C_j (x_j - x_i)
+        with C renormalised over Kbest, per-coordinate U(0, 1) on a_i, velocity memory ``inertia``."""
+        p = self.params
+        C = np.where(self.kbest(), self.powers(), 0.0)
+        pull = self._members * C                                             # (n_emp, n): C_j in empire e
+        total = pull.sum(axis=1, keepdims=True)
+        if total.min() <= 0:                         # every Kbest member massless: the imperialist pulls
+            lonely = total[:, 0] <= 0
+            pull[lonely, self.imperialist[lonely]] = 1.0
+            total = pull.sum(axis=1, keepdims=True)
+        pull /= total
+        m = colonies.size
+        W = self.rng.random((m, self.X.shape[0]))
+        W *= pull.take(self.empire[colonies], axis=0)
+        x = self.X.take(colonies, axis=0)
+        target = W @ self.X - W.sum(axis=1, keepdims=True) * x              # sum_j rand_j C_j (x_j - x_i)
+        G = p["zeta0"] * (1.0 / max(self.iteration, 1)) ** p["alpha"]       # eq. (9); alpha = 0: constant
+        accel = G * self.rng.random(x.shape) * target
+        v = accel
+        if p["inertia"]:
+            v = v + p["inertia"] * self.rng.random((m, 1)) * self.velocity[colonies]    # eq. (7), damped
+        new = x + v                                                          # eq. (8)
+        out = (new < self._lo) | (new > self._hi)
+        self.velocity[colonies] = np.where(out, 0.0, v)
+        return new
+
+    def assimilate_paper(self, colonies: np.ndarray) -> np.ndarray:
         """Gravitational move of eqs. (3)-(8) for ``colonies`` (replaces ICA's assimilation)."""
         n, dim = self.X.shape
         m = colonies.size
