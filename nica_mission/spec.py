@@ -57,7 +57,7 @@ class ConstraintsSection:
 
 @dataclass(frozen=True)
 class PlannerSection:
-    algorithm: str = "ica"
+    algorithm: str = "nica"
     control_points: int = 6
     population: int = 100
     iterations: int = 200

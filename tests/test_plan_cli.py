@@ -37,7 +37,7 @@ def test_json_summary_has_the_documented_keys(tmp_path):
     for key in ("feasible", "length_m", "flight_time_s", "min_clearance_m", "max_turn_deg", "waypoints",
                 "algorithm", "seed", "evaluations", "seconds"):
         assert key in s
-    assert s["feasible"] is True and s["seed"] == 3 and s["algorithm"] == "ica"
+    assert s["feasible"] is True and s["seed"] == 3 and s["algorithm"] == "nica"
     assert s["min_clearance_m"] >= 300.0 and s["max_turn_deg"] <= 60.0
 
 

@@ -32,7 +32,7 @@ def test_shipped_specs_load():
 def test_defaults_and_relative_dtm(tmp_path):
     s = load_spec(write(tmp_path, dtm="x.tif"))
     assert s.mission.dtm == str(tmp_path / "x.tif")
-    assert s.planner.algorithm == "ica" and s.output.frame == "terrain"
+    assert s.planner.algorithm == "nica" and s.output.frame == "terrain"
 
 
 @pytest.mark.parametrize("extra, key", [

@@ -1,8 +1,16 @@
-"""Newtonian Imperialist Competitive Algorithm (the seed paper, section 3).
+"""Newtonian Imperialist Competitive Algorithm (the seed paper, section 3), as the paper reads and repaired.
 
 NICA keeps ICA's empires, revolution, exchange and competition (ica.py) and replaces assimilation with a
 gravitational move. Within each empire every colony i is pulled by its imperialist and by the other colonies
-of the same empire.
+of the same empire. Two variants share everything but the move:
+
+* ``variant = "repaired"`` (the default): the paper's masses and forces with the three measured defects of
+  its reading repaired (section "The repaired move" below);
+* ``variant = "paper"``: eqs. (3)-(9) as printed, with Table 2's zeta0 = 10, so Table 3 stays reproducible
+  (``nica-mission benchmark functions --option nica.variant=paper``).
+
+The paper's reading (``variant = "paper"``)
+-------------------------------------------
 
 Powers, eqs. (10)-(14), over the members of the empire (imperialist and colonies), minimisation::
 
@@ -66,6 +74,56 @@ Scale in many dimensions. The pull has a fixed Euclidean size, so its share per 
 1/sqrt(dim): on the 18-dimensional default mission zeta0 = 10 is timid (mean best 3788 s over 10 runs,
 against ICA's 2664 s); zeta0 = 100 gives 2764 s, 300 gives 2804 s, 1000 gives 3161 s. The default stays at
 Table 2's 10; a mission can set ``zeta0`` in its [planner] section.
+
+The repaired move (``variant = "repaired"``, the default)
+-------------------------------------------------------
+The powers C_i of eqs. (10)-(14), the pull of each colony toward stronger members of its own empire, the
+random weights rand_j of eq. (5), the cancellation of C_i in eqs. (3) and (6) and all of ICA around the move
+stay. Three things change, each borrowed from how the gravitational search algorithm (GSA: Rashedi,
+Nezamabadi-pour & Saryazdi, "GSA: A Gravitational Search Algorithm", Information Sciences 179, 2009) and ICA
+itself solved the same problem::
+
+    a_i = G U(0, 1)^dim * sum_{j in Kbest(e_i), j != i} rand_j C'_j (x_j - x_i)      C' = C renormalised on Kbest
+    x_i <- x_i + a_i + inertia * rand_i * v_i                                       (inertia = 0 by default)
+
+1. **A pull proportional to the distance** (the paper's ``/(D_ij + eps)`` dropped). With it the step has a
+   fixed size zeta(t), whatever the distance: 1/sqrt(dim) of it per coordinate, and too slow to bring a
+   re-drawn colony back before revolution draws it again (causes (2) and "scale" above). Proportional to
+   ``x_j - x_i``, the step is a share of the distance (scale-free: the same in any box and any dimension) and
+   a re-drawn colony comes back in a few generations, so revolution pays again: without it the repaired NICA
+   hits 32 of 40 on F1-F4 instead of 35 (10 runs, inertia 0.5; ``benchmarks/nica_study.py``) and 31 of 80
+   on the held-out functions instead of 54 (10 runs, 200 generations). The per-coordinate U(0, 1) is ICA's
+   deviation from the straight line (and GSA's per-dimension rand): 51 against 46 of 80 held-out hits
+   without it (inertia 0, 200 generations).
+2. **GSA's Kbest**: only the Kbest strongest members of an empire attract; Kbest falls linearly from every
+   member at the first generation to the imperialist alone at ``kbest_end`` (0.5) of the planned run. Early,
+   colonies are pulled toward the empire's good members (the paper's idea, exploration); late, the weighted
+   median of cause (1) is gone and colonies close on the imperialist. On F4, at generation 100, 56 % of the
+   colonies lie within 0.5 of their imperialist (median distance 0.25) against 0 % (median 11.4) for the
+   paper's move (5 runs). F1-F4 hits of 40 (10 runs, pull 1 with G = 2 and eq. (7) as printed): every member
+   attracting all run long 7, Kbest reaching the imperialist at the end of the run 19, at half of it 30.
+3. **No velocity memory** (``inertia = 0``; eq. (7) keeps ``rand_i v_i`` scaled by ``inertia``). With a pull
+   proportional to the distance the memory makes colonies overshoot and orbit: F1-F4 hits 30 of 40 with eq.
+   (7) as printed, 35 with half of it, 40 without (10 runs, kbest_end 0.5); on F3 0, 5 and 10 of 10.
+4. **A constant G** (``alpha = 0``) of 4: with one attractor the mean step is then G E[U] E[rand_j] = 1 times
+   the distance, as ICA's beta E[U] = 2 x 0.5. Fading G (eq. (9), alpha 0.3 from zeta0 3) lost (31 against 35
+   of 40). G = 2, 3, 4 trade precision against exploration: on F1-F4 and the held-out functions at 20 runs
+   (a development version) 146 (G = 2, kbest_end 0.3, inertia 0.5), 151 (G = 3) and 149 (G = 4) of 240
+   hits, ICA 148; on held-out random routes (``benchmarks/planner_routes.py``:
+   2 random launch/landing pairs per shipped DTM, 5 runs) they tie within 0.2 % except one long fixed-wing
+   route, 1814 s (G = 3) against 1782 s (G = 4), ICA 1798 s; G = 4 had the lowest median on 6 of the 8 routes.
+
+As shipped (``python benchmarks/nica_study.py --suite both --config nica:nica --config ica:ica --config
+ga:ga --config pso:pso --config "paper:nica:variant='paper'"``, 20 runs, population 100, 100 generations):
+hits within 1e-3 of the true minimum over the 12 functions, of 240: repaired NICA 151, ICA 148, GA 145,
+PSO 130, the paper's NICA 21. On F1-F4 (Table 3's budget) the repaired NICA hits 20, 20, 17 and 20 of 20
+(F3 average best -19.81: one run in the trap at -16.13; the paper's reading 0, 19, 0, 0); median gaps on the
+10-D functions: Rastrigin 2.0 (ICA 17.4, GA 5.8), Ackley 0.05 (ICA 0.005), Griewank 0.16 (ICA 0.14),
+Schwefel 535 (GA 366, ICA 711).
+
+Nothing here was tuned on the shipped missions: F1-F4, the held-out functions (Rastrigin, Ackley, Griewank,
+Schwefel in 2 and 10 dimensions, optimizers/functions.py) and the random routes chose every value; the
+shipped missions' figures are in the README, measured afterwards.
 """
 
 from __future__ import annotations
