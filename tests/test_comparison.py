@@ -83,7 +83,7 @@ def test_options_are_split_per_algorithm():
     out = cmp.split_options(algs, {"nica.alpha": 0.5, "xi": 0.1, "w_max": 0.4})
     assert out == {"ica": {"xi": 0.1}, "nica": {"alpha": 0.5, "xi": 0.1}, "pso": {"w_max": 0.4}, "ga": {}}
     with pytest.raises(NicaError, match="no algorithm"):
-        cmp.split_options(algs, {"inertia": 1})
+        cmp.split_options(algs, {"momentum": 1})
     with pytest.raises(NicaError, match="has no option"):
         cmp.split_options(algs, {"pso.beta": 1})
     with pytest.raises(NicaError, match="not among"):
