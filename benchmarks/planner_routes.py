@@ -74,6 +74,7 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0, help="seed of the pairs (default 0)")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--iterations", type=int, help="generations the budget is sized for (default: the spec's)")
     ap.add_argument("--specs", nargs="*", default=sorted(glob.glob(os.path.join(REPO, "missions", "*.toml"))))
     args = ap.parse_args(argv)
     configs = [parse_config(c) for c in (args.config or DEFAULT_CONFIGS)]
@@ -90,7 +91,7 @@ def main(argv=None) -> int:
             cases = [(f"{os.path.basename(path)[:-5]} #{i}", (("mission", (("launch", ends[0]),
                                                                            ("landing", ends[1]))),))
                      for i, ends in enumerate(pairs)]
-        budget = spec.planner.population * (spec.planner.iterations + 1)
+        budget = spec.planner.population * ((args.iterations or spec.planner.iterations) + 1)
         for label, overrides in cases:
             problems.append(label)
             for name, alg, options in configs:

@@ -11,7 +11,8 @@ Each generation, for the whole swarm at once (r1, r2 ~ U(0, 1) per particle and 
 topology of Kennedy & Mendes, "Population structure and particle swarm performance", CEC 2002; 0 or a ring
 as large as the swarm: the global best). With ``greedy`` (the default) a particle moves to x' only when x'
 ranks better than its personal best (by ``(cv, f)``) and otherwise stays where it is, keeping its velocity
-(the position update of mealpy's LDW_PSO); without it, every move is taken (the textbook form). Velocities
+(the position update of mealpy's LDW_PSO; x is then always p_best, so the cognitive term vanishes and c1
+has no effect); without it, every move is taken (the textbook form). Velocities
 start uniform in [-v_max, v_max] (upper - lower); a coordinate that hits the box is clipped to it and the
 velocity component that pushed it out is zeroed.
 
@@ -20,10 +21,11 @@ basin: at 10,000 evaluations it lost to mealpy's LDW_PSO by a gap 1.83x theirs (
 ending in its best corner in 8 of 20 runs and F3 in 5 of 20. Measured with ``python benchmarks/nica_study.py
 --suite both --runs 20 --evaluations 10000`` (runs within 1e-3 of the true minimum over F1-F4 and the held-out
 Rastrigin/Ackley/Griewank/Schwefel in 2 and 10 dimensions, out of 240): textbook 107; greedy 118 (F3 5 ->
-18 of 20, F4 8 -> 5); greedy with a ring of 2 x 5 neighbours 129 (F3 18, F4 8, the 10-D medians lower:
-Ackley 5.51 -> 0.70, Griewank 2.15 -> 0.32); ring of 2 x 10 129, 2 x 2 113; a wider velocity limit (0.5)
-116, re-drawing an escaped coordinate instead of clipping it 122 with the wider limit, the same as clipping
-without it.
+18 of 20, F4 8 -> 5); greedy with a ring of 2 x 5 neighbours, as shipped, 129 (F3 19, F4 6, the 10-D medians
+lower: Ackley 5.51 -> 0.69, Griewank 2.15 -> 0.29); ring of 2 x 10 129, 2 x 2 113; a wider velocity limit
+(0.5) 116, re-drawing an escaped coordinate instead of clipping it 122 with the wider limit, the same as
+clipping without it. The cost per generation is the textbook one (one random draw fewer, the ring's minimum
+over 11 neighbours more).
 
 Defaults from the paper's Table 2: swarm 100, c1 = c2 = 1, w from w_max = 0.2 down to w_min = 0.1. The
 velocity limit ``v_max`` (a fraction of the box width per dimension; 0.2, a common choice), the ring and the
@@ -61,12 +63,16 @@ class PSO(Optimizer):
         n = self.params["population"]
         self.X = self.random_population(n)
         self.f, self.cv = self.evaluate(self.X)
-        self.P, self.pf, self.pcv = self.X.copy(), self.f.copy(), self.cv.copy()
+        if self.params["greedy"]:                                  # x is p_best throughout (one array)
+            self.P, self.pf, self.pcv = self.X, self.f, self.cv
+        else:
+            self.P, self.pf, self.pcv = self.X.copy(), self.f.copy(), self.cv.copy()
         self.v_limit = self.params["v_max"] * self._width      # one number when the box is the same on every axis
         self.V = self.rng.uniform(-1.0, 1.0, self.X.shape) * self.v_limit
         self._c = np.array([self.params["c1"], self.params["c2"]])[:, None, None]
         k = self.params["neighbours"]
-        self._ring = np.arange(-k, k + 1)[:, None]
+        self._ring = (np.arange(n)[None, :] + np.arange(-k, k + 1)[:, None]) % n     # (2k + 1, n) neighbours
+        self._columns = np.arange(n)
 
     def inertia(self) -> float:
         p, T = self.params, self.planned_iterations
@@ -80,22 +86,29 @@ class PSO(Optimizer):
         if not k or 2 * k + 1 >= n:
             return self.P[best_index(self.pf, self.pcv)]
         m = merit(self.pf, self.pcv)
-        cand = (np.arange(n)[None, :] + self._ring) % n                          # (2k + 1, n)
-        return self.P[cand[m[cand].argmin(axis=0), np.arange(n)]]
+        return self.P.take(self._ring[m.take(self._ring).argmin(axis=0), self._columns], axis=0)
 
     def step(self) -> None:
         n = self.X.shape[0]
         if n > self.evaluate.remaining:
             return self._partial_step(int(self.evaluate.remaining))
-        X, V, P = self.X, self.V, self.P
+        V, P = self.V, self.P
         g = self.guides()
-        r = self.rng.random((2,) + X.shape)
-        r *= self._c                                               # c1 r1, c2 r2
         V *= self.inertia()
-        V += r[0] * (P - X)
-        V += r[1] * (g - X)
+        if self.params["greedy"]:
+            # x is p_best (a move is kept only when it improves), so the cognitive term is 0: one draw for c2 r2.
+            r = self.rng.random(P.shape)
+            r *= self.params["c2"]
+            V += r * (g - P)
+            X = P
+        else:
+            X = self.X
+            r = self.rng.random((2,) + X.shape)
+            r *= self._c                                           # c1 r1, c2 r2
+            V += r[0] * (P - X)
+            V += r[1] * (g - X)
         np.minimum(np.maximum(V, -self.v_limit, out=V), self.v_limit, out=V)
-        X += V
+        X = X + V if X is P else np.add(X, V, out=X)
         out = (X < self._lo) | (X > self._hi)
         self.clip(X, out=X)
         V[out] = 0.0
@@ -104,9 +117,8 @@ class PSO(Optimizer):
         np.copyto(P, X, where=better[:, None])                    # P[better] = X[better], in place
         np.copyto(self.pf, f, where=better)
         np.copyto(self.pcv, cv, where=better)
-        if self.params["greedy"]:                                  # a worse move is not taken: back to p_best
-            np.copyto(X, P, where=~better[:, None])
-            self.f, self.cv = self.pf.copy(), self.pcv.copy()
+        if self.params["greedy"]:                                  # the swarm stands on its personal bests
+            self.X, self.f, self.cv = P, self.pf, self.pcv
         else:
             self.f, self.cv = f, cv
 
@@ -129,8 +141,5 @@ class PSO(Optimizer):
         idx = movers[better]
         self.P[idx], self.pf[idx], self.pcv[idx] = X[better], f[better], cv[better]
         self.V[movers] = V
-        if p["greedy"]:
-            moved = movers[better]
-            self.X[moved], self.f[moved], self.cv[moved] = X[better], f[better], cv[better]
-        else:
+        if not p["greedy"]:                                        # greedy: X is P, already updated
             self.X[movers], self.f[movers], self.cv[movers] = X, f, cv
