@@ -325,13 +325,16 @@ def format_table3(summary: dict, runs: int) -> str:
         "* Mean fitness: ICA and NICA re-draw 11-30 % of their colonies at random every generation (revolution), "
         "GA mutates 20 % of the genes, so their population means stay far above their best; the paper's "
         "values, close to its best-so-far, must average something else (its definition is not given).",
-        "* NICA: eqs. (3)-(9) pull each colony toward all members of its empire with a distance-independent "
-        "force, so colonies gather at the empire's weighted median, not at the imperialist, and re-drawn "
-        "colonies do not come back in time: NICA finds the right basin but not the exact minimum, unlike the "
-        "paper's claim (its own F4 median, -18.23, is 0.32 above the minimum too). Details: "
-        "nica_mission/optimizers/nica.py.",
-        "* ICA, PSO and GA here are standard versions at Table 2's parameters; ours beat the paper's ICA, PSO and "
-        "GA rows on F2 and F4, and the paper gives too little detail (operators, bounds handling) to say why.",
+        "* NICA: the default is the repaired NICA (a pull proportional to the distance, GSA's shrinking Kbest of "
+        "attractors, no velocity memory); the paper's eqs. (3)-(9) as printed (--option nica.variant=paper) pull "
+        "each colony toward all members of its empire with a distance-independent force, so colonies gather at "
+        "the empire's weighted median, not at the imperialist, and re-drawn colonies do not come back in time: "
+        "that reading finds the right basin but not the exact minimum, unlike the paper's claim (its own F4 "
+        "median, -18.23, is 0.32 above the minimum too). Details: nica_mission/optimizers/nica.py.",
+        "* ICA is the standard one at Table 2's parameters; PSO (greedy moves, a ring of neighbours) and GA "
+        "((mu + lambda) survival) keep Table 2's parameters with operators chosen by measurement (pso.py, ga.py); "
+        "ours beat the paper's ICA, PSO and GA rows on F2 and F4, and the paper gives too little detail "
+        "(operators, bounds handling) to say why.",
     ]
     return "\n".join(lines)
 

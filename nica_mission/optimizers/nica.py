@@ -96,12 +96,17 @@ itself solved the same problem::
    deviation from the straight line (and GSA's per-dimension rand): 51 against 46 of 80 held-out hits
    without it (inertia 0, 200 generations).
 2. **GSA's Kbest**: only the Kbest strongest members of an empire attract; Kbest falls linearly from every
-   member at the first generation to the imperialist alone at ``kbest_end`` (0.5) of the planned run. Early,
+   member at the first generation to the imperialist alone at ``kbest_end`` (0.5) of the planned run, and no
+   later than the revolution's time constant 1 / (1 - revolution_damping), 100 generations. Early,
    colonies are pulled toward the empire's good members (the paper's idea, exploration); late, the weighted
    median of cause (1) is gone and colonies close on the imperialist. On F4, at generation 100, 56 % of the
    colonies lie within 0.5 of their imperialist (median distance 0.25) against 0 % (median 11.4) for the
    paper's move (5 runs). F1-F4 hits of 40 (10 runs, pull 1 with G = 2 and eq. (7) as printed): every member
-   attracting all run long 7, Kbest reaching the imperialist at the end of the run 19, at half of it 30.
+   attracting all run long 7, Kbest reaching the imperialist at the end of the run 19, at half of it 30. The
+   cap: once revolution has faded (0.99^t), a swarm still pulled toward many members contracts on their
+   weighted median with nothing left to explore; on the random routes at 2000 generations (2 runs) Kbest
+   ending at half the run gave the worst median of four on 7 of 8 routes (a long fixed-wing one 1884 s,
+   against ICA 1800 s, GA 1761 s), ending at generation 106 the best on 7 of 8 (that route 1779 s).
 3. **No velocity memory** (``inertia = 0``; eq. (7) keeps ``rand_i v_i`` scaled by ``inertia``). With a pull
    proportional to the distance the memory makes colonies overshoot and orbit: F1-F4 hits 30 of 40 with eq.
    (7) as printed, 35 with half of it, 40 without (10 runs, kbest_end 0.5); on F3 0, 5 and 10 of 10.
@@ -235,12 +240,18 @@ class NICA(ICA):
             return self.assimilate_paper(colonies)
         return self.assimilate_repaired(colonies)
 
+    def kbest_generations(self) -> float:
+        """The generation from which only the imperialist attracts: ``kbest_end`` of the planned run, but no later
+        than the revolution's time constant 1 / (1 - revolution_damping) (100 generations at Table 2's 0.99)."""
+        damping = self.params["revolution_damping"]
+        fade = math.inf if damping >= 1.0 else 1.0 / (1.0 - damping)
+        return max(min(self.params["kbest_end"] * (self.planned_iterations - 1), fade), 1.0)
+
     def kbest(self) -> np.ndarray:
         """``strong[i]``: country i is one of the Kbest strongest members of its empire (GSA's shrinking set of
         attracting agents): every member at the first generation, falling linearly to the imperialist alone at
-        ``kbest_end`` of the planned run, and the imperialist alone after that."""
-        T = self.planned_iterations
-        frac = 1.0 - min(1.0, (self.iteration - 1) / max(self.params["kbest_end"] * (T - 1), 1.0))
+        :meth:`kbest_generations`, and the imperialist alone after that."""
+        frac = 1.0 - min(1.0, (self.iteration - 1) / self.kbest_generations())
         empire = self.empire
         order = np.lexsort((self.m, empire))                                 # by empire, then best first
         sizes = np.bincount(empire, minlength=self.imperialist.size)
