@@ -168,3 +168,17 @@ def test_benchmark_planner_command(tmp_path, capsys):
     assert sorted(r["rank"] for r in rows.values()) == [1, 2, 3, 4]
     assert data["budgets"]["north_tehran"]["evaluations"] == 300
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_planning_problem_returns_cost_and_violation_apart():
+    """evaluate(U) -> (mission time, Violations.total): no sentinel cost; feasible rows have cv == 0."""
+    res = cmp.execute(cmp.Run(algorithm="nica", seed=(0, 0), max_iterations=30, options={"population": 30},
+                              factory=cmp.build_planning_problem, factory_args=(SPEC, ())))
+    assert res.extra["feasible"] and res.maxcv == 0 and np.all(np.diff(res.history_maxcv) <= 0)
+    problem = cmp.build_planning_problem(SPEC)
+    U = np.vstack([res.x, np.random.default_rng(0).random((63, problem.lower.size))])
+    f, cv = problem.evaluate(U)
+    d = problem.details(U)
+    assert np.array_equal(f, d.time_s) and np.array_equal(cv, d.violations.total)
+    assert np.all(cv >= 0) and np.array_equal(cv == 0, d.violations.feasible)
+    assert cv[0] == 0 and f[0] == res.fun and (cv[1:] > 0).any() and f.max() < 1e5    # times plain, no offset
