@@ -91,13 +91,14 @@ class Evaluator:
             f, cv = np.array(out, dtype=np.float64), np.zeros(n)
         if f.shape != (n,) or cv.shape != (n,):
             raise OptimizerError(f"problem.evaluate returned shapes {f.shape} and {cv.shape}, expected ({n},)")
-        if math.isnan(f.sum() + cv.sum()):           # a failed evaluation counts as infinitely bad and infeasible
-            bad = np.isnan(f) | np.isnan(cv)
+        i = int(f.argmin())                          # the first NaN if there is one
+        if np.count_nonzero(cv) or math.isnan(f[i]):  # the rare cases; a NaN in cv counts as non-zero
+            bad = np.isnan(f) | np.isnan(cv)         # a failed evaluation is infinitely bad and infeasible
             f[bad], cv[bad] = np.inf, np.inf
-        if cv.min() < 0:
-            raise OptimizerError("problem.evaluate returned a negative constraint violation")
+            if cv.min() < 0:
+                raise OptimizerError("problem.evaluate returned a negative constraint violation")
+            i = best_index(f, cv)
         self.nfev += n
-        i = best_index(f, cv)
         if (cv[i], f[i]) < (self.best_cv, self.best_fun):
             self.best_fun, self.best_cv = float(f[i]), float(cv[i])
             self.best_x = X[i].copy()
@@ -106,21 +107,21 @@ class Evaluator:
 
 def improves(f: np.ndarray, cv: np.ndarray, f_ref: np.ndarray, cv_ref: np.ndarray) -> np.ndarray:
     """Where ``(cv, f)`` ranks strictly before ``(cv_ref, f_ref)`` (Deb's rule), elementwise."""
-    if not (cv.any() or cv_ref.any()):
+    if not (np.count_nonzero(cv) or np.count_nonzero(cv_ref)):      # count_nonzero: cheaper than any()
         return f < f_ref
     return (cv < cv_ref) | ((cv == cv_ref) & (f < f_ref))
 
 
 def ranking(f: np.ndarray, cv: np.ndarray) -> np.ndarray:
     """Indices from best to worst by ``(cv, f)``; ties keep their order (a stable sort)."""
-    if not cv.any():
+    if not np.count_nonzero(cv):
         return np.argsort(f, kind="stable")
     return np.lexsort((f, cv))
 
 
 def best_index(f: np.ndarray, cv: np.ndarray) -> int:
     """The first best point by ``(cv, f)``."""
-    if not cv.any():
+    if not np.count_nonzero(cv):
         return int(f.argmin())
     low = cv.min()
     return int(np.where(cv == low, f, np.inf).argmin()) if math.isfinite(low) else int(f.argmin())
@@ -130,7 +131,7 @@ def merit(f: np.ndarray, cv: np.ndarray) -> np.ndarray:
     """One number per point in the order of ``(cv, f)`` (Deb 2000): ``f`` where feasible, the worst feasible
     cost of the set plus ``cv`` where not (``cv`` alone when nothing is feasible). ``f`` itself when every
     point is feasible. Two infeasible points with equal ``cv`` tie (their costs do not count)."""
-    if not cv.any():
+    if not np.count_nonzero(cv):
         return f
     feasible = (cv == 0) & np.isfinite(f)
     worst = float(f[feasible].max()) if feasible.any() else 0.0
