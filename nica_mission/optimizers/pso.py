@@ -71,8 +71,8 @@ class PSO(Optimizer):
         self.V = self.rng.uniform(-1.0, 1.0, self.X.shape) * self.v_limit
         self._c = np.array([self.params["c1"], self.params["c2"]])[:, None, None]
         k = self.params["neighbours"]
-        self._ring = (np.arange(n)[None, :] + np.arange(-k, k + 1)[:, None]) % n     # (2k + 1, n) neighbours
-        self._columns = np.arange(n)
+        self._ring = (np.arange(n)[:, None] + np.arange(-k, k + 1)[None, :]) % n     # (n, 2k + 1) neighbours
+        self._row_start = np.arange(n) * (2 * k + 1)
 
     def inertia(self) -> float:
         p, T = self.params, self.planned_iterations
@@ -86,7 +86,8 @@ class PSO(Optimizer):
         if not k or 2 * k + 1 >= n:
             return self.P[best_index(self.pf, self.pcv)]
         m = merit(self.pf, self.pcv)
-        return self.P.take(self._ring[m.take(self._ring).argmin(axis=0), self._columns], axis=0)
+        best = m.take(self._ring).argmin(axis=1)                  # (n,): position in each particle's ring
+        return self.P.take(self._ring.ravel().take(best + self._row_start), axis=0)
 
     def step(self) -> None:
         n = self.X.shape[0]
