@@ -72,14 +72,14 @@ NICA median best-so-far on F4 is -18.23, 0.32 above the minimum, so most of its 
 
 Scale in many dimensions. The pull has a fixed Euclidean size, so its share per coordinate falls like
 1/sqrt(dim): on the 18-dimensional default mission zeta0 = 10 is timid (mean best 3788 s over 10 runs,
-against ICA's 2664 s); zeta0 = 100 gives 2764 s, 300 gives 2804 s, 1000 gives 3161 s. The default stays at
+against ICA's 2664 s); zeta0 = 100 gives 2764 s, 300 gives 2804 s, 1000 gives 3161 s. The paper variant keeps
 Table 2's 10; a mission can set ``zeta0`` in its [planner] section.
 
 The repaired move (``variant = "repaired"``, the default)
 -------------------------------------------------------
 The powers C_i of eqs. (10)-(14), the pull of each colony toward stronger members of its own empire, the
 random weights rand_j of eq. (5), the cancellation of C_i in eqs. (3) and (6) and all of ICA around the move
-stay. Three things change, each borrowed from how the gravitational search algorithm (GSA: Rashedi,
+stay. Four things change, each borrowed from how the gravitational search algorithm (GSA: Rashedi,
 Nezamabadi-pour & Saryazdi, "GSA: A Gravitational Search Algorithm", Information Sciences 179, 2009) and ICA
 itself solved the same problem::
 
@@ -106,7 +106,7 @@ itself solved the same problem::
    cap: once revolution has faded (0.99^t), a swarm still pulled toward many members contracts on their
    weighted median with nothing left to explore; on the random routes at 2000 generations (2 runs) Kbest
    ending at half the run gave the worst median of four on 7 of 8 routes (a long fixed-wing one 1884 s,
-   against ICA 1800 s, GA 1761 s), ending at generation 106 the best on 7 of 8 (that route 1779 s).
+   against ICA 1800 s, GA 1761 s), ending at generation 106 the best on 7 of 8 (that route 1779 s); the cap ends it at 100.
 3. **No velocity memory** (``inertia = 0``; eq. (7) keeps ``rand_i v_i`` scaled by ``inertia``). With a pull
    proportional to the distance the memory makes colonies overshoot and orbit: F1-F4 hits 30 of 40 with eq.
    (7) as printed, 35 with half of it, 40 without (10 runs, kbest_end 0.5); on F3 0, 5 and 10 of 10.
