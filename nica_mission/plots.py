@@ -38,7 +38,6 @@ import textwrap
 
 import numpy as np
 
-_INFEASIBLE_S = 1.0e6   # planner.INFEASIBLE_S (not imported: the planner pulls in the optimizers)
 _PATH_COLOR = "#1f4e9c"
 _LOW_COLOR = "#ff8c00"
 _BAD_COLOR = "#d62728"
@@ -652,7 +651,7 @@ def draw_findings(ax, lines, *, width_chars: int = 62, height_pt: float = 400.0,
 
 
 # ----- convergence -----------------------------------------------------------------------------------------------
-def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = "",
+def draw_convergence(ax, history_best, history_mean=None, history_maxcv=None, *, algorithm: str = "",
                      mission_time_s: float | None = None):
     """Best cost per iteration on a linear scale once feasible (infeasible iterations shaded) and, under it,
     best and population mean on a log scale, where the penalised infeasible costs show. The best is the
@@ -661,17 +660,19 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
     from matplotlib.patches import Patch
 
     best = np.asarray(history_best, float)
+    maxcv = np.zeros(best.size) if history_maxcv is None else np.asarray(history_maxcv, float)
     it = np.arange(best.size)
     fig = ax.figure
     spec = ax.get_subplotspec()
     ax.remove()
-    feasible = best < _INFEASIBLE_S
+    # the optimizers keep cost and constraint violation apart (scipy's maxcv): feasible = no violation
+    feasible = maxcv <= 0
     name = f" ({algorithm})" if algorithm else ""
-    if not feasible.any():   # only penalised costs: the log panel alone
+    if not feasible.any():   # no feasible curve: the log panel of cost and violation alone
         low = fig.add_subplot(spec)
-        _log_panel(low, it, best, history_mean)
-        low.set_title(f"convergence{name}: no feasible curve (iterations 0-{best.size - 1})\n(every best cost is "
-                      f"above the infeasibility offset {_INFEASIBLE_S:,.0f})", fontsize=10)
+        _log_panel(low, it, best, history_mean, maxcv)
+        low.set_title(f"convergence{name}: no feasible curve (iterations 0-{best.size - 1})\n(the best curve "
+                      f"still violates its constraints by {maxcv[-1]:,.1f})", fontsize=10)
         return None, low
     inner = spec.subgridspec(2, 1, height_ratios=[1.6, 1.0], hspace=0.05)
     top = fig.add_subplot(inner[0])
@@ -704,16 +705,19 @@ def draw_convergence(ax, history_best, history_mean=None, *, algorithm: str = ""
     top.set_ylabel("mission time, s")
     top.grid(alpha=0.25)
     top.tick_params(labelbottom=False)
-    _log_panel(low, it, best, history_mean)
+    _log_panel(low, it, best, history_mean, maxcv)
     return top, low
 
 
-def _log_panel(low, it, best, history_mean):
+def _log_panel(low, it, best, history_mean, maxcv):
     if history_mean is not None:
-        low.plot(it, np.asarray(history_mean, float), color="#888888", lw=1.2, label="population mean")
+        mean = np.asarray(history_mean, float)
+        low.plot(it, np.where(np.isfinite(mean), mean, np.nan), color="#888888", lw=1.2, label="population mean")
     low.plot(it, best, color=_PATH_COLOR, lw=1.5, label="best")
+    if (maxcv > 0).any():
+        low.plot(it, np.where(maxcv > 0, maxcv, np.nan), color=_BAD_COLOR, lw=1.2, ls=":",
+                 label="constraint violation of the best")
     low.set_yscale("log")
-    low.axhline(_INFEASIBLE_S, color=_BAD_COLOR, lw=0.8, ls=":", label="infeasible above (penalised)")
     low.set_xlabel("iteration")
     low.set_ylabel("cost, s (log)")
     low.legend(fontsize=7, loc="center right")
@@ -757,7 +761,8 @@ def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "
                    planned_time_s: float | None = None):
     """The mission's figure: map, (convergence), findings above; profile and clearance strip below.
 
-    ``history`` is ``(history_best, history_mean)`` of the optimizer (the plan result's ``optimize``);
+    ``history`` is ``(history_best, history_mean[, history_maxcv])`` of the optimizer (the plan result's
+    ``optimize``);
     ``planned_time_s`` the optimizer's time of its best curve (defaults to the history's last best).
     """
     _, plt = _mpl()
@@ -769,11 +774,11 @@ def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "
     fig, axes = _layout(plt, history is not None, title, map_shape(terrain, *_all_latlon(report)))
     data = figure_data(mission, terrain, report)
     if history is not None and planned_time_s is None and len(history[0]):
-        planned_time_s = float(history[0][-1]) if history[0][-1] < _INFEASIBLE_S else None
+        feasible_end = len(history) < 3 or history[2][-1] <= 0
+        planned_time_s = float(history[0][-1]) if feasible_end else None
     draw_map(axes["map"], terrain, report, data=data)
     if history is not None:
-        draw_convergence(axes["conv"], history[0], history[1], algorithm=algorithm,
-                         mission_time_s=report.flight_time_s)
+        draw_convergence(axes["conv"], *history, algorithm=algorithm, mission_time_s=report.flight_time_s)
     draw_findings(axes["text"], findings(mission, report, planned_time_s=planned_time_s),
                   width_chars=axes["text_chars"], height_pt=axes["text_height_pt"])
     draw_profile(axes["profile"], terrain, report, data=data)
@@ -830,7 +835,8 @@ def curve_figure(result, binding, *, algorithm: str = ""):
     _map_legend(ax)
     ax.set_title("map: the planner's best curve over the hillshaded DTM", fontsize=11)
     opt = result.optimize
-    draw_convergence(axes["conv"], opt["history_best"], opt["history_mean"], algorithm=algorithm)
+    draw_convergence(axes["conv"], opt["history_best"], opt["history_mean"], opt.get("history_maxcv"),
+                     algorithm=algorithm)
     lines = [f"no feasible trajectory: nothing written",
              f"the planner's best curve after {int(opt.nit)} iterations, {int(opt.nfev):,} evaluations "
              f"(seed {spec.planner.seed}); binding constraints, most binding first:"]

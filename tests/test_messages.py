@@ -52,7 +52,8 @@ def test_per_sample_details_agree_with_the_population_figures(infeasible):
     U = rng.random((6, problem.lower.size))
     plain, full = problem.details(U), problem.details(U, per_sample=True)
     assert plain.samples is None
-    np.testing.assert_array_equal(plain.cost, full.cost)
+    np.testing.assert_array_equal(plain.time_s, full.time_s)
+    np.testing.assert_array_equal(plain.violations.total, full.violations.total)
     s = full.samples
     np.testing.assert_allclose(s.turn_excess_deg.max(axis=1), full.violations.turn_deg)
     np.testing.assert_allclose(s.ceiling_excess_m.max(axis=1), full.violations.ceiling_m)

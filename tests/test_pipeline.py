@@ -13,7 +13,9 @@ def test_a_planned_mission_passed_the_gate():
     assert out.feasible and out.refused is None and out.mission is not None
     s = out.summary
     assert s["validated"] is True and s["feasible"] is True and "output" not in s
-    assert s["waypoints"] + 2 == s["items"] == len(out.mission.items)  # home + takeoff + ... + land
+    speeds = sum(it.command == 178 for it in out.mission.items)         # DO_CHANGE_SPEED: the plan's speeds
+    # home, the speed items, the waypoints (the first is the takeoff's) and the landing
+    assert speeds == 3 and s["waypoints"] + 2 + speeds == s["items"] == len(out.mission.items)
     assert out.plan is not None and out.compact().plan is None and out.compact() == out
     assert len(pickle.dumps(out.compact())) < 0.2 * len(pickle.dumps(out))
 
@@ -22,6 +24,6 @@ def test_an_infeasible_plan_is_refused_with_its_violations():
     spec = load_spec(DEFAULT_SPEC).replace("planner", population=4, iterations=0)
     out = plan_mission(spec)
     assert not out.feasible and out.mission is None
-    assert out.refused == "no feasible trajectory found"
+    assert out.refused.startswith("no feasible trajectory found: the best curve breaks")
     assert out.summary["feasible"] is False and out.summary["output"] is None
     assert out.summary["violations"]["clearance_m"] > 0

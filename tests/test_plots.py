@@ -190,7 +190,8 @@ def test_plan_figure_layout(default_mission, default_report):
     from nica_mission.plots import mission_figure
 
     terrain, report = default_report
-    fig = mission_figure(default_mission, terrain, report, history=([2e6, 1.5e6, 5000, 4000], [3e6] * 4),
+    fig = mission_figure(default_mission, terrain, report, history=([5200, 5100, 5000, 4000], [6000] * 4,
+                                                                [30.0, 2.0, 0.0, 0.0]),
                          algorithm="ica", planned_time_s=4000.0)
     titles = [ax.get_title() for ax in fig.axes]
     assert fig._suptitle.get_text().startswith(f"north_tehran: {len(default_mission.items)} items (seq 0 home")

@@ -62,7 +62,8 @@ def plot_plan(path: str, planned) -> None:
             mission = None
     if mission is not None:
         report = validate(mission, result.terrain, Limits.from_spec(result.spec))
-        save_mission_figure(path, mission, result.terrain, report, history=(opt["history_best"], opt["history_mean"]),
+        save_mission_figure(path, mission, result.terrain, report, history=(opt["history_best"], opt["history_mean"],
+                                                                        opt["history_maxcv"]),
                             algorithm=result.spec.planner.algorithm, planned_time_s=result.time_s)
         return
     from ..infeasible import binding_constraints
