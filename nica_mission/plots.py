@@ -428,7 +428,7 @@ def draw_convergence(ax, history_best, history_mean=None, history_maxcv=None, *,
                  label="violation of the best")
     low.set_yscale("log")
     low.set_xlabel("iteration")
-    low.set_ylabel("cost (log)")
+    low.set_ylabel("time s, violation (log)")
     low.legend(fontsize=7, loc="center right")
     low.grid(alpha=0.25, which="both")
     return top, low
