@@ -719,7 +719,7 @@ def _log_panel(low, it, best, history_mean, maxcv):
                  label="constraint violation of the best")
     low.set_yscale("log")
     low.set_xlabel("iteration")
-    low.set_ylabel("cost, s (log)")
+    low.set_ylabel("time s, violation (log)")
     low.legend(fontsize=7, loc="center right")
     low.grid(alpha=0.25, which="both")
 
