@@ -128,6 +128,7 @@ class AutopilotRules:
     takeoff_moves: bool        # after the vertical climb, flies level to NAV_TAKEOFF's own position
     zero_alt_holds: bool       # a waypoint / loiter altitude of 0 means "hold the current altitude"
     takeoff_required: bool     # a multirotor on the ground needs NAV_TAKEOFF first
+    vertical_speed_types: bool  # DO_CHANGE_SPEED types 2 / 3 set the climb / descent rate (else: horizontal)
     land_final_m: float        # the last metres of a landing are flown at ``land_final_mps``
     land_final_mps: float
 
@@ -136,14 +137,16 @@ AUTOPILOTS = {
     # ArduCopter: mode_auto.cpp (takeoff at the current position, alt 0 = hold, "Missing Takeoff Cmd"),
     # LAND_ALT_LOW 10 m and LAND_SPEED 0.5 m/s defaults.
     "ardupilot": AutopilotRules("ardupilot", "ArduPilot", home_item=True, terrain_frame=True, takeoff_moves=False,
-                                zero_alt_holds=True, takeoff_required=True, land_final_m=10.0,
+                                zero_alt_holds=True, takeoff_required=True, vertical_speed_types=True,
+                                land_final_m=10.0,
                                 land_final_mps=0.5),
-    # PX4: navigator takes off at home and then flies to the takeoff position; MPC_LAND_ALT2 5 m at
-    # MPC_LAND_SPEED 0.7 m/s.
+    # PX4: navigator takes off at home and then flies to the takeoff position; every DO_CHANGE_SPEED sets the
+    # horizontal speed whatever its type (measured on PX4 1.15 SITL); MPC_LAND_ALT2 5 m at MPC_LAND_SPEED 0.7 m/s.
     "px4": AutopilotRules("px4", "PX4", home_item=False, terrain_frame=False, takeoff_moves=True, zero_alt_holds=False,
-                          takeoff_required=False, land_final_m=5.0, land_final_mps=0.7),
+                          takeoff_required=False, vertical_speed_types=False, land_final_m=5.0, land_final_mps=0.7),
     "generic": AutopilotRules("generic", "the autopilot", home_item=False, terrain_frame=True, takeoff_moves=True,
-                              zero_alt_holds=False, takeoff_required=False, land_final_m=0.0,
+                              zero_alt_holds=False, takeoff_required=False, vertical_speed_types=True,
+                              land_final_m=0.0,
                               land_final_mps=1.0),
 }
 

@@ -20,7 +20,7 @@ loiter circles, the speeds in force and what the walk found wrong on the way (it
 * Loiters with a radius are a circle around the item (checked by :mod:`nica_mission.flight.checks` over the
   whole disc). ``DO_JUMP`` adds the leg from the jump back to its target; ``DO_CHANGE_SPEED`` sets the
   horizontal speed (types 0/1), the climb rate (2) or the descent rate (3) of the following legs, as
-  ArduCopter's mode_auto honours them. Commands that do not move the vehicle are skipped; commands that move
+  ArduCopter's mode_auto honours them (PX4 takes every type as the horizontal speed). Commands that do not move the vehicle are skipped; commands that move
   it in ways this model cannot follow are problems of kind ``unsupported``: a gate must not pass what it did not
   check. A command number MAVLink does not define is a bad input.
 """
@@ -302,6 +302,8 @@ class _Walk:
         kind, value = int(it.param1), float(it.param2)
         if not (value > 0):
             return
+        if not self.rules.vertical_speed_types:
+            kind = 1
         if kind in (0, 1) and self.fixed_speed is None:
             self.speed = value
         elif kind == 2 and self.fixed_climb is None:

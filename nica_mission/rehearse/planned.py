@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..mavlink import MAV_CMD_DO_CHANGE_SPEED
 
 
 @dataclass(frozen=True)
@@ -22,25 +21,25 @@ class Speeds:
     descent_mps: float
 
 
-def changed_speeds(speeds: Speeds, item) -> Speeds:
-    """``speeds`` after a DO_CHANGE_SPEED item (speed type 0/1 horizontal, 2 climb, 3 descent; -1 or 0 keeps)."""
-    if item.command != MAV_CMD_DO_CHANGE_SPEED or not item.param2 > 0:
-        return speeds
-    kind, v = int(item.param1), float(item.param2)
-    if kind in (0, 1):
-        return Speeds(v, speeds.climb_mps, speeds.descent_mps)
-    if kind == 2:
-        return Speeds(speeds.horizontal_mps, v, speeds.descent_mps)
-    if kind == 3:
-        return Speeds(speeds.horizontal_mps, speeds.climb_mps, v)
-    return speeds
-
-
 def mission_speeds(mission, default: Speeds) -> Speeds:
-    """The speeds in force once all the mission's DO_CHANGE_SPEED items have run."""
-    for it in mission.mission_items:
-        default = changed_speeds(default, it)
-    return default
+    """The speeds in force once all the mission's DO_CHANGE_SPEED items have run, as the flight model reads
+    them for the mission's autopilot (the speed in force on its last leg)."""
+    from ..flight.model import fly
+
+    legs = [p for path in fly(mission, _NoTerrain(), defaults=(default.horizontal_mps, default.climb_mps,
+                                                               default.descent_mps)).paths for p in path]
+    if not legs:
+        return default
+    last = legs[-1]
+    return Speeds(last.speed_mps, last.climb_rate_mps, last.descent_rate_mps)
+
+
+class _NoTerrain:
+    """Speeds do not depend on the terrain: a flat stand-in so the walk can run without a DTM."""
+
+    @staticmethod
+    def height_at_latlon(lat, lon):
+        return 0.0
 
 
 def planned_flight_time_s(mission, terrain, default: Speeds) -> float:
