@@ -123,11 +123,14 @@ def main() -> None:
     print(f"plan-batch, {len(routes)} routes (all pairs of 10 stations, {os.path.relpath(NETWORK, REPO)}), "
           f"ICA population 100 x 200 iterations, seed 0; {os.cpu_count()} cores")
     print()
-    print(f"{'run':<36} {'wall s':>8} {'missions/s':>11} {'planned':>8} {'same files as serial':>21}")
+    print(f"{'run':<36} {'wall s':>8} {'missions/s':>11} {'s per route':>12} {'planned':>8} "
+          f"{'same files as serial':>21}")
     for run in runs:
         same = same_files(os.path.join(tmp, "serial"), run["doc"]["output_dir"])
         print(f"{run['label']:<36} {run['wall_s']:>8.1f} {run['routes'] / run['wall_s']:>11.3f} "
-              f"{run['planned']:>5}/{run['routes']} {str(same):>21}")
+              f"{statistics.mean(run['route_s']):>12.3f} {run['planned']:>5}/{run['routes']} {str(same):>21}")
+    print("(s per route: each route's own time in its worker; above the serial figure, the workers slowed each "
+          "other down: shared cores, memory bandwidth, other load)")
     per_route_serial = serial["wall_s"] / serial["routes"]
     mean_plan = statistics.mean(plan_walls)
     print()
