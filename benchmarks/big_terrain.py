@@ -58,6 +58,19 @@ def make_neighbour(tile: str, path: str, dlat: int, dlon: int) -> None:
         dst.write(data, 1)
 
 
+def make_crop(tile: str, path: str, south: float, west: float, north: float, east: float) -> None:
+    """The cells of ``tile`` within a lat/lon box, as a small GeoTIFF: the same mission on a small DTM."""
+    import rasterio
+    from rasterio.windows import from_bounds
+
+    with rasterio.open(tile) as src:
+        w = from_bounds(west, south, east, north, src.transform).round_offsets().round_lengths()
+        prof = src.profile.copy()
+        prof.update(width=w.width, height=w.height, transform=src.window_transform(w))
+        with rasterio.open(path, "w", **prof) as dst:
+            dst.write(src.read(1, window=w), 1)
+
+
 def spec(path: str, dtm, name: str, launch, landing) -> str:
     dtm_toml = f'"{dtm}"' if isinstance(dtm, str) else "[" + ", ".join(f'"{t}"' for t in dtm) + "]"
     with open(path, "w") as fh:
@@ -101,8 +114,9 @@ def measure(args, tree=REPO, timeout=900):
     env = {**os.environ, "PYTHONPATH": tree}
     t0 = time.perf_counter()
     try:
+        # cwd: not the repository, whose package ``python -c`` would import before the tree asked for
         r = subprocess.run([sys.executable, "-c", _WRAPPER, *args], env=env, capture_output=True, text=True,
-                           timeout=timeout)
+                           timeout=timeout, cwd=tempfile.gettempdir())
     except subprocess.TimeoutExpired:
         return float(timeout), float("nan"), "timeout", ""
     seconds = time.perf_counter() - t0
@@ -136,7 +150,10 @@ def main() -> None:
     short = ((44.2580, -71.4400), (44.2800, -71.3700))        # Bretton Woods to the Mt Washington road, ~6 km
     long = ((44.2270, -71.7470), (44.3900, -71.1750))         # Franconia to Gorham, ~47 km
     crossing = ((44.8600, -71.2000), (45.1200, -70.8200))     # across the 45 N and 71 W tile edges, ~40 km
-    cases = [("default mission (GLOBE 30\", 84 x 108)", None, None)]
+    crop = os.path.join(work, "crop_6km.tif")  # the short mission's surroundings only (0.1 x 0.15 deg)
+    make_crop(tile, crop, 44.22, -71.48, 44.32, -71.33)
+    cases = [("default mission (GLOBE 30\", 84 x 108)", None, None),
+             ("crop 361 x 541 of the tile, 6 km", crop, short)]
     for label, dtm in (("tile 3601^2", tile), ("mosaic 7201^2", mosaic)):
         cases.append((f"{label}, 6 km", dtm, short))
         cases.append((f"{label}, 47 km", dtm, long))
@@ -160,15 +177,18 @@ def main() -> None:
         note = "" if pc == 0 and vc == 0 else f"   (plan exit {pc}: {pl}; validate exit {vc}: {vl})"
         print(f"{label:<44} {ps:>7.2f} {pm:>9.0f} {vs:>11.2f} {vm:>13.0f}{note}", flush=True)
     if args.before:
-        sp = os.path.join(work, "case1.toml")
-        ps, pm, pc, pl = measure(["plan", sp, "-o", os.path.join(work, "before.plan")], tree=args.before)
-        vs, vm, vc, vl = measure(["validate", os.path.join(work, "case1.plan"), "--spec", sp], tree=args.before)
-        print(f"{'before (whole raster), tile 6 km':<44} {ps:>7.2f} {pm:>9.0f} {vs:>11.2f} {vm:>13.0f}"
-              f"   (plan exit {pc}, validate exit {vc})")
-    ref = rows[0][1]
+        for i, label in ((2, "tile 3601^2, 6 km"), (3, "tile 3601^2, 47 km")):
+            sp = os.path.join(work, f"case{i}.toml")
+            ps, pm, pc, pl = measure(["plan", sp, "-o", os.path.join(work, "before.plan")], tree=args.before)
+            vs, vm, vc, vl = measure(["validate", os.path.join(work, f"case{i}.plan"), "--spec", sp],
+                                     tree=args.before)
+            print(f"{'before (whole raster): ' + label:<44} {ps:>7.2f} {pm:>9.0f} {vs:>11.2f} {vm:>13.0f}"
+                  f"   (plan exit {pc}, validate exit {vc})", flush=True)
+    ref, crop_s = rows[0][1], rows[1][1]
     print()
     for label, ps, *_ in rows[1:]:
-        print(f"{label:<44} plan takes {ps / ref:.2f}x the default mission's time")
+        print(f"{label:<44} plan takes {ps / ref:.2f}x the default mission's time"
+              + (f", {ps / crop_s:.2f}x the 6 km mission's on the crop" if "6 km" in label else ""))
 
 
 if __name__ == "__main__":
