@@ -49,7 +49,8 @@ def short_px4_mission():
     x, y = result.terrain.local_from_latlon(np.array([a.lat_deg, lat]), np.array([a.lon_deg, lon]))
     leg = segment_times_s(np.column_stack([x, y, [a.alt_amsl_m, alt]]), v.cruise_speed_mps, v.climb_rate_mps,
                           v.descent_rate_mps).sum()
-    planned = a.alt_agl_m / v.climb_rate_mps + float(leg) + (alt - ground) / v.descent_rate_mps
+    # the landing's last 5 m (MPC_LAND_ALT2) at MPC_LAND_SPEED 0.7 m/s, the rest at the descent rate
+    planned = a.alt_agl_m / v.climb_rate_mps + float(leg) + (alt - ground - 5.0) / v.descent_rate_mps + 5.0 / 0.7
     return mission, spec, result.terrain, planned, ground
 
 
@@ -69,7 +70,7 @@ def test_short_px4_mission_flies_clear_and_on_time(short_px4_mission):
         sitl.stop()
     assert r.autopilot == "px4" and r.upload.verified and r.terrain is None
     assert r.configured["MPC_Z_V_AUTO_UP"] == v.climb_rate_mps and "SIH_KDV" in r.configured, r.configured
-    assert r.planned_time_s == pytest.approx(planned_s, abs=0.5)   # the plan's model, the spec's rates
+    assert r.planned_time_s == pytest.approx(planned_s, abs=0.5)   # the flight model, the spec's rates
     assert r.completed, notes
     assert len(r.track) > 50 and r.figures.below == 0, r.figures
     assert r.figures.min_clearance_m >= spec.constraints.clearance_m
