@@ -12,27 +12,38 @@ import pytest
 from conftest import DEFAULT_DTM, DEFAULT_SPEC, REPO
 from nica_mission.cli import main
 
-BAD = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "bad")
-# file -> words its one-line error must hold (besides the file name)
-CORPUS = {
-    "truncated.plan": "truncated JSON",
-    "wrong_filetype.plan": "fileType",
-    "missing_items.plan": "missing field mission.items",
-    "missing_params.plan": "missing field params",
-    "nan_literal.plan": "NaN",
-    "lat_91.plan": "latitude 91",
-    "lon_181.plan": "longitude 181",
-    "frame_99.plan": "frame 99",
-    "unknown_command.plan": "unknown command 9999",
-    "empty_mission.plan": "no items",
-    "empty_file.plan": "empty file",
-    "not_json.plan": "not valid JSON",
-    "truncated_line.waypoints": "expected 12",
-    "wrong_header.waypoints": "QGC WPL 110",
-    "lat_91.waypoints": "latitude 91",
-    "unknown_command.waypoints": "unknown command 9999",
-    "home_only.waypoints": "no items",
-}
+# The one corpus of malformed files is the readers' (test_formats): every such file must also make validate
+# exit 2 with one line naming it. Beside them, what only the flight model can refuse.
+from test_formats import _FORMAT_ERRORS  # noqa: E402
+
+
+def _model_errors(default_mission):
+    from nica_mission.formats.plan import dumps_plan
+
+    doc = json.loads(dumps_plan(default_mission))
+    unknown = json.loads(json.dumps(doc))
+    unknown["mission"]["items"][3]["command"] = 9999
+    empty = json.loads(json.dumps(doc))
+    empty["mission"]["items"] = []
+    return {"unknown_command.plan": (json.dumps(unknown), "unknown command 9999"),
+            "empty_mission.plan": (json.dumps(empty), "no items")}
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory, default_mission):
+    """file name -> (path, words its one-line error must hold besides the name)."""
+    folder = tmp_path_factory.mktemp("bad")
+    cases = {f"{label.replace(' ', '_')}{ext}": (text, expected) for ext, label, text, expected in _FORMAT_ERRORS}
+    cases.update(_model_errors(default_mission))
+    out = {}
+    for name, (text, expected) in cases.items():
+        (folder / name).write_text(text)
+        out[name] = (str(folder / name), expected)
+    return out
+
+
+_NAMES = sorted({f"{label.replace(' ', '_')}{ext}" for ext, label, _, _ in _FORMAT_ERRORS}
+                | {"unknown_command.plan", "empty_mission.plan"})
 
 
 def run(capsys, *argv):
@@ -41,21 +52,17 @@ def run(capsys, *argv):
     return code, out, err
 
 
-def test_the_corpus_is_complete():
-    files = sorted(f for f in os.listdir(BAD) if f.endswith((".plan", ".waypoints")))
-    assert files == sorted(CORPUS)
-
-
-@pytest.mark.parametrize("name", sorted(CORPUS))
-def test_bad_file_gives_exit_2_and_one_line_naming_it(capsys, tmp_path, name):
+@pytest.mark.parametrize("name", _NAMES)
+def test_bad_file_gives_exit_2_and_one_line_naming_it(capsys, tmp_path, corpus, name):
+    path, expected = corpus[name]
     report = tmp_path / "report.json"
-    code, out, err = run(capsys, "validate", os.path.join(BAD, name), "--dtm", DEFAULT_DTM, "--clearance", "100",
+    code, out, err = run(capsys, "validate", path, "--dtm", DEFAULT_DTM, "--clearance", "100",
                          "--json", str(report))
     assert code == 2
     assert out == ""
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
-    assert name in lines[0] and CORPUS[name] in lines[0], lines[0]
+    assert name in lines[0] and expected in lines[0], lines[0]
     assert "Traceback" not in err
     doc = json.loads(report.read_text())       # the report itself is complete, and says why
     assert doc["exit_code"] == 2 and doc["files"][0]["status"] == "error"
@@ -140,11 +147,11 @@ def test_violations_exit_1_listing_seq_position_margin(capsys, tmp_path, default
     assert v["lat_deg"] == pytest.approx(items[k].lat_deg) and v["alt_amsl_m"] > 0
 
 
-def test_several_files_worst_exit_code_and_dtm_folder(capsys, tmp_path, default_plan):
+def test_several_files_worst_exit_code_and_dtm_folder(capsys, tmp_path, default_plan, corpus):
     low = tmp_path / "strict.plan"
     shutil.copy(default_plan, low)
     report = tmp_path / "all.json"
-    code, out, err = run(capsys, "validate", default_plan, os.path.join(BAD, "lat_91.plan"),
+    code, out, err = run(capsys, "validate", default_plan, corpus["lat_91.plan"][0],
                          "--dtm", os.path.join(REPO, "dtm"), "--clearance", "600", "--json", str(report))
     assert code == 2
     statuses = [f["status"] for f in json.loads(report.read_text())["files"]]
@@ -169,7 +176,7 @@ def test_json_folder_missing_writes_nothing(capsys, tmp_path, default_plan):
     assert code == 2 and "does not exist" in err and not target.parent.exists()
 
 
-def test_cli_process_exit_codes(tmp_path, default_plan):
+def test_cli_process_exit_codes(tmp_path, default_plan, corpus):
     """The installed entry point: exit 0 on the default mission, 2 and one line on a bad file."""
     import subprocess
     import sys
@@ -177,6 +184,6 @@ def test_cli_process_exit_codes(tmp_path, default_plan):
     ok = subprocess.run([sys.executable, "-m", "nica_mission", "validate", default_plan, "--spec", DEFAULT_SPEC],
                         capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0, ok.stderr
-    bad = subprocess.run([sys.executable, "-m", "nica_mission", "validate", os.path.join(BAD, "frame_99.plan"),
+    bad = subprocess.run([sys.executable, "-m", "nica_mission", "validate", corpus["unknown_frame.plan"][0],
                           "--dtm", DEFAULT_DTM], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and bad.stdout == ""
