@@ -6,7 +6,7 @@ before the flight model, whose terrain-frame proof only kept the waypoints' AGL 
 missions with *this* tree's flight model: flight time (median over the seeds) and the minimum clearance over
 the conservative terrain along the flown path (the worst seed, and how many missions fall below S_d).
 
-    python benchmarks/terrain_frame_cost.py [--seeds 5] [--baseline-rev 3856124]
+    python benchmarks/terrain_frame_cost.py [--seeds 5] [--baseline-rev 3856124] [--algorithm ica]
 """
 
 from __future__ import annotations
@@ -30,10 +30,10 @@ SPECS = [("north_tehran.toml", []), ("damavand.toml", []),
          ("white_mountains.toml", ["--autopilot", "ardupilot"]), ("n44w072.toml", [])]
 
 
-def plan(pythonpath: str, spec: str, seed: int, extra: list[str], out: str) -> bool:
+def plan(pythonpath: str, spec: str, seed: int, extra: list[str], out: str, algorithm: str = "ica") -> bool:
     env = dict(os.environ, PYTHONPATH=pythonpath)
     r = subprocess.run([sys.executable, "-m", "nica_mission", "plan", spec, "--seed", str(seed), "--frame",
-                        "terrain", "-o", out, *extra], env=env, cwd=os.path.dirname(out), capture_output=True,
+                        "terrain", "--algorithm", algorithm, "-o", out, *extra], env=env, cwd=os.path.dirname(out), capture_output=True,
                        text=True)   # not from the repository: its own nica_mission would shadow PYTHONPATH
     return r.returncode == 0 and os.path.exists(out)
 
@@ -49,6 +49,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--baseline-rev", default="3856124")
+    ap.add_argument("--algorithm", default="ica",
+                    help="the same optimizer in both trees (ICA: unchanged in between), so only the proof differs")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         base = os.path.join(tmp, "baseline")
@@ -56,8 +58,8 @@ def main() -> int:
         archive = subprocess.run(["git", "-C", REPO, "archive", args.baseline_rev, "nica_mission"],
                                  capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", base], input=archive, check=True)
-        print(f"terrain frame, seeds 0-{args.seeds - 1}; both missions judged by this tree's flight model "
-              f"(baseline: {args.baseline_rev}); medians")
+        print(f"terrain frame, {args.algorithm}, seeds 0-{args.seeds - 1}; both missions judged by this tree's "
+              f"flight model (baseline: {args.baseline_rev}); time: medians")
         print(f"{'spec':<22}{'S_d':>6}{'baseline time':>15}{'time now':>11}{'added':>9}"
               f"{'baseline worst clr':>20}{'worst clr now':>15}{'below S_d':>11}{'emitted':>10}")
         for name, extra in SPECS:
@@ -68,7 +70,7 @@ def main() -> int:
             for seed in range(args.seeds):
                 for key, pp in (("base", base), ("now", REPO)):
                     out = os.path.join(tmp, f"{key}-{name}-{seed}.plan")
-                    if plan(pp, path, seed, extra, out):
+                    if plan(pp, path, seed, extra, out, args.algorithm):
                         counts[key] += 1
                         rows[key].append(judge(out, spec))
             if not rows["base"] or not rows["now"]:
