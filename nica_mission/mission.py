@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import MissionError
+from .fence import NO_FENCE, Geofence, RallyPoint
 from .flight.checks import turn_angles
 from .flight.legs import Legs, evaluate
 from .mavlink import (FRAME_CODES, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
@@ -96,6 +97,11 @@ class Mission:
     hover_speed_mps: float = 5.0
     name: str = ""
     metadata: dict = field(default_factory=dict, compare=False)
+    #: geofence and rally points (MAV_MISSION_TYPE_FENCE / _RALLY), uploaded and checked with the items
+    fence: Geofence = NO_FENCE
+    rally: tuple[RallyPoint, ...] = ()
+    #: the file's MAV_TYPE when it names one (QGC vehicleType: 20 a VTOL quad), kept for round trips
+    mav_type: int | None = None
 
     @property
     def has_home_item(self) -> bool:

@@ -181,12 +181,18 @@ PLAN_ERRORS = [
     ("huge number", _GOOD.replace('"Altitude": 50', '"Altitude": 50').replace("488.1", "1e999"),
      "altitude is infinite"),
     ("autocontinue", _plan_with(mission__items__0__autoContinue=1), "autoContinue must be true or false"),
-    ("complex", _plan_with(mission__items__1={"type": "ComplexItem", "complexItemType": "survey"}),
-     "mission item 2: complex item 'survey' is unsupported"),
+    ("survey without items", _plan_with(mission__items__1={"type": "ComplexItem", "complexItemType": "survey"}),
+     "mission item 2: Survey complex item holds no generated items (TransectStyleComplexItem.Items)"),
+    ("structure scan", _plan_with(mission__items__1={"type": "ComplexItem", "complexItemType": "StructureScan"}),
+     "mission item 2: complex item 'StructureScan' cannot be read: QGC stores no items for a structure scan"),
     ("item type", _plan_with(mission__items__1={"type": "Waypoint"}), "unsupported item type \"Waypoint\""),
-    ("fence", _plan_with(geoFence__polygons=[{"polygon": [[1, 2], [3, 4], [5, 6]]}]),
-     "geoFence.polygons is not empty"),
-    ("rally", _plan_with(rallyPoints__points=[[47.0, 8.0, 10]]), "rallyPoints.points is not empty"),
+    ("fence of two vertices", _plan_with(geoFence__polygons=[{"polygon": [[1, 2], [3, 4]], "inclusion": True}]),
+     "geoFence polygon 1: has 2 vertices; a fence polygon needs at least 3"),
+    ("fence circle radius", _plan_with(geoFence__circles=[{"circle": {"center": [1, 2], "radius": 0},
+                                                           "inclusion": False}]),
+     "geoFence circle 1: radius 0 m must be positive"),
+    ("rally short", _plan_with(rallyPoints__points=[[47.0, 8.0]]),
+     "rally point 1: must be [latitude, longitude, altitude above home]"),
 ]
 
 

@@ -142,14 +142,22 @@ def autopilot_name(where: str, code) -> str:
     return AUTOPILOT_NAMES[code]
 
 
-def vehicle_name(where: str, code) -> str:
-    code = as_int(where, "vehicleType", code, 0, 255)
+def vehicle_family(code: int) -> str | None:
+    """The vehicle type we model for a MAV_TYPE, or None."""
     if code in VEHICLE_NAMES:
         return VEHICLE_NAMES[code]
     if code in _MULTIROTOR_TYPES:
         return "multirotor"
     if code in _FIXED_WING_TYPES:
         return "fixed_wing"
+    return None
+
+
+def vehicle_name(where: str, code) -> str:
+    code = as_int(where, "vehicleType", code, 0, 255)
+    family = vehicle_family(code)
+    if family is not None:
+        return family
     fail(where, f"vehicleType {code} is not supported (1 fixed wing, 2 quadrotor, or another multirotor/VTOL)")
 
 

@@ -6,6 +6,23 @@ Layout (MAVLINK.md): ``fileType "Plan"``, ``version 1``, ``groundStation``, ``mi
 MAVSDK's importer). Each item is a ``SimpleItem`` with ``params`` [p1, p2, p3, p4, lat, lon, alt]; NaN is
 written as ``null`` (a bare NaN literal is not JSON). The home item of an ArduPilot mission is not listed:
 it is ``plannedHomePosition``, and QGC (and MAVSDK) insert it as item 0 on upload.
+
+Read with QGC's meaning (QGC src/MissionManager: MissionItem.cc, SimpleMissionItem.cc,
+TransectStyleComplexItem.cc, GeoFenceController.cc, RallyPointController.cc):
+
+* QGC's older item layouts are converted as MissionItem::_convertJsonV1ToV2 / V2ToV3 do: ``param1``..``param4``
+  keys (type ``missionItem``), and ``coordinate [lat, lon, alt]`` beside 4 ``params``.
+* ``AltitudeMode`` 3 (QGC's "calculated above terrain"): QGC uploads the item in MAV_FRAME_GLOBAL at its
+  terrain height under the item plus ``Altitude``, recomputed on every load from its terrain server
+  (``params[6]`` is null until then). We keep the item in frame 0 and record ``Altitude`` in
+  ``Mission.metadata["above_terrain_m"]`` (by seq); the flight model flies it at the DTM height plus that, the
+  DTM standing in for QGC's terrain. A file ``params[6]`` is kept as the item's z.
+* Survey and CorridorScan complex items (TransectStyleComplexItem) are read as the items QGC stored for them
+  (``TransectStyleComplexItem.Items``), which are what QGC uploads. StructureScan and landing patterns store
+  no items (QGC generates them on upload): they are refused, naming the item.
+* ``geoFence`` polygons and circles (with ``inclusion``) and ``breachReturn``, and ``rallyPoints.points``
+  (altitudes above home) become :class:`~nica_mission.fence.Geofence` and
+  :class:`~nica_mission.fence.RallyPoint`.
 """
 
 from __future__ import annotations
@@ -16,6 +33,7 @@ from dataclasses import replace
 
 from ..mavlink import (AUTOPILOT_CODES, MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
                        VEHICLE_CODES, rules_for)
+from ..fence import FenceCircle, FencePolygon, Geofence, RallyPoint
 from ..mission import Mission
 from . import atomic_write
 from ._fields import file_jump_offset, shift_jumps
@@ -24,6 +42,7 @@ from ._fields import file_xy
 # QGroundControlQmlGlobal::AltMode (QGC source): 1 Relative, 2 Absolute, 4 TerrainFrame; 0 Mixed.
 ALT_MODE_FOR_FRAME = {MAV_FRAME_GLOBAL_RELATIVE_ALT: 1, MAV_FRAME_GLOBAL: 2, MAV_FRAME_GLOBAL_TERRAIN_ALT: 4}
 ALT_MODE_MIXED = 0
+ALT_MODE_CALC_ABOVE_TERRAIN = 3
 
 
 def _num(v: float):
@@ -41,12 +60,15 @@ def plan_dict(mission: Mission) -> dict:
     modes = set()
     # doJumpId n is the n-th listed item; a DO_JUMP names its target by that id (file_jump_offset).
     listed = shift_jumps(mission.mission_items, file_jump_offset(mission.has_home_item))
+    above = mission.metadata.get("above_terrain_m", {})
+    first = 1 if mission.has_home_item else 0
     for n, it in enumerate(listed, start=1):
-        mode = ALT_MODE_FOR_FRAME.get(it.frame)
+        agl = above.get(n - 1 + first)
+        mode = ALT_MODE_CALC_ABOVE_TERRAIN if agl is not None else ALT_MODE_FOR_FRAME.get(it.frame)
         modes.add(mode)
         entry = {
             "AMSLAltAboveTerrain": None,
-            "Altitude": _num(it.z),
+            "Altitude": _num(it.z if agl is None else agl),
             "AltitudeMode": mode if mode is not None else ALT_MODE_MIXED,
             "autoContinue": bool(it.autocontinue),
             "command": it.command,
@@ -63,7 +85,7 @@ def plan_dict(mission: Mission) -> dict:
     lat, lon, alt = mission.home
     return {
         "fileType": "Plan",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": fence_dict(mission.fence),
         "groundStation": "nica-mission",
         "mission": {
             "cruiseSpeed": _num(mission.cruise_speed_mps),
@@ -72,12 +94,35 @@ def plan_dict(mission: Mission) -> dict:
             "hoverSpeed": _num(mission.hover_speed_mps),
             "items": items,
             "plannedHomePosition": [_num(lat), _num(lon), _num(alt)],
-            "vehicleType": VEHICLE_CODES.get(mission.vehicle_type, 2),
+            "vehicleType": mav_type_of(mission),
             "version": 2,
         },
-        "rallyPoints": {"points": [], "version": 2},
+        "rallyPoints": {"points": [[_num(p.lat_deg), _num(p.lon_deg), _num(p.alt_m)] for p in mission.rally],
+                        "version": 2},
         "version": 1,
     }
+
+
+def mav_type_of(mission: Mission) -> int:
+    """The MAV_TYPE a file records: the one read from a file when it still names this vehicle type (a VTOL's
+    20 stays 20), else the vehicle type's own (1 fixed wing, 2 quadrotor)."""
+    from ._fields import vehicle_family
+
+    if mission.mav_type is not None and vehicle_family(mission.mav_type) == mission.vehicle_type:
+        return mission.mav_type
+    return VEHICLE_CODES.get(mission.vehicle_type, 2)
+
+
+def fence_dict(fence: Geofence) -> dict:
+    """QGC's geoFence section (GeoFenceController::save: version 2, polygons and circles at version 1)."""
+    out = {"circles": [{"circle": {"center": [_num(c.center[0]), _num(c.center[1])], "radius": _num(c.radius_m)},
+                        "inclusion": c.inclusion, "version": 1} for c in fence.circles],
+           "polygons": [{"inclusion": p.inclusion, "polygon": [[_num(a), _num(b)] for a, b in p.vertices],
+                         "version": 1} for p in fence.polygons],
+           "version": 2}
+    if fence.breach_return is not None:
+        out["breachReturn"] = [_num(v) for v in fence.breach_return]
+    return out
 
 
 def dumps_plan(mission: Mission) -> str:
@@ -93,9 +138,9 @@ def write_plan(path, mission: Mission) -> None:
 def read_plan(path) -> Mission:
     """Read a .plan file (ours or QGC-made) into a :class:`Mission`.
 
-    Only ``SimpleItem`` entries are supported: a complex item (Survey, corridor or structure scan, landing
-    pattern) is refused with a :class:`~nica_mission.errors.FormatError` naming it, never dropped, as are
-    non-empty geofences and rally points. For an ArduPilot plan the items start with a home item at seq 0
+    Items, complex items, fence and rally points are read with QGC's meaning (module docstring); what cannot
+    be followed is refused with a :class:`~nica_mission.errors.FormatError` naming the item and the construct,
+    never dropped. For an ArduPilot plan the items start with a home item at seq 0
     built from ``plannedHomePosition`` (what QGC uploads), so writing and reading a Mission gives it back.
     The mission's ``name`` is the file name without extension (a .plan has no name field).
     """
@@ -128,7 +173,7 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
     from ..errors import FormatError
     from ..mission import renumber
     from ..mission import home_item
-    from ._fields import as_float, as_int, autopilot_name, check_latlon, fail, make_item, vehicle_name
+    from ._fields import as_float, as_int, autopilot_name, check_latlon, fail, vehicle_name
 
     if not text.strip():
         fail(where, "empty file")
@@ -170,40 +215,185 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
     hw = f"{where}: mission.plannedHomePosition"
     home = tuple(as_float(hw, n, v, nan_ok=False) for n, v in zip(("latitude", "longitude", "altitude"), home))
     check_latlon(hw, home[0], home[1])
-    _no_fence(doc, where)
 
     raw_items = m["items"]
     if not isinstance(raw_items, list):
         fail(where, "mission.items must be a list")
     items = [home_item(home)] if rules_for(autopilot).home_item else []
-    jump_ids = []
+    first = len(items)
+    jump_ids, above = [], {}
     for n, entry in enumerate(raw_items, start=1):
         iw = f"{where}: mission item {n}"
         if not isinstance(entry, dict):
             fail(iw, "not a JSON object")
         kind = entry.get("type")
         if kind == "ComplexItem":
-            fail(iw, f"complex item {entry.get('complexItemType', '?')!r} is unsupported (nica-mission reads "
-                     "simple items only; convert it to waypoints in QGC first)")
-        if kind != "SimpleItem":
-            fail(iw, f"unsupported item type {json.dumps(kind)} (expected \"SimpleItem\")")
-        for key in ("command", "frame", "params"):
-            if key not in entry:
-                fail(iw, f"missing field {key}")
-        params = entry["params"]
-        if not isinstance(params, list) or len(params) != 7:
-            fail(iw, "params must be a list of 7 numbers (null for NaN)")
-        auto = entry.get("autoContinue", True)
-        if not isinstance(auto, bool):
-            fail(iw, f"autoContinue must be true or false, not {json.dumps(auto)}")
-        jump_ids.append(as_int(iw, "doJumpId", entry.get("doJumpId", n), 0, 2**31 - 1))
-        items.append(make_item(iw, frame=entry["frame"], command=entry["command"], params=params[:4],
-                               x=params[4], y=params[5], z=params[6], autocontinue=auto))
+            for sub_n, sub in enumerate(_complex_items(iw, entry), start=1):
+                sw = f"{iw} ({entry.get('complexItemType')} item {sub_n})"
+                it, jid, agl = _simple_item(sw, sub, len(jump_ids) + 1)
+                if agl is not None:
+                    above[len(items)] = agl
+                items.append(it)
+                jump_ids.append(jid)
+            continue
+        it, jid, agl = _simple_item(iw, entry, len(jump_ids) + 1)
+        if agl is not None:
+            above[len(items)] = agl
+        items.append(it)
+        jump_ids.append(jid)
     if not items:
         fail(where, "the mission has no items")
-    items = _resolve_jumps(where, items, jump_ids, home_first=autopilot == "ardupilot")
+    items = _resolve_jumps(where, items, jump_ids, home_first=first == 1)
+    fence, rally = read_fence(doc, where), read_rally(doc, where)
+    code = as_int(where, "vehicleType", m["vehicleType"], 0, 255)
     return Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
+                   fence=fence, rally=rally, mav_type=None if code == VEHICLE_CODES[vehicle] else code, metadata={"above_terrain_m": above} if above else {},
                    **speeds)
+
+
+# QGC's ComplexItem types whose generated items are in the file (TransectStyleComplexItem::_save)
+_TRANSECT_TYPES = {"survey": "Survey", "CorridorScan": "CorridorScan"}
+
+
+def _complex_items(iw: str, entry: dict) -> list:
+    """The stored items of a Survey or CorridorScan: what QGC uploads for it."""
+    from ._fields import fail
+
+    ctype = entry.get("complexItemType")
+    if ctype not in _TRANSECT_TYPES:
+        why = {"StructureScan": "QGC stores no items for a structure scan (it generates them from the polygon "
+                                "and layers on upload)",
+               "fwLandingPattern": "QGC stores no items for a fixed-wing landing pattern (it generates them on "
+                                   "upload)",
+               "vtolLandingPattern": "QGC stores no items for a VTOL landing pattern (it generates them on "
+                                     "upload)"}.get(ctype, "an unknown complex item type")
+        fail(iw, f"complex item {ctype!r} cannot be read: {why}; in QGC, convert it to waypoints (or save the "
+                 "plan as .waypoints), then read that file")
+    transect = entry.get("TransectStyleComplexItem")
+    sub = transect.get("Items") if isinstance(transect, dict) else None
+    if not isinstance(sub, list) or not sub:
+        fail(iw, f"{_TRANSECT_TYPES[ctype]} complex item holds no generated items "
+                 "(TransectStyleComplexItem.Items): open and save the plan in QGC so it writes them")
+    return sub
+
+
+def _simple_item(iw: str, entry, default_id: int):
+    """(MissionItem, doJumpId, AGL of a calculated-above-terrain item or None) of one SimpleItem, in any of
+    QGC's layouts (module docstring)."""
+    from ._fields import as_float, as_int, fail, make_item
+
+    if not isinstance(entry, dict):
+        fail(iw, "not a JSON object")
+    kind = entry.get("type")
+    if kind not in ("SimpleItem", "missionItem"):
+        fail(iw, f"unsupported item type {json.dumps(kind)} (expected \"SimpleItem\")")
+    for key in ("command", "frame"):
+        if key not in entry:
+            fail(iw, f"missing field {key}")
+    params = entry.get("params")
+    if params is None and all(f"param{i}" in entry for i in range(1, 5)):   # QGC's V1 layout
+        params = [entry[f"param{i}"] for i in range(1, 5)]
+    if "coordinate" in entry:                                              # QGC's V2 layout
+        coord = entry["coordinate"]
+        if not isinstance(coord, list) or len(coord) != 3:
+            fail(iw, "coordinate must be [latitude, longitude, altitude]")
+        if not isinstance(params, list) or len(params) != 4:
+            fail(iw, "params must be a list of 4 numbers beside coordinate (QGC's older layout)")
+        params = [*params, *coord]
+    if params is None:
+        fail(iw, "missing field params")
+    if not isinstance(params, list) or len(params) != 7:
+        fail(iw, "params must be a list of 7 numbers (null for NaN)")
+    auto = entry.get("autoContinue", True)
+    if not isinstance(auto, bool):
+        fail(iw, f"autoContinue must be true or false, not {json.dumps(auto)}")
+    jid = as_int(iw, "doJumpId", entry.get("doJumpId", default_id), 0, 2**31 - 1)
+    agl = None
+    z = params[6]
+    if entry.get("AltitudeMode") == ALT_MODE_CALC_ABOVE_TERRAIN:
+        agl = as_float(iw, "Altitude (AltitudeMode 3, calculated above terrain)", entry.get("Altitude"),
+                       nan_ok=False)
+        if as_int(iw, "frame", entry["frame"], 0, 255) != MAV_FRAME_GLOBAL:
+            fail(iw, f"AltitudeMode 3 (calculated above terrain) in frame {entry['frame']}: QGC writes it in "
+                     "frame 0 (AMSL)")
+        z = params[6] if params[6] is not None else math.nan
+        item = make_item(iw, frame=entry["frame"], command=entry["command"], params=params[:4], x=params[4],
+                         y=params[5], z=0.0, autocontinue=auto)
+        return replace(item, z=as_float(iw, "altitude", z, nan_ok=True)), jid, agl
+    return (make_item(iw, frame=entry["frame"], command=entry["command"], params=params[:4], x=params[4],
+                      y=params[5], z=z, autocontinue=auto), jid, agl)
+
+
+def read_fence(doc: dict, where: str) -> Geofence:
+    """The ``geoFence`` section (QGC GeoFenceController / QGCFencePolygon / QGCFenceCircle layouts)."""
+    from ._fields import as_float, check_latlon, fail
+
+    section = doc.get("geoFence")
+    if section is None:
+        return Geofence()
+    if not isinstance(section, dict):
+        fail(where, "geoFence must be a JSON object")
+
+    def latlon(w, pair):
+        if not isinstance(pair, list) or len(pair) < 2:
+            fail(w, "must be [latitude, longitude]")
+        lat, lon = (as_float(w, n, v, nan_ok=False) for n, v in zip(("latitude", "longitude"), pair[:2]))
+        check_latlon(w, lat, lon)
+        return lat, lon
+
+    polys, circles = [], []
+    for k, p in enumerate(section.get("polygons") or [], start=1):
+        w = f"{where}: geoFence polygon {k}"
+        if not isinstance(p, dict) or not isinstance(p.get("polygon"), list):
+            fail(w, "must be an object with a polygon list of [latitude, longitude]")
+        verts = tuple(latlon(f"{w} vertex {j}", v) for j, v in enumerate(p["polygon"], start=1))
+        if len(verts) < 3:
+            fail(w, f"has {len(verts)} vertices; a fence polygon needs at least 3")
+        polys.append(FencePolygon(verts, _inclusion(w, p)))
+    for k, c in enumerate(section.get("circles") or [], start=1):
+        w = f"{where}: geoFence circle {k}"
+        body = c.get("circle") if isinstance(c, dict) else None
+        if not isinstance(body, dict):
+            fail(w, "must be an object with circle {center, radius}")
+        radius = as_float(w, "radius", body.get("radius"), nan_ok=False)
+        if radius <= 0:
+            fail(w, f"radius {radius:g} m must be positive")
+        circles.append(FenceCircle(latlon(f"{w} center", body.get("center")), radius, _inclusion(w, c)))
+    ret = section.get("breachReturn")
+    breach = None
+    if isinstance(ret, list) and len(ret) == 3 and all(v is not None for v in ret[:2]):
+        w = f"{where}: geoFence breachReturn"
+        breach = (*latlon(w, ret), as_float(w, "altitude", ret[2], nan_ok=True))
+    return Geofence(tuple(polys), tuple(circles), breach)
+
+
+def _inclusion(w: str, obj: dict) -> bool:
+    from ._fields import fail
+
+    inc = obj.get("inclusion", True)
+    if not isinstance(inc, bool):
+        fail(w, f"inclusion must be true or false, not {json.dumps(inc)}")
+    return inc
+
+
+def read_rally(doc: dict, where: str) -> tuple[RallyPoint, ...]:
+    """``rallyPoints.points``: [latitude, longitude, altitude above home] each (QGC RallyPointController)."""
+    from ._fields import as_float, check_latlon, fail
+
+    section = doc.get("rallyPoints")
+    if section is None:
+        return ()
+    if not isinstance(section, dict):
+        fail(where, "rallyPoints must be a JSON object")
+    out = []
+    for k, p in enumerate(section.get("points") or [], start=1):
+        w = f"{where}: rally point {k}"
+        if not isinstance(p, list) or len(p) != 3:
+            fail(w, "must be [latitude, longitude, altitude above home]")
+        lat, lon, alt = (as_float(w, n, v, nan_ok=False) for n, v in zip(("latitude", "longitude", "altitude"), p))
+        check_latlon(w, lat, lon)
+        out.append(RallyPoint(lat, lon, alt))
+    return tuple(out)
 
 
 def _resolve_jumps(where: str, items: list, jump_ids: list[int], *, home_first: bool) -> list:
@@ -236,19 +426,3 @@ def _require(obj: dict, where: str, label: str, expected, key: str | None = None
     value = obj[key]
     if isinstance(value, bool) or value != expected:
         fail(where, f"unsupported {label} {json.dumps(value)} (expected {expected})")
-
-
-def _no_fence(doc: dict, where: str) -> None:
-    """A fence or rally points would be lost on conversion and upload: refuse them rather than drop them."""
-    from ._fields import fail
-
-    for key, lists in (("geoFence", ("polygons", "circles")), ("rallyPoints", ("points",))):
-        section = doc.get(key)
-        if section is None:
-            continue
-        if not isinstance(section, dict):
-            fail(where, f"{key} must be a JSON object")
-        for name in lists:
-            if section.get(name):
-                fail(where, f"{key}.{name} is not empty: geofences and rally points are unsupported "
-                            "(remove them in QGC first)")
