@@ -346,13 +346,16 @@ def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, 
         items += speed_items(vehicle_type, autopilot, cruise_speed_mps, climb_rate_mps, descent_rate_mps)
     first = wps[0]
     pitch = 15.0 if vehicle_type == "fixed_wing" else 0.0
-    items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=NAN, x=deg_e7(first.lat_deg),
+    # Yaw (param4): PX4 reads NaN as "keep the heading mode" and 0 as north; ArduPilot does not use it on these
+    # commands and stores NaN as 0, and Mission Planner refuses a .waypoints line holding NaN: 0 for ArduPilot.
+    yaw = 0.0 if autopilot == "ardupilot" else NAN
+    items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=yaw, x=deg_e7(first.lat_deg),
                              y=deg_e7(first.lon_deg), z=frame_altitude(first, frame, home[2])))
     for wp in wps[1:]:
-        items.append(MissionItem(0, code, MAV_CMD_NAV_WAYPOINT, param4=NAN, x=deg_e7(wp.lat_deg),
+        items.append(MissionItem(0, code, MAV_CMD_NAV_WAYPOINT, param4=yaw, x=deg_e7(wp.lat_deg),
                                  y=deg_e7(wp.lon_deg), z=frame_altitude(wp, frame, home[2])))
     land_alt = {"terrain": 0.0, "relative": landing[2] - home[2], "amsl": landing[2]}[frame]
-    items.append(MissionItem(0, code, MAV_CMD_NAV_LAND, param4=NAN, x=deg_e7(landing[0]), y=deg_e7(landing[1]),
+    items.append(MissionItem(0, code, MAV_CMD_NAV_LAND, param4=yaw, x=deg_e7(landing[0]), y=deg_e7(landing[1]),
                              z=round(land_alt, 3)))
     return Mission(items=renumber(items), home=(float(home[0]), float(home[1]), _home_alt(home[2])),
                    autopilot=autopilot, vehicle_type=vehicle_type, cruise_speed_mps=cruise_speed_mps,
