@@ -12,10 +12,14 @@ def register(sub) -> None:
     p.add_argument("target", help="output mission file (written atomically)")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"],
                    help="autopilot of an input that does not record it (QGC WPL); default ardupilot")
+    p.add_argument("--vehicle", choices=["multirotor", "fixed_wing", "vtol"],
+                   help="vehicle of a file that does not record it (QGC WPL); default multirotor (a .plan's "
+                        "vehicleType wins)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    import math
     import os
 
     from ..errors import FormatError
@@ -23,7 +27,7 @@ def run(args) -> int:
 
     if os.path.abspath(args.source) == os.path.abspath(args.target):
         raise FormatError(f"{args.target}: the output would overwrite the input")
-    mission = read_mission(args.source, autopilot=args.autopilot)
+    mission = read_mission(args.source, autopilot=args.autopilot, vehicle=args.vehicle)
     out_dir = os.path.dirname(os.path.abspath(args.target))
     if not os.path.isdir(out_dir):
         raise FormatError(f"{args.target}: folder {out_dir} does not exist")
@@ -35,5 +39,22 @@ def run(args) -> int:
         raise FormatError(f"{args.target}: {exc}") from None
     except OSError as exc:
         raise FormatError(f"{args.target}: cannot write: {exc.strerror or exc}") from None
-    print(f"{args.source} -> {args.target}: {len(mission.mission_items)} items ({mission.autopilot})")
+    extra = []
+    if not mission.fence.empty:
+        extra.append(f"fence: {len(mission.fence.polygons)} polygons, {len(mission.fence.circles)} circles")
+    if mission.rally:
+        extra.append(f"{len(mission.rally)} rally points")
+    line = f"{args.source} -> {args.target}: {len(mission.mission_items)} items ({mission.autopilot}, " \
+           f"{mission.vehicle_type})"
+    print(line + (f"; {', '.join(extra)}" if extra else ""))
+    from ..formats.wpl import companion_paths
+
+    if os.path.splitext(args.target)[1].lower() in (".waypoints", ".txt") and mission.items:
+        for path in companion_paths(args.target):
+            if os.path.exists(path):
+                print(f"  beside it: {path}")
+        nans = sum(math.isnan(v) for it in mission.items for v in (*it.params, it.z))
+        if nans and mission.autopilot == "ardupilot":
+            print(f"  note: {nans} NaN parameters written as 0 (Mission Planner rejects NaN; ArduPilot stores an "
+                  "unused NaN as 0)")
     return 0

@@ -63,7 +63,7 @@ def run(args) -> int:
     except argparse.ArgumentTypeError as exc:
         raise SpecError(f"-o {exc}") from None
     limits, terrains = setup(args, "show")
-    mission = read_mission(args.file, autopilot=args.autopilot)
+    mission = read_mission(args.file, autopilot=args.autopilot, vehicle=args.vehicle)
     terrain = terrains.for_mission(mission)
     report = validate(mission, terrain, limits)
 

@@ -37,6 +37,9 @@ def add_limit_arguments(p) -> None:
     p.add_argument("--speed", type=float, metavar="M/S", help="horizontal speed (default: the plan's)")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"],
                    help="autopilot of a file that does not record it (QGC WPL); default ardupilot")
+    p.add_argument("--vehicle", choices=["multirotor", "fixed_wing", "vtol"],
+                   help="vehicle of a file that does not record it (QGC WPL); default multirotor (a .plan's "
+                        "vehicleType wins)")
 
 
 def _limits(args):
@@ -197,7 +200,7 @@ def run(args) -> int:
     for path in args.files:
         entry = {"file": path}
         try:
-            mission = read_mission(path, autopilot=args.autopilot)
+            mission = read_mission(path, autopilot=args.autopilot, vehicle=args.vehicle)
             terrain = terrains.for_mission(mission)
             report = validate(mission, terrain, limits)
         except NicaError as exc:

@@ -12,7 +12,8 @@ item or a leg off the DTM or over nodata), ``ceiling`` (the highest flown altitu
 interior points: horizontal between terrain-following legs, 3-D otherwise, as the planner measures it),
 ``climb`` / ``descent`` (the steepest altitude change of a leg against ``rate / speed`` times its horizontal
 length: the margin is the metres the vehicle falls short), ``takeoff``, ``unsupported`` (a command or frame
-the autopilot or this model cannot fly).
+the autopilot or this model cannot fly), ``fence`` (a flown leg or loiter circle leaving an inclusion zone or
+entering an exclusion zone of the mission's geofence, or a rally point outside it: :mod:`.geofence`).
 
 Gradients are checked for fixed wings (which cannot slow down to keep a steep path) and, for any vehicle,
 when the limits ask for it (``Limits.check_gradients``). A multirotor slows its horizontal motion to hold a
@@ -278,11 +279,76 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
             viol.append(_violation("outside", p.seq, p, None, "", "the landing point is outside the DTM"))
     if not flown.paths:
         notes.append("the mission has no navigation item with a position: nothing is flown")
+    fence = getattr(mission, "fence", None)
+    if fence is not None and not fence.empty:
+        viol += fence_violations(flown, fence, getattr(mission, "rally", ()), terrain)
+        notes.append(f"geofence: {len(fence.polygons)} polygons and {len(fence.circles)} circles checked "
+                     "horizontally on every flown leg and loiter circle (an altitude fence is a vehicle "
+                     "parameter, FENCE_ALT_MAX, not part of the plan)")
     viol.sort(key=lambda v: (v.seq, v.kind))
     return ValidationReport(
         violations=tuple(_dedupe(viol)), notes=tuple(notes), limits=limits, flown=flown,
         leg_clearance_m=tuple(clear_all), min_clearance_m=min_clear, max_amsl_m=max_amsl, max_turn_deg=max_turn,
         length_m=length, flight_time_s=flight_time_s(flown, terrain))
+
+
+def fence_violations(flown: FlownPath, fence, rally, terrain: Terrain) -> list[Violation]:
+    """``fence`` violations of the flown legs, the jump legs, the loiter circles and the rally points
+    (:func:`.geofence.fence_hits` in the terrain's local metric frame)."""
+    from .geofence import fence_hits
+
+    pairs = [(a, b) for path in flown.paths for a, b in zip(path[:-1], path[1:])]
+    pairs += [(src, dst) for src, dst, _, _ in flown.jumps if dst is not None]
+    spans = [(a, b, 0.0, "leg") for a, b in pairs]
+    spans += [(lo.point, lo.point, lo.radius_m, "loiter") for lo in flown.loiters]
+    spans += [(path[0], path[0], 0.0, "point") for path in flown.paths if len(path) == 1]
+    if not spans and not rally:
+        return []
+
+    def xy(lat, lon):
+        x, y = terrain.local_from_latlon(np.asarray(lat, float), np.asarray(lon, float))
+        return np.asarray(x, float), np.asarray(y, float)
+
+    polys = []
+    for poly in fence.polygons:
+        lat, lon = zip(*poly.vertices)
+        polys.append((*xy(lat, lon), poly.inclusion))
+    circles = []
+    for c in fence.circles:
+        cx, cy = xy([c.center[0]], [c.center[1]])
+        circles.append((float(cx[0]), float(cy[0]), c.radius_m, c.inclusion))
+    lat0 = [a.lat_deg for a, _, _, _ in spans] + [r.lat_deg for r in rally]
+    lon0 = [a.lon_deg for a, _, _, _ in spans] + [r.lon_deg for r in rally]
+    lat1 = [b.lat_deg for _, b, _, _ in spans] + [r.lat_deg for r in rally]
+    lon1 = [b.lon_deg for _, b, _, _ in spans] + [r.lon_deg for r in rally]
+    x0, y0 = xy(lat0, lon0)
+    x1, y1 = xy(lat1, lon1)
+    radii = np.array([r for _, _, r, _ in spans] + [0.0] * len(rally))
+    out = []
+    for hit in fence_hits(np.column_stack([x0, y0, x1, y1]), radii, polys, circles):
+        how = "enters" if hit.entering else "leaves"
+        margin, unit = (hit.margin_m, "m") if hit.margin_m is not None else (None, "")
+        if hit.index >= len(spans):
+            n = hit.index - len(spans) + 1
+            r = rally[n - 1]
+            out.append(Violation("fence", 0, r.lat_deg, r.lon_deg, None, margin, unit,
+                                 f"rally point {n} is {'inside' if hit.entering else 'outside'} {hit.zone} "
+                                 "(ArduCopter refuses to arm: \"rallypoints outside fence\")"))
+            continue
+        a, b, radius, kind = spans[hit.index]
+        lat = a.lat_deg + (b.lat_deg - a.lat_deg) * hit.t
+        lon = a.lon_deg + (b.lon_deg - a.lon_deg) * hit.t
+        alt = a.alt_amsl_m + (b.alt_amsl_m - a.alt_amsl_m) * hit.t
+        if kind == "loiter":
+            msg, leg = f"the loiter circle (radius {radius:g} m) {how} {hit.zone}", None
+        elif kind == "point":
+            msg, leg = f"the position {'is inside' if hit.entering else 'is outside'} {hit.zone}", None
+        else:
+            msg, leg = f"the leg {a.seq}->{b.seq} {how} {hit.zone}", (a.seq, b.seq)
+        seq = a.seq if hit.t < 0.5 else b.seq
+        out.append(Violation("fence", seq, float(lat), float(lon), float(alt) if math.isfinite(alt) else None,
+                             margin, unit, msg, leg))
+    return out
 
 
 def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:

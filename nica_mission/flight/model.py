@@ -28,7 +28,7 @@ loiter circles, the speeds in force and what the walk found wrong on the way (it
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -37,6 +37,8 @@ from ..errors import FormatError
 from ..terrain import Terrain
 from .legs import Legs
 
+#: positioned commands whose altitude is flown (a landing flies at the current altitude, whatever z says)
+POSITIONED_NEEDS_ALT = mv.POSITIONED - mv.LANDINGS - {mv.MAV_CMD_NAV_PAYLOAD_PLACE}
 #: ArduPlane's default loiter radius (WP_LOITER_RAD) when an item leaves the radius at 0
 PLANE_LOITER_RADIUS_M = 60.0
 
@@ -198,6 +200,7 @@ class _Walk:
         self.skipped = 0
         self.cur: FlownPoint | None = None   # None: on the ground
         self.in_flight = False
+        self.calc_noted = False
 
     def ground(self, lat, lon) -> float:
         return float(self.t.height_at_latlon(lat, lon))
@@ -256,6 +259,11 @@ class _Walk:
                 self.problem("unsupported", it.seq, None, mv.frame_refusal(m.autopilot))
             here = it.x == 0 and it.y == 0   # lat = lon = 0: ArduPilot's "at the current position"
             lat, lon = it.lat_deg, it.lon_deg
+            it = self._calculated_altitude(it, kind, lat, lon)
+            if it.command in POSITIONED_NEEDS_ALT and math.isnan(it.z):
+                self.problem("unsupported", it.seq, None, "the altitude is missing (NaN): the position cannot be "
+                                                          "flown")
+                continue
             if cmd in mv.TAKEOFFS:
                 self._takeoff(it, kind, lat, lon, here)
                 seen_nav = True
@@ -297,6 +305,20 @@ class _Walk:
         if self.vehicle == "fixed_wing" and self.touchdowns:
             self.notes.append("fixed-wing landing approach (glide slope, flare) is not modelled: the descent is "
                               "checked as vertical at the landing point")
+
+    def _calculated_altitude(self, it, kind, lat, lon):
+        """QGC's "calculated above terrain" (AltitudeMode 3, formats/plan.py): QGC uploads the item in AMSL at
+        its terrain height at the item plus the item's Altitude; the DTM stands for QGC's terrain."""
+        agl = self.m.metadata.get("above_terrain_m", {}).get(it.seq)
+        if agl is None or kind != "amsl" or (it.x == 0 and it.y == 0):
+            return it
+        z = self.ground(lat, lon) + agl
+        if not self.calc_noted:
+            self.calc_noted = True
+            self.notes.append(f"seq {it.seq}: QGC's calculated-above-terrain altitudes are flown at the DTM height "
+                              "plus their Altitude, in MAV_FRAME_GLOBAL, as QGC uploads them from its own terrain "
+                              "data")
+        return replace(it, z=z)
 
     def _change_speed(self, it) -> None:
         kind, value = int(it.param1), float(it.param2)

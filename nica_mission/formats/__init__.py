@@ -38,12 +38,28 @@ def _writers():
             ".kml": export.write_kml, ".geojson": export.write_geojson}
 
 
-def _readers():
-    """Readers take ``(path, autopilot=None)``; ``autopilot`` matters only to formats that do not record it."""
-    from . import plan, wpl
+#: ``--vehicle`` names -> (the vehicle type flown, the MAV_TYPE a file records; None: the type's own)
+VEHICLES = {"multirotor": ("multirotor", None), "fixed_wing": ("fixed_wing", None),
+            "vtol": ("fixed_wing", 20)}   # MAV_TYPE_VTOL_QUADROTOR: flies its mission as a fixed wing
 
-    return {".plan": lambda path, autopilot=None: plan.read_plan(path), ".waypoints": wpl.read_wpl,
-            ".txt": wpl.read_wpl}
+
+def _read_wpl(path, autopilot=None, vehicle=None):
+    from dataclasses import replace
+
+    from . import wpl
+
+    vehicle_type, mav_type = VEHICLES[vehicle or "multirotor"]
+    m = wpl.read_wpl(path, autopilot=autopilot, vehicle_type=vehicle_type)
+    return replace(m, mav_type=mav_type) if mav_type is not None else m
+
+
+def _readers():
+    """Readers take ``(path, autopilot=None, vehicle=None)``; both matter only to formats that do not record
+    them (a .plan's own firmwareType and vehicleType win)."""
+    from . import plan
+
+    return {".plan": lambda path, autopilot=None, vehicle=None: plan.read_plan(path), ".waypoints": _read_wpl,
+            ".txt": _read_wpl}
 
 
 def _pick(table: dict, path, what: str):
@@ -61,10 +77,11 @@ def write_mission(path, mission) -> None:
     _pick(_writers(), path, "write")(path, mission)
 
 
-def read_mission(path, *, autopilot: str | None = None):
+def read_mission(path, *, autopilot: str | None = None, vehicle: str | None = None):
     """Read a mission file in the format its extension names.
 
-    ``autopilot`` ("ardupilot", "px4") is used by formats that do not record it (QGC WPL: default ArduPilot);
-    a .plan's own ``firmwareType`` wins.
+    ``autopilot`` ("ardupilot", "px4") and ``vehicle`` (a :data:`VEHICLES` name) are used by formats that do
+    not record them (QGC WPL: default ArduPilot multirotor); a .plan's own ``firmwareType`` and
+    ``vehicleType`` win.
     """
-    return _pick(_readers(), path, "read")(path, autopilot=autopilot)
+    return _pick(_readers(), path, "read")(path, autopilot=autopilot, vehicle=vehicle)
