@@ -7,9 +7,13 @@ AC_PolyFence_loader, PX4's geofence); a :class:`RallyPoint` is a safe place to r
 * a polygon is one ``NAV_FENCE_POLYGON_VERTEX_INCLUSION`` (5001) or ``_EXCLUSION`` (5002) item per vertex,
   param1 the vertex count, x/y the vertex; a circle is ``NAV_FENCE_CIRCLE_INCLUSION`` (5003) or
   ``_EXCLUSION`` (5004), param1 the radius in metres, x/y the centre; ``NAV_FENCE_RETURN_POINT`` (5000) is the
-  breach return point. Fence items are sent in MAV_FRAME_GLOBAL (0), as QGC's GeoFenceManager does.
+  breach return point. Fence items are sent in MAV_FRAME_GLOBAL (0), as QGC's GeoFenceManager does, with
+  autocontinue 0 (it means nothing there; ArduCopter 4.7 reads fence and rally items back with 0).
 * a rally point is ``NAV_RALLY_POINT`` (5100) in MAV_FRAME_GLOBAL_RELATIVE_ALT (3): its altitude is above
   home, as QGC's RallyPointController uploads it.
+
+ArduCopter 4.7 SITL (tests/test_sitl_fence.py) stores a rally altitude in whole metres (AP_Rally's
+RallyLocation ``int16_t alt``: 55.5 reads back 55) and the return point without its altitude (reads 0).
 """
 
 from __future__ import annotations
@@ -82,15 +86,15 @@ def fence_items(fence: Geofence):
     t = MAV_MISSION_TYPE_FENCE
     for poly in fence.polygons:
         cmd = FENCE_POLYGON_INCLUSION if poly.inclusion else FENCE_POLYGON_EXCLUSION
-        out += [MissionItem(0, 0, cmd, 0, 1, float(len(poly.vertices)), 0.0, 0.0, 0.0, deg_e7(lat), deg_e7(lon),
+        out += [MissionItem(0, 0, cmd, 0, 0, float(len(poly.vertices)), 0.0, 0.0, 0.0, deg_e7(lat), deg_e7(lon),
                             0.0, t) for lat, lon in poly.vertices]
     for c in fence.circles:
         cmd = FENCE_CIRCLE_INCLUSION if c.inclusion else FENCE_CIRCLE_EXCLUSION
-        out.append(MissionItem(0, 0, cmd, 0, 1, float(c.radius_m), 0.0, 0.0, 0.0, deg_e7(c.center[0]),
+        out.append(MissionItem(0, 0, cmd, 0, 0, float(c.radius_m), 0.0, 0.0, 0.0, deg_e7(c.center[0]),
                                deg_e7(c.center[1]), 0.0, t))
     if fence.breach_return is not None:
         lat, lon, alt = fence.breach_return
-        out.append(MissionItem(0, 0, FENCE_RETURN_POINT, 0, 1, 0.0, 0.0, 0.0, 0.0, deg_e7(lat), deg_e7(lon),
+        out.append(MissionItem(0, 0, FENCE_RETURN_POINT, 0, 0, 0.0, 0.0, 0.0, 0.0, deg_e7(lat), deg_e7(lon),
                                float(alt), t))
     return tuple(_uncurrent(renumber(out)))
 
@@ -99,7 +103,7 @@ def rally_items(points):
     """The MAV_MISSION_TYPE_RALLY items of ``points`` (numbered from 0)."""
     from .mission import MissionItem, deg_e7, renumber
 
-    return tuple(_uncurrent(renumber([MissionItem(0, _m.MAV_FRAME_GLOBAL_RELATIVE_ALT, RALLY_POINT, 0, 1, 0.0, 0.0,
+    return tuple(_uncurrent(renumber([MissionItem(0, _m.MAV_FRAME_GLOBAL_RELATIVE_ALT, RALLY_POINT, 0, 0, 0.0, 0.0,
                                                   0.0, 0.0, deg_e7(p.lat_deg), deg_e7(p.lon_deg), float(p.alt_m),
                                                   MAV_MISSION_TYPE_RALLY) for p in points])))
 

@@ -12,6 +12,8 @@ def register(sub) -> None:
                        "and becomes the plan's planned home position. Exit 1, writing nothing, when the vehicle "
                        "holds no mission.")
     p.add_argument("-o", "--output", required=True, help="output file; the extension picks the format")
+    p.add_argument("--fence", action="store_true",
+                   help="also download the geofence and rally points (MAV_MISSION_TYPE_FENCE and _RALLY)")
     add_link_arguments(p)
     p.set_defaults(func=run)
 
@@ -34,7 +36,7 @@ def run(args) -> int:
         raise FormatError(f"-o {args.output}: folder {folder} does not exist")
     rep = Reporter()
     mission = download(args.connect, link_options(args), backend=args.backend, progress=rep.progress,
-                       notify=rep.note)
+                       notify=rep.note, fence_and_rally=args.fence)
     rep.close()
     if not mission.mission_items:
         # PX4 answers MISSION_COUNT 0 (ArduPilot: its home alone); a file without items could not be read back.
@@ -45,5 +47,9 @@ def run(args) -> int:
     from ..formats import write_mission
 
     write_mission(args.output, mission)
-    print(f"downloaded {len(mission.items)} items ({mission.autopilot}) to {args.output}")
+    extra = ""
+    if args.fence:
+        extra = (f", geofence of {len(mission.fence.polygons)} polygons and {len(mission.fence.circles)} circles, "
+                 f"{len(mission.rally)} rally points")
+    print(f"downloaded {len(mission.items)} items ({mission.autopilot}){extra} to {args.output}")
     return 0

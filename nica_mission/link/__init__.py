@@ -100,11 +100,41 @@ def upload(url: str, mission: Mission, options: LinkOptions | None = None, *, ba
         if verify:
             back = session.download_items(progress=progress)
             report.differences = compare_items(items, back, autopilot)
-            report.verified = not report.differences
             if autopilot == "ardupilot" and back:
                 report.vehicle_home = back[0]
+        for mission_type, label, extra in _fence_and_rally(mission):
+            # an upload of a mission type replaces all the vehicle holds of it: no clear is needed
+            session.upload_items(extra, mission_type=mission_type, progress=progress)
+            report.notes.append(f"uploaded the {label} ({len(extra)} items, MAV_MISSION_TYPE "
+                                f"{mission_type})")
+            if verify:
+                back = session.download_items(mission_type=mission_type, progress=progress)
+                report.differences += [f"{label}: {d}" for d in compare_items(extra, back, autopilot)]
+        if verify:
+            report.verified = not report.differences
         report.seconds = time.monotonic() - t0
         return report
+
+
+def _fence_and_rally(mission: Mission):
+    """(mission_type, label, items) of the mission's geofence and rally points, those it has. A mission without
+    them leaves the vehicle's own alone (as before: nothing is sent)."""
+    from ..fence import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY, fence_items, rally_items
+
+    out = []
+    fence = fence_items(getattr(mission, "fence", None) or _no_fence())
+    rally = rally_items(getattr(mission, "rally", ()))
+    if fence:
+        out.append((MAV_MISSION_TYPE_FENCE, "geofence", fence))
+    if rally:
+        out.append((MAV_MISSION_TYPE_RALLY, "rally points", rally))
+    return out
+
+
+def _no_fence():
+    from ..fence import NO_FENCE
+
+    return NO_FENCE
 
 
 @contextlib.contextmanager
@@ -144,12 +174,24 @@ def _upload_retrying_no_space(session, items, autopilot, options, progress, noti
 
 
 def download(url: str, options: LinkOptions | None = None, *, backend: str = "pymavlink",
-             progress=None, notify=None, session=None) -> Mission:
-    """Download the vehicle's mission into a :class:`Mission` (ArduPilot: item 0 is its home)."""
+             progress=None, notify=None, session=None, fence_and_rally: bool = False) -> Mission:
+    """Download the vehicle's mission into a :class:`Mission` (ArduPilot: item 0 is its home); with
+    ``fence_and_rally`` also its geofence and rally points (MAV_MISSION_TYPE_FENCE / _RALLY)."""
     options = options or LinkOptions()
     notify = notify or (lambda text: None)
+    from dataclasses import replace
+
+    from ..fence import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY, fence_from_items, rally_from_items
+
     with _vehicle(url, options, backend, session, None, notify) as (session, autopilot):
         items = session.download_items(progress=progress)
         # Without a home item (PX4) the mission does not hold its home: ask the vehicle (pymavlink backend).
         home = session.home_position() if autopilot != "ardupilot" and hasattr(session, "home_position") else None
-    return mission_from_items(items, autopilot, home=home)
+        extra = {}
+        if fence_and_rally:
+            fence = session.download_items(mission_type=MAV_MISSION_TYPE_FENCE)
+            rally = session.download_items(mission_type=MAV_MISSION_TYPE_RALLY)
+            extra = {"fence": fence_from_items(fence, where="the vehicle's geofence"),
+                     "rally": rally_from_items(rally, where="the vehicle's rally points")}
+    mission = mission_from_items(items, autopilot, home=home)
+    return replace(mission, **extra) if extra else mission

@@ -10,6 +10,7 @@ from dataclasses import replace
 from pymavlink.dialects.v20 import ardupilotmega as _dialect
 
 from ..errors import MissionError
+from ..fence import FENCE_RETURN_POINT, MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY
 from ..formats._fields import GLOBAL_FRAMES
 from ..mavlink import FRAME_CODES, FRAME_KIND, MAV_CMD_NAV_LAND, MAV_FRAME_MISSION, frame_refusal, rules_for
 from ..mission import Mission, MissionItem, home_item, renumber
@@ -128,7 +129,7 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
         out.append(f"item count: sent {len(sent)}, vehicle has {len(received)}")
     ardupilot, px4 = autopilot == "ardupilot", autopilot == "px4"
     for a, b in zip(sent, received):
-        if ardupilot and a.seq == 0:
+        if ardupilot and a.seq == 0 and a.mission_type == 0:
             continue
         diffs = []
         if b.seq != a.seq:
@@ -154,8 +155,12 @@ def compare_items(sent, received, autopilot: str) -> list[str]:
                 continue
             diffs.append(f"{name} {va!r} -> {vb!r}")
         if not _same_f32(a.z, b.z):
-            # AP_Mission keeps whole centimetres (float metres * 100 truncated to int32)
-            if not (ardupilot and math.isfinite(a.z) and abs(a.z - b.z) < 0.0101):
+            # AP_Mission keeps whole centimetres (float metres * 100 truncated to int32), AP_Rally whole metres
+            # (RallyLocation int16 alt), AC_PolyFence_loader no altitude for the return point (fence.py)
+            step = 1.0001 if a.mission_type == MAV_MISSION_TYPE_RALLY else 0.0101
+            if ardupilot and a.mission_type == MAV_MISSION_TYPE_FENCE and a.command == FENCE_RETURN_POINT:
+                pass
+            elif not (ardupilot and math.isfinite(a.z) and abs(a.z - b.z) < step):
                 diffs.append(f"z {a.z!r} -> {b.z!r}")
         if diffs:
             out.append(f"item {a.seq}: " + ", ".join(diffs))

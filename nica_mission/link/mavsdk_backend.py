@@ -137,9 +137,9 @@ class MavsdkSession:
     def upload_items(self, items, *, mission_type: int = 0, progress=None) -> TransferStats:
         from mavsdk.plugins.mission_raw import MissionPlan, MissionRawResult
 
-        if mission_type != 0:
-            raise LinkError("the mavsdk backend uploads missions only (mission_type 0)")
         raw = [_to_mavsdk(it) for it in items]
+        if mission_type != 0:
+            return self._upload_other(raw, mission_type, len(items))
         stats = TransferStats(items=len(items))
         t0 = time.monotonic()
         for attempt in range(self.options.restarts + 1):
@@ -175,7 +175,7 @@ class MavsdkSession:
         from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
 
         if mission_type != 0:
-            raise LinkError("the mavsdk backend downloads missions only (mission_type 0)")
+            return self._download_other(mission_type)
         for attempt in range(self.options.restarts + 1):
             try:
                 raw = self._mission.download_mission()
@@ -193,9 +193,44 @@ class MavsdkSession:
             progress("download", len(items), len(items))
         return items
 
+    # MissionRaw's geofence and rally-point transfers (MAVSDK mission_raw.h: upload_geofence, upload_rally_points,
+    # download_geofence, download_rallypoints), blocking, with MAVSDK's own timeouts.
+    _OTHER = {1: ("geofence", "upload_geofence", "download_geofence"),
+              2: ("rally points", "upload_rally_points", "download_rallypoints")}
+
+    def _upload_other(self, raw, mission_type: int, n: int) -> TransferStats:
+        from mavsdk.plugins.mission_raw import MissionRawError
+
+        if mission_type not in self._OTHER:
+            raise LinkError(f"the mavsdk backend cannot upload mission_type {mission_type}")
+        what, up, _ = self._OTHER[mission_type]
+        t0 = time.monotonic()
+        try:
+            getattr(self._mission, up)(raw)
+        except MissionRawError as exc:
+            self._fail(f"rejected the {what}", getattr(exc, "result", exc))
+        return TransferStats(items=n, seconds=time.monotonic() - t0)
+
+    def _download_other(self, mission_type: int) -> list[MissionItem]:
+        from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
+
+        if mission_type not in self._OTHER:
+            raise LinkError(f"the mavsdk backend cannot download mission_type {mission_type}")
+        what, _, down = self._OTHER[mission_type]
+        try:
+            raw = getattr(self._mission, down)()
+        except MissionRawError as exc:
+            if getattr(exc, "result", None) == MissionRawResult.NO_MISSION_AVAILABLE:
+                return []
+            self._fail(f"did not send its {what}", getattr(exc, "result", exc))
+        return [item_from_wire(r.seq, r.frame, r.command, r.current, r.autocontinue, r.param1, r.param2, r.param3,
+                               r.param4, r.x, r.y, r.z, mission_type) for r in raw]
+
     def clear(self, *, mission_type: int = 0) -> None:
         from mavsdk.plugins.mission_raw import MissionRawError
 
+        if mission_type != 0:
+            raise LinkError("the mavsdk backend clears missions only (MissionRaw.clear_mission)")
         try:
             self._mission.clear_mission()
         except MissionRawError as exc:
