@@ -191,7 +191,8 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
                    items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m)
     if autopilot == "ardupilot" and len(mission.items) > ARDUPILOT_ITEMS:
         figures["note"] = (f"{len(mission.items)} items: more than the ~{ARDUPILOT_ITEMS} a Pixhawk-class "
-                           "ArduPilot board stores without BRD_SD_MISSION; raise --tolerance or use --frame amsl")
+                           "ArduPilot board stores without BRD_SD_MISSION; raise --tolerance"
+                           + (" or use --frame amsl" if frame != "amsl" else " (or --max-leg-m if it is set)"))
     profile = Profile(nodes.s, nodes.lat, nodes.lon, ground, conservative, required, lower, flown, idx)
     mission = replace(mission, metadata={"waypoints": list(wps), "figures": figures})
     return FollowResult(mission, wps, figures, profile, seconds=time.perf_counter() - t0)

@@ -205,9 +205,18 @@ def test_do_jump_checks_the_leg_back_to_its_target(terrain):
 
 
 def test_do_jump_to_nowhere(terrain):
+    from dataclasses import replace
+
     items = [item(22, 3, *HOME[:2], 400), item(16, 3, 35.79, 51.47, 400), item(177, 2, p=(40, 1, 0, 0)),
              item(21, 3, 35.79, 51.47, 0)]
-    rep = validate(mission(items), terrain, Limits())
+    # A .plan naming a doJumpId no item has is refused on reading, as QGC refuses to load it ("Could not find
+    # doJumpId"); a mission from elsewhere (a WPL file, a vehicle) can still jump to nowhere: validate says so.
+    with pytest.raises(FormatError, match="DO_JUMP to doJumpId 40, which no item has"):
+        mission(items)
+    items[2] = item(177, 2, p=(2, 1, 0, 0))
+    m = mission(items)
+    m = replace(m, items=tuple(replace(it, param1=40.0) if it.command == 177 else it for it in m.items))
+    rep = validate(m, terrain, Limits())
     assert [v.kind for v in rep.violations] == ["unsupported"] and "DO_JUMP" in rep.violations[0].message
 
 

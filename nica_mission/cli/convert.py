@@ -44,8 +44,8 @@ def run(args) -> int:
         extra.append(f"fence: {len(mission.fence.polygons)} polygons, {len(mission.fence.circles)} circles")
     if mission.rally:
         extra.append(f"{len(mission.rally)} rally points")
-    line = f"{args.source} -> {args.target}: {len(mission.mission_items)} items ({mission.autopilot}, " \
-           f"{mission.vehicle_type})"
+    line = f"{args.source} -> {args.target}: {len(mission.mission_items)} items ({mission.autopilot}), " \
+           f"{mission.vehicle_type}"
     print(line + (f"; {', '.join(extra)}" if extra else ""))
     from ..formats.wpl import companion_paths
 

@@ -122,6 +122,8 @@ class _Terrains:
 
         from ..errors import TerrainError
 
+        if not _item_positions(mission) and not _has_home(mission):
+            return self.candidates[0]   # nothing is flown: any DTM answers as a single one does
         lat, lon = _positions(mission)
         best = None
         for path in self.candidates:
@@ -139,7 +141,8 @@ class _Terrains:
             if inside and (best is None or key < best[0]):
                 best = (key, path)
         if best is None:
-            raise TerrainError(f"{self.dtm}: no DTM in the folder covers the mission")
+            raise TerrainError(f"{self.dtm}: no DTM in the folder covers the mission (none of its {len(lat)} "
+                               f"positions, around {sum(lat) / len(lat):.4f}, {sum(lon) / len(lon):.4f})")
         return best[1]
 
 
@@ -207,7 +210,8 @@ def run(args) -> int:
             if args.debug:
                 raise
             msg = str(exc)
-            msg = msg if msg.startswith(path) or msg.startswith(dtm) else f"{path}: {msg}"
+            # every line names the mission file (a DTM problem too: several files may share the DTM)
+            msg = msg if msg.startswith(path) else f"{path}: {msg}"
             print(f"nica-mission: error: {msg}", file=sys.stderr)
             entry.update(status="error", error=msg)
             reports.append(entry)

@@ -233,7 +233,10 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
     """
     limits = limits or Limits()
     if not mission.mission_items:
-        raise FormatError("the mission has no items (besides the home position)")
+        only = not getattr(mission, "fence", None) or mission.fence.empty
+        raise FormatError("the mission has no items (besides the home position)" if only and not
+                          getattr(mission, "rally", ()) else "no mission items: this is a geofence or rally-point "
+                          "file (convert it with the mission into one .plan to check the mission against it)")
     _check_coverage(mission, terrain)
     flown = fly(mission, terrain, vehicle_type=limits.vehicle_type, speed_mps=limits.speed_mps,
                 climb_rate_mps=limits.climb_rate_mps, descent_rate_mps=limits.descent_rate_mps,

@@ -234,7 +234,9 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
                 if agl is not None:
                     above[len(items)] = agl
                 items.append(it)
-                jump_ids.append(jid)
+                # QGC resolves DO_JUMP targets among the top-level simple items only (MissionController
+                # _loadJsonMissionFileV2): an item inside a complex item is no target
+                jump_ids.append(-len(items) - 1)
             continue
         it, jid, agl = _simple_item(iw, entry, len(jump_ids) + 1)
         if agl is not None:
