@@ -76,8 +76,9 @@ from .errors import MissionError, SpecError, TerrainError
 from .flight import legs as fl
 from .flight.checks import Limits, validate
 from .flight.model import decode_altitude
-from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
-                      MAV_CMD_NAV_WAYPOINT, check_frame)
+from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, LANDINGS, LOITERS, MAV_CMD_DO_CHANGE_SPEED,
+                      MAV_CMD_DO_JUMP, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF,
+                      MAV_CMD_NAV_WAYPOINT, STILL, TAKEOFFS, UNSUPPORTED, check_frame, command_name)
 from .mission import Mission, Waypoint, items_from_waypoints, renumber
 from .terrain import Terrain
 
@@ -178,6 +179,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     mission = items_from_waypoints(list(wps), frame=frame, autopilot=autopilot, vehicle_type=vehicle_type,
                                    home=home, landing=landing, cruise_speed_mps=speed_mps, name=name)
     mission = _takeoff_and_land(mission, takeoff=takeoff, land=land)
+    if getattr(route, "mission", None) is not None:
+        mission = carry_commands(mission, route, nodes, idx, speed_mps=speed_mps, climb_rate_mps=climb_rate_mps,
+                                 descent_rate_mps=descent_rate_mps, takeoff=takeoff)
 
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
@@ -585,6 +589,102 @@ def _flown_at_nodes(idx, amsl, ell, ground, frame):
 
 
 # ----- mission items ----------------------------------------------------------------------------------------
+def carry_commands(mission: Mission, route, nodes: _Nodes, idx, *, speed_mps: float, climb_rate_mps: float,
+                   descent_rate_mps: float, takeoff: bool) -> Mission:
+    """Put the route's own mission commands back into the followed mission (``follow`` on a mission file).
+
+    Every route vertex is a waypoint of the followed mission (the breakpoints always hold them), so an item of
+    the source mission has a place: a waypoint or loiter keeps its command and parameters 1-4 (hold time,
+    acceptance radius, loiter time and radius) at the altitude ``follow`` proved; a command that does not move
+    the vehicle (camera, gimbal, yaw, servo, DO_CHANGE_SPEED, DO_JUMP, ...) follows the waypoint of the last
+    positioned item before it, as in the source; DO_JUMP targets are renumbered. What the proof cannot hold
+    is refused naming the item: RTL (flown at the autopilot's RTL altitude), a landing before the end, a
+    speed or rate the proof did not assume, and commands the flight model cannot follow.
+    """
+    src = route.mission
+    where = getattr(route, "source", "route")
+    orig = src.mission_items
+    vertex_point = {int(p) - 1: int(n) for p, n in zip(nodes.vertex_of, nodes.vertex_index)}
+    node_wp = {int(n): k for k, n in enumerate(idx)}
+    # route point -> waypoint index; a point merged into its predecessor (< 0.1 m) takes that one's
+    point_wp, last = {}, 0
+    for p in range(len(route.vertex_items)):
+        if p in vertex_point:
+            last = node_wp[vertex_point[p]]
+        point_wp[p] = last
+    item_point = {k: p for p, k in enumerate(route.vertex_items) if k >= 0}
+
+    def refuse(it, why):
+        raise MissionError(f"{where}: item seq {it.seq}: {why}")
+
+    replaced, after = {}, {}
+    cur = -1                      # before the first waypoint (the takeoff): right after home
+    last_positioned = max(item_point) if item_point else -1
+    for k, it in enumerate(orig):
+        name = command_name(it.command) or str(it.command)
+        if k in item_point:
+            cur = point_wp[item_point[k]]
+            if it.command in LANDINGS and k != last_positioned:
+                refuse(it, f"{name} before the end of the mission: follow flies one route from takeoff to landing")
+            if it.command in (MAV_CMD_NAV_WAYPOINT, *LOITERS) and (cur > 0 or not takeoff):
+                replaced[cur] = it
+            continue
+        if it.command in TAKEOFFS or it.command in LANDINGS:
+            continue               # a takeoff or landing "here": follow's own takeoff and landing stand for it
+        if it.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            refuse(it, "NAV_RETURN_TO_LAUNCH flies home at the autopilot's RTL altitude, which follow cannot "
+                       "prove: end the mission with a landing (follow lands at the route's end by default)")
+        if it.command == MAV_CMD_DO_CHANGE_SPEED:
+            kind, value = int(it.param1), float(it.param2)
+            limit = {0: (speed_mps, "--speed", True), 1: (speed_mps, "--speed", True),
+                     2: (climb_rate_mps, "--climb-rate", False), 3: (descent_rate_mps, "--descent-rate", False)}
+            if value > 0 and kind in limit:
+                planned, flag, faster_bad = limit[kind]
+                if (value > planned) if faster_bad else (value < planned):
+                    refuse(it, f"DO_CHANGE_SPEED {value:g} m/s (type {kind}): follow proves the gradients at "
+                               f"{flag} {planned:g} m/s; give {flag} {value:g}")
+        elif it.command != MAV_CMD_DO_JUMP and it.command not in STILL:
+            refuse(it, f"{name} is not a command follow can keep: "
+                       + (UNSUPPORTED.get(it.command) or "its effect on the flight path is not modelled"))
+        after.setdefault(cur, []).append(it)
+
+    items = list(mission.items)
+    first = 1 if mission.has_home_item else 0
+    wp_items = items[first:first + len(idx)]
+    tail = items[first + len(idx):]
+    out = items[:first]
+    new_seq = {}
+    for it in after.get(-1, []):
+        new_seq[it.seq] = len(out)
+        out.append(it)
+    for k, wp in enumerate(wp_items):
+        o = replaced.get(k)
+        if o is not None:
+            new_seq[o.seq] = len(out)
+            wp = replace(wp, command=o.command, param1=o.param1, param2=o.param2, param3=o.param3, param4=o.param4,
+                         autocontinue=o.autocontinue)
+        out.append(wp)
+        for it in after.get(k, []):
+            new_seq[it.seq] = len(out)
+            out.append(it)
+    for p, k in enumerate(route.vertex_items):
+        if k >= 0:
+            new_seq.setdefault(orig[k].seq, first + point_wp[p])
+    out += tail
+    fixed = []
+    for it in out:
+        if it.command == MAV_CMD_DO_JUMP and it.seq in new_seq:
+            target = int(it.param1)
+            if target not in new_seq:
+                following = [s for s in new_seq if s >= target]
+                if not following:
+                    refuse(it, f"DO_JUMP to seq {target}, which the mission does not have")
+                target = min(following)
+            it = replace(it, param1=float(new_seq[target]))
+        fixed.append(it)
+    return replace(mission, items=renumber(fixed), fence=src.fence, rally=src.rally)
+
+
 def _takeoff_and_land(mission: Mission, *, takeoff: bool, land: bool) -> Mission:
     items = list(mission.items)
     if not land:
@@ -601,7 +701,8 @@ def mission_waypoints(mission: Mission, terrain: Terrain):
     The home placeholder and NAV_LAND are not flown legs (the landing is a vertical descent at the last
     waypoint for missions made here).
     """
-    items = [it for it in mission.mission_items if it.command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT)]
+    items = [it for it in mission.mission_items
+             if it.command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT) or it.command in LOITERS]
     frames = {it.frame for it in items}
     if len(frames) != 1 or frames.pop() not in FRAME_NAMES:
         raise MissionError("the mission mixes altitude frames or uses one nica-mission does not model")

@@ -77,8 +77,10 @@ def test_plan_route_is_the_nav_items(tmp_path, make_mission):
     write_mission(path, m)
     r = read_route(path)
     nav = [it for it in m.mission_items if it.command in (16, 21, 22)]
-    assert len(r) == len(nav) and r.alt_ref == "relative" and r.home_amsl_m == m.home[2]
-    assert np.allclose(r.lat_deg, [it.x / 1e7 for it in nav])
+    # the route starts at the mission's home, where the vehicle takes off (issue 11: the leg from home is flown)
+    assert len(r) == len(nav) + 1 and r.alt_ref == "relative" and r.home_amsl_m == m.home[2]
+    assert np.allclose(r.lat_deg, [m.home[0]] + [it.x / 1e7 for it in nav])
+    assert r.vertex_items[0] == -1 and r.mission.items == m.items
 
 
 @pytest.mark.parametrize("name,text,needle", [

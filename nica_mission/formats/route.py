@@ -15,9 +15,10 @@ What is read
   A third coordinate is read as metres AMSL. RFC 7946 defines it as height above the WGS84 ellipsoid, but the
   tools that write GeoJSON tracks almost all write AMSL; the two differ by the geoid undulation (up to ~100 m):
   say which you have before relying on ``--keep-alt``.
-* .plan / .waypoints / .txt (through :func:`nica_mission.formats.read_mission`): the positions of the
-  navigation items (waypoint, takeoff, land, loiter, spline), skipping the home item and items at 0, 0 (e.g.
-  "land here"). Altitude reference from each item's frame.
+* .plan / .waypoints / .txt (through :func:`nica_mission.formats.read_mission`): the mission's home (where the
+  vehicle takes off: the route starts there), then the positions of the navigation items (waypoint, takeoff,
+  land, loiter, spline), skipping items at 0, 0 (e.g. "land here"). Altitude reference from each item's frame.
+  The mission rides along (``Route.mission``): ``follow`` keeps its other commands.
 
 Errors are :class:`~nica_mission.errors.FormatError` with one line naming the file and the problem.
 """
@@ -57,6 +58,10 @@ class Route:
     alt_ref: str | None = None
     home_amsl_m: float | None = None
     source: str = "route"
+    #: read from a mission file: the mission, and for each route point the index in ``mission_items`` of its
+    #: item (-1: the mission's home, the route's first point), so ``follow`` keeps the mission's commands
+    mission: object = None
+    vertex_items: tuple = ()
 
     def __len__(self) -> int:
         return len(self.lat_deg)
@@ -302,14 +307,24 @@ def _read_geojson(path) -> Route:
 def _read_mission_route(path) -> Route:
     from . import read_mission
 
+    from dataclasses import replace
+
     mission = read_mission(path)
-    pts, refs = [], set()
-    for it in mission.mission_items:
+    pts, refs, which = [], set(), []
+    for k, it in enumerate(mission.mission_items):
         if it.command in _NAV_COMMANDS and (it.x, it.y) != (0, 0):
             ref = _FRAME_REF.get(it.frame)
             refs.add(ref)
             pts.append((it.x / 1e7, it.y / 1e7, float(it.z) if ref else None))
+            which.append(k)
     if len(pts) < 2:
         raise FormatError(f"{path}: the mission has {len(pts)} positioned navigation item"
                           f"{'s' * (len(pts) != 1)}; at least 2 are needed to make a route")
-    return make_route(pts, alt_ref=_one_ref(refs), source=path, home_amsl_m=float(mission.home[2]))
+    ref = _one_ref(refs)
+    if not (mission.home[0] == 0 and mission.home[1] == 0):
+        # the vehicle starts at its home: the leg from there to the first item is flown and must be proven
+        home_alt = {"amsl": float(mission.home[2])}.get(ref, 0.0) if ref else None
+        pts.insert(0, (float(mission.home[0]), float(mission.home[1]), home_alt))
+        which.insert(0, -1)
+    route = make_route(pts, alt_ref=ref, source=path, home_amsl_m=float(mission.home[2]))
+    return replace(route, mission=mission, vertex_items=tuple(which))
