@@ -185,7 +185,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
 
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
-                    vehicle_type=vehicle_type, starts_in_flight=not takeoff)
+                    vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source)
     flown = _flown_at_nodes(idx, amsl, ell, ground, frame)
     floor_excess = excess_along(terrain, nodes.lat, nodes.lon, lower, lower - ground, "amsl",
                                 clearance_m)["mean_excess_m"]
@@ -682,7 +682,9 @@ def carry_commands(mission: Mission, route, nodes: _Nodes, idx, *, speed_mps: fl
                 target = min(following)
             it = replace(it, param1=float(new_seq[target]))
         fixed.append(it)
-    return replace(mission, items=renumber(fixed), fence=src.fence, rally=src.rally)
+    back = {new: old for old, new in new_seq.items()}
+    return replace(mission, items=renumber(fixed), fence=src.fence, rally=src.rally,
+                   metadata={**mission.metadata, "source_seq": back})
 
 
 def _takeoff_and_land(mission: Mission, *, takeoff: bool, land: bool) -> Mission:
@@ -715,15 +717,27 @@ def mission_waypoints(mission: Mission, terrain: Terrain):
     return lat, lon, amsl, agl, frame
 
 
+def _source_seq(mission: Mission, seq: int) -> int:
+    """The seq in the source mission of a carried item (carry_commands records them), else ``seq``."""
+    return mission.metadata.get("source_seq", {}).get(seq, seq)
+
+
 def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float, speed_mps: float,
           climb_rate_mps: float, descent_rate_mps: float, ceiling_amsl_m: float | None, vehicle_type: str,
-          starts_in_flight: bool = False) -> dict:
+          starts_in_flight: bool = False, source: str = "the route") -> dict:
     """The emitted mission through the one gate (:func:`nica_mission.flight.validate`, gradients checked at
     the route's rates); its figures, or :class:`MissionError` naming the failure."""
     limits = Limits(clearance_m=clearance_m, ceiling_amsl_m=ceiling_amsl_m, climb_rate_mps=climb_rate_mps,
                     descent_rate_mps=descent_rate_mps, speed_mps=speed_mps, vehicle_type=vehicle_type,
                     check_gradients=True)
     report = validate(mission, terrain, limits, starts_in_flight=starts_in_flight)
+    jump_legs = {(src.seq, dst.seq): jseq for src, dst, _, jseq in report.flown.jumps if dst is not None}
+    off_route = [v for v in report.violations if v.leg in jump_legs]
+    if off_route:
+        v = off_route[0]
+        raise MissionError(f"{source}: item seq {_source_seq(mission, jump_legs[v.leg])}: the DO_JUMP flies the leg "
+                           f"{v.leg[0]}->{v.leg[1]}, which is not on the route and fails the proof "
+                           f"({v.describe()}): follow cannot keep this jump; remove it or add its leg to the route")
     if not report.ok:
         raise MissionError("the built mission fails its own proof (" + "; ".join(v.describe() for v in
                                                                                 report.violations[:3])
