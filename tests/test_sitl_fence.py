@@ -52,3 +52,49 @@ def test_rally_altitude_is_stored_in_whole_metres_and_verify_knows_it(vehicle):
     assert rep.verified, rep.differences
     back = download(s.url, LinkOptions(), fence_and_rally=True)
     assert back.rally == (RallyPoint(35.801, 51.501, 55.0),)
+
+
+def _fenced_plan(exclusion_center):
+    """Takeoff, two waypoints 450 m east and 330 m north, landing; an inclusion square and a 60 m exclusion
+    circle, QGC's layout."""
+    import json
+
+    from nica_mission.formats.plan import loads_plan
+    from test_formats_corpus import plan_doc, simple
+
+    items = [simple(22, 3, *HOME[:2], 200), simple(16, 3, 35.8, 51.505, 200), simple(16, 3, 35.803, 51.505, 200),
+             simple(21, 3, 35.803, 51.5, 0)]
+    fence = {"version": 2, "circles": [{"circle": {"center": exclusion_center, "radius": 60}, "inclusion": False,
+                                        "version": 1}],
+             "polygons": [{"inclusion": True, "version": 1,
+                           "polygon": [[35.79, 51.49], [35.79, 51.52], [35.81, 51.52], [35.81, 51.49]]}]}
+    return loads_plan(json.dumps(plan_doc(items, fence=fence, home=list(HOME))))
+
+
+@pytest.mark.parametrize("exclusion,breach", [([35.8015, 51.505], True), ([35.8015, 51.51], False)],
+                         ids=["circle-on-the-leg", "circle-beside-it"])
+def test_validate_fence_verdict_is_what_arducopter_flies(arducopter_sitl, exclusion, breach):
+    """validate's fence verdict against ArduCopter flying the mission with its fence on (FENCE_ENABLE 1,
+    FENCE_TYPE 4 polygons and circles of the uploaded fence, FENCE_ACTION 1): a leg validate says enters the
+    exclusion circle makes ArduCopter report the breach and leave the mission; the other completes."""
+    from conftest import DEFAULT_DTM
+    from nica_mission.flight import Limits, validate
+    from nica_mission.link.commands import set_param
+    from nica_mission.link.pymavlink_backend import PymavlinkSession
+    from nica_mission.rehearse import rehearse
+    from nica_mission.terrain import open_terrain
+
+    terrain = open_terrain(DEFAULT_DTM)
+    mission = _fenced_plan(exclusion)
+    report = validate(mission, terrain, Limits(clearance_m=30))
+    fence_hits = [v for v in report.violations if v.kind == "fence"]
+    assert [v.kind for v in report.violations] == ["fence"] * len(fence_hits)   # the fence is the only question
+    assert bool(fence_hits) == breach
+    s = arducopter_sitl(HOME)
+    with PymavlinkSession(s.url, LinkOptions(no_space_retry_s=30.0)) as session:
+        for name, value in (("FENCE_TYPE", 4), ("FENCE_ACTION", 1), ("FENCE_ENABLE", 1)):
+            assert set_param(session.link, session.vehicle, name, value) == value
+    flight = rehearse(s.url, mission, terrain, clearance_m=30)
+    assert flight.upload.verified
+    breached = any("fence breach" in text.lower() for text in flight.notes)
+    assert breached == breach and flight.completed == (not breach), flight.notes
