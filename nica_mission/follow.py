@@ -732,6 +732,13 @@ def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float,
                     check_gradients=True)
     report = validate(mission, terrain, limits, starts_in_flight=starts_in_flight)
     jump_legs = {(src.seq, dst.seq): jseq for src, dst, _, jseq in report.flown.jumps if dst is not None}
+    loiter_seqs = {lo.point.seq: lo.radius_m for lo in report.flown.loiters}
+    circles = [v for v in report.violations if v.leg is None and v.seq in loiter_seqs and "loiter circle" in v.message]
+    if circles:
+        v = circles[0]
+        raise MissionError(f"{source}: item seq {_source_seq(mission, v.seq)}: the loiter circle (radius "
+                           f"{loiter_seqs[v.seq]:g} m) is not on the route and fails the proof ({v.describe()}): "
+                           "follow raises the route's altitudes, not a circle around it: lower the loiter's radius or remove it")
     off_route = [v for v in report.violations if v.leg in jump_legs]
     if off_route:
         v = off_route[0]

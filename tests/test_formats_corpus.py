@@ -86,6 +86,19 @@ def test_calculated_above_terrain_is_flown_at_the_dtm_plus_altitude(terrain, tmp
     assert again["AltitudeMode"] == 3 and again["Altitude"] == 300 and again["params"][6] is None
     code, _, err = run(capsys, "convert", src, str(tmp_path / "t.waypoints"))
     assert code == 2 and "item seq 2" in err and "AltitudeMode 3" in err and not (tmp_path / "t.waypoints").exists()
+    from nica_mission.errors import MissionError
+    from nica_mission.link.items import items_for_autopilot
+
+    with pytest.raises(MissionError, match="item seq 2: the altitude is missing .*AltitudeMode 3.*nothing sent"):
+        items_for_autopilot(m, "ardupilot")
+    # with QGC's computed value in the file, that value is flown (what an upload sends), a gap to the DTM noted
+    doc = terrain_calc_plan()
+    doc["mission"]["items"][1]["params"][6] = ground + 280.0
+    m2 = loads_plan(json.dumps(doc))
+    rep2 = validate(m2, terrain, Limits(clearance_m=150))
+    assert [p for p in rep2.paths[0] if p.seq == 2][0].alt_amsl_m == pytest.approx(ground + 280.0)
+    assert any("differs from the DTM height + 300 m" in n for n in rep2.notes)
+    assert items_for_autopilot(m2, "ardupilot")[2].z == pytest.approx(ground + 280.0)
 
 
 # ----- 2. WPL comments and out-of-sequence indexes (ArduPilot autotest missions, pymavlink's save) ----------
@@ -191,6 +204,19 @@ def test_follow_keeps_home_and_every_command(tmp_path, capsys):
     rep = validate(m, __import__("nica_mission.terrain", fromlist=["x"]).open_terrain(DEFAULT_DTM),
                    Limits(clearance_m=150))
     assert rep.ok and rep.paths[0][0].lat_deg == HOME[0]  # the first leg flies from home
+    wpl = tmp_path / "plane.waypoints"
+    write_mission(wpl, read_mission(src))
+    code, _, err = run(capsys, "follow", str(wpl), "--dtm", DEFAULT_DTM, "--clearance", "150", "--speed", "12",
+                       "--vehicle", "vtol", "-o", str(tmp_path / "vtol.plan"))
+    # a VTOL flies its loiter as a fixed wing: a 60 m circle (WP_LOITER_RAD) off the route, which the proof names
+    assert code == 2 and "item seq 6: the loiter circle (radius 60 m) is not on the route" in err
+    doc = follow_source()
+    doc["mission"]["items"][5]["command"] = 16              # the loiter as a plain waypoint
+    write_mission(wpl, read_mission(write(tmp_path, "noloiter.plan", doc)))
+    code, _, err = run(capsys, "follow", str(wpl), "--dtm", DEFAULT_DTM, "--clearance", "150", "--speed", "12",
+                       "--vehicle", "vtol", "-o", str(tmp_path / "vtol.plan"))
+    assert code == 0, err
+    assert json.loads((tmp_path / "vtol.plan").read_text())["mission"]["vehicleType"] == 20
 
 
 def test_follow_refuses_what_it_cannot_prove(tmp_path, capsys):

@@ -18,6 +18,9 @@ def register(sub) -> None:
     p.add_argument("--frame", choices=["amsl", "relative", "terrain"], default="amsl",
                    help="altitude frame of the items (default amsl: the proof needs no vehicle terrain data)")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot")
+    p.add_argument("--vehicle", choices=["multirotor", "fixed_wing", "vtol"],
+                   help="vehicle flown (default: a .plan route's own vehicleType, else multirotor); a fixed wing "
+                        "gets its loiter radii checked")
     p.add_argument("--max-leg-m", type=float, dest="max_leg_m", metavar="M",
                    help="longest leg between waypoints, metres (default: no limit)")
     p.add_argument("--climb-rate", type=float, default=5.0, dest="climb_rate", metavar="M/S")
@@ -49,15 +52,22 @@ def run(args) -> int:
     from ..formats.route import read_route
     from ..terrain import frame_centre, open_terrain
 
-    route = read_route(args.route)
+    from dataclasses import replace
+
+    from ..formats import VEHICLES
+
+    route = read_route(args.route, vehicle=args.vehicle)
+    source = getattr(route, "mission", None)
+    vehicle_type, mav_type = VEHICLES[args.vehicle] if args.vehicle else (
+        (source.vehicle_type, source.mav_type) if source is not None else ("multirotor", None))
     terrain = open_terrain(args.dtm, center_latlon=frame_centre((route.lat_deg[0], route.lon_deg[0]),
                                                                 (route.lat_deg[-1], route.lon_deg[-1])))
     result = follow_route(route, terrain, clearance_m=args.clearance, frame=args.frame, autopilot=args.autopilot,
                           speed_mps=args.speed, climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
                           ceiling_amsl_m=args.ceiling, max_leg_m=args.max_leg_m, tolerance_m=args.tolerance,
                           takeoff=args.takeoff, land=args.land, keep_alt=args.keep_alt,
-                          name=os.path.splitext(os.path.basename(args.route))[0])
-    write_mission(args.output, result.mission)
+                          vehicle_type=vehicle_type, name=os.path.splitext(os.path.basename(args.route))[0])
+    write_mission(args.output, replace(result.mission, mav_type=mav_type))
     summary = summary_dict(result, route=args.route, dtm=args.dtm, output=args.output)
     if args.json:
         from ._common import print_json

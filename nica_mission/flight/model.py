@@ -307,18 +307,26 @@ class _Walk:
                               "checked as vertical at the landing point")
 
     def _calculated_altitude(self, it, kind, lat, lon):
-        """QGC's "calculated above terrain" (AltitudeMode 3, formats/plan.py): QGC uploads the item in AMSL at
-        its terrain height at the item plus the item's Altitude; the DTM stands for QGC's terrain."""
+        """QGC's "calculated above terrain" (AltitudeMode 3, formats/plan.py): the item flies in AMSL at the
+        altitude the file holds (what an upload of the file sends); where the file holds none yet (QGC had no
+        terrain data), at what QGC computes and uploads: its terrain height at the item plus the item's
+        Altitude, the DTM standing for QGC's terrain."""
         agl = self.m.metadata.get("above_terrain_m", {}).get(it.seq)
         if agl is None or kind != "amsl" or (it.x == 0 and it.y == 0):
             return it
-        z = self.ground(lat, lon) + agl
+        computed = self.ground(lat, lon) + agl
+        if math.isfinite(it.z):
+            if abs(it.z - computed) > 1.0:
+                self.notes.append(f"seq {it.seq}: the file's calculated-above-terrain altitude {it.z:.1f} m AMSL "
+                                  f"differs from the DTM height + {agl:g} m ({computed:.1f} m) by "
+                                  f"{it.z - computed:+.1f} m; QGC recomputes it from its terrain data on loading")
+            return it
         if not self.calc_noted:
             self.calc_noted = True
-            self.notes.append(f"seq {it.seq}: QGC's calculated-above-terrain altitudes are flown at the DTM height "
-                              "plus their Altitude, in MAV_FRAME_GLOBAL, as QGC uploads them from its own terrain "
-                              "data")
-        return replace(it, z=z)
+            self.notes.append(f"seq {it.seq}: QGC's calculated-above-terrain altitudes not computed in the file are "
+                              "flown at the DTM height plus their Altitude, in MAV_FRAME_GLOBAL, as QGC computes "
+                              "and uploads them from its own terrain data")
+        return replace(it, z=computed)
 
     def _change_speed(self, it) -> None:
         kind, value = int(it.param1), float(it.param2)

@@ -14,9 +14,9 @@ TransectStyleComplexItem.cc, GeoFenceController.cc, RallyPointController.cc):
   keys (type ``missionItem``), and ``coordinate [lat, lon, alt]`` beside 4 ``params``.
 * ``AltitudeMode`` 3 (QGC's "calculated above terrain"): QGC uploads the item in MAV_FRAME_GLOBAL at its
   terrain height under the item plus ``Altitude``, recomputed on every load from its terrain server
-  (``params[6]`` is null until then). We keep the item in frame 0 and record ``Altitude`` in
-  ``Mission.metadata["above_terrain_m"]`` (by seq); the flight model flies it at the DTM height plus that, the
-  DTM standing in for QGC's terrain. A file ``params[6]`` is kept as the item's z.
+  (``params[6]`` is null until then). We keep the item in frame 0, ``params[6]`` as its z, and record
+  ``Altitude`` in ``Mission.metadata["above_terrain_m"]`` (by seq); where ``params[6]`` is null the flight
+  model flies it at the DTM height plus ``Altitude``, the DTM standing in for QGC's terrain.
 * Survey and CorridorScan complex items (TransectStyleComplexItem) are read as the items QGC stored for them
   (``TransectStyleComplexItem.Items``), which are what QGC uploads. StructureScan and landing patterns store
   no items (QGC generates them on upload): they are refused, naming the item.

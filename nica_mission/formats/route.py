@@ -67,8 +67,9 @@ class Route:
         return len(self.lat_deg)
 
 
-def read_route(path) -> Route:
-    """Read a route from a KML, KMZ, GeoJSON, .plan or .waypoints file (by extension)."""
+def read_route(path, *, vehicle: str | None = None) -> Route:
+    """Read a route from a KML, KMZ, GeoJSON, .plan or .waypoints file (by extension); ``vehicle`` is the
+    vehicle of a .waypoints file (formats.read_mission)."""
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
     readers = {".kml": _read_kml_file, ".kmz": _read_kmz, ".geojson": _read_geojson, ".json": _read_geojson,
@@ -78,6 +79,8 @@ def read_route(path) -> Route:
                           f"(known: {', '.join(ROUTE_EXTENSIONS)})")
     if not os.path.exists(path):
         raise FormatError(f"{path}: no such route file")
+    if readers[ext] is _read_mission_route:
+        return _read_mission_route(path, vehicle=vehicle)
     return readers[ext](path)
 
 
@@ -304,12 +307,12 @@ def _read_geojson(path) -> Route:
 
 
 # ----- .plan / .waypoints --------------------------------------------------------------------------------
-def _read_mission_route(path) -> Route:
+def _read_mission_route(path, vehicle: str | None = None) -> Route:
     from . import read_mission
 
     from dataclasses import replace
 
-    mission = read_mission(path)
+    mission = read_mission(path, vehicle=vehicle)
     pts, refs, which = [], set(), []
     for k, it in enumerate(mission.mission_items):
         if it.command in _NAV_COMMANDS and (it.x, it.y) != (0, 0):

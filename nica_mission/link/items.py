@@ -67,6 +67,15 @@ def items_for_autopilot(mission: Mission, autopilot: str) -> tuple[MissionItem, 
     MAV_FRAME_MISSION and whose frame means nothing, are sent in frame 2.
     """
     items = list(mission.mission_items)
+    from ..mavlink import POSITIONED
+
+    missing = [it.seq for it in items if it.command in POSITIONED and it.frame in GLOBAL_FRAMES and math.isnan(it.z)]
+    if missing:
+        calc = [s for s in missing if s in mission.metadata.get("above_terrain_m", {})]
+        raise MissionError(f"item seq {missing[0]}: the altitude is missing"
+                           + (" (QGC's calculated-above-terrain altitude, AltitudeMode 3, not computed in the file: "
+                              "open and save the plan in QGC with terrain data)" if calc else "")
+                           + f"; {len(missing)} such item{'s' * (len(missing) != 1)}: nothing sent")
     if not rules_for(autopilot).terrain_frame:
         bad = [it.seq for it in items if it.frame in TERRAIN_FRAMES]
         if bad:
