@@ -69,57 +69,68 @@ def inside_polygon(px, py, vx, vy) -> np.ndarray:
     return (np.sum(cond & (px[:, None] < xcross), axis=1) % 2) == 1
 
 
-def segment_polygon_distance(ax, ay, bx, by, vx, vy) -> tuple[float, float]:
-    """Least distance between segment a-b and the polygon's edges, and the fraction along a-b nearest them."""
+def segments_polygon_distance(ax, ay, bx, by, vx, vy) -> tuple[np.ndarray, np.ndarray]:
+    """For segments a-b (arrays of N): the least distance to the polygon's edges, and the fraction along each
+    segment where it is reached (the first crossing when a segment crosses an edge: distance 0)."""
     x0, y0 = np.asarray(vx, float), np.asarray(vy, float)
     x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
-    hit, t = segment_crossings(ax, ay, bx, by, x0, y0, x1, y1)
-    if hit.any():
-        return 0.0, float(t.min())
-    d_a, _ = point_segment_distance(ax, ay, x0, y0, x1, y1)
-    d_b, _ = point_segment_distance(bx, by, x0, y0, x1, y1)
-    d_v, t_v = point_segment_distance(x0, y0, ax, ay, bx, by)
-    cands = [(float(d_a.min()), 0.0), (float(d_b.min()), 1.0), (float(d_v.min()), float(t_v[np.argmin(d_v)]))]
-    return min(cands)
+    A = [np.asarray(c, float)[:, None] for c in (ax, ay, bx, by)]
+    E = [c[None, :] for c in (x0, y0, x1, y1)]
+    hit, t_hit = segment_crossings(*A, *E)
+    d_a, _ = point_segment_distance(A[0], A[1], *E)
+    d_b, _ = point_segment_distance(A[2], A[3], *E)
+    d_v, t_v = point_segment_distance(E[0], E[1], *A)
+    cand = np.stack([d_a.min(axis=1), d_b.min(axis=1), d_v.min(axis=1)])
+    t_cand = np.stack([np.zeros(len(A[0])), np.ones(len(A[0])), np.take_along_axis(
+        t_v, np.argmin(d_v, axis=1)[:, None], axis=1)[:, 0]])
+    k = np.argmin(cand, axis=0)
+    dist = np.where(hit.any(axis=1), 0.0, cand[k, np.arange(len(k))])
+    t = np.where(hit.any(axis=1), t_hit.min(axis=1), t_cand[k, np.arange(len(k))])
+    return dist, t
 
 
 def fence_hits(segments: np.ndarray, radii_m: np.ndarray, polygons, circles) -> list[FenceHit]:
     """Breaches of segments (N x 4: x0, y0, x1, y1 in metres) widened by ``radii_m`` against ``polygons``
-    [(vx, vy, inclusion)] and ``circles`` [(cx, cy, radius_m, inclusion)], all in the same local frame."""
-    hits: list[FenceHit] = []
+    [(vx, vy, inclusion)] and ``circles`` [(cx, cy, radius_m, inclusion)], all in the same local frame; every
+    segment against a zone at once (numpy)."""
+    seg = np.asarray(segments, float).reshape(-1, 4)
+    ax, ay, bx, by = seg.T
+    r = np.asarray(radii_m, float)
     tol = BOUNDARY_TOLERANCE_M
-    for k, (ax, ay, bx, by) in enumerate(np.asarray(segments, float)):
-        r = float(radii_m[k])
-        for n, (vx, vy, inclusion) in enumerate(polygons, start=1):
-            zone = f"{'inclusion' if inclusion else 'exclusion'} polygon {n}"
-            ends_in = inside_polygon([ax, bx], [ay, by], vx, vy)
-            dist, t = segment_polygon_distance(ax, ay, bx, by, vx, vy)
-            if inclusion:
-                if not ends_in.all():
-                    t_out = 0.0 if not ends_in[0] else t
-                    hits.append(FenceHit(k, zone, False, t_out, None))
-                elif dist < r - tol or (r == 0 and dist == 0.0 and _crosses_out(ax, ay, bx, by, vx, vy)):
-                    hits.append(FenceHit(k, zone, False, t, dist - r))
-            else:
-                if ends_in.any():
-                    hits.append(FenceHit(k, zone, True, 0.0 if ends_in[0] else 1.0, None))
-                elif dist < r + tol and (r > 0 or dist == 0.0):
-                    hits.append(FenceHit(k, zone, True, t, dist - r))
-        for n, (cx, cy, radius, inclusion) in enumerate(circles, start=1):
-            zone = f"{'inclusion' if inclusion else 'exclusion'} circle {n}"
-            if inclusion:
-                far = np.hypot([ax - cx, bx - cx], [ay - cy, by - cy])
-                margin = radius - (float(far.max()) + r)
-                if margin < -tol:
-                    hits.append(FenceHit(k, zone, False, float(np.argmax(far)), margin))
-            else:
-                d, t = point_segment_distance(cx, cy, ax, ay, bx, by)
-                margin = float(d) - (radius + r)
-                if margin < -tol:
-                    hits.append(FenceHit(k, zone, True, float(t), margin))
-    return hits
-
-
+    found: list[FenceHit] = []
+    if not len(seg):
+        return found
+    for n, (vx, vy, inclusion) in enumerate(polygons, start=1):
+        zone = f"{'inclusion' if inclusion else 'exclusion'} polygon {n}"
+        ins = inside_polygon(np.concatenate([ax, bx]), np.concatenate([ay, by]), vx, vy)
+        a_in, b_in = ins[:len(ax)], ins[len(ax):]
+        dist, t = segments_polygon_distance(ax, ay, bx, by, vx, vy)
+        if inclusion:
+            out = ~(a_in & b_in)
+            found += [FenceHit(int(k), zone, False, 0.0 if not a_in[k] else float(t[k]), None)
+                      for k in np.flatnonzero(out)]
+            near = ~out & (dist < r - tol)
+            # touching the boundary with both ends inside: out only where some part of the leg is outside
+            touch = np.flatnonzero(~out & (r == 0) & (dist == 0.0))
+            near[touch] = [_crosses_out(ax[k], ay[k], bx[k], by[k], vx, vy) for k in touch]
+            found += [FenceHit(int(k), zone, False, float(t[k]), float(dist[k] - r[k])) for k in np.flatnonzero(near)]
+        else:
+            inside = a_in | b_in
+            found += [FenceHit(int(k), zone, True, 0.0 if a_in[k] else 1.0, None) for k in np.flatnonzero(inside)]
+            near = ~inside & (dist < r + tol) & ((r > 0) | (dist == 0.0))
+            found += [FenceHit(int(k), zone, True, float(t[k]), float(dist[k] - r[k])) for k in np.flatnonzero(near)]
+    for n, (cx, cy, radius, inclusion) in enumerate(circles, start=1):
+        zone = f"{'inclusion' if inclusion else 'exclusion'} circle {n}"
+        if inclusion:
+            da, db = np.hypot(ax - cx, ay - cy), np.hypot(bx - cx, by - cy)
+            margin = radius - (np.maximum(da, db) + r)
+            t = (db > da).astype(float)
+        else:
+            d, t = point_segment_distance(cx, cy, ax, ay, bx, by)
+            margin = d - (radius + r)
+        found += [FenceHit(int(k), zone, not inclusion, float(t[k]), float(margin[k]))
+                  for k in np.flatnonzero(margin < -tol)]
+    return sorted(found, key=lambda h: h.index)
 def _crosses_out(ax, ay, bx, by, vx, vy) -> bool:
     """Both ends inside and touching the boundary: out only if some part of the segment is outside."""
     x0, y0 = np.asarray(vx, float), np.asarray(vy, float)
