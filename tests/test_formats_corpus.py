@@ -273,6 +273,13 @@ def test_wpl_fence_and_rally_files(tmp_path, capsys):
     assert gf["circles"] == [{"circle": {"center": [35.8, 51.48], "radius": 300}, "inclusion": False, "version": 1}]
     code, _, err = run(capsys, "validate", fence_path, "--dtm", DEFAULT_DTM)
     assert code == 2 and "geofence or rally-point file" in err
+    # QGC's fence-only PX4 plan (no mission items) reads, and converts back to a WPL fence file
+    doc = plan_doc([], firmware=12)
+    doc["geoFence"] = gf
+    fence_only = write(tmp_path, "fence_only.plan", doc)
+    assert read_mission(fence_only).fence == f.fence
+    assert run(capsys, "convert", fence_only, str(tmp_path / "fence_only.txt"))[0] == 0
+    assert read_mission(tmp_path / "fence_only.txt").fence == f.fence
 
 
 # ----- 8. NaN and exact home through .waypoints -------------------------------------------------------------

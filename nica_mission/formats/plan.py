@@ -243,10 +243,10 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
             above[len(items)] = agl
         items.append(it)
         jump_ids.append(jid)
-    if not items:
-        fail(where, "the mission has no items")
-    items = _resolve_jumps(where, items, jump_ids, home_first=first == 1)
     fence, rally = read_fence(doc, where), read_rally(doc, where)
+    if not items and fence.empty and not rally:
+        fail(where, "the mission has no items")   # (a plan of a fence or rally points alone is one)
+    items = _resolve_jumps(where, items, jump_ids, home_first=first == 1)
     code = as_int(where, "vehicleType", m["vehicleType"], 0, 255)
     return Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
                    fence=fence, rally=rally, mav_type=None if code == VEHICLE_CODES[vehicle] else code, metadata={"above_terrain_m": above} if above else {},
