@@ -315,18 +315,20 @@ def test_dtm_folder_messages_name_the_mission(tmp_path, capsys):
 
 
 # ----- 10. Survey, CorridorScan, StructureScan (TransectStyleComplexItem) -----------------------------------
-def survey(lat0=35.775, lon0=51.44, rows=3, alt=400):
+def survey(lat0=35.775, lon0=51.44, rows=3, alt=400, width_deg=0.03, spacing_deg=0.004):
+    """A QGC Survey complex item: its polygon, and the lawnmower items QGC stored for it (with camera triggers)."""
     items = []
     for r in range(rows):
-        lat = lat0 + r * 0.004
-        ends = (lon0, lon0 + 0.03) if r % 2 == 0 else (lon0 + 0.03, lon0)
+        lat = lat0 + r * spacing_deg
+        ends = (lon0, lon0 + width_deg) if r % 2 == 0 else (lon0 + width_deg, lon0)
         for lon in ends:
             items.append({"autoContinue": True, "command": 16, "doJumpId": 0, "frame": 3,
                           "params": [0, 0, 0, None, lat, lon, alt], "type": "SimpleItem"})
         items.append({"autoContinue": True, "command": 206, "doJumpId": 0, "frame": 2,
                       "params": [25, 0, 1, 0, 0, 0, 0], "type": "SimpleItem"})
     return {"type": "ComplexItem", "complexItemType": "survey", "version": 5,
-            "polygon": [[lat0, lon0], [lat0, lon0 + 0.03], [lat0 + 0.01, lon0 + 0.03], [lat0 + 0.01, lon0]],
+            "polygon": [[lat0, lon0], [lat0, lon0 + width_deg], [lat0 + rows * spacing_deg, lon0 + width_deg],
+                        [lat0 + rows * spacing_deg, lon0]],
             "TransectStyleComplexItem": {"Items": items, "CameraCalc": {}, "version": 1}}
 
 

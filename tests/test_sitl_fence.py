@@ -55,26 +55,29 @@ def test_rally_altitude_is_stored_in_whole_metres_and_verify_knows_it(vehicle):
 
 
 def _fenced_plan(exclusion_center):
-    """Takeoff, two waypoints 450 m east and 330 m north, landing; an inclusion square and a 60 m exclusion
-    circle, QGC's layout."""
+    """A QGC plan: takeoff, a Survey of two 450 m rows 330 m apart east of home, landing; an inclusion square,
+    a 60 m exclusion circle and two rally points."""
     import json
 
     from nica_mission.formats.plan import loads_plan
-    from test_formats_corpus import plan_doc, simple
+    from test_formats_corpus import plan_doc, simple, survey
 
-    items = [simple(22, 3, *HOME[:2], 200), simple(16, 3, 35.8, 51.505, 200), simple(16, 3, 35.803, 51.505, 200),
-             simple(21, 3, 35.803, 51.5, 0)]
+    items = [simple(22, 3, *HOME[:2], 200),
+             survey(lat0=35.8, lon0=51.5005, rows=2, alt=200, width_deg=0.0045, spacing_deg=0.003),
+             simple(21, 3, 35.803, 51.5005, 0)]
+    rally = {"points": [[35.801, 51.499, 60], [35.8, 51.501, 60]], "version": 2}
     fence = {"version": 2, "circles": [{"circle": {"center": exclusion_center, "radius": 60}, "inclusion": False,
                                         "version": 1}],
              "polygons": [{"inclusion": True, "version": 1,
                            "polygon": [[35.79, 51.49], [35.79, 51.52], [35.81, 51.52], [35.81, 51.49]]}]}
-    return loads_plan(json.dumps(plan_doc(items, fence=fence, home=list(HOME))))
+    return loads_plan(json.dumps(plan_doc(items, fence=fence, rally=rally, home=list(HOME))))
 
 
-@pytest.mark.parametrize("exclusion,breach", [([35.8015, 51.505], True), ([35.8015, 51.51], False)],
-                         ids=["circle-on-the-leg", "circle-beside-it"])
+@pytest.mark.parametrize("exclusion,breach", [([35.8, 51.503], True), ([35.8015, 51.51], False)],
+                         ids=["circle-on-the-first-row", "circle-beside-the-survey"])
 def test_validate_fence_verdict_is_what_arducopter_flies(arducopter_sitl, exclusion, breach):
-    """validate's fence verdict against ArduCopter flying the mission with its fence on (FENCE_ENABLE 1,
+    """validate's verdict on a QGC plan with a survey, a fence and rally points against ArduCopter flying it
+    with its fence on (FENCE_ENABLE 1,
     FENCE_TYPE 4 polygons and circles of the uploaded fence, FENCE_ACTION 1): a leg validate says enters the
     exclusion circle makes ArduCopter report the breach and leave the mission; the other completes."""
     from conftest import DEFAULT_DTM
@@ -94,7 +97,9 @@ def test_validate_fence_verdict_is_what_arducopter_flies(arducopter_sitl, exclus
     with PymavlinkSession(s.url, LinkOptions(no_space_retry_s=30.0)) as session:
         for name, value in (("FENCE_TYPE", 4), ("FENCE_ACTION", 1), ("FENCE_ENABLE", 1)):
             assert set_param(session.link, session.vehicle, name, value) == value
+    assert 206 in [it.command for it in mission.mission_items] and len(mission.rally) == 2   # survey, rally
     flight = rehearse(s.url, mission, terrain, clearance_m=30)
     assert flight.upload.verified
+    assert any("geofence" in n for n in flight.upload.notes) and any("rally" in n for n in flight.upload.notes)
     breached = any("fence breach" in text.lower() for text in flight.notes)
     assert breached == breach and flight.completed == (not breach), flight.notes
