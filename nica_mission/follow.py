@@ -657,7 +657,9 @@ def carry_commands(mission: Mission, route, nodes: _Nodes, idx, *, speed_mps: fl
     for it in after.get(-1, []):
         new_seq[it.seq] = len(out)
         out.append(it)
+    wp_at = {}
     for k, wp in enumerate(wp_items):
+        wp_at[k] = len(out)
         o = replaced.get(k)
         if o is not None:
             new_seq[o.seq] = len(out)
@@ -669,7 +671,7 @@ def carry_commands(mission: Mission, route, nodes: _Nodes, idx, *, speed_mps: fl
             out.append(it)
     for p, k in enumerate(route.vertex_items):
         if k >= 0:
-            new_seq.setdefault(orig[k].seq, first + point_wp[p])
+            new_seq.setdefault(orig[k].seq, wp_at[point_wp[p]])
     out += tail
     fixed = []
     for it in out:

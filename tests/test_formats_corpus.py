@@ -401,3 +401,18 @@ def test_plan_wpl_round_trip_is_exact_with_fence_rally_and_vehicle(tmp_path):
 
     write_mission(w, replace(m, fence=Geofence(), rally=()))
     assert not (tmp_path / "vtol.fence.waypoints").exists() and read_mission(w, autopilot="px4").fence.empty
+
+
+def test_follow_renumbers_a_jump_to_a_kept_command(tmp_path, capsys):
+    doc = follow_source()
+    doc["mission"]["items"][6]["params"][0] = 5             # DO_JUMP to CONDITION_YAW (doJumpId 5)
+    src = write(tmp_path, "yawjump.plan", doc)
+    out = tmp_path / "f.plan"
+    code, _, err = run(capsys, "follow", src, "--dtm", DEFAULT_DTM, "--clearance", "150", "--speed", "12",
+                       "-o", str(out))
+    assert code == 0, err
+    m = read_mission(out)
+    jump = next(it for it in m.mission_items if it.command == 177)
+    target = int(jump.param1)
+    assert m.items[target].command == 115   # the yaw; then (past follow's added waypoints) the 20 s loiter
+    assert next(it for it in m.items[target:] if it.command in (19, 177)).command == 19
