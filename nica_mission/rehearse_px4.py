@@ -280,7 +280,7 @@ class Rehearsal:
 def rehearsal(track: Track, terrain, *, clearance_m: float, planned_s: float, takeoff_seq: int,
               land_seq: int, landing_ground_m: float) -> Rehearsal:
     """Judge ``track``: every straight piece between consecutive samples flown while PX4 was between its takeoff
-    and its landing item, against the conservative terrain (:meth:`Terrain.leg_clearance`).
+    and its landing item, against the conservative terrain (:func:`nica_mission.flight.legs.evaluate`).
 
     SIH's ground is flat at the home's height, so over a landing station higher than home the simulated
     vehicle descends on through where the real ground is: the flight ends, as the plan's does, where it
@@ -292,9 +292,11 @@ def rehearsal(track: Track, terrain, *, clearance_m: float, planned_s: float, ta
         flown = float(track.t_s[landing[0]]) - track.takeoff_s
     cruise = (track.seq > takeoff_seq) & (track.seq < land_seq)
     idx = np.flatnonzero(cruise[:-1] & cruise[1:])
-    u, v = terrain.pixel_from_latlon(track.lat_deg, track.lon_deg)
-    u, v = np.asarray(u, float), np.asarray(v, float)
-    clear, _, _ = terrain.leg_clearance(u[idx], v[idx], track.alt_amsl_m[idx], u[idx + 1], v[idx + 1],
-                                        track.alt_amsl_m[idx + 1])
+    from .flight.legs import Legs, evaluate
+
+    # main replaced Terrain.leg_clearance by the flight model's exact leg evaluation (as rehearse/track.py)
+    lat, lon, alt = track.lat_deg, track.lon_deg, track.alt_amsl_m
+    clear = evaluate(terrain, Legs(lat[idx], lon[idx], alt[idx], lat[idx + 1], lon[idx + 1], alt[idx + 1],
+                                   np.zeros(idx.size, bool))).clearance_m
     return Rehearsal(track.completed, int(idx.size), int(np.sum(clear < clearance_m)),
                      float(clear.min()) if idx.size else math.inf, clearance_m, flown, planned_s, track.flown_s)
