@@ -9,7 +9,6 @@ import json
 import math
 import os
 
-import numpy as np
 import pytest
 
 from conftest import DEFAULT_DTM
@@ -18,7 +17,6 @@ from nica_mission.errors import FormatError
 from nica_mission.fence import FenceCircle, FencePolygon, Geofence, RallyPoint
 from nica_mission.formats import read_mission, write_mission
 from nica_mission.formats.plan import loads_plan
-from nica_mission.formats.wpl import loads_wpl
 from nica_mission.flight import Limits, validate
 
 HOME = [35.8, 51.5, 1601.75]
