@@ -397,6 +397,10 @@ def test_plan_wpl_round_trip_is_exact_with_fence_rally_and_vehicle(tmp_path):
     # a mission written again without a fence removes the stale fence file beside it
     from dataclasses import replace
 
+    (tmp_path / "vtol.rally.waypoints").write_text(w.read_text())   # a mission where its rally file should be
+    with pytest.raises(FormatError, match="vtol.rally.waypoints: read beside .* as its rally file, but it holds "
+                                          "mission items"):
+        read_mission(w, autopilot="px4")
     write_mission(w, replace(m, fence=Geofence(), rally=()))
     assert not (tmp_path / "vtol.fence.waypoints").exists() and read_mission(w, autopilot="px4").fence.empty
 

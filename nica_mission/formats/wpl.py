@@ -149,10 +149,16 @@ def read_wpl(path, *, autopilot: str | None = None, vehicle_type: str | None = N
     if mission.items:
         fence_path, rally_path = companion_paths(path)
         extra = {}
-        if os.path.exists(fence_path):
-            extra["fence"] = loads_wpl(_read_text(fence_path), where=fence_path, autopilot=autopilot).fence
-        if os.path.exists(rally_path):
-            extra["rally"] = loads_wpl(_read_text(rally_path), where=rally_path, autopilot=autopilot).rally
+        for key, extra_path in (("fence", fence_path), ("rally", rally_path)):
+            if not os.path.exists(extra_path):
+                continue
+            beside = loads_wpl(_read_text(extra_path), where=extra_path, autopilot=autopilot)
+            if beside.items or (key == "fence" and beside.rally) or (key == "rally" and not beside.fence.empty):
+                from ._fields import fail
+
+                fail(extra_path, f"read beside {where} as its {key} file, but it holds "
+                                 f"{'mission items' if beside.items else 'the other kind of items'}")
+            extra[key] = getattr(beside, key)
         if extra:
             mission = replace(mission, **extra)
     return mission
