@@ -88,7 +88,7 @@ class RasterWindow:
     col_off: int
     raster_shape: tuple[int, int]
     raster_transform: object
-    height_range_m: tuple[float, float]
+    height_range_m: object  # (low, high), or a function giving it when first needed (a scan of the raster)
 
 
 class RasterFrame:
@@ -290,7 +290,7 @@ class Terrain(RasterFrame):
         # affine: (col, row) of the loaded heights' pixel corners -> DTM CRS
         t = window.raster_transform
         self.transform = t @ type(t).translation(self._c0, self._r0) if (self._r0 or self._c0) else t
-        self.min_height_m, self.max_height_m = (float(v) for v in window.height_range_m)
+        self._height_range = window.height_range_m
         # Edge-replicated padding of the whole raster, seen through the window: padded[i + 1, j + 1] == h[i, j]
         # in raster indices, offset by (row_off, col_off). Where the window stops inside the raster the padding
         # ring is unknown terrain (NaN), where it meets the raster's edge the edge is replicated as for the whole.
@@ -319,6 +319,28 @@ class Terrain(RasterFrame):
         self.__dict__.update({k: v for k, v in frame.__dict__.items() if k not in ("_r0", "_c0", "path")})
 
     # ----- heights --------------------------------------------------------------------------------------
+    @property
+    def min_height_m(self) -> float:
+        """The lowest valid height of the whole raster (not only of the window)."""
+        return self._range()[0]
+
+    @property
+    def max_height_m(self) -> float:
+        return self._range()[1]
+
+    def __getstate__(self):
+        from dataclasses import replace
+
+        # A window's pending scan becomes its value: the open source it would use does not travel.
+        state = dict(self.__dict__, _height_range=self._range())
+        state["window"] = replace(self.window, height_range_m=state["_height_range"])
+        return state
+
+    def _range(self) -> tuple[float, float]:
+        if callable(self._height_range):  # a window's: the raster is scanned only when a caller needs it
+            self._height_range = self._height_range()
+        return float(self._height_range[0]), float(self._height_range[1])
+
     def height_at_pixel(self, u, v):
         """Bilinear height AMSL at pixel-centre coordinates; NaN outside the footprint or next to nodata."""
         return self._raster_height(*self._to_raster(u, v))
@@ -370,21 +392,32 @@ class Envelope:
     """Quad maxima dilated by a radius: an upper bound of the terrain near a point, looked up in O(1)."""
 
     def __init__(self, terrain: Terrain, radius_quads: int, grid: np.ndarray | None = None):
-        from scipy.ndimage import maximum_filter
-
         r = max(0, int(radius_quads))
-        # The maximum over a (2r + 1)^2 square, beyond the grid +inf (not flyable): scipy's separable filter,
-        # two passes of 2r + 1 instead of (2r + 1)^2, and exactly the same maxima.
         grid = terrain._quad_max if grid is None else np.where(np.isfinite(grid), grid, np.inf)
-        out = maximum_filter(grid, size=2 * r + 1, mode="constant", cval=np.inf)
         self.radius_quads = r
         self._terrain = terrain
-        self._grid = out
+        self._grid = _square_max(grid, r)
 
     def at_local(self, x_m, y_m):
         """Upper bound of the terrain AMSL near local points (fast lookup-table transform); +inf if outside."""
         t = self._terrain
         return t._lookup(self._grid, *t._raster_pixel_from_local(x_m, y_m, exact=False))
+
+
+def _square_max(q: np.ndarray, r: int) -> np.ndarray:
+    """The maximum over the (2r + 1) x (2r + 1) square around every cell, +inf (not flyable) beyond the grid.
+
+    Separable: the maximum along the rows, then along the columns, 2 (2r + 1) passes instead of (2r + 1)^2;
+    a maximum is exact, so the result is the same whatever the order."""
+    rows = np.pad(q, ((r, r), (0, 0)), mode="constant", constant_values=np.inf)
+    out = rows[:q.shape[0]].copy()
+    for d in range(1, 2 * r + 1):
+        np.maximum(out, rows[d:d + q.shape[0]], out=out)
+    cols = np.pad(out, ((0, 0), (r, r)), mode="constant", constant_values=np.inf)
+    out = cols[:, :q.shape[1]].copy()
+    for d in range(1, 2 * r + 1):
+        np.maximum(out, cols[:, d:d + q.shape[1]], out=out)
+    return out
 
 
 def _lookup(grid_q: np.ndarray, u, v, origin=(0, 0)):
@@ -449,12 +482,20 @@ class TerrainSource:
         import rasterio
         from rasterio.errors import RasterioIOError
 
-        path = os.fspath(path)
-        if not os.path.exists(path):
-            raise TerrainError(f"{path}: no such DTM file")
+        if isinstance(path, (list, tuple)):  # tiles: one raster through a VRT mosaic (nica_mission.mosaic)
+            from .mosaic import mosaic_vrt
+
+            tiles = tuple(os.fspath(t) for t in path)
+            dataset = mosaic_vrt(tiles)
+            path = f"mosaic of {len(tiles)} tiles ({', '.join(os.path.basename(t) for t in tiles)})"
+        else:
+            path = dataset = os.fspath(path)
+            if not os.path.exists(path):
+                raise TerrainError(f"{path}: no such DTM file")
         self.path = path
+        self._dataset = dataset
         try:
-            self._ds = rasterio.open(path)
+            self._ds = rasterio.open(dataset)
         except RasterioIOError as exc:
             raise TerrainError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") from None
         ds = self._ds
@@ -504,16 +545,32 @@ class TerrainSource:
 
     @property
     def height_range_m(self) -> tuple[float, float]:
-        """Lowest and highest valid height of the whole raster, scanned once in strips of bounded size."""
+        """Lowest and highest valid height of the whole raster, scanned once in strips of whole block rows
+        (each block decoded once, memory bounded by a strip whatever the raster's size)."""
         if self._range is None:
-            rows, cols = self.shape
-            step = max(1, _SCAN_CELLS // max(1, cols))
-            low, high = math.inf, -math.inf
-            for r in range(0, rows, step):
-                h = self.read(r, 0, min(step, rows - r), cols)
-                finite = h[np.isfinite(h)]
-                if finite.size:
-                    low, high = min(low, float(finite.min())), max(high, float(finite.max()))
+            import rasterio
+            from rasterio.errors import RasterioIOError
+            from rasterio.windows import Window
+
+            # A window asks for the range when the planner first needs it, maybe after its source was closed.
+            ds = self._ds if not self._ds.closed else rasterio.open(self._dataset)
+            try:
+                rows, cols = self.shape
+                block = max(1, ds.block_shapes[0][0])
+                step = max(block, _SCAN_CELLS // max(1, cols) // block * block)
+                low, high = math.inf, -math.inf
+                for r in range(0, rows, step):
+                    # masked: GDAL's mask (nodata values and any internal mask), as read() applies it
+                    h = ds.read(1, window=Window(0, r, cols, min(step, rows - r)), masked=True)
+                    if np.issubdtype(h.dtype, np.floating):
+                        h = np.ma.masked_invalid(h)
+                    if h.count():
+                        low, high = min(low, float(h.min())), max(high, float(h.max()))
+            except RasterioIOError as exc:
+                raise TerrainError(f"{self.path}: not a readable raster ({str(exc).splitlines()[0]})") from None
+            finally:
+                if ds is not self._ds:
+                    ds.close()
             if low > high:
                 raise TerrainError(f"{self.path}: the raster holds no valid height")
             self._range = (low, high)
@@ -534,7 +591,7 @@ class TerrainSource:
         r0, c0, rows, cols = window_cells or frame.pixel_window(box, margin_cells)
         if rows == 0 or cols == 0:
             raise TerrainError(f"{self.path}: the DTM does not cover the mission's area")
-        window = RasterWindow(r0, c0, self.shape, self.transform, self.height_range_m)
+        window = RasterWindow(r0, c0, self.shape, self.transform, lambda: self.height_range_m)
         return Terrain(self.read(r0, c0, rows, cols), self.transform, self.crs_wkt, path=self.path,
                        window=window, frame=frame)
 
@@ -558,8 +615,9 @@ def terrain_around(source: TerrainSource, lat_deg, lon_deg, margin_m: float, *, 
 
 
 def open_source(path) -> TerrainSource:
-    """Open a single-band GeoTIFF DTM (heights in metres AMSL) for window reads. Raises :class:`TerrainError`
-    with a one-line message for a missing file, a non-raster, a raster without CRS or rotated."""
+    """Open a single-band DTM (heights in metres AMSL; a GeoTIFF, a VRT, or a list of tiles on one grid, see
+    :mod:`nica_mission.mosaic`) for window reads. Raises :class:`TerrainError` with a one-line message for a
+    missing file, a non-raster, a raster without CRS or rotated."""
     return TerrainSource(path)
 
 

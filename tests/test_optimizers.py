@@ -29,26 +29,53 @@ class Bowl:
         return np.sum((X - self.CENTRE) ** 2 * np.array([1.0, 3.0, 0.5]), axis=1)
 
 
-NICA_IMPRECISE = pytest.mark.xfail(strict=True, reason=(
-    "known, measured: NICA with its default revolution gathers colonies at the empire's weighted median and "
-    "re-drawn colonies never return in time; it ends about 1e-2 above the bowl's bottom (see nica.py)"))
+PAPER_NICA_IMPRECISE = pytest.mark.xfail(strict=True, reason=(
+    "known, measured: the paper's NICA with its default revolution gathers colonies at the empire's weighted "
+    "median and re-drawn colonies never return in time; it ends about 1e-2 above the bowl's bottom (nica.py)"))
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=NICA_IMPRECISE) if n == "nica" else n for n in NAMES])
-def test_each_optimizer_finds_the_bottom_of_a_convex_bowl(name):
-    res = minimize(Bowl(), name, rng=1, max_iterations=100, population=40)
+@pytest.mark.parametrize("name, options", [(n, {}) for n in NAMES] + [
+    pytest.param("nica", {"variant": "paper"}, marks=PAPER_NICA_IMPRECISE, id="nica-paper")])
+def test_each_optimizer_finds_the_bottom_of_a_convex_bowl(name, options):
+    res = minimize(Bowl(), name, rng=1, max_iterations=100, population=40, **options)
     assert res.success and res.nit == 100
     assert res.fun < 1e-3, (name, res.fun)
     assert np.linalg.norm(res.x - Bowl.CENTRE) < 0.05
 
 
-def test_the_newtonian_move_alone_converges_on_a_convex_bowl():
-    """NICA's eqs. (3)-(8) without ICA's revolution: the gravitational move contracts onto the bottom."""
+def test_the_papers_newtonian_move_alone_converges_on_a_convex_bowl():
+    """The paper's eqs. (3)-(8) without ICA's revolution: the gravitational move contracts onto the bottom."""
     for seed in range(3):
-        res = minimize(Bowl(), "nica", rng=seed, max_iterations=100, population=40, revolution_rate=0.0)
+        res = minimize(Bowl(), "nica", rng=seed, max_iterations=100, population=40, revolution_rate=0.0,
+                       variant="paper")
         assert res.fun < 1e-3, (seed, res.fun)
-    res = minimize(Bowl(), "nica", rng=0, max_iterations=100, population=40, revolution_rate=0.0, alpha=0.9)
+    res = minimize(Bowl(), "nica", rng=0, max_iterations=100, population=40, revolution_rate=0.0, alpha=0.9,
+                   variant="paper")
     assert res.fun < 1e-5
+
+
+def test_nica_kbest_shrinks_to_the_imperialist():
+    """GSA's Kbest: every member of an empire attracts at the start, only its imperialist from kbest_end on."""
+    opt = ALGORITHMS["nica"](population=30, kbest_end=0.5)
+    seen = {}
+
+    def watch(iteration, best):
+        strong = opt.kbest()
+        seen[iteration] = (int(strong.sum()), bool(strong[opt.imperialist].all()))
+
+    # kbest() is computed for the generation about to run: iteration + 1
+    minimize(Bowl(), opt, rng=0, max_iterations=20, callback=watch)
+    counts = [seen[i][0] for i in sorted(seen)]
+    assert all(imp for _, imp in seen.values())
+    assert counts[0] > counts[-1] and all(a >= b for a, b in zip(counts, counts[1:]))
+    assert counts[-1] == opt.imperialist.size                           # one attractor per empire
+
+
+def test_nica_paper_variant_keeps_table2():
+    nica = ALGORITHMS["nica"](variant="paper").params
+    assert (nica["zeta0"], nica["alpha"], nica["inertia"]) == (10.0, 0.3, 1.0)
+    with pytest.raises(OptimizerError, match="variant"):
+        minimize(Bowl(), "nica", rng=0, variant="faithful")
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -100,7 +127,7 @@ def test_best_so_far_is_monotone_and_matches_the_best_point():
         res = minimize(FUNCTIONS["F1"], name, rng=2, max_iterations=40, population=30)
         assert np.all(np.diff(res.history_best) <= 0)
         assert res.history_best[-1] == res.fun
-        assert FUNCTIONS["F1"].evaluate(res.x[None, :])[0] == res.fun
+        assert FUNCTIONS["F1"](res.x[None, :])[0] == res.fun and res.maxcv == 0
 
 
 def test_unknown_algorithms_and_options_are_refused():
@@ -119,12 +146,13 @@ def test_unknown_algorithms_and_options_are_refused():
 
 
 def test_table2_defaults():
-    assert ALGORITHMS["pso"]().params | {} == {"population": 100, "w_max": 0.2, "w_min": 0.1, "c1": 1.0,
-                                              "c2": 1.0, "v_max": 0.2}
+    pso = ALGORITHMS["pso"]().params
+    assert {k: pso[k] for k in ("population", "w_max", "w_min", "c1", "c2")} == {
+        "population": 100, "w_max": 0.2, "w_min": 0.1, "c1": 1.0, "c2": 1.0}
     ga = ALGORITHMS["ga"]().params
     assert (ga["population"], ga["crossover"], ga["mutation"]) == (100, 0.7, 0.2)
     nica = ALGORITHMS["nica"]().params
-    assert (nica["population"], nica["n_imperialists"], nica["xi"], nica["zeta0"]) == (100, 6, 0.2, 10.0)
+    assert (nica["population"], nica["n_imperialists"], nica["xi"], nica["variant"]) == (100, 6, 0.2, "repaired")
     ica = ALGORITHMS["ica"]().params
     assert (ica["population"], ica["n_imperialists"], ica["beta"], ica["xi"], ica["revolution_damping"]) == \
         (100, 6, 2.0, 0.2, 0.99)
@@ -169,14 +197,70 @@ def test_nan_costs_count_as_infinitely_bad():
         assert np.isfinite(res.fun) and res.x[0] <= 3.0
 
 
+class Walled(Bowl):
+    """The bowl with the constraint x_0 >= 3 (its free minimum at x_0 = 1.25 is infeasible): cv = max(0, 3 - x_0).
+    Infeasible points are cheaper, so only a ranking that puts feasibility first ends at the wall."""
+
+    def evaluate(self, X):
+        return super().evaluate(X), np.maximum(0.0, 3.0 - X[:, 0])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_cost_and_violation_stay_apart_and_feasible_points_rank_first(name):
+    res = minimize(Walled(), name, rng=0, max_iterations=100, population=40)
+    assert res.maxcv == 0 and res.success and res.x[0] >= 3.0
+    assert res.fun == pytest.approx(1.75 ** 2, abs=0.05)            # at the wall: (3 - 1.25)^2, other axes at 0
+    assert np.all(res.population_cv >= 0) and res.population_cv.shape == res.population_fun.shape
+    cv = res.history_maxcv
+    assert np.all(np.diff(cv) <= 0) and cv[-1] == 0                  # the best's violation never grows
+    # Once feasible, the best cost only falls; before, it may rise (a feasible point beats a cheaper infeasible one)
+    feasible = cv == 0
+    assert np.all(np.diff(res.history_best[feasible]) <= 0)
+
+
+def test_evaluator_ranks_by_violation_then_cost():
+    from nica_mission.optimizers import Evaluator
+
+    class Pairs:
+        lower, upper = np.zeros(1), np.ones(1)
+
+        def __init__(self, f, cv):
+            self.out = (np.array(f, float), np.array(cv, float))
+
+        def evaluate(self, X):
+            return self.out
+
+    ev = Evaluator(Pairs([1.0, 5.0, 0.5, 7.0], [2.0, 0.0, 1.0, 0.0]), None)
+    ev(np.arange(4.0)[:, None])
+    assert (ev.best_fun, ev.best_cv, ev.best_x[0]) == (5.0, 0.0, 1.0)
+    ev = Evaluator(Pairs([1.0, 0.2, np.nan], [2.0, 1.0, 0.0]), None)
+    f, cv = ev(np.arange(3.0)[:, None])
+    assert (ev.best_fun, ev.best_cv) == (0.2, 1.0) and f[2] == cv[2] == np.inf      # a NaN is infinitely bad
+    with pytest.raises(OptimizerError, match="negative"):
+        Evaluator(Pairs([1.0], [-1.0]), None)(np.zeros((1, 1)))
+
+
+def test_merit_keeps_the_order_of_violation_then_cost():
+    from nica_mission.optimizers.base import merit, ranking
+
+    rng = np.random.default_rng(3)
+    f = rng.normal(size=200)
+    cv = np.where(rng.random(200) < 0.5, 0.0, rng.random(200))
+    m = merit(f, cv)
+    order = ranking(f, cv)
+    assert np.all(np.diff(m[order]) >= 0)
+    assert np.all(cv[order][:int((cv == 0).sum())] == 0)
+    assert merit(f, np.zeros(200)) is f
+
+
 # ----- F1-F4 -----------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", sorted(FUNCTIONS))
 def test_benchmark_functions_reach_their_true_minimum_at_argmin(name):
     f = FUNCTIONS[name]
-    assert f.evaluate(np.array([f.argmin]))[0] == pytest.approx(f.true_minimum, abs=2e-6)
+    assert f(np.array([f.argmin]))[0] == pytest.approx(f.true_minimum, abs=2e-6)
     g = np.linspace(-10, 10, 801)
     X = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
-    assert f.evaluate(X).min() >= f.true_minimum - 1e-6
+    assert f(X).min() >= f.true_minimum - 1e-6
     assert set(f.paper) == {"ICA", "NICA", "PSO", "GA"} and all(len(v) == 3 for v in f.paper.values())
     assert f.lower.shape == f.upper.shape == (2,)
 
@@ -184,18 +268,18 @@ def test_benchmark_functions_reach_their_true_minimum_at_argmin(name):
 def test_benchmark_functions_are_vectorised_and_check_their_input():
     X = np.random.default_rng(0).uniform(-10, 10, (50, 2))
     for f in FUNCTIONS.values():
-        assert np.allclose(f.evaluate(X), [f.evaluate(x[None, :])[0] for x in X])
+        assert np.allclose(f(X), [f(x[None, :])[0] for x in X])
     with pytest.raises(ValueError):
-        FUNCTIONS["F1"].evaluate(np.zeros(2))
+        FUNCTIONS["F1"](np.zeros(2))
 
 
 def test_f4_and_f3_closed_forms():
     F3, F4 = FUNCTIONS["F3"], FUNCTIONS["F4"]
     x = np.array([[0.3, -1.7]])
-    assert F4.evaluate(x)[0] == pytest.approx(0.3 * np.sin(1.2) + 1.1 * -1.7 * np.sin(-3.4))
-    assert F3.evaluate(x)[0] == pytest.approx(sum(abs(v) - 10 * np.cos(np.sqrt(abs(10 * v))) for v in x[0]))
+    assert F4(x)[0] == pytest.approx(0.3 * np.sin(1.2) + 1.1 * -1.7 * np.sin(-3.4))
+    assert F3(x)[0] == pytest.approx(sum(abs(v) - 10 * np.cos(np.sqrt(abs(10 * v))) for v in x[0]))
     # F3's trap: the second-best basin lies at about -16.13.
-    assert F3.evaluate(np.array([[0.0, 3.97]]))[0] < -16.0
+    assert F3(np.array([[0.0, 3.97]]))[0] < -16.0
 
 
 def test_bessel_j0_against_known_values():
@@ -205,4 +289,4 @@ def test_bessel_j0_against_known_values():
         assert bessel_j0(np.array([x]))[0] == pytest.approx(v, abs=1e-7)
     # F2 at its true minimum uses it: the table's minimum must come out of the function itself
     f2 = FUNCTIONS["F2"]
-    assert f2.evaluate(np.array([f2.argmin]))[0] == pytest.approx(f2.true_minimum, abs=1e-6)
+    assert f2(np.array([f2.argmin]))[0] == pytest.approx(f2.true_minimum, abs=1e-6)

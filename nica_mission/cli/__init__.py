@@ -29,7 +29,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
-    parser = _Parser(prog="nica-mission", description="Terrain-safe MAVLink missions planned with NICA.")
+    parser = _Parser(prog="nica-mission", description="Terrain-safe MAVLink missions over real DTMs, planned with an imperialist competitive algorithm (ICA by default; NICA, PSO, GA on request).")
     parser.add_argument("--version", action="version", version=f"nica-mission {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -53,8 +53,15 @@ def single_threaded_blas() -> None:
         os.environ.setdefault(var, "1")
 
 
+def bounded_gdal_cache() -> None:
+    """GDAL keeps decoded raster blocks up to 5 % of the machine's memory by default: a scan of a big DTM would
+    hold all of it. Each window is read once, so a small cache loses nothing (a caller's setting wins)."""
+    os.environ.setdefault("GDAL_CACHEMAX", "64")  # MB
+
+
 def main(argv=None) -> int:
     single_threaded_blas()
+    bounded_gdal_cache()
     argv = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in argv  # accepted anywhere on the line, not only before the command
     argv = [a for a in argv if a != "--debug"]

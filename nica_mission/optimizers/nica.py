@@ -1,8 +1,16 @@
-"""Newtonian Imperialist Competitive Algorithm (the seed paper, section 3).
+"""Newtonian Imperialist Competitive Algorithm (the seed paper, section 3), as the paper reads and repaired.
 
 NICA keeps ICA's empires, revolution, exchange and competition (ica.py) and replaces assimilation with a
 gravitational move. Within each empire every colony i is pulled by its imperialist and by the other colonies
-of the same empire.
+of the same empire. Two variants share everything but the move:
+
+* ``variant = "repaired"`` (the default): the paper's masses and forces with the three measured defects of
+  its reading repaired (section "The repaired move" below);
+* ``variant = "paper"``: eqs. (3)-(9) as printed, with Table 2's zeta0 = 10, so Table 3 stays reproducible
+  (``nica-mission benchmark functions --option nica.variant=paper``).
+
+The paper's reading (``variant = "paper"``)
+-------------------------------------------
 
 Powers, eqs. (10)-(14), over the members of the empire (imperialist and colonies), minimisation::
 
@@ -64,8 +72,63 @@ NICA median best-so-far on F4 is -18.23, 0.32 above the minimum, so most of its 
 
 Scale in many dimensions. The pull has a fixed Euclidean size, so its share per coordinate falls like
 1/sqrt(dim): on the 18-dimensional default mission zeta0 = 10 is timid (mean best 3788 s over 10 runs,
-against ICA's 2664 s); zeta0 = 100 gives 2764 s, 300 gives 2804 s, 1000 gives 3161 s. The default stays at
+against ICA's 2664 s); zeta0 = 100 gives 2764 s, 300 gives 2804 s, 1000 gives 3161 s. The paper variant keeps
 Table 2's 10; a mission can set ``zeta0`` in its [planner] section.
+
+The repaired move (``variant = "repaired"``, the default)
+-------------------------------------------------------
+The powers C_i of eqs. (10)-(14), the pull of each colony toward stronger members of its own empire, the
+random weights rand_j of eq. (5), the cancellation of C_i in eqs. (3) and (6) and all of ICA around the move
+stay. Four things change, each borrowed from how the gravitational search algorithm (GSA: Rashedi,
+Nezamabadi-pour & Saryazdi, "GSA: A Gravitational Search Algorithm", Information Sciences 179, 2009) and ICA
+itself solved the same problem::
+
+    a_i = G U(0, 1)^dim * sum_{j in Kbest(e_i), j != i} rand_j C'_j (x_j - x_i)      C' = C renormalised on Kbest
+    x_i <- x_i + a_i + inertia * rand_i * v_i                                       (inertia = 0 by default)
+
+1. **A pull proportional to the distance** (the paper's ``/(D_ij + eps)`` dropped). With it the step has a
+   fixed size zeta(t), whatever the distance: 1/sqrt(dim) of it per coordinate, and too slow to bring a
+   re-drawn colony back before revolution draws it again (causes (2) and "scale" above). Proportional to
+   ``x_j - x_i``, the step is a share of the distance (scale-free: the same in any box and any dimension) and
+   a re-drawn colony comes back in a few generations, so revolution pays again: without it the repaired NICA
+   hits 32 of 40 on F1-F4 instead of 35 (10 runs, inertia 0.5; ``benchmarks/nica_study.py``) and 31 of 80
+   on the held-out functions instead of 54 (10 runs, 200 generations). The per-coordinate U(0, 1) is ICA's
+   deviation from the straight line (and GSA's per-dimension rand): 51 against 46 of 80 held-out hits
+   without it (inertia 0, 200 generations).
+2. **GSA's Kbest**: only the Kbest strongest members of an empire attract; Kbest falls linearly from every
+   member at the first generation to the imperialist alone at ``kbest_end`` (0.5) of the planned run, and no
+   later than the revolution's time constant 1 / (1 - revolution_damping), 100 generations. Early,
+   colonies are pulled toward the empire's good members (the paper's idea, exploration); late, the weighted
+   median of cause (1) is gone and colonies close on the imperialist. On F4, at generation 100, 56 % of the
+   colonies lie within 0.5 of their imperialist (median distance 0.25) against 0 % (median 11.4) for the
+   paper's move (5 runs). F1-F4 hits of 40 (10 runs, pull 1 with G = 2 and eq. (7) as printed): every member
+   attracting all run long 7, Kbest reaching the imperialist at the end of the run 19, at half of it 30. The
+   cap: once revolution has faded (0.99^t), a swarm still pulled toward many members contracts on their
+   weighted median with nothing left to explore; on the random routes at 2000 generations (2 runs) Kbest
+   ending at half the run gave the worst median of four on 7 of 8 routes (a long fixed-wing one 1884 s,
+   against ICA 1800 s, GA 1761 s), ending at generation 106 the best on 7 of 8 (that route 1779 s); the cap ends it at 100.
+3. **No velocity memory** (``inertia = 0``; eq. (7) keeps ``rand_i v_i`` scaled by ``inertia``). With a pull
+   proportional to the distance the memory makes colonies overshoot and orbit: F1-F4 hits 30 of 40 with eq.
+   (7) as printed, 35 with half of it, 40 without (10 runs, kbest_end 0.5); on F3 0, 5 and 10 of 10.
+4. **A constant G** (``alpha = 0``) of 4: with one attractor the mean step is then G E[U] E[rand_j] = 1 times
+   the distance, as ICA's beta E[U] = 2 x 0.5. Fading G (eq. (9), alpha 0.3 from zeta0 3) lost (31 against 35
+   of 40). G = 2, 3, 4 trade precision against exploration: on F1-F4 and the held-out functions at 20 runs
+   (a development version) 146 (G = 2, kbest_end 0.3, inertia 0.5), 151 (G = 3) and 149 (G = 4) of 240
+   hits, ICA 148; on held-out random routes (``benchmarks/planner_routes.py``:
+   2 random launch/landing pairs per shipped DTM, 5 runs) they tie within 0.2 % except one long fixed-wing
+   route, 1814 s (G = 3) against 1782 s (G = 4), ICA 1798 s; G = 4 had the lowest median on 6 of the 8 routes.
+
+As shipped (``python benchmarks/nica_study.py --suite both --config nica:nica --config ica:ica --config
+ga:ga --config pso:pso --config "paper:nica:variant='paper'"``, 20 runs, population 100, 100 generations):
+hits within 1e-3 of the true minimum over the 12 functions, of 240: repaired NICA 151, ICA 148, GA 145,
+PSO 130, the paper's NICA 21. On F1-F4 (Table 3's budget) the repaired NICA hits 20, 20, 17 and 20 of 20
+(F3 average best -19.81: one run in the trap at -16.13; the paper's reading 0, 19, 0, 0); median gaps on the
+10-D functions: Rastrigin 2.0 (ICA 17.4, GA 5.8), Ackley 0.05 (ICA 0.005), Griewank 0.16 (ICA 0.14),
+Schwefel 535 (GA 366, ICA 711).
+
+Nothing here was tuned on the shipped missions: F1-F4, the held-out functions (Rastrigin, Ackley, Griewank,
+Schwefel in 2 and 10 dimensions, optimizers/functions.py) and the random routes chose every value; the
+shipped missions' figures are in the README, measured afterwards.
 """
 
 from __future__ import annotations
@@ -85,17 +148,49 @@ def _alpha_below_one(v):
     return None if checks["positive"](v) is None and v < 1.0 else "a number in (0, 1)"
 
 
+def _variant(v):
+    return None if v in VARIANTS else f"one of {', '.join(map(repr, VARIANTS))}"
+
+
+def _or_default(check):
+    return lambda v: None if v is None else check(v)
+
+
+VARIANTS = ("repaired", "paper")
+#: option -> value per variant where the variants differ (an option left at None takes its variant's)
+_VARIANT_DEFAULTS = {
+    "paper": {"zeta0": 10.0, "alpha": 0.3, "inertia": 1.0},
+    "repaired": {"zeta0": 4.0, "alpha": 0.0, "inertia": 0.0},
+}
+
+
 class NICA(ICA):
     name = "nica"
     options = {
         "population": (100, checks["positive_int"]),
         "n_imperialists": (6, checks["positive_int"]),
+        "variant": ("repaired", _variant),
         "xi": (0.2, checks["non_negative"]),
-        "zeta0": (10.0, checks["positive"]),
-        "alpha": (0.3, _alpha_below_one),
+        "zeta0": (None, _or_default(checks["positive"])),
+        "alpha": (None, _or_default(lambda v: None if checks["non_negative"](v) is None and v < 1.0
+                                     else "a number in [0, 1)")),
+        "inertia": (None, _or_default(checks["non_negative"])),
+        "kbest_end": (0.5, checks["fraction"]),
         "revolution_rate": (0.3, checks["fraction"]),
         "revolution_damping": (0.99, checks["fraction"]),
     }
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        for key, value in _VARIANT_DEFAULTS[self.params["variant"]].items():
+            if self.params[key] is None:
+                self.params[key] = value
+        if self.params["variant"] == "paper" and _alpha_below_one(self.params["alpha"]) is not None:
+            raise ValueError(f"alpha: expected a number in (0, 1) for the paper's eq. (9), got "
+                             f"{self.params['alpha']!r}")
+
+    def evaluations_per_step(self) -> int:
+        return max(1, self.params["population"] - self.params["n_imperialists"])
 
     def initialize(self) -> None:
         super().initialize()
@@ -119,7 +214,7 @@ class NICA(ICA):
 
     def powers(self) -> np.ndarray:
         """C_i of eqs. (11)-(12) for every country, computed within its own empire."""
-        f, empire = self.f, self.empire
+        f, empire = self.m, self.empire
         member = getattr(self, "_members", None)                             # (n_emp, n), from step()
         if member is None:
             member = self.members()
@@ -141,6 +236,59 @@ class NICA(ICA):
         return np.where(total > 0, c / np.where(total > 0, total, 1.0), 0.0)
 
     def assimilate(self, colonies: np.ndarray) -> np.ndarray:
+        if self.params["variant"] == "paper":
+            return self.assimilate_paper(colonies)
+        return self.assimilate_repaired(colonies)
+
+    def kbest_generations(self) -> float:
+        """The generation from which only the imperialist attracts: ``kbest_end`` of the planned run, but no later
+        than the revolution's time constant 1 / (1 - revolution_damping) (100 generations at Table 2's 0.99)."""
+        damping = self.params["revolution_damping"]
+        fade = math.inf if damping >= 1.0 else 1.0 / (1.0 - damping)
+        return max(min(self.params["kbest_end"] * (self.planned_iterations - 1), fade), 1.0)
+
+    def kbest(self) -> np.ndarray:
+        """``strong[i]``: country i is one of the Kbest strongest members of its empire (GSA's shrinking set of
+        attracting agents): every member at the first generation, falling linearly to the imperialist alone at
+        :meth:`kbest_generations`, and the imperialist alone after that."""
+        frac = 1.0 - min(1.0, (self.iteration - 1) / self.kbest_generations())
+        empire = self.empire
+        order = np.lexsort((self.m, empire))                                 # by empire, then best first
+        sizes = np.bincount(empire, minlength=self.imperialist.size)
+        start = np.cumsum(sizes) - sizes
+        rank = np.empty(empire.size, dtype=np.intp)
+        rank[order] = np.arange(order.size) - np.repeat(start, sizes)
+        k = np.maximum(1, np.ceil(frac * sizes).astype(np.intp))
+        return rank < k[empire]
+
+    def assimilate_repaired(self, colonies: np.ndarray) -> np.ndarray:
+        """The repaired gravitational move (module docstring): a_i = G sum_{j in Kbest} rand_j C_j (x_j - x_i)
+        with C renormalised over Kbest, per-coordinate U(0, 1) on a_i, velocity memory ``inertia``."""
+        p = self.params
+        C = np.where(self.kbest(), self.powers(), 0.0)
+        pull = self._members * C                                             # (n_emp, n): C_j in empire e
+        total = pull.sum(axis=1, keepdims=True)
+        if total.min() <= 0:                         # every Kbest member massless: the imperialist pulls
+            lonely = total[:, 0] <= 0
+            pull[lonely, self.imperialist[lonely]] = 1.0
+            total = pull.sum(axis=1, keepdims=True)
+        pull /= total
+        m = colonies.size
+        W = self.rng.random((m, self.X.shape[0]))
+        W *= pull.take(self.empire[colonies], axis=0)
+        x = self.X.take(colonies, axis=0)
+        target = W @ self.X - W.sum(axis=1, keepdims=True) * x              # sum_j rand_j C_j (x_j - x_i)
+        G = p["zeta0"] * (1.0 / max(self.iteration, 1)) ** p["alpha"]       # eq. (9); alpha = 0: constant
+        accel = G * self.rng.random(x.shape) * target
+        v = accel
+        if p["inertia"]:
+            v = v + p["inertia"] * self.rng.random((m, 1)) * self.velocity[colonies]    # eq. (7), damped
+        new = x + v                                                          # eq. (8)
+        out = (new < self._lo) | (new > self._hi)
+        self.velocity[colonies] = np.where(out, 0.0, v)
+        return new
+
+    def assimilate_paper(self, colonies: np.ndarray) -> np.ndarray:
         """Gravitational move of eqs. (3)-(8) for ``colonies`` (replaces ICA's assimilation)."""
         n, dim = self.X.shape
         m = colonies.size
