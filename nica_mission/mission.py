@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import MissionError
+from .fence import NO_FENCE, Geofence, RallyPoint
 from .flight.checks import turn_angles
 from .flight.legs import Legs, evaluate
 from .mavlink import (FRAME_CODES, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
@@ -96,6 +97,11 @@ class Mission:
     hover_speed_mps: float = 5.0
     name: str = ""
     metadata: dict = field(default_factory=dict, compare=False)
+    #: geofence and rally points (MAV_MISSION_TYPE_FENCE / _RALLY), uploaded and checked with the items
+    fence: Geofence = NO_FENCE
+    rally: tuple[RallyPoint, ...] = ()
+    #: the file's MAV_TYPE when it names one (QGC vehicleType: 20 a VTOL quad), kept for round trips
+    mav_type: int | None = None
 
     @property
     def has_home_item(self) -> bool:
@@ -340,13 +346,16 @@ def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, 
         items += speed_items(vehicle_type, autopilot, cruise_speed_mps, climb_rate_mps, descent_rate_mps)
     first = wps[0]
     pitch = 15.0 if vehicle_type == "fixed_wing" else 0.0
-    items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=NAN, x=deg_e7(first.lat_deg),
+    # Yaw (param4): PX4 reads NaN as "keep the heading mode" and 0 as north; ArduPilot does not use it on these
+    # commands and stores NaN as 0, and Mission Planner refuses a .waypoints line holding NaN: 0 for ArduPilot.
+    yaw = 0.0 if autopilot == "ardupilot" else NAN
+    items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=yaw, x=deg_e7(first.lat_deg),
                              y=deg_e7(first.lon_deg), z=frame_altitude(first, frame, home[2])))
     for wp in wps[1:]:
-        items.append(MissionItem(0, code, MAV_CMD_NAV_WAYPOINT, param4=NAN, x=deg_e7(wp.lat_deg),
+        items.append(MissionItem(0, code, MAV_CMD_NAV_WAYPOINT, param4=yaw, x=deg_e7(wp.lat_deg),
                                  y=deg_e7(wp.lon_deg), z=frame_altitude(wp, frame, home[2])))
     land_alt = {"terrain": 0.0, "relative": landing[2] - home[2], "amsl": landing[2]}[frame]
-    items.append(MissionItem(0, code, MAV_CMD_NAV_LAND, param4=NAN, x=deg_e7(landing[0]), y=deg_e7(landing[1]),
+    items.append(MissionItem(0, code, MAV_CMD_NAV_LAND, param4=yaw, x=deg_e7(landing[0]), y=deg_e7(landing[1]),
                              z=round(land_alt, 3)))
     return Mission(items=renumber(items), home=(float(home[0]), float(home[1]), _home_alt(home[2])),
                    autopilot=autopilot, vehicle_type=vehicle_type, cruise_speed_mps=cruise_speed_mps,

@@ -37,6 +37,9 @@ def add_limit_arguments(p) -> None:
     p.add_argument("--speed", type=float, metavar="M/S", help="horizontal speed (default: the plan's)")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"],
                    help="autopilot of a file that does not record it (QGC WPL); default ardupilot")
+    p.add_argument("--vehicle", choices=["multirotor", "fixed_wing", "vtol"],
+                   help="vehicle of a file that does not record it (QGC WPL); default multirotor (a .plan's "
+                        "vehicleType wins)")
 
 
 def _limits(args):
@@ -121,6 +124,8 @@ class _Terrains:
 
         from ..errors import TerrainError
 
+        if not _item_positions(mission) and not _has_home(mission):
+            return self.candidates[0]   # nothing is flown: any DTM answers as a single one does
         lat, lon = _positions(mission)
         best = None
         for path in self.candidates:
@@ -138,7 +143,8 @@ class _Terrains:
             if inside and (best is None or key < best[0]):
                 best = (key, path)
         if best is None:
-            raise TerrainError(f"{self.dtm}: no DTM in the folder covers the mission")
+            raise TerrainError(f"{self.dtm}: no DTM in the folder covers the mission (none of its {len(lat)} "
+                               f"positions, around {sum(lat) / len(lat):.4f}, {sum(lon) / len(lon):.4f})")
         return best[1]
 
 
@@ -199,14 +205,15 @@ def run(args) -> int:
     for path in args.files:
         entry = {"file": path}
         try:
-            mission = read_mission(path, autopilot=args.autopilot)
+            mission = read_mission(path, autopilot=args.autopilot, vehicle=args.vehicle)
             terrain = terrains.for_mission(mission)
             report = validate(mission, terrain, limits)
         except NicaError as exc:
             if args.debug:
                 raise
             msg = str(exc)
-            msg = msg if msg.startswith(path) or msg.startswith(dtm) else f"{path}: {msg}"
+            # every line names the mission file (a DTM problem too: several files may share the DTM)
+            msg = msg if msg.startswith(path) else f"{path}: {msg}"
             print(f"nica-mission: error: {msg}", file=sys.stderr)
             entry.update(status="error", error=msg)
             reports.append(entry)
