@@ -67,7 +67,10 @@ def format_summary(summary: dict) -> str:
 
         lines.append(f"{'assumes':>15}: " + ", ".join(f"{k} {v:g} {PARAMETER_UNITS.get(k, 'm/s')}"
                                                        for k, v in params.items())
-                     + " (the mission sets these speeds with DO_CHANGE_SPEED; the vehicle must hold them)")
+                     + " (the mission's DO_CHANGE_SPEED sets the speeds it can; the vehicle must hold them, and"
+                       " LAND_SPEED_HIGH, which no mission item sets, must be set on the vehicle)"
+                     if "LAND_SPEED_HIGH" in params else
+                     " (the mission sets these speeds with DO_CHANGE_SPEED; the vehicle must hold them)")
     binding = summary.get("binding")
     if binding:
         for text in binding:
