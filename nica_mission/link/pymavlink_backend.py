@@ -352,6 +352,13 @@ class PymavlinkSession:
         if msg.type != MAV_MISSION_ACCEPTED:
             raise LinkError(f"{self._who()} refused MISSION_CLEAR_ALL: {result_name(msg.type)}"
                             f"{self.link.vehicle_says(t0)}")
+        resent = int((time.monotonic() - t0) // self.options.ack_timeout_s)
+        # A CLEAR_ALL sent again before the first ACK came is still in the vehicle's queue: it would clear the
+        # mission uploaded next (seen on a loaded PX4 SITL: "vehicle has 0"), and its ACK would pass for the
+        # upload's. Wait for the ACK of every extra one before going on.
+        for _ in range(resent):
+            if self._recv(("MISSION_ACK",), self.options.ack_timeout_s) is None:
+                break
 
     def _exchange(self, request, answers, what: str, t0: float, accept):
         """Send ``request`` until one of ``answers`` passing ``accept`` arrives (an error ACK raises)."""
