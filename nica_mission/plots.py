@@ -594,6 +594,17 @@ def draw_profile(ax, terrain, report, *, data: dict):
     ax.grid(alpha=0.25)
 
 
+def _clearance_strip(ax, d, clearance, limit_m: float, label: str) -> None:
+    """Height above the terrain against S_d and 0: orange below S_d, red below the terrain."""
+    ax.plot(d, clearance, color=_PATH_COLOR, lw=1.5, label=label)
+    ax.fill_between(d, np.minimum(clearance, limit_m), limit_m, where=clearance < limit_m, color=_LOW_COLOR,
+                    alpha=0.4, lw=0, interpolate=True)
+    ax.fill_between(d, np.minimum(clearance, 0.0), 0.0, where=clearance < 0, color=_BAD_COLOR, alpha=0.6, lw=0,
+                    interpolate=True)
+    ax.axhline(limit_m, color=_LOW_COLOR, ls="--", lw=1.0, label=f"S_d {limit_m:g} m")
+    ax.axhline(0.0, color="#5b4a2a", lw=1.0, label="terrain (0 m)")
+
+
 def draw_clearance(ax, report, *, data: dict):
     """The flown height above the conservative terrain along the path, against S_d and 0 (the terrain)."""
     prof = data["profile"]
@@ -604,12 +615,7 @@ def draw_clearance(ax, report, *, data: dict):
     ax.set_ylabel("clearance, m")
     if d.size == 0:
         return
-    ax.plot(d, c, color=_PATH_COLOR, lw=1.5, label="height above the conservative terrain")
-    ax.fill_between(d, np.minimum(c, lim.clearance_m), lim.clearance_m, where=c < lim.clearance_m,
-                    color=_LOW_COLOR, alpha=0.4, lw=0, interpolate=True)
-    ax.fill_between(d, np.minimum(c, 0.0), 0.0, where=c < 0, color=_BAD_COLOR, alpha=0.6, lw=0, interpolate=True)
-    ax.axhline(lim.clearance_m, color=_LOW_COLOR, ls="--", lw=1.0, label=f"S_d {lim.clearance_m:g} m")
-    ax.axhline(0.0, color="#5b4a2a", lw=1.0, label="terrain (0 m)")
+    _clearance_strip(ax, d, c, lim.clearance_m, "height above the conservative terrain")
     lo = min(0.0, float(np.nanmin(c)))
     hi = max(float(np.nanmax(c)), lim.clearance_m)
     ax.set_ylim(lo - 0.1 * (hi - lo + 1.0), hi + 0.1 * (hi - lo + 1.0))
@@ -883,12 +889,7 @@ def curve_figure(result, binding, *, algorithm: str = ""):
     ax.grid(alpha=0.25)
     ax = axes["clearance"]
     margin = data["alt_m"] - need
-    ax.plot(d, margin, color=_PATH_COLOR, lw=1.5, label="height above that terrain")
-    ax.fill_between(d, np.minimum(margin, c.clearance_m), c.clearance_m, where=margin < c.clearance_m,
-                    color=_LOW_COLOR, alpha=0.4, lw=0, interpolate=True)
-    ax.fill_between(d, np.minimum(margin, 0), 0, where=margin < 0, color=_BAD_COLOR, alpha=0.6, lw=0, interpolate=True)
-    ax.axhline(c.clearance_m, color=_LOW_COLOR, ls="--", lw=1.0, label=f"S_d {c.clearance_m:g} m")
-    ax.axhline(0.0, color="#5b4a2a", lw=1.0, label="terrain (0 m)")
+    _clearance_strip(ax, d, margin, c.clearance_m, "height above that terrain")
     ax.set_xlabel("horizontal distance along the curve, km")
     ax.set_ylabel("clearance, m")
     ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=8, borderaxespad=0.0)

@@ -364,17 +364,13 @@ def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
     rates += [(p.speed_mps, p.climb_rate_mps, p.descent_rate_mps) for p in (*flown.takeoffs, *flown.touchdowns)]
     if not pairs or any(r is None or not r > 0 for rate in rates for r in rate):
         return None
-    total = 0.0
-    legs = legs_of(pairs)
-    for i, (_, b) in enumerate(pairs):
-        total += float(lg.flight_times_s(terrain, legs.take([i]), b.speed_mps, b.climb_rate_mps,
-                                         b.descent_rate_mps)[0])
-    tops = [path[0] for path in flown.paths]
-    for ground, top in zip(flown.takeoffs, tops):
-        total += takeoff_time_s(top.alt_amsl_m - ground.alt_amsl_m, ground.climb_rate_mps)
-    lasts = {id(path[-1]): path[-1] for path in flown.paths}
+    speed, climb, descent = (np.array(r) for r in zip(*rates[:len(pairs)]))
+    total = float(lg.flight_times_s(terrain, legs_of(pairs), speed, climb, descent).sum())
+    for ground, path in zip(flown.takeoffs, flown.paths):
+        total += takeoff_time_s(path[0].alt_amsl_m - ground.alt_amsl_m, ground.climb_rate_mps)
+    lasts = [path[-1] for path in flown.paths]
     for td in flown.touchdowns:
-        above = next((p for p in lasts.values() if p.seq == td.seq and p.role == "land"), None)
+        above = next((p for p in lasts if p.seq == td.seq and p.role == "land"), None)
         total += landing_time_s((above.alt_amsl_m if above else td.alt_amsl_m) - td.alt_amsl_m,
                                 td.descent_rate_mps, flown.autopilot)
     return total

@@ -223,23 +223,26 @@ def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | No
     return rise, fall
 
 
-def flight_times_s(terrain: Terrain, legs: Legs, speeds_mps, climb_rate_mps: float, descent_rate_mps: float,
+def flight_times_s(terrain: Terrain, legs: Legs, speeds_mps, climb_rate_mps, descent_rate_mps,
                    length_m: np.ndarray | None = None) -> np.ndarray:
     """Time to fly each leg (trajectory.segment_times_s, the objective's law: horizontal motion at the speed,
     vertical change at the climb or descent rate, the slower governs), over the flown profile: terrain-
-    following legs sampled every half cell, so the climbs the terrain forces are charged."""
+    following legs sampled every half cell, so the climbs the terrain forces are charged. Speed and rates are
+    one value or one per leg."""
     length = horizontal_lengths_m(terrain, legs) if length_m is None else np.asarray(length_m, float)
-    speeds = np.broadcast_to(np.asarray(speeds_mps, float), length.shape)
+    speeds, climb, descent = (np.broadcast_to(np.asarray(v, float), length.shape)
+                              for v in (speeds_mps, climb_rate_mps, descent_rate_mps))
     ends = np.zeros((len(length), 2, 3))
     ends[:, 1, 0] = length
     ends[:, 0, 2], ends[:, 1, 2] = legs.z0, legs.z1
-    out = segment_times_s(ends, speeds[:, None], climb_rate_mps, descent_rate_mps)[:, 0]
+    out = segment_times_s(ends, speeds[:, None], climb[:, None], descent[:, None])[:, 0]
     k = np.flatnonzero(legs.follow & (length > 0))
     if k.size:
         s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS)
         same = s.leg[1:] == s.leg[:-1]
         pts = np.column_stack([s.dist_m, np.zeros_like(s.dist_m), s.alt_m])
-        seg = segment_times_s(pts, speeds[k][s.leg[:-1]], climb_rate_mps, descent_rate_mps)
+        per = s.leg[:-1]
+        seg = segment_times_s(pts, speeds[k][per], climb[k][per], descent[k][per])
         total = np.zeros(k.size)
         np.add.at(total, s.leg[:-1][same], np.nan_to_num(seg[same]))
         out[k] = total

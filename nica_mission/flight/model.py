@@ -125,6 +125,20 @@ def legs_of(pairs) -> Legs:
                 follow)
 
 
+def changed_speeds(speeds: tuple, item, rules: mv.AutopilotRules) -> tuple:
+    """(speed, climb rate, descent rate) after a DO_CHANGE_SPEED item: types 0/1 the horizontal speed, 2 the
+    climb and 3 the descent rate where the autopilot honours them (else every type is horizontal); a value
+    of 0 or -1 keeps the speed."""
+    kind, value = int(item.param1), float(item.param2)
+    if not value > 0:
+        return speeds
+    kind = kind if rules.vertical_speed_types else 1
+    slot = {0: 0, 1: 0, 2: 1, 3: 2}.get(kind)
+    if slot is None:
+        return speeds
+    return tuple(value if i == slot else v for i, v in enumerate(speeds))
+
+
 def takeoff_time_s(rise_m: float, climb_rate_mps: float) -> float:
     """The vertical climb off the ground at the climb rate."""
     return max(float(rise_m), 0.0) / climb_rate_mps
@@ -329,17 +343,10 @@ class _Walk:
         return replace(it, z=computed)
 
     def _change_speed(self, it) -> None:
-        kind, value = int(it.param1), float(it.param2)
-        if not (value > 0):
-            return
-        if not self.rules.vertical_speed_types:
-            kind = 1
-        if kind in (0, 1) and self.fixed_speed is None:
-            self.speed = value
-        elif kind == 2 and self.fixed_climb is None:
-            self.climb = value
-        elif kind == 3 and self.fixed_descent is None:
-            self.descent = value
+        speed, climb, descent = changed_speeds((self.speed, self.climb, self.descent), it, self.rules)
+        self.speed = self.fixed_speed or speed
+        self.climb = self.fixed_climb or climb
+        self.descent = self.fixed_descent or descent
 
     def _leave_ground(self, seq, kind, z, role) -> FlownPoint:
         """Climb vertically at home (or where the vehicle last landed) to an item's altitude."""

@@ -22,24 +22,17 @@ class Speeds:
 
 
 def mission_speeds(mission, default: Speeds) -> Speeds:
-    """The speeds in force once all the mission's DO_CHANGE_SPEED items have run, as the flight model reads
-    them for the mission's autopilot (the speed in force on its last leg)."""
-    from ..flight.model import fly
+    """The speeds in force once all the mission's DO_CHANGE_SPEED items have run, read by the flight model's
+    rule for the mission's autopilot."""
+    from ..flight.model import changed_speeds
+    from ..mavlink import MAV_CMD_DO_CHANGE_SPEED, rules_for
 
-    legs = [p for path in fly(mission, _NoTerrain(), defaults=(default.horizontal_mps, default.climb_mps,
-                                                               default.descent_mps)).paths for p in path]
-    if not legs:
-        return default
-    last = legs[-1]
-    return Speeds(last.speed_mps, last.climb_rate_mps, last.descent_rate_mps)
-
-
-class _NoTerrain:
-    """Speeds do not depend on the terrain: a flat stand-in so the walk can run without a DTM."""
-
-    @staticmethod
-    def height_at_latlon(lat, lon):
-        return 0.0
+    rules = rules_for(mission.autopilot)
+    speeds = (default.horizontal_mps, default.climb_mps, default.descent_mps)
+    for it in mission.mission_items:
+        if it.command == MAV_CMD_DO_CHANGE_SPEED:
+            speeds = changed_speeds(speeds, it, rules)
+    return Speeds(*speeds)
 
 
 def planned_flight_time_s(mission, terrain, default: Speeds) -> float:
