@@ -14,8 +14,9 @@ Conversion (:func:`build_mission`)
    check ``validate`` runs): along every leg, as the vehicle flies it in the output frame -- the straight 3-D
    line (AMSL, relative) or the DTM under it plus the AGL target interpolated along the leg (terrain) -- the
    altitude must clear the conservative terrain (the highest corner of the DTM quad under it) by S_d, and stay
-   under the ceiling. A failing leg gets the curve point in its middle; a leg between two neighbouring curve
-   points that still fails is lifted by its deficit at both ends; a terrain-following leg over the ceiling has
+   under the ceiling. A failing leg gets the curve point in its middle; where a leg between two neighbouring
+   curve points still fails, the curve is lifted over it by the deficit with smooth ramps either side
+   (:func:`_lift`); a terrain-following leg over the ceiling has
    its higher AGL target lowered where that end keeps S_d. In the terrain frame every waypoint starts at
    least S_d above its own quad's highest corner.
 
@@ -209,9 +210,10 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
     adjusted = 0
     if follow:
         # A terrain-following vehicle is at ground + AGL over each waypoint: that must clear the quad there.
-        low = alt - terrain.quad_max_at_pixel(u, v) < clearance_m
+        top = terrain.quad_max_at_pixel(u, v)
+        low = alt - top < clearance_m
         adjusted += int(low.sum())
-        alt = np.where(low, terrain.quad_max_at_pixel(u, v) + clearance_m, alt)
+        alt = np.where(low, top + clearance_m, alt)
     idx = list(rdp_indices(np.column_stack([dense[:, :2], alt]), tolerance_m))
     spacing_m = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).mean())
     for _ in range(200):
@@ -298,7 +300,7 @@ def speed_items(vehicle_type: str, autopilot: str, cruise_speed_mps: float, clim
         return [MissionItem(0, MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, param1=float(SPEED_TYPE_AIRSPEED),
                             param2=cruise_speed_mps, param3=-1.0)]
     kinds = [(SPEED_TYPE_GROUNDSPEED, cruise_speed_mps)]
-    if autopilot == "ardupilot":
+    if rules_for(autopilot).vertical_speed_types:
         kinds += [(SPEED_TYPE_CLIMB, climb_rate_mps), (SPEED_TYPE_DESCENT, descent_rate_mps)]
     return [MissionItem(0, MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, param1=float(kind), param2=float(v),
                         param3=-1.0)
@@ -380,7 +382,9 @@ def summarize(mission: Mission, spec, report=None) -> dict:
     from .flight import Limits, validate
 
     if report is None:
-        report = validate(mission, _terrain_of(mission, spec), Limits.from_spec(spec))
+        from .planner import load_terrain_for
+
+        report = validate(mission, load_terrain_for(spec), Limits.from_spec(spec))
     c = spec.constraints
     wps = mission.metadata.get("waypoints")
     return {"feasible": report.ok, "length_m": round(report.length_m, 1),
@@ -396,9 +400,3 @@ def summarize(mission: Mission, spec, report=None) -> dict:
             "vehicle_parameters": assumed_parameters(spec.vehicle.type, mission.autopilot,
                                                      spec.vehicle.cruise_speed_mps, spec.vehicle.climb_rate_mps,
                                                      spec.vehicle.descent_rate_mps)}
-
-
-def _terrain_of(mission, spec):
-    from .planner import load_terrain_for
-
-    return load_terrain_for(spec)
