@@ -11,7 +11,9 @@ def register(sub) -> None:
     p = sub.add_parser("serve-terrain", help=HELP, description=HELP + ". Exit 0 when the vehicle reports nothing "
                        "pending, 1 at the timeout with blocks still pending (or no TERRAIN_REPORT heard).")
     p.add_argument("--dtm", required=True, help="DTM (GeoTIFF, heights AMSL)")
-    p.add_argument("--timeout", type=float, default=120.0, metavar="S",
+    from ._values import seconds
+
+    p.add_argument("--timeout", type=seconds, default=120.0, metavar="S",
                    help="seconds to serve at most (default 120)")
     p.add_argument("--fill-outside-dtm", action="store_true", help=FILL_HELP)
     add_link_arguments(p, backend=False)  # served over pymavlink: mavsdk 4 exposes no raw message access

@@ -23,17 +23,22 @@ def add_link_arguments(p, *, connect_flag: str | None = "--connect", backend: bo
     if backend:
         g.add_argument("--backend", choices=["pymavlink", "mavsdk"], default="pymavlink",
                        help="MAVLink implementation (default pymavlink; see the README)")
-    g.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
+    from ._values import bounded_count, milliseconds, seconds
+
+    g.add_argument("--heartbeat-timeout", type=seconds, default=10.0, metavar="S",
                    help="seconds to wait for the vehicle's HEARTBEAT (default 10)")
-    g.add_argument("--ack-timeout", type=float, default=1500.0, metavar="MS",
+    g.add_argument("--ack-timeout", type=milliseconds, default=1500.0, metavar="MS",
                    help="milliseconds to wait for each answer (default 1500, as QGC)")
-    g.add_argument("--retries", type=int, default=5, help="re-sends per request (default 5, as QGC)")
-    g.add_argument("--target-system", type=int, metavar="ID", help="vehicle system id (default: the first heard)")
-    g.add_argument("--target-component", type=int, metavar="ID", help="vehicle component id")
+    g.add_argument("--retries", type=bounded_count(0, 100), default=5,
+                   help="re-sends per request (default 5, as QGC); a request is sent at most RETRIES + 1 times, "
+                   "ACK-TIMEOUT apart, and a vehicle silent that long ends the transfer")
+    g.add_argument("--target-system", type=bounded_count(1, 255), metavar="ID", help="vehicle system id (default: the first heard)")
+    g.add_argument("--target-component", type=bounded_count(1, 255), metavar="ID", help="vehicle component id")
     g.add_argument("--autopilot", choices=["ardupilot", "px4"],
                    help="rules for a vehicle whose HEARTBEAT names neither (default: the mission file's)")
     g.add_argument("--signing-key", metavar="KEY",
-                   help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy)")
+                   help="MAVLink 2 signing: a key of exactly 64 hex digits, or a passphrase (SHA-256, as MAVProxy's "
+                   "signing setup); empty, or 32+ hex digits other than 64, is refused")
 
 
 def add_plan_upload_arguments(p) -> None:
@@ -65,8 +70,12 @@ def link_options(args):
     from ..errors import LinkError
     from ..link import LinkOptions, signing_key_bytes
 
-    if args.ack_timeout <= 0 or args.heartbeat_timeout <= 0:
-        raise LinkError("--heartbeat-timeout and --ack-timeout must be positive")
+    import math
+
+    # argparse's types refuse these on the command line; plan --upload passes defaults through here
+    for flag, value in (("--heartbeat-timeout", args.heartbeat_timeout), ("--ack-timeout", args.ack_timeout)):
+        if not (math.isfinite(value) and value > 0):
+            raise LinkError(f"{flag} {value!r}: must be a finite positive number")
     if args.retries < 0:
         raise LinkError("--retries must be >= 0")
     for name in ("target_system", "target_component"):
@@ -76,7 +85,7 @@ def link_options(args):
     return LinkOptions(heartbeat_timeout_s=args.heartbeat_timeout, ack_timeout_s=args.ack_timeout / 1000.0,
                        retries=args.retries, target_system=args.target_system,
                        target_component=args.target_component, autopilot=args.autopilot,
-                       signing_key=signing_key_bytes(args.signing_key) if args.signing_key else None)
+                       signing_key=signing_key_bytes(args.signing_key) if args.signing_key is not None else None)
 
 
 class Reporter:
@@ -118,7 +127,9 @@ def register(sub) -> None:
     p.add_argument("--serve-terrain", metavar="DTM",
                    help="after the upload, answer the vehicle's TERRAIN_REQUEST from this DTM")
     p.add_argument("--fill-outside-dtm", action="store_true", help=FILL_HELP)
-    p.add_argument("--terrain-timeout", type=float, default=60.0, metavar="S",
+    from ._values import seconds
+
+    p.add_argument("--terrain-timeout", type=seconds, default=60.0, metavar="S",
                    help="seconds to serve terrain at most (default 60)")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)

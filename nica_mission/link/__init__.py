@@ -15,6 +15,8 @@ Protocol (MAVLINK.md)
   answer and 5 retries, re-sending what the vehicle last asked for. An error ACK is reported by its
   MAV_MISSION_RESULT name. ArduPilot answers MAV_MISSION_NO_SPACE right after boot: the upload is retried
   for ``no_space_retry_s`` and the caller is told so.
+* Retries and deadlines: one policy for both backends (:mod:`.policy`); every number is checked against the
+  fields it travels in before anything is sent (:mod:`.wire`).
 * Verification reads the mission back (MISSION_REQUEST_LIST) and compares item by item
   (:func:`compare_items`), knowing what ArduPilot stores differently.
 
@@ -37,12 +39,13 @@ from .mavsdk_backend import MavsdkSession, mavsdk_url
 from .pymavlink_backend import MavlinkConnection, PymavlinkSession, wait_vehicle
 from .types import (LinkOptions, MissionSession, NoSpaceError, TransferStats, UploadReport, Vehicle,
                     parse_connection, result_name, signing_key_bytes)
+from .wire import check_wire, wire_refusal
 
 __all__ = ["BACKENDS", "LinkOptions", "MavlinkConnection", "MavsdkSession", "MissionSession", "NoSpaceError",
            "PymavlinkSession", "TransferStats", "UploadReport", "Vehicle", "compare_items", "download",
            "f32_shortest", "item_from_wire", "items_for_autopilot", "mavsdk_url", "mission_from_items",
            "open_session", "parse_connection", "resolve_autopilot", "result_name", "signing_key_bytes",
-           "upload", "wait_vehicle"]
+           "upload", "wait_vehicle", "wire_refusal"]
 
 # name -> session factory; mavsdk_backend imports mavsdk only when a session is entered.
 BACKENDS: dict[str, Callable[[str, LinkOptions], MissionSession]] = {
@@ -92,6 +95,11 @@ def upload(url: str, mission: Mission, options: LinkOptions | None = None, *, ba
     with _vehicle(url, options, backend, session, mission, notify) as (session, autopilot):
         vehicle = session.vehicle
         items = items_for_autopilot(mission, autopilot)
+        extras = _fence_and_rally(mission)
+        # every number of every transfer checked before the first is sent (a refusal half-way leaves a part)
+        check_wire(items)
+        for _, label, extra in extras:
+            check_wire(extra, f"the {label}")
         if clear:
             session.clear()
             notify("cleared the vehicle's mission (MISSION_CLEAR_ALL)")
@@ -102,7 +110,7 @@ def upload(url: str, mission: Mission, options: LinkOptions | None = None, *, ba
             report.differences = compare_items(items, back, autopilot)
             if autopilot == "ardupilot" and back:
                 report.vehicle_home = back[0]
-        for mission_type, label, extra in _fence_and_rally(mission):
+        for mission_type, label, extra in extras:
             # an upload of a mission type replaces all the vehicle holds of it: no clear is needed
             session.upload_items(extra, mission_type=mission_type, progress=progress)
             report.notes.append(f"uploaded the {label} ({len(extra)} items, MAV_MISSION_TYPE "

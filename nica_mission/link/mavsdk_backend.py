@@ -9,7 +9,10 @@ Differences from the pymavlink backend, all MAVSDK's own:
 * connection strings are translated to MAVSDK's (``udpin://``, ``udpout://``, ``tcpout://``, ``tcpin://``,
   ``serial://DEV:BAUD``);
 * the ack timeout is MAVSDK's transfer timeout (``Mavsdk::set_timeout_s``); its retry count is fixed inside
-  MAVSDK (5), so ``retries`` does not apply, while ``restarts`` does (a timed-out transfer is started over);
+  MAVSDK (5), so ``retries`` does not apply; the rest of :class:`~nica_mission.link.policy.RetryPolicy` does:
+  a timed-out upload is started over only after an attempt that got an item through, within ``restarts``,
+  and each attempt is guarded by the policy's bound (a download, whose progress MAVSDK does not report, is
+  not started over);
 * an error ACK arrives as a MissionRaw result (e.g. NO_SPACE as TOO_MANY_MISSION_ITEMS): it is reported with
   the MAV_MISSION_RESULT it stands for;
 * no MAVLink 2 signing (mavsdk 4's Python API does not expose it): ``--signing-key`` is refused;
@@ -25,7 +28,9 @@ import time
 from ..errors import LinkError
 from ..mission import MissionItem
 from .items import item_from_wire
-from .types import LinkOptions, NoSpaceError, TransferStats, Vehicle, parse_connection
+from .policy import MAVSDK_RETRIES, RetryPolicy
+from .types import LinkOptions, NoSpaceError, TransferStats, Vehicle, check_serial_device, parse_connection
+from .wire import check_wire
 
 # mavsdk.Autopilot -> HEARTBEAT.autopilot (MAV_AUTOPILOT)
 _AUTOPILOT_CODE = {1: 12, 2: 3}  # PX4, ArduPilot; UNKNOWN/GENERIC -> 0
@@ -71,6 +76,7 @@ class MavsdkSession:
         except ImportError as exc:
             raise LinkError(f"--backend mavsdk: mavsdk >= 4 is not installed ({exc})") from None
         _quiet()
+        check_serial_device(self.url)
         target = mavsdk_url(self.url)
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         cfg.system_id = self.options.source_system
@@ -134,39 +140,52 @@ class MavsdkSession:
             raise NoSpaceError(text)
         raise LinkError(text)
 
+    @property
+    def policy(self) -> RetryPolicy:
+        return RetryPolicy.of(self.options, retries=MAVSDK_RETRIES)
+
     def upload_items(self, items, *, mission_type: int = 0, progress=None) -> TransferStats:
         from mavsdk.plugins.mission_raw import MissionPlan, MissionRawResult
 
+        check_wire(items)
         raw = [_to_mavsdk(it) for it in items]
         if mission_type != 0:
             return self._upload_other(raw, mission_type, len(items))
-        stats = TransferStats(items=len(items))
+        policy = self.policy
+        n = len(items)
+        stats = TransferStats(items=n)
         t0 = time.monotonic()
-        for attempt in range(self.options.restarts + 1):
+        attempt = 0
+        while True:
             done = threading.Event()
-            outcome = {}
+            outcome = {"done": 0}
 
             def callback(result, data, _user, done=done, outcome=outcome):
                 if result == MissionRawResult.NEXT:
-                    if progress and data is not None and data.progress == data.progress:
-                        progress("upload", int(round(data.progress * len(items))), len(items))
+                    if data is not None and data.progress == data.progress:
+                        outcome["done"] = max(outcome["done"], int(round(data.progress * n)))
+                        if progress:
+                            progress("upload", outcome["done"], n)
                     return
                 outcome["result"] = result
                 done.set()
 
             self._mission.upload_mission_with_progress_async(MissionPlan(raw), callback)
-            # MAVSDK times out on its own; this bound only guards against a callback that never comes.
-            limit = 10.0 + len(items) * self.options.ack_timeout_s * 6
+            # MAVSDK times out on its own; the policy's bound only guards against a callback that never comes.
+            limit = policy.attempt_bound_s(n)
             if not done.wait(limit):
                 self._mission.cancel_mission_upload()
-                raise LinkError(f"{self._who()}: the upload did not finish within {limit:g} s")
+                raise LinkError(f"{self._who()}: the upload did not finish within {limit:g} s (MAVSDK, "
+                                f"{policy.tried()} per item)")
             result = outcome["result"]
             if result == MissionRawResult.SUCCESS:
                 break
-            if result != MissionRawResult.TIMEOUT or attempt == self.options.restarts:
-                self._fail("rejected the mission" if result != MissionRawResult.TIMEOUT else
-                           f"timed out during the upload (ack timeout {self.options.ack_timeout_s:g} s, restarted "
-                           f"{attempt} times)", result)
+            if result != MissionRawResult.TIMEOUT:
+                self._fail("rejected the mission", result)
+            if not policy.may_restart(attempt, outcome["done"] - 1):
+                self._fail(f"timed out during the upload after {outcome['done']} of {n} items (MAVSDK, "
+                           f"{policy.tried()}{policy.restarted(attempt, 'upload')})", result)
+            attempt += 1
             stats.notes.append("restarted the upload after a MAVSDK timeout")
         stats.seconds = time.monotonic() - t0
         return stats
@@ -176,17 +195,15 @@ class MavsdkSession:
 
         if mission_type != 0:
             return self._download_other(mission_type)
-        for attempt in range(self.options.restarts + 1):
-            try:
-                raw = self._mission.download_mission()
-                break
-            except MissionRawError as exc:
-                result = getattr(exc, "result", None)
-                if result == MissionRawResult.NO_MISSION_AVAILABLE:
-                    return []
-                if result != MissionRawResult.TIMEOUT or attempt == self.options.restarts:
-                    self._fail("did not send its mission" if result == MissionRawResult.TIMEOUT else
-                               "refused the download", result)
+        try:
+            raw = self._mission.download_mission()
+        except MissionRawError as exc:
+            result = getattr(exc, "result", None)
+            if result == MissionRawResult.NO_MISSION_AVAILABLE:
+                return []
+            self._fail(f"did not send its mission (MAVSDK, {self.policy.tried()} per request; not started over: "
+                       "MAVSDK does not say how far it got)" if result == MissionRawResult.TIMEOUT else
+                       "refused the download", result)
         items = [item_from_wire(r.seq, r.frame, r.command, r.current, r.autocontinue, r.param1, r.param2, r.param3,
                                 r.param4, r.x, r.y, r.z, r.mission_type) for r in raw]
         if progress:

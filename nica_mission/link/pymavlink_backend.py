@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import threading
 import time
@@ -17,20 +18,28 @@ from ..errors import LinkError
 from ..formats._fields import wire_xy
 from ..mission import MissionItem
 from .items import compare_items, item_from_wire
+from .policy import RetryPolicy
 from .types import (MAV_AUTOPILOT_INVALID, MAV_MISSION_ACCEPTED, MAV_MISSION_INVALID_SEQUENCE, MAV_MISSION_NO_SPACE,
                     MAV_STATE_ACTIVE, MAV_TYPE_GCS, MISSION_OPERATION_CANCELLED, LinkOptions, NoSpaceError,
-                    TransferStats, Vehicle, parse_connection, result_name)
+                    TransferStats, Vehicle, check_serial_device, parse_connection, result_name)
+from .wire import check_wire
 
 MAV_CMD_REQUEST_MESSAGE = 512
 MSG_HOME_POSITION = 242
 
 
 class _Stalled(LinkError):
-    """The vehicle stopped answering in the middle of a transfer (it gave up its side)."""
+    """The vehicle stopped answering in the middle of a transfer (it gave up its side); ``reached`` is the
+    furthest item the attempt got through (-1: none), which decides whether it is started over."""
 
-    def __init__(self, message: str, after_last: bool = False):
+    def __init__(self, message: str, after_last: bool = False, reached: int = -1):
         super().__init__(message)
         self.after_last = after_last
+        self.reached = reached
+
+
+class LinkClosed(LinkError):
+    """The stream link (TCP) was closed or reset by the other end."""
 
 
 class _NoAnswer(LinkError):
@@ -66,6 +75,8 @@ class MavlinkConnection:
         self._thread = None
         self.statustext: list[tuple[float, int, str]] = []  # (time, severity, text) from the vehicle
         self.home_position: tuple[float, float, float] | None = None  # the last HOME_POSITION heard
+        self.closed: str | None = None       # why the stream link ended (TCP EOF or reset), once it did
+        self.unsigned_refused = 0            # unsigned packets dropped while signing (the vehicle does not sign)
 
     # -- lifetime
     def open(self) -> "MavlinkConnection":
@@ -78,9 +89,16 @@ class MavlinkConnection:
             kwargs["baud"] = self.baud
         if self.kind == "tcp":
             kwargs.update(retries=0, reconnect_delay=0)
+        check_serial_device(self.url)
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints its connection attempts
-                self.conn = mavutil.mavlink_connection(device, **kwargs)
+                if self.kind == "serial":
+                    # never mavlink_connection: it opens a regular file as a log and runs an executable
+                    self.conn = mavutil.mavserial(self.address, baud=self.baud, autoreconnect=False,
+                                                  source_system=self.options.source_system,
+                                                  source_component=self.options.source_component)
+                else:
+                    self.conn = mavutil.mavlink_connection(device, **kwargs)
         except ModuleNotFoundError as exc:
             raise LinkError(f"--connect {self.url}: serial links need {exc.name!r} (pip install pyserial)") \
                 if exc.name == "serial" else LinkError(f"--connect {self.url}: cannot open: {exc}") from None
@@ -88,10 +106,68 @@ class MavlinkConnection:
             reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
             raise LinkError(f"--connect {self.url}: cannot open: {reason}") from None
         if self.options.signing_key is not None:
-            self.conn.setup_signing(self.options.signing_key, sign_outgoing=True)
+            self.conn.setup_signing(self.options.signing_key, sign_outgoing=True,
+                                    allow_unsigned_callback=self._refuse_unsigned)
+        self._watch_stream()
         self._thread = threading.Thread(target=self._heartbeats, name="nica-gcs-heartbeat", daemon=True)
         self._thread.start()
         return self
+
+    def _refuse_unsigned(self, _mav, _msg_id) -> bool:
+        """pymavlink asks this for every unsigned packet on a signed link: count it, refuse it."""
+        self.unsigned_refused += 1
+        return False
+
+    def signing_heard(self) -> str:
+        """What arrived that signing dropped, for a timeout message ('' when nothing did)."""
+        if self.conn is None or self.options.signing_key is None:
+            return ""
+        bad = self.conn.mav.signing.badsig_count
+        parts = []
+        if self.unsigned_refused:
+            parts.append(f"{self.unsigned_refused} unsigned packets arrived and were dropped: the vehicle answers "
+                         "unsigned (set its key, or leave out --signing-key)")
+        if bad:
+            parts.append(f"{bad} signed packets arrived whose signature does not match --signing-key (a wrong key, "
+                         "or replayed packets)")
+        return "; ".join(parts)
+
+    def _watch_stream(self) -> None:
+        """Make a closed TCP link an error. pymavlink's mavtcp only prints "EOF on TCP socket" (and without
+        autoreconnect goes on reading the dead socket: a busy loop), mavtcpin reads b"" for ever."""
+        conn = self.conn
+
+        def closed(reason: str):
+            self.closed = self.closed or reason
+            raise LinkClosed(f"--connect {self.url}: {self.closed}")
+
+        if self.kind == "tcp":
+            conn.handle_eof = lambda: closed("the vehicle closed the TCP connection")
+            conn.handle_disconnect = lambda: closed("the vehicle reset the TCP connection")
+        elif self.kind == "tcpin":
+            accept = conn.recv
+            had_peer = []
+
+            def recv(n=None):
+                port = conn.port
+                if port is None:
+                    if had_peer:  # pymavlink dropped the peer after a failed send
+                        closed("the vehicle closed the TCP connection")
+                    data = accept(n)  # accepts a vehicle when one connects
+                    if conn.port is not None:
+                        had_peer.append(True)
+                    return data
+                try:
+                    data = port.recv(n if n is not None else conn.mav.bytes_needed())
+                except (BlockingIOError, InterruptedError):
+                    return b""
+                except OSError as exc:
+                    closed(f"the TCP connection failed: {exc.strerror or exc}")
+                if not data:
+                    closed("the vehicle closed the TCP connection")
+                return data
+
+            conn.recv = recv
 
     def close(self) -> None:
         self._stop.set()
@@ -112,6 +188,8 @@ class MavlinkConnection:
     # -- sending
     def send(self, msg) -> None:
         with self._send_lock:
+            if self.closed:
+                raise LinkClosed(f"--connect {self.url}: {self.closed}")
             try:
                 self.conn.mav.send(msg)
             except OSError as exc:
@@ -140,6 +218,8 @@ class MavlinkConnection:
         deadline = time.monotonic() + timeout_s
         me = self.options.source_system
         while True:
+            if self.closed:
+                raise LinkClosed(f"--connect {self.url}: {self.closed}")
             left = deadline - time.monotonic()
             if left <= 0:
                 return None
@@ -212,14 +292,18 @@ class PymavlinkSession:
 
     # -- the protocol
     def upload_items(self, items, *, mission_type: int = 0, progress=None) -> TransferStats:
-        """Upload ``items`` (seq = position); see :meth:`_upload_once` for one attempt.
+        """Upload ``items`` (seq = position); see :meth:`_upload_once` for one attempt, :mod:`.policy` for the
+        bounds.
 
         The vehicle drives an upload, so a vehicle that stops requesting has given up (MAVSDK's server after 5
         of its own retries, ArduPilot after its upload timeout); answering nothing more would hang, and sending
         an unrequested item corrupts the mission on MAVSDK's server (it appends whatever arrives). The upload is
-        then restarted from MISSION_COUNT, up to ``restarts`` times. When the last item got no MISSION_ACK the
-        mission is read back: if it is ours, the ACK was lost and the upload is done.
+        then restarted from MISSION_COUNT when the policy allows (the attempt got further than any before).
+        When the last item got no MISSION_ACK the mission is read back: if it is ours, the ACK was lost and the
+        upload is done.
         """
+        check_wire(items)
+        policy = self.policy
         stats = TransferStats(items=len(items))
         t0 = time.monotonic()
         restarts = 0
@@ -233,35 +317,49 @@ class PymavlinkSession:
                     if _same_upload(items, back, self.vehicle.autopilot or "generic"):
                         stats.notes.append("the final MISSION_ACK was lost; the read-back shows the mission")
                         break
+                if not policy.may_restart(restarts, exc.reached):
+                    raise LinkError(f"{exc}{policy.restarted(restarts, 'upload')}") from None
                 restarts += 1
-                if restarts > self.options.restarts:
-                    raise LinkError(f"{exc} (restarted the upload {restarts - 1} times)") from None
                 stats.notes.append(f"restarted the upload: {exc}")
         stats.seconds = time.monotonic() - t0
         return stats
 
+    @property
+    def policy(self) -> RetryPolicy:
+        return RetryPolicy.of(self.options)
+
     def _upload_once(self, items, mission_type, stats, progress, t0) -> None:
-        o = self.options
+        """One attempt: MISSION_COUNT (sent again each ``ack_timeout_s`` until the first request, ``retries``
+        times), then an item for each request. An item asked for more than ``retries + 1`` times, or no new
+        item asked for within the policy's ``silence_s``, ends the attempt (:mod:`.policy`)."""
+        o, policy = self.options, self.policy
         n = len(items)
         count_msg = self.link.mav.mission_count_encode(*self._target(), n, mission_type)
         self.link.send(count_msg)
         highest = -1
         misses = 0
+        asked = [0] * n
+        progress_by = time.monotonic() + policy.silence_s   # a new item must be asked for by then
         while True:
+            if time.monotonic() > progress_by and highest >= 0:
+                raise _Stalled(f"{self._who()} asked for no new item after item {highest} of {n} within "
+                               f"{policy.silence_s:g} s{self.link.vehicle_says(t0)}", after_last=highest >= n - 1,
+                               reached=highest - 1)
             msg = self._recv(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), o.ack_timeout_s)
             if msg is None:
                 misses += 1
                 if highest < 0:
                     if misses > o.retries:
-                        raise LinkError(f"{self._who()} did not answer MISSION_COUNT: timeout after "
-                                        f"{o.retries + 1} tries of {o.ack_timeout_s:g} s{self.link.vehicle_says(t0)}")
+                        raise LinkError(f"{self._who()} did not answer MISSION_COUNT: {policy.tried()}"
+                                        f"{self.link.vehicle_says(t0)}{self._heard()}")
                     self.link.send(count_msg)
                     stats.resends += 1
                 elif misses > o.retries:
                     stage = (f"stopped requesting items after item {highest} of {n}" if highest < n - 1 else
                              "did not acknowledge the last item (no MISSION_ACK)")
-                    raise _Stalled(f"{self._who()} {stage} for {(o.retries + 1) * o.ack_timeout_s:g} s"
-                                   f"{self.link.vehicle_says(t0)}", after_last=highest >= n - 1)
+                    raise _Stalled(f"{self._who()} {stage} for {policy.silence_s:g} s"
+                                   f"{self.link.vehicle_says(t0)}", after_last=highest >= n - 1,
+                                   reached=highest - 1)
                 continue
             if getattr(msg, "mission_type", 0) != mission_type:
                 continue
@@ -281,6 +379,11 @@ class PymavlinkSession:
             seq = msg.seq
             if not 0 <= seq < n:
                 raise LinkError(f"{self._who()} requested item {seq} of a {n}-item mission")
+            asked[seq] += 1
+            if asked[seq] > policy.tries:
+                raise LinkError(f"{self._who()} asked for item {seq} of {n} {asked[seq]} times (--retries "
+                                f"{o.retries}: each item is sent at most {policy.tries} times): it does not take "
+                                f"the item{self.link.vehicle_says(t0)}")
             if msg.get_type() == "MISSION_REQUEST" and "legacy MISSION_REQUEST" not in stats.notes:
                 stats.notes.append("legacy MISSION_REQUEST")
             self.link.send(self._item_msg(items[seq], mission_type))
@@ -289,24 +392,31 @@ class PymavlinkSession:
                 stats.resends += 1
             else:
                 highest = seq
+                progress_by = time.monotonic() + policy.silence_s
                 if progress:
                     progress("upload", seq + 1, n)
+
+    def _heard(self) -> str:
+        why = self.link.signing_heard()
+        return f" ({why})" if why else ""
 
     def download_items(self, *, mission_type: int = 0, progress=None) -> list[MissionItem]:
         """Read the vehicle's mission: MISSION_REQUEST_LIST, then each item with MISSION_REQUEST_INT.
 
         Each request is repeated every ``ack_timeout_s``, ``retries`` times; a vehicle that stops answering
-        has given up its side, so the download starts over from the list, up to ``restarts`` times.
+        has given up its side, so the download starts over from the list when the policy allows (the attempt
+        got further than any before, :mod:`.policy`).
         """
+        policy = self.policy
         t0 = time.monotonic()
         restarts = 0
         while True:
             try:
                 return self._download_once(mission_type, progress, t0)
             except _Stalled as exc:
+                if not policy.may_restart(restarts, exc.reached):
+                    raise LinkError(f"{exc}{policy.restarted(restarts, 'download')}") from None
                 restarts += 1
-                if restarts > self.options.restarts:
-                    raise LinkError(f"{exc} (restarted the download {restarts - 1} times)") from None
 
     def _download_once(self, mission_type, progress, t0) -> list[MissionItem]:
         mav = self.link.mav
@@ -322,8 +432,12 @@ class PymavlinkSession:
                                      accept=lambda m, s=seq: m.seq == s and
                                      getattr(m, "mission_type", 0) == mission_type)
             except _NoAnswer as exc:
-                raise _Stalled(str(exc)) from None
+                raise _Stalled(f"{exc} (item {seq} of {n})", reached=seq - 1) from None
             if msg.get_type() == "MISSION_ITEM":  # floats from an old vehicle: degrees, or plain param5/6
+                if not (math.isfinite(msg.x) and math.isfinite(msg.y)) or \
+                        max(abs(msg.x), abs(msg.y)) > (2**31 - 1) / 1e7:
+                    raise LinkError(f"{self._who()} sent item {seq} (MISSION_ITEM) with x {msg.x!r}, y {msg.y!r}: "
+                                    "no position a mission file can hold")
                 x, y = wire_xy(msg.frame, msg.x, msg.y)
             else:
                 x, y = msg.x, msg.y
@@ -378,8 +492,8 @@ class PymavlinkSession:
                     continue
                 if accept(msg):
                     return msg
-        raise _NoAnswer(f"{self._who()} did not answer {what}: timeout after {o.retries + 1} tries of "
-                        f"{o.ack_timeout_s:g} s{self.link.vehicle_says(t0)}")
+        raise _NoAnswer(f"{self._who()} did not answer {what}: {self.policy.tried()}"
+                        f"{self.link.vehicle_says(t0)}{self._heard()}")
 
 
 def wait_vehicle(link: MavlinkConnection, options: LinkOptions) -> Vehicle:
@@ -392,8 +506,9 @@ def wait_vehicle(link: MavlinkConnection, options: LinkOptions) -> Vehicle:
         if msg is None:
             want = f"system {options.target_system}" if options.target_system is not None else "a vehicle"
             others = ", ".join(f"system {s}" for s in sorted(heard)) if heard else "nothing"
-            hint = f" (heard {others}; check --target-system)" if heard else " (heard nothing; check --connect, " \
-                                                                             "the vehicle and its link)"
+            signing = link.signing_heard()
+            hint = (f" (heard {others}; check --target-system)" if heard else
+                    f" ({signing})" if signing else " (heard nothing; check --connect, the vehicle and its link)")
             raise LinkError(f"no HEARTBEAT from {want} on {link.url} within {options.heartbeat_timeout_s:g} s{hint}")
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if msg.autopilot == MAV_AUTOPILOT_INVALID or msg.type == MAV_TYPE_GCS or \

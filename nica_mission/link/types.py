@@ -57,8 +57,12 @@ class LinkOptions:
     source_component: int = 190         # MAV_COMP_ID_MISSIONPLANNER
 
     def __post_init__(self):
-        if self.ack_timeout_s <= 0 or self.heartbeat_timeout_s <= 0:
-            raise LinkError("timeouts must be positive")
+        import math
+
+        for name in ("ack_timeout_s", "heartbeat_timeout_s", "no_space_retry_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise LinkError(f"{name} {v!r}: timeouts must be finite and positive")
         if self.retries < 0 or self.restarts < 0:
             raise LinkError("--retries must be >= 0")
         if self.autopilot not in (None, "ardupilot", "px4", "generic"):
@@ -136,17 +140,60 @@ def parse_connection(url: str) -> tuple[str, str, int | None]:
     return "serial", device, DEFAULT_BAUD
 
 
-def signing_key_bytes(text: str) -> bytes:
-    """A MAVLink 2 signing key: 64 hex digits as is, anything else a passphrase hashed with SHA-256.
+def check_serial_device(url: str) -> None:
+    """Refuse a serial ``--connect`` that names something other than a terminal device.
 
-    SHA-256 of the passphrase is what MAVProxy's ``signing setup`` and Mission Planner use, so the same
-    passphrase gives the same key as there.
+    pymavlink's ``mavlink_connection`` opens a regular file as a telemetry log (replayed, never timing out),
+    runs one whose path holds ``/bin/`` or ends in ``.elf``, and reads ``.bin``/``.log`` as dataflash logs; so
+    a serial device is checked here and opened as a serial port only. A path that does not exist (yet) is
+    left to the serial port's own error.
     """
+    import os
+    import stat
+
+    kind, device, _ = parse_connection(url)
+    if kind != "serial":
+        return
+    try:
+        mode = os.stat(device).st_mode
+    except OSError:
+        return
+    if not stat.S_ISCHR(mode):
+        what = ("a regular file" if stat.S_ISREG(mode) else "a folder" if stat.S_ISDIR(mode) else
+                "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a device")
+        raise LinkError(f"--connect {url}: {device} is {what}, not a serial device (connections are "
+                        "udp:/udpin:/udpout:/tcp:/tcpin:HOST:PORT or a serial device such as /dev/ttyUSB0,57600; "
+                        "telemetry logs are not replayed)")
+
+
+#: a signing key written out: exactly 64 hexadecimal digits (32 bytes), optionally after 0x
+_HEX_KEY = re.compile(r"(?:0[xX])?[0-9a-fA-F]{64}")
+#: hexadecimal digits only, at least 32 of them: a key someone meant to type, not a passphrase
+_HEXISH = re.compile(r"(?:0[xX])?[0-9a-fA-F]{32,}")
+
+
+def signing_key_bytes(text: str) -> bytes:
+    """A MAVLink 2 signing key (32 bytes) from ``--signing-key``.
+
+    * **A key**: exactly 64 hexadecimal digits (either case, optionally after ``0x``), taken as the 32 bytes
+      they spell (the form ArduPilot's SETUP_SIGNING.secret_key and Mission Planner's key list hold).
+    * **A passphrase**: anything else, as MAVProxy's ``signing setup PASSPHRASE`` takes it
+      (MAVProxy/modules/mavproxy_signing.py, ``passphrase_to_key``): the SHA-256 of its bytes (UTF-8), so the
+      same passphrase gives the vehicle's key set up there. Leading and trailing blanks are not part of it.
+    * **Refused**: an empty or blank key (it would silently turn signing off), and a string of hex digits only,
+      32 or more of them but not 64: that is a mistyped key (63 or 65 digits), which hashed as a passphrase
+      would sign with a key nobody set up.
+    """
+    if text is None or not text.strip():
+        raise LinkError("--signing-key: empty key (give 64 hex digits or a passphrase; leave the option out "
+                        "to talk unsigned)")
     text = text.strip()
-    if not text:
-        raise LinkError("--signing-key: empty key")
-    if re.fullmatch(r"[0-9a-fA-F]{64}", text):
-        return bytes.fromhex(text)
+    if _HEX_KEY.fullmatch(text):
+        return bytes.fromhex(text[2:] if text[:2] in ("0x", "0X") else text)
+    if _HEXISH.fullmatch(text):
+        digits = len(text) - (2 if text[:2] in ("0x", "0X") else 0)
+        raise LinkError(f"--signing-key: {digits} hex digits: a key is exactly 64 (32 bytes); a passphrase must "
+                        "not be hex digits alone")
     return hashlib.sha256(text.encode("utf-8")).digest()
 
 
