@@ -18,6 +18,37 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def unreadable(mission, ext: str) -> str | None:
+    """Why ``mission`` would not read back as itself from a file of ``ext`` (None: it does).
+
+    A vehicle can hold what no file should: an altitude of Inf, a latitude of 214.7 degrees (the largest int32),
+    frame 99, a positioned item with no altitude. The downloaded items go through the same checks an upload's
+    do (:func:`~nica_mission.link.wire_refusal`), then are written to text and read back with the readers
+    ``convert`` and ``validate`` use (a .plan always, the WPL reader too for .waypoints): a refusal there, or
+    an item that reads back different, is the reason.
+    """
+    from ..errors import NicaError
+    from ..formats import plan, wpl
+    from ..link import compare_items, wire_refusal
+
+    why = wire_refusal(mission.items, "the vehicle's mission")
+    if why is not None:
+        return why
+    checks = [("plan", plan.dumps_plan, lambda text: plan.loads_plan(text, where="the .plan"))]
+    if ext in (".waypoints", ".txt"):
+        checks.append(("waypoints", wpl.dumps_wpl,
+                       lambda text: wpl.loads_wpl(text, where="the WPL file", autopilot=mission.autopilot)))
+    for label, dumps, loads in checks:
+        try:
+            back = loads(dumps(mission))
+        except (NicaError, ValueError, OverflowError) as exc:
+            return str(exc)
+        differences = compare_items(mission.items, back.items, "generic")
+        if differences:
+            return f"the {label} file would read back different ({differences[0]})"
+    return None
+
+
 def run(args) -> int:
     import os
     import sys
@@ -42,6 +73,12 @@ def run(args) -> int:
         # PX4 answers MISSION_COUNT 0 (ArduPilot: its home alone); a file without items could not be read back.
         print(f"nica-mission: the vehicle holds no mission ({mission.autopilot}): nothing written to "
               f"{args.output}", file=sys.stderr)
+        return 1
+
+    why = unreadable(mission, ext)
+    if why is not None:
+        print(f"nica-mission: the vehicle's mission cannot be saved as a file our readers take back: {why}; "
+              f"nothing written to {args.output}", file=sys.stderr)
         return 1
 
     from ..formats import write_mission

@@ -188,7 +188,7 @@ def serve(link, terrain, vehicle, timeout_s: float, rep, source: str, *, fill_ou
     rep.note(f"system {vehicle.system}: serving terrain from {source} for up to {timeout_s:g} s")
     serial = link.kind == "serial"
     return serve_terrain(link, terrain, timeout_s=timeout_s, vehicle=vehicle, request_rate_hz=2.0 if serial else 50.0,
-                         max_rate_hz=50.0 if serial else None, fill_outside=fill_outside)
+                         max_rate_hz=50.0 if serial else None, fill_outside=fill_outside, warn=rep.note)
 
 
 def _print_result(args, source, report, terrain_stats, *, as_json: bool, stream) -> int:

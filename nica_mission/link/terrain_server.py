@@ -100,6 +100,17 @@ def block_heights(terrain, lat_e7: int, lon_e7: int, spacing_m: int, bit: int, *
     return [int(v) for v in np.clip(np.round(h), -32768, 32767)]
 
 
+def request_refusal(lat_e7: int, lon_e7: int, spacing_m: int) -> str | None:
+    """Why a TERRAIN_REQUEST cannot be answered (None: it can). ArduPilot's TERRAIN_SPACING is a positive
+    number of metres and its block corners are on the globe; a request that breaks either is no block of
+    any grid (a spacing of 0 would put all 16 points of a sub-block on its corner)."""
+    if spacing_m <= 0:
+        return f"grid_spacing {spacing_m}"
+    if not (-90e7 <= lat_e7 <= 90e7 and -180e7 <= lon_e7 <= 180e7):
+        return f"corner {lat_e7 / 1e7:g}, {lon_e7 / 1e7:g} is not on the globe"
+    return None
+
+
 MSG_ID_TERRAIN_REQUEST = 133
 MSG_ID_TERRAIN_REPORT = 136
 MAV_DATA_STREAM_EXTRA3 = 12
@@ -127,6 +138,7 @@ class TerrainStats:
     filled_outside: bool = False                    # outside_dtm blocks were answered (fill_outside)
     nothing_pending_s: float | None = None          # from the start to the report that showed nothing pending
     requests: int = 0
+    malformed: int = 0                              # TERRAIN_REQUEST not answered: no block of any grid
     blocks_sent: int = 0
     outside_dtm: set = field(default_factory=set)   # (lat, lon, spacing, bit) not answered
     reports: int = 0
@@ -148,6 +160,8 @@ class TerrainStats:
             text += (f"; {len(self.outside_dtm)} requested blocks reach outside the DTM"
                      + (" (filled with the highest DTM height near them)" if self.filled_outside else
                         ", not answered (--fill-outside-dtm answers them)"))
+        if self.malformed:
+            text += f"; {self.malformed} malformed TERRAIN_REQUEST ignored"
         if self.requested_with:
             text += f" (asked with {self.requested_with})"
         return text
@@ -160,12 +174,15 @@ class TerrainServer:
     A sub-block is sent again only when it is requested again more than ``resend_s`` after it was sent
     (ArduPilot repeats its request every 2 s while data is missing, so a lost TERRAIN_DATA is re-sent, and a
     request crossing our data is not answered twice). ``max_rate_hz`` paces TERRAIN_DATA (a 57600 baud radio
-    carries about 100 a second); None sends as fast as asked.
+    carries about 100 a second); None sends as fast as asked. A malformed request (:func:`request_refusal`) is
+    answered with nothing and counted; ``warn(text)`` is told the first time each reason is seen.
     """
 
     def __init__(self, link, terrain, *, max_rate_hz: float | None = None, resend_s: float = 3.0,
-                 fill_outside: bool = False):
+                 fill_outside: bool = False, warn=None):
         self.link, self.terrain = link, terrain
+        self.warn = warn or (lambda text: None)
+        self._warned: set[str] = set()
         self.fill_outside = fill_outside
         self.stats = TerrainStats(filled_outside=fill_outside)
         self.resend_s = resend_s
@@ -191,6 +208,13 @@ class TerrainServer:
             return
         stats.requests += 1
         self.last_request = now
+        why = request_refusal(msg.lat, msg.lon, msg.grid_spacing)
+        if why is not None:
+            stats.malformed += 1
+            if why not in self._warned:
+                self._warned.add(why)
+                self.warn(f"ignored a malformed TERRAIN_REQUEST ({why}); serving on")
+            return
         self.zero_since = None
         for bit in range(56):
             if not (msg.mask >> bit) & 1:
@@ -222,16 +246,17 @@ class TerrainServer:
 
 def serve_terrain(link, terrain, *, timeout_s: float = 60.0, vehicle=None, system: int | None = None,
                   request_rate_hz: float | None = None, max_rate_hz: float | None = None, resend_s: float = 3.0,
-                  quiet_s: float = 2.5, fill_outside: bool = False, progress=None) -> TerrainStats:
+                  quiet_s: float = 2.5, fill_outside: bool = False, progress=None, warn=None) -> TerrainStats:
     """Answer TERRAIN_REQUEST from ``terrain`` until a TERRAIN_REPORT shows nothing pending, or ``timeout_s``.
 
     ``link`` is a :class:`nica_mission.link.pymavlink_backend.MavlinkConnection`. With ``request_rate_hz`` and
     the ``vehicle`` the terrain messages are first asked for at that rate (:func:`request_terrain_messages`);
     without, another link must have asked for them. Done means: a TERRAIN_REPORT with pending 0 and no
     request for ``quiet_s`` (see :class:`TerrainServer` for the rest). ``progress(stats)`` is called after
-    each request.
+    each request, ``warn(text)`` for malformed requests (ignored).
     """
-    server = TerrainServer(link, terrain, max_rate_hz=max_rate_hz, resend_s=resend_s, fill_outside=fill_outside)
+    server = TerrainServer(link, terrain, max_rate_hz=max_rate_hz, resend_s=resend_s, fill_outside=fill_outside,
+                           warn=warn)
     stats = server.stats
     t0 = time.monotonic()
     deadline = t0 + timeout_s
