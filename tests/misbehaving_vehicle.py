@@ -12,6 +12,10 @@ its :class:`Faults` say, deterministically from ``Faults.seed``:
 * ``close_after`` (TCP): after this many mission messages received it closes the connection;
 * ``legacy``: it asks with MISSION_REQUEST and answers with MISSION_ITEM (floats), as older ArduPilot does.
 
+With ``terrain_requests`` it plays ArduPilot's terrain side: it accepts MAV_CMD_SET_MESSAGE_INTERVAL, sends
+those TERRAIN_REQUEST (lat_e7, lon_e7, grid_spacing, mask) once a ground station asked for them, counts the
+TERRAIN_DATA it gets, and then reports nothing pending (TERRAIN_REPORT) every heartbeat.
+
 Like a real vehicle it re-asks for an upload item it did not get (every ``retry_s``, 5 times, then gives up, as
 MAVSDK's MissionRawServer does). Every socket it opens is closed by :meth:`MisbehavingVehicle.close`.
 """
@@ -95,7 +99,8 @@ class MisbehavingVehicle:
     only signed packets with that key)."""
 
     def __init__(self, faults: Faults = Faults(), *, transport: str = "udp", autopilot: int = 3, system: int = 1,
-                 items=(), signing_key: bytes | None = None, retry_s: float = 0.15, heartbeat_s: float = 0.2):
+                 items=(), signing_key: bytes | None = None, retry_s: float = 0.15, heartbeat_s: float = 0.2,
+                 terrain_requests=()):
         from pymavlink import mavutil
 
         mavutil.set_dialect("ardupilotmega")
@@ -118,6 +123,11 @@ class MisbehavingVehicle:
             raise ValueError(transport)
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
+        self.terrain_requests = list(terrain_requests)
+        self.terrain_data = 0        # TERRAIN_DATA received
+        self._terrain_reported = False
+        self._terrain_asked = False
+        self._gcs = None             # (system, component) of the ground station, once heard
         self.mission_in = 0          # mission messages received
         self.sent = 0                # mission messages sent (drops not counted)
         self.uploads = []            # completed uploads: list of items
@@ -188,6 +198,7 @@ class MisbehavingVehicle:
                     self._send(self.conn.mav.heartbeat_encode(self.mavlink.MAV_TYPE_QUADROTOR, self.autopilot, 0, 0,
                                                               4), mission=False)
                     last_hb = now
+                    self._terrain()
                 self._retry_upload(now)
                 msg = self.conn.recv_match(blocking=True, timeout=0.02)
             except (OSError, ValueError):
@@ -195,6 +206,13 @@ class MisbehavingVehicle:
             if msg is None or msg.get_type() == "BAD_DATA":
                 continue
             kind = msg.get_type()
+            if kind == "HEARTBEAT" and self._gcs is None:
+                self._gcs = (msg.get_srcSystem(), msg.get_srcComponent())
+            elif kind == "COMMAND_LONG":
+                self._send(self.conn.mav.command_ack_encode(msg.command, 0), mission=False)
+                self._terrain_asked = True   # ArduPilot sends terrain messages only on a link that asked
+            elif kind == "TERRAIN_DATA":
+                self.terrain_data += 1
             if kind not in MISSION_IN or getattr(msg, "target_system", self.system) not in (0, self.system):
                 continue
             self.mission_in += 1
@@ -260,11 +278,23 @@ class MisbehavingVehicle:
         make = self.conn.mav.mission_request_encode if f.legacy else self.conn.mav.mission_request_int_encode
         self._send(make(*up.src, seq, up.mission_type))
 
+    def _terrain(self) -> None:
+        if not self._terrain_asked or not (self.terrain_requests or self._terrain_reported):
+            return
+        mav = self.conn.mav
+        if self.terrain_requests:
+            for lat, lon, spacing, mask in self.terrain_requests:
+                self._send(mav.terrain_request_encode(lat, lon, spacing, mask), mission=False)
+            self.terrain_requests = []
+            self._terrain_reported = True
+            return
+        self._send(mav.terrain_report_encode(0, 0, 0, 0.0, 0.0, 0, 10), mission=False)
+
     def _retry_upload(self, now: float) -> None:
         up = self._upload
         if up is None or now - up.asked_at < self.retry_s:
             return
-        if up.asks >= 5:  # gives up its side, as MAVSDK's server does after 5 tries
+        if up.asks >= 5 and not self.faults.request_loop:  # gives up its side, as MAVSDK's server does after 5 tries
             self._upload = None
             return
         self._ask(up.next_seq)
