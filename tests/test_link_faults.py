@@ -436,3 +436,16 @@ def test_download_against_random_faults(faults, transport, autopilot, n, ext):
             else:
                 assert rc == 2
                 assert_one_error_line(err)
+
+
+def test_download_from_a_generic_vehicle_says_what_the_file_holds(tmp_path):
+    """MAV_AUTOPILOT_GENERIC, no HOME_POSITION: the count printed is the items', the WPL's extra home line is
+    named, and the placeholder home is said (issue 15's point)."""
+    items = items_for_autopilot(mission(3, autopilot="px4"), "generic")
+    out = tmp_path / "g.waypoints"
+    with MisbehavingVehicle(autopilot=0, items=items) as v:
+        rc, _, text, err = run_cli(["download", "--connect", v.url, "-o", str(out), *FAST_ARGS])
+    assert rc == 0, err
+    assert f"downloaded {len(items)} items (generic) (and the home, as line 0 of the file)" in text
+    assert "no HOME_POSITION" in err and "placeholder" in err
+    assert len(read_mission(out, autopilot="generic").items) == len(items)

@@ -88,5 +88,8 @@ def run(args) -> int:
     if args.fence:
         extra = (f", geofence of {len(mission.fence.polygons)} polygons and {len(mission.fence.circles)} circles, "
                  f"{len(mission.rally)} rally points")
-    print(f"downloaded {len(mission.items)} items ({mission.autopilot}){extra} to {args.output}")
+    # what the file holds: ArduPilot's item 0 is its home; a WPL file of another autopilot adds home as line 0
+    home = (" (item 0 is the vehicle's home)" if mission.has_home_item else
+            " (and the home, as line 0 of the file)" if ext in (".waypoints", ".txt") else "")
+    print(f"downloaded {len(mission.items)} items ({mission.autopilot}){home}{extra} to {args.output}")
     return 0

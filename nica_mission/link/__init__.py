@@ -195,6 +195,9 @@ def download(url: str, options: LinkOptions | None = None, *, backend: str = "py
         items = session.download_items(progress=progress)
         # Without a home item (PX4) the mission does not hold its home: ask the vehicle (pymavlink backend).
         home = session.home_position() if autopilot != "ardupilot" and hasattr(session, "home_position") else None
+        if autopilot != "ardupilot" and home is None and items:
+            notify("the vehicle sent no HOME_POSITION: the file's home is the mission's first position at 0 m "
+                   "AMSL, a placeholder (not the vehicle's home)")
         extra = {}
         if fence_and_rally:
             fence = session.download_items(mission_type=MAV_MISSION_TYPE_FENCE)
