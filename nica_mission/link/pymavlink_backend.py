@@ -343,7 +343,8 @@ class PymavlinkSession:
         while True:
             if time.monotonic() > progress_by and highest >= 0:
                 raise _Stalled(f"{self._who()} asked for no new item after item {highest} of {n} within "
-                               f"{policy.silence_s:g} s{self.link.vehicle_says(t0)}", after_last=highest >= n - 1,
+                               f"{policy.silence_s:g} s (item {highest} asked for {asked[highest]} times)"
+                               f"{self.link.vehicle_says(t0)}", after_last=highest >= n - 1,
                                reached=highest - 1)
             msg = self._recv(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), o.ack_timeout_s)
             if msg is None:
