@@ -132,7 +132,7 @@ def test_timeouts_refuse_inf_nan_negative(tmp_path, argv, capsys):
         main(argv)
     assert exc.value.code == 2 and time.monotonic() - t0 < 5
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "expected a finite number" in err or "expected 0..100" in err
+    assert err.count("\n") == 1 and ("expected a finite number" in err or "expected 0..100" in err), err
     assert not (tmp_path / "x.plan").exists()
 
 
@@ -354,7 +354,8 @@ def test_cli_refuses_empty_and_near_hex_keys(tmp_path, key, capsys):
 
 
 @pytest.mark.parametrize("vehicle_key,text", [(None, "the vehicle answers unsigned"),
-                                              (b"\x01" * 32, "signature does not match")])
+                                              (b"\x01" * 32, "signature does not match")],
+                         ids=["unsigned-vehicle", "other-key"])
 def test_signed_station_says_what_arrived(vehicle_key, text):
     options = LinkOptions(heartbeat_timeout_s=1.0, signing_key=b"\x02" * 32)
     with MisbehavingVehicle(signing_key=vehicle_key) as v:
@@ -382,12 +383,12 @@ FAULTS = st.builds(Faults, drop=FRACTION, duplicate=FRACTION, reorder=FRACTION, 
 SLOW = [HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=SLOW)
+@settings(max_examples=30, deadline=None, suppress_health_check=SLOW)
 @given(faults=FAULTS, transport=st.sampled_from(["udp", "tcp"]), autopilot=st.sampled_from([3, 12, 0]),
-       n=st.integers(1, 6))
-def test_upload_against_random_faults(faults, transport, autopilot, n):
+       n=st.integers(1, 6), backend=st.sampled_from(["pymavlink", "pymavlink", "mavsdk"]))
+def test_upload_against_random_faults(faults, transport, autopilot, n, backend):
     """Exit 0 with the vehicle holding exactly the mission, 1 with the differences, or 2 with one line; never
-    a traceback, never past the stated bound."""
+    a traceback, never past the stated bound (the mavsdk backend's with MAVSDK's own 5 retries)."""
     import tempfile
 
     name = {3: "ardupilot", 12: "px4", 0: "px4"}[autopilot]
@@ -396,10 +397,11 @@ def test_upload_against_random_faults(faults, transport, autopilot, n):
                                                                   autopilot=autopilot) as v:
         path = os.path.join(tmp, "m.plan")
         write_mission(path, m)
-        rc, elapsed, out, err = run_cli(["upload", path, "--connect", v.url, *FAST_ARGS])
+        rc, elapsed, out, err = run_cli(["upload", path, "--connect", v.url, "--backend", backend, *FAST_ARGS])
         held = list(v.items)
     sent = items_for_autopilot(m, name)
-    assert elapsed < upload_bound_s(len(sent)), (elapsed, err)
+    options = replace(FAST, retries=5) if backend == "mavsdk" else FAST
+    assert elapsed < upload_bound_s(len(sent), options), (elapsed, err)
     if rc == 0:
         assert "verified" in out
         assert [(h.seq, h.command, h.x, h.y) for h in held] == [(s.seq, s.command, s.x, s.y) for s in sent]
@@ -449,3 +451,53 @@ def test_download_from_a_generic_vehicle_says_what_the_file_holds(tmp_path):
     assert f"downloaded {len(items)} items (generic) (and the home, as line 0 of the file)" in text
     assert "no HOME_POSITION" in err and "placeholder" in err
     assert len(read_mission(out, autopilot="generic").items) == len(items)
+
+
+def test_tcpin_peer_closing_is_said():
+    """We listen (tcpin); the vehicle connects, heartbeats, and closes when the upload starts."""
+    import socket
+    import threading
+
+    from misbehaving_vehicle import free_tcp_port
+    from pymavlink import mavutil
+
+    port = free_tcp_port()
+    stop = threading.Event()
+
+    def vehicle():
+        deadline = time.monotonic() + 5
+        while not stop.is_set() and time.monotonic() < deadline:
+            try:
+                sock = socket.create_connection(("127.0.0.1", port), timeout=0.2)
+                break
+            except OSError:
+                time.sleep(0.05)
+        else:
+            return
+        mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        mav.robust_parsing = True
+        sock.settimeout(0.05)
+        with sock:
+            while not stop.is_set() and time.monotonic() < deadline:
+                sock.sendall(mav.heartbeat_encode(2, 3, 0, 0, 4).pack(mav))
+                try:
+                    got = mav.parse_buffer(sock.recv(4096)) or []
+                except socket.timeout:
+                    continue
+                if any(m.get_type() == "MISSION_COUNT" for m in got):
+                    seen.append("MISSION_COUNT")
+                    return  # closes the connection mid-transfer
+
+    seen = []
+    t = threading.Thread(target=vehicle, daemon=True)
+    t.start()
+    try:
+        t0, cpu0 = time.monotonic(), time.process_time()
+        with pytest.raises(LinkError) as exc:
+            upload(f"tcpin:127.0.0.1:{port}", mission(), FAST)
+        assert "closed the TCP connection" in str(exc.value), str(exc.value)
+        assert seen == ["MISSION_COUNT"]
+        assert time.monotonic() - t0 < 4.0 and time.process_time() - cpu0 < 2.0
+    finally:
+        stop.set()
+        t.join(timeout=3)
