@@ -12,7 +12,7 @@ its :class:`Faults` say, deterministically from ``Faults.seed``:
 * ``close_after`` (TCP): after this many mission messages received it closes the connection;
 * ``legacy``: it asks with MISSION_REQUEST and answers with MISSION_ITEM (floats), as older ArduPilot does.
 
-With ``terrain_requests`` it plays ArduPilot's terrain side: it accepts MAV_CMD_SET_MESSAGE_INTERVAL, sends
+With ``home`` it sends HOME_POSITION with every heartbeat, as PX4 does. With ``terrain_requests`` it plays ArduPilot's terrain side: it accepts MAV_CMD_SET_MESSAGE_INTERVAL, sends
 those TERRAIN_REQUEST (lat_e7, lon_e7, grid_spacing, mask) once a ground station asked for them, counts the
 TERRAIN_DATA it gets, and then reports nothing pending (TERRAIN_REPORT) every heartbeat.
 
@@ -100,7 +100,7 @@ class MisbehavingVehicle:
 
     def __init__(self, faults: Faults = Faults(), *, transport: str = "udp", autopilot: int = 3, system: int = 1,
                  items=(), signing_key: bytes | None = None, retry_s: float = 0.15, heartbeat_s: float = 0.2,
-                 terrain_requests=()):
+                 terrain_requests=(), home=None):
         from pymavlink import mavutil
 
         mavutil.set_dialect("ardupilotmega")
@@ -123,6 +123,7 @@ class MisbehavingVehicle:
             raise ValueError(transport)
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
+        self.home = home             # (lat, lon, alt AMSL): sent as HOME_POSITION every heartbeat (as PX4)
         self.terrain_requests = list(terrain_requests)
         self.terrain_data = 0        # TERRAIN_DATA received
         self._terrain_reported = False
@@ -199,6 +200,11 @@ class MisbehavingVehicle:
                                                               4), mission=False)
                     last_hb = now
                     self._terrain()
+                    if self.home is not None:
+                        lat, lon, alt = self.home
+                        self._send(self.conn.mav.home_position_encode(round(lat * 1e7), round(lon * 1e7),
+                                                                      round(alt * 1e3), 0, 0, 0, [1, 0, 0, 0],
+                                                                      0, 0, 0), mission=False)
                 self._retry_upload(now)
                 msg = self.conn.recv_match(blocking=True, timeout=0.02)
             except (OSError, ValueError):

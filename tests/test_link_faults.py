@@ -226,7 +226,7 @@ def test_download_of_a_good_mission_reads_back(tmp_path):
     items = items_for_autopilot(mission(5, autopilot="px4"), "px4")
     for ext in (".plan", ".waypoints"):
         out = tmp_path / f"d{ext}"
-        with MisbehavingVehicle(autopilot=12, items=items) as v:
+        with MisbehavingVehicle(autopilot=12, items=items, home=(35.8, 51.5, 1601.75)) as v:
             rc, _, text, err = run_cli(["download", "--connect", v.url, "-o", str(out), *FAST_ARGS])
         assert rc == 0, err
         back = read_mission(out, autopilot="px4")
@@ -414,18 +414,20 @@ def test_upload_against_random_faults(faults, transport, autopilot, n, backend):
 
 @settings(max_examples=25, deadline=None, suppress_health_check=SLOW)
 @given(faults=FAULTS, transport=st.sampled_from(["udp", "tcp"]), autopilot=st.sampled_from([3, 12, 0]),
-       n=st.integers(0, 6), ext=st.sampled_from([".plan", ".waypoints"]))
-def test_download_against_random_faults(faults, transport, autopilot, n, ext):
+       n=st.integers(0, 6), ext=st.sampled_from([".plan", ".waypoints"]), give_home=st.booleans())
+def test_download_against_random_faults(faults, transport, autopilot, n, ext, give_home):
     """Exit 0 with a file the tool reads back, 1 with the reason and nothing written, or 2 with one line and
     nothing written; never a traceback, never past the stated bound."""
     import tempfile
 
     name = {3: "ardupilot", 12: "px4", 0: "generic"}[autopilot]
     held = items_for_autopilot(mission(n, autopilot="px4" if name == "generic" else name), name) if n else ()
+    home = (35.8, 51.5, 1601.75)
     with tempfile.TemporaryDirectory() as tmp, MisbehavingVehicle(faults, transport=transport, autopilot=autopilot,
-                                                                  items=held) as v:
+                                                                  items=held, home=home if name == "px4" else None) as v:
         out = os.path.join(tmp, "d" + ext)
-        rc, elapsed, text, err = run_cli(["download", "--connect", v.url, "-o", out, *FAST_ARGS])
+        extra = ["--home", "35.8,51.5,1601.75"] if give_home else []
+        rc, elapsed, text, err = run_cli(["download", "--connect", v.url, "-o", out, *extra, *FAST_ARGS])
         assert elapsed < FAST.heartbeat_timeout_s + POLICY.transfer_bound_s(len(held)) + 3.0, (elapsed, err)
         if rc == 0:
             back = read_mission(out, autopilot=name)
@@ -440,17 +442,40 @@ def test_download_against_random_faults(faults, transport, autopilot, n, ext):
                 assert_one_error_line(err)
 
 
-def test_download_from_a_generic_vehicle_says_what_the_file_holds(tmp_path):
-    """MAV_AUTOPILOT_GENERIC, no HOME_POSITION: the count printed is the items', the WPL's extra home line is
-    named, and the placeholder home is said (issue 15's point)."""
+def test_download_from_a_generic_vehicle_needs_a_home(tmp_path):
+    """MAV_AUTOPILOT_GENERIC and no HOME_POSITION: no home at 0 m AMSL is made up (issue 15's point). Refused
+    without --home (exit 1, nothing written); with it the file holds that home, and the line printed counts the
+    items and names the WPL's home line."""
     items = items_for_autopilot(mission(3, autopilot="px4"), "generic")
     out = tmp_path / "g.waypoints"
     with MisbehavingVehicle(autopilot=0, items=items) as v:
         rc, _, text, err = run_cli(["download", "--connect", v.url, "-o", str(out), *FAST_ARGS])
+        assert rc == 1 and "sent no HOME_POSITION" in err and "--home" in err and not out.exists()
+        rc, _, text, err = run_cli(["download", "--connect", v.url, "-o", str(out), "--home", "35.8,51.5,1601.75",
+                                    *FAST_ARGS])
     assert rc == 0, err
-    assert f"downloaded {len(items)} items (generic) (and the home, as line 0 of the file)" in text
-    assert "no HOME_POSITION" in err and "placeholder" in err
-    assert len(read_mission(out, autopilot="generic").items) == len(items)
+    assert f"downloaded {len(items)} items (generic) (home from --home, written as line 0 of the file)" in text
+    back = read_mission(out, autopilot="generic")
+    assert len(back.items) == len(items) and back.home == (35.8, 51.5, 1601.75)
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_download_home_from_home_position(tmp_path, backend):
+    items = items_for_autopilot(mission(3, autopilot="px4"), "px4")
+    out = tmp_path / "p.plan"
+    with MisbehavingVehicle(autopilot=12, items=items, home=(35.81, 51.49, 1555.5)) as v:
+        rc, _, text, err = run_cli(["download", "--connect", v.url, "-o", str(out), "--backend", backend,
+                                    *FAST_ARGS[:2], "--ack-timeout", "1000"])
+    assert rc == 0, err
+    assert "home from its HOME_POSITION" in text
+    assert read_mission(out).home == pytest.approx((35.81, 51.49, 1555.5))
+
+
+@pytest.mark.parametrize("case", ["1,2", "nan,0,0", "91,0,0", "0,0,inf", "a,b,c"])
+def test_download_home_flag_is_checked(tmp_path, case, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["download", "--connect", "udpout:127.0.0.1:9", "-o", str(tmp_path / "x.plan"), "--home", case])
+    assert exc.value.code == 2 and capsys.readouterr().err.count("\n") == 1
 
 
 def test_tcpin_peer_closing_is_said():

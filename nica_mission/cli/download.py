@@ -14,8 +14,27 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="output file; the extension picks the format")
     p.add_argument("--fence", action="store_true",
                    help="also download the geofence and rally points (MAV_MISSION_TYPE_FENCE and _RALLY)")
+    p.add_argument("--home", type=_home, metavar="LAT,LON,ALT",
+                   help="the vehicle's home (degrees, metres AMSL) for a vehicle that sends no HOME_POSITION "
+                   "(e.g. MAV_AUTOPILOT_GENERIC); without it such a download is refused, as a file needs a home")
     add_link_arguments(p)
     p.set_defaults(func=run)
+
+
+def _home(text: str):
+    """``LAT,LON,ALT`` as three finite numbers, the latitude and longitude on the globe."""
+    import argparse
+    import math
+
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected LAT,LON,ALT (degrees, metres AMSL)") from None
+    if not all(math.isfinite(v) for v in (lat, lon, alt)) or abs(lat) > 90 or abs(lon) > 180 or abs(alt) > 1e5:
+        raise argparse.ArgumentTypeError(f"{text!r}: latitude within +-90, longitude within +-180, altitude "
+                                         "within +-100 km, all finite")
+    return lat, lon, alt
 
 
 def unreadable(mission, ext: str) -> str | None:
@@ -67,8 +86,13 @@ def run(args) -> int:
         raise FormatError(f"-o {args.output}: folder {folder} does not exist")
     rep = Reporter()
     mission = download(args.connect, link_options(args), backend=args.backend, progress=rep.progress,
-                       notify=rep.note, fence_and_rally=args.fence)
+                       notify=rep.note, fence_and_rally=args.fence, home=args.home)
     rep.close()
+    if mission.mission_items and mission.metadata.get("home_from") is None:
+        # a .plan's plannedHomePosition and a WPL's line 0 need one; 0 m AMSL would shift every relative altitude
+        print(f"nica-mission: the vehicle ({mission.autopilot}) sent no HOME_POSITION, and a mission file needs "
+              f"its home: give --home LAT,LON,ALT; nothing written to {args.output}", file=sys.stderr)
+        return 1
     if not mission.mission_items:
         # PX4 answers MISSION_COUNT 0 (ArduPilot: its home alone); a file without items could not be read back.
         print(f"nica-mission: the vehicle holds no mission ({mission.autopilot}): nothing written to "
@@ -89,7 +113,9 @@ def run(args) -> int:
         extra = (f", geofence of {len(mission.fence.polygons)} polygons and {len(mission.fence.circles)} circles, "
                  f"{len(mission.rally)} rally points")
     # what the file holds: ArduPilot's item 0 is its home; a WPL file of another autopilot adds home as line 0
-    home = (" (item 0 is the vehicle's home)" if mission.has_home_item else
-            " (and the home, as line 0 of the file)" if ext in (".waypoints", ".txt") else "")
+    source = {"item 0": "item 0 is the vehicle's home", "HOME_POSITION": "home from its HOME_POSITION",
+              "given": "home from --home"}[mission.metadata["home_from"]]
+    line0 = ", written as line 0 of the file" if ext in (".waypoints", ".txt") and not mission.has_home_item else ""
+    home = f" ({source}{line0})"
     print(f"downloaded {len(mission.items)} items ({mission.autopilot}){home}{extra} to {args.output}")
     return 0

@@ -182,9 +182,15 @@ def _upload_retrying_no_space(session, items, autopilot, options, progress, noti
 
 
 def download(url: str, options: LinkOptions | None = None, *, backend: str = "pymavlink",
-             progress=None, notify=None, session=None, fence_and_rally: bool = False) -> Mission:
+             progress=None, notify=None, session=None, fence_and_rally: bool = False,
+             home: tuple[float, float, float] | None = None) -> Mission:
     """Download the vehicle's mission into a :class:`Mission` (ArduPilot: item 0 is its home); with
-    ``fence_and_rally`` also its geofence and rally points (MAV_MISSION_TYPE_FENCE / _RALLY)."""
+    ``fence_and_rally`` also its geofence and rally points (MAV_MISSION_TYPE_FENCE / _RALLY).
+
+    Another autopilot's mission holds no home: it is the vehicle's HOME_POSITION, else ``home`` (the user's),
+    else a placeholder (the first position at 0 m AMSL). ``metadata["home_from"]`` says which: "item 0",
+    "HOME_POSITION", "given" or None (the placeholder).
+    """
     options = options or LinkOptions()
     notify = notify or (lambda text: None)
     from dataclasses import replace
@@ -194,15 +200,14 @@ def download(url: str, options: LinkOptions | None = None, *, backend: str = "py
     with _vehicle(url, options, backend, session, None, notify) as (session, autopilot):
         items = session.download_items(progress=progress)
         # Without a home item (PX4) the mission does not hold its home: ask the vehicle (pymavlink backend).
-        home = session.home_position() if autopilot != "ardupilot" and hasattr(session, "home_position") else None
-        if autopilot != "ardupilot" and home is None and items:
-            notify("the vehicle sent no HOME_POSITION: the file's home is the mission's first position at 0 m "
-                   "AMSL, a placeholder (not the vehicle's home)")
+        heard = session.home_position() if autopilot != "ardupilot" and hasattr(session, "home_position") else None
+        home_from = "item 0" if autopilot == "ardupilot" else "HOME_POSITION" if heard else "given" if home else None
         extra = {}
         if fence_and_rally:
             fence = session.download_items(mission_type=MAV_MISSION_TYPE_FENCE)
             rally = session.download_items(mission_type=MAV_MISSION_TYPE_RALLY)
             extra = {"fence": fence_from_items(fence, where="the vehicle's geofence"),
                      "rally": rally_from_items(rally, where="the vehicle's rally points")}
-    mission = mission_from_items(items, autopilot, home=home)
+    mission = mission_from_items(items, autopilot, home=heard or home)
+    mission = replace(mission, metadata={**mission.metadata, "home_from": home_from})
     return replace(mission, **extra) if extra else mission

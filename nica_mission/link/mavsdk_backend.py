@@ -210,6 +210,24 @@ class MavsdkSession:
             progress("download", len(items), len(items))
         return items
 
+    def home_position(self) -> tuple[float, float, float] | None:
+        """The vehicle's HOME_POSITION (lat, lon, alt AMSL) as MAVSDK's telemetry holds it (it asks for it
+        itself), waited for up to the ack timeout; None when the vehicle sends none."""
+        import math
+
+        from mavsdk.plugins.telemetry import Telemetry
+
+        telemetry = Telemetry(self._system)
+        deadline = time.monotonic() + self.options.ack_timeout_s
+        while True:
+            h = telemetry.home()
+            values = (h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)
+            if all(math.isfinite(v) for v in values) and (h.latitude_deg or h.longitude_deg):
+                return values
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.05)
+
     # MissionRaw's geofence and rally-point transfers (MAVSDK mission_raw.h: upload_geofence, upload_rally_points,
     # download_geofence, download_rallypoints), blocking, with MAVSDK's own timeouts.
     _OTHER = {1: ("geofence", "upload_geofence", "download_geofence"),

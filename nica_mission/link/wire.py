@@ -23,7 +23,7 @@ FLT32_MAX = 3.4028234663852886e38
 INT32 = (-2**31, 2**31 - 1)
 #: MISSION_COUNT.count is a uint16
 MAX_ITEMS = 65535
-_UINT = {"seq": 0xFFFF, "frame": 0xFF, "command": 0xFFFF, "current": 0xFF, "autocontinue": 0xFF,
+_UINT = {"frame": 0xFF, "command": 0xFFFF, "current": 0xFF, "autocontinue": 0xFF,
          "mission_type": 0xFF}
 
 
@@ -35,6 +35,8 @@ def wire_refusal(items, what: str = "the mission") -> str | None:
                 "stores that many (ArduPilot on a Pixhawk: about 718)")
     for it in items:
         where = f"{what}, item {it.seq}"
+        if not 0 <= it.seq < MAX_ITEMS:
+            return f"{where}: seq {it.seq} does not fit MISSION_ITEM_INT (0..{MAX_ITEMS - 1}: count is a uint16)"
         for name, top in _UINT.items():
             v = getattr(it, name)
             if not 0 <= v <= top:
