@@ -526,3 +526,37 @@ def test_tcpin_peer_closing_is_said():
     finally:
         stop.set()
         t.join(timeout=3)
+
+
+NUMBER = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([1e39, -1e39, 3.4e38, 1e-45]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(seq=st.integers(-1, 70000), frame=st.integers(-1, 300), command=st.integers(-1, 70000),
+       current=st.integers(-1, 300), autocontinue=st.integers(-1, 300), params=st.lists(NUMBER, min_size=5, max_size=5),
+       x=st.integers(-2**32, 2**32), y=st.integers(-2**32, 2**32))
+def test_wire_refusal_none_means_it_packs(seq, frame, command, current, autocontinue, params, x, y):
+    """What the wire check passes, pymavlink packs (the upload cannot fail half-way on a number); what it
+    refuses has a reason."""
+    from nica_mission.mission import MissionItem
+    from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+    it = MissionItem(seq, frame, command, current, autocontinue, *params[:4], x, y, params[4])
+    why = wire_refusal([it])
+    if why is None:
+        mav = dialect.MAVLink(None)
+        mav.mission_item_int_encode(1, 1, seq, frame, command, current, autocontinue, *params[:4], x, y,
+                                    params[4], 0).pack(mav)
+    else:
+        assert why.startswith("the mission, item")
+
+
+@settings(max_examples=300, deadline=None)
+@given(text=st.one_of(st.text(max_size=80), st.text(alphabet="0123456789abcdefABCDEFx ", max_size=140)))
+def test_signing_key_is_32_bytes_or_one_clear_refusal(text):
+    try:
+        key = signing_key_bytes(text)
+    except LinkError as exc:
+        assert str(exc).startswith("--signing-key: ") and "\n" not in str(exc)
+    else:
+        assert isinstance(key, bytes) and len(key) == 32
