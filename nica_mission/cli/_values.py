@@ -23,7 +23,7 @@ def bounded_number(low_exclusive: float, high: float, unit: str = ""):
             raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
         if not math.isfinite(v) or not low_exclusive < v <= high:
             raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number above {low_exclusive:g} and at "
-                                             f"most {high:g}{unit}")
+                                             f"most {high:,.0f}{unit}")
         return v
 
     parse.__name__ = "number"
