@@ -358,14 +358,17 @@ def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
     """Time from the first climb off the ground to the last touchdown: every climb from the ground, every leg
     (:func:`legs.flight_times_s`, the objective's law) and every landing descent, the last
     ``land_final_m`` of which at the autopilot's slow landing speed (ArduCopter LAND_SPEED, PX4
-    MPC_LAND_SPEED). None when a speed or rate is unknown."""
+    MPC_LAND_SPEED). None when a speed or rate is unknown. ArduCopter's terrain-following legs are timed at the
+    pace its terrain following allows (:class:`legs.TerrainFollower`, measured on ArduCopter 4.7 SITL)."""
     pairs = [(a, b) for path in flown.paths for a, b in zip(path[:-1], path[1:])]
     rates = [(b.speed_mps, b.climb_rate_mps, b.descent_rate_mps) for _, b in pairs]
     rates += [(p.speed_mps, p.climb_rate_mps, p.descent_rate_mps) for p in (*flown.takeoffs, *flown.touchdowns)]
     if not pairs or any(r is None or not r > 0 for rate in rates for r in rate):
         return None
     speed, climb, descent = (np.array(r) for r in zip(*rates[:len(pairs)]))
-    total = float(lg.flight_times_s(terrain, legs_of(pairs), speed, climb, descent).sum())
+    follower = lg.ARDUCOPTER_TERRAIN if flown.autopilot == "ardupilot" and flown.vehicle_type == "multirotor" \
+        else None
+    total = float(lg.flight_times_s(terrain, legs_of(pairs), speed, climb, descent, follower=follower).sum())
     for ground, path in zip(flown.takeoffs, flown.paths):
         total += takeoff_time_s(path[0].alt_amsl_m - ground.alt_amsl_m, ground.climb_rate_mps)
     lasts = [path[-1] for path in flown.paths]

@@ -6,7 +6,9 @@ line) from its first end to its second. Its altitude is, as the autopilot flies 
 * **straight** (MAV_FRAME_GLOBAL / _RELATIVE_ALT): linear between the end altitudes AMSL;
 * **terrain-following** (MAV_FRAME_GLOBAL_TERRAIN_ALT): the terrain under the vehicle (the DTM, bilinear
   between cell centres: what the terrain server hands the vehicle) plus the AGL target interpolated linearly
-  between the ends (ArduPilot's AP_Mission / AC_WPNav with terrain altitudes).
+  between the ends (ArduPilot's AP_Mission / AC_WPNav with terrain altitudes). Its *time* is ArduCopter's
+  (:class:`TerrainFollower`): over the ground the vehicle holds, AP_Terrain's grid, at the pace its terrain
+  offset allows.
 
 The *conservative terrain* at a point is the highest corner of the DTM quad (square between four cell centres)
 holding it: it bounds both the bilinear and the nearest-cell reading of the DTM there. The quads are exactly the
@@ -223,12 +225,61 @@ def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | No
     return rise, fall
 
 
+@dataclass(frozen=True)
+class TerrainFollower:
+    """ArduCopter's terrain following (AC_WPNav with terrain altitudes), the parameters its pace depends on.
+
+    AC_WPNav::advance_wp_target_along_track flies the leg's S-curve in altitudes above the terrain and adds
+    the terrain under the vehicle (AP_Terrain, :mod:`nica_mission.ap_terrain`) as a separate offset, shaped by
+    AC_PosControl::update_pos_offset_z: a square-root controller (AP_Math/control.cpp shape_pos_vel_accel) with
+    half of WPNAV_ACCEL_Z as its braking acceleration, capped at WPNAV_SPEED_UP / _DN. The shaped offset
+    therefore lags the terrain by ``e = r**2 / WPNAV_ACCEL_Z`` while the terrain under the vehicle rises or
+    falls at ``r`` m/s, and AC_PosControl::pos_offset_z_scaler slows the track in proportion once the
+    vertical error passes half of WPNAV_TER_MARGIN: speed x ``clip(2 - 2 e / margin, 0.01, 1)``.
+
+    Measured on ArduCopter 4.7 SITL (damavand, terrain frame, dataflash PSOT/PSCD): the lag was 1.07, 2.32,
+    3.97, 6.50 m at terrain rates of 1, 1.5, 2, 2.5 m/s (r**2: 1, 2.25, 4, 6.25); the shaped terrain rate
+    saturated at 2.54 m/s (median while climbing; 2.81 at the 99th percentile) although WPNAV_SPEED_UP was
+    4 m/s, and the vehicle spent 464 of 633 s in the air with the track slowed (median 7.8 m/s of 12).
+    So a terrain-following copter climbs with the terrain at full speed only up to ``sqrt(accel_z *
+    margin / 2)`` (2.2 m/s by default) and never faster than ``sqrt(accel_z * margin)`` (3.2 m/s), whatever
+    the climb rate it is given.
+    """
+
+    accel_z_mps2: float = 1.0       # WPNAV_ACCEL_Z (100 cm/s/s)
+    margin_m: float = 10.0          # WPNAV_TER_MARGIN
+    grid_spacing_m: float = 100.0   # TERRAIN_SPACING: the grid the vehicle follows
+    step_m: float = 10.0            # the followed profile is differenced at this step
+
+    def speeds_mps(self, track_mps, slope, climb_mps, descent_mps) -> np.ndarray:
+        """The steady horizontal speed over ground of the given terrain slope (rise per metre flown) when the
+        S-curve flies ``track_mps``: the largest ``v <= track_mps * scaler(e(v * slope))``, and the shaped
+        offset's rate ``v * |slope|`` within the climb or descent rate."""
+        v0, g2 = np.asarray(track_mps, float), np.asarray(slope, float) ** 2
+        a, m = self.accel_z_mps2, self.margin_m
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = 2.0 * v0 * g2 / (a * m)   # v = v0 (2 - 2 v^2 g^2 / (a m))  <=>  k v^2 + v - 2 v0 = 0
+            slowed = (np.sqrt(1.0 + 8.0 * k * v0) - 1.0) / (2.0 * k)
+            v = np.where(v0 * v0 * g2 <= 0.5 * a * m, v0, np.maximum(slowed, 0.01 * v0))
+            rate = np.where(np.asarray(slope) > 0, climb_mps, descent_mps)
+            return np.minimum(v, np.where(g2 > 0, rate / np.sqrt(g2), np.inf))
+
+
+#: ArduCopter's defaults (AC_WPNav.cpp, AP_Terrain.cpp)
+ARDUCOPTER_TERRAIN = TerrainFollower()
+
+
 def flight_times_s(terrain: Terrain, legs: Legs, speeds_mps, climb_rate_mps, descent_rate_mps,
-                   length_m: np.ndarray | None = None) -> np.ndarray:
+                   length_m: np.ndarray | None = None, follower: TerrainFollower | None = None) -> np.ndarray:
     """Time to fly each leg (trajectory.segment_times_s, the objective's law: horizontal motion at the speed,
-    vertical change at the climb or descent rate, the slower governs), over the flown profile: terrain-
-    following legs sampled every half cell, so the climbs the terrain forces are charged. Speed and rates are
-    one value or one per leg."""
+    vertical change at the climb or descent rate, the slower governs). Speed and rates are one value or one
+    per leg.
+
+    Terrain-following legs are timed over the flown profile. With ``follower`` (ArduCopter,
+    :class:`TerrainFollower`): over the ground the vehicle holds (AP_Terrain's grid, differenced every
+    ``follower.step_m``), each stretch at the S-curve's speed for the leg's own change of height above the
+    terrain (the objective's law on it) slowed by the terrain offset's lag; without it, the profile over the
+    DTM every half cell at the objective's law."""
     length = horizontal_lengths_m(terrain, legs) if length_m is None else np.asarray(length_m, float)
     speeds, climb, descent = (np.broadcast_to(np.asarray(v, float), length.shape)
                               for v in (speeds_mps, climb_rate_mps, descent_rate_mps))
@@ -237,13 +288,38 @@ def flight_times_s(terrain: Terrain, legs: Legs, speeds_mps, climb_rate_mps, des
     ends[:, 0, 2], ends[:, 1, 2] = legs.z0, legs.z1
     out = segment_times_s(ends, speeds[:, None], climb[:, None], descent[:, None])[:, 0]
     k = np.flatnonzero(legs.follow & (length > 0))
-    if k.size:
-        s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS)
-        same = s.leg[1:] == s.leg[:-1]
-        pts = np.column_stack([s.dist_m, np.zeros_like(s.dist_m), s.alt_m])
-        per = s.leg[:-1]
-        seg = segment_times_s(pts, speeds[k][per], climb[k][per], descent[k][per])
-        total = np.zeros(k.size)
-        np.add.at(total, s.leg[:-1][same], np.nan_to_num(seg[same]))
-        out[k] = total
+    if not k.size:
+        return out
+    if follower is not None:
+        out[k] = _followed_times_s(terrain, legs.take(k), length[k], out[k], climb[k], descent[k], follower)
+        return out
+    s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS)
+    same = s.leg[1:] == s.leg[:-1]
+    pts = np.column_stack([s.dist_m, np.zeros_like(s.dist_m), s.alt_m])
+    per = s.leg[:-1]
+    seg = segment_times_s(pts, speeds[k][per], climb[k][per], descent[k][per])
+    total = np.zeros(k.size)
+    np.add.at(total, s.leg[:-1][same], np.nan_to_num(seg[same]))
+    out[k] = total
     return out
+
+
+def _followed_times_s(terrain: Terrain, legs: Legs, length, straight_s, climb, descent,
+                      follower: TerrainFollower) -> np.ndarray:
+    """Terrain-following legs as ArduCopter flies them (:class:`TerrainFollower`); ``straight_s`` is each
+    leg's S-curve time for its change of height above the terrain alone."""
+    from ..ap_terrain import grid_height_m
+
+    s = sample(terrain, legs, step_cells=follower.step_m / terrain.cell_size_m)
+    ground = grid_height_m(terrain, s.lat_deg, s.lon_deg, follower.grid_spacing_m)
+    ground = np.where(np.isfinite(ground), ground, s.ground_m)   # a grid point off the DTM: the DTM
+    same = s.leg[1:] == s.leg[:-1]
+    per = s.leg[:-1]
+    dx = np.diff(s.dist_m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(dx > 0, np.diff(ground) / dx, 0.0)
+    track = length / straight_s   # the S-curve's horizontal speed (climb/descent-limited on the AGL change)
+    v = follower.speeds_mps(track[per], slope, climb[per], descent[per])
+    total = np.zeros(len(legs))
+    np.add.at(total, per[same], np.nan_to_num(dx[same] / v[same]))
+    return total

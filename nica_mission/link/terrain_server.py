@@ -25,7 +25,8 @@ So the point the vehicle associates with a height is the one at (north, east) = 
 corner in that same geometry, with X, Y the grid indices counted from the corner (``AP_Terrain``'s
 ``calculate_grid_info``). MAVProxy instead offsets from the block corner along a great circle, which differs by
 up to tens of metres in longitude far from the degree corner. A request whose corner is not on ArduPilot's
-block lattice (another autopilot) is answered with offsets from its own corner in the same geometry.
+block lattice (another autopilot) is answered with offsets from its own corner in the same geometry. The geometry
+is :mod:`nica_mission.ap_terrain`'s, which the flight model reads the vehicle's ground from.
 
 Heights are the DTM's bilinear heights (:meth:`Terrain.height_at_latlon`), rounded to the metre. A sub-block
 with a point outside the DTM is not answered (the vehicle then keeps asking and reports it pending).
@@ -39,29 +40,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..ap_terrain import LOCATION_SCALING_FACTOR, longitude_scale as _longitude_scale, offset as _offset
+from ..ap_terrain import degree_corner as _degree_corner
 from .commands import MAV_RESULT_ACCEPTED, set_message_interval
 
-LOCATION_SCALING_FACTOR = 0.011131884502145034   # metres per 1e-7 degree of latitude (ArduPilot)
-LOCATION_SCALING_FACTOR_INV = 89.83204953368922  # 1e-7 degree per metre
 BLOCK_SPACING_X = 24   # grid steps between block corners, north (TERRAIN_GRID_BLOCK_SPACING_X)
 BLOCK_SPACING_Y = 28   # east
 MUL_Y = 8              # sub-blocks per block row (east)
 ALL_BITS = (1 << 56) - 1
-
-
-def _longitude_scale(lat_e7):
-    return np.maximum(np.cos(np.radians(np.asarray(lat_e7, float) * 1e-7)), 0.01)
-
-
-def _offset(lat_e7, lon_e7, north_m, east_m):
-    """ArduPilot's ``Location::offset`` (without its int32 truncation): 1e-7 degree units, float."""
-    dlat = np.asarray(north_m, float) * LOCATION_SCALING_FACTOR_INV
-    dlon = np.asarray(east_m, float) * LOCATION_SCALING_FACTOR_INV / _longitude_scale(lat_e7 + dlat / 2)
-    return lat_e7 + dlat, lon_e7 + dlon
-
-
-def _degree_corner(v_e7: int) -> int:
-    return math.floor(v_e7 / 1e7) * 10_000_000
 
 
 def block_points(lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
