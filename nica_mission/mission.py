@@ -308,17 +308,19 @@ def speed_items(vehicle_type: str, autopilot: str, cruise_speed_mps: float, clim
 
 
 PARAMETER_UNITS = {"WPNAV_SPEED": "cm/s", "WPNAV_SPEED_UP": "cm/s", "WPNAV_SPEED_DN": "cm/s",
-                   "LAND_SPEED_HIGH": "cm/s"}  # the others m/s
+                   "LAND_SPEED_HIGH": "cm/s", "WPNAV_ACCEL_Z": "cm/s/s", "WPNAV_TER_MARGIN": "m",
+                   "TERRAIN_SPACING": "m"}  # the others m/s
 
 
 def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: float, climb_rate_mps: float,
-                       descent_rate_mps: float) -> dict[str, float]:
+                       descent_rate_mps: float, frame: str | None = None) -> dict[str, float]:
     """The vehicle parameters (in their own units) whose values the plan's speeds stand for.
 
     The mission sets these speeds (:func:`speed_items`), but the vehicle must be able to hold them, and they
     are what it flies wherever the mission's DO_CHANGE_SPEED does not apply (ArduCopter: WPNAV_* in cm/s,
     AC_WPNav.cpp; ArduPlane: AIRSPEED_CRUISE in m/s; PX4: MPC_XY_CRUISE, MPC_Z_V_AUTO_UP/DN, FW_AIRSPD_TRIM
-    in m/s).
+    in m/s). An ArduCopter mission in the terrain ``frame`` is timed at the pace of its terrain following,
+    which WPNAV_ACCEL_Z, WPNAV_TER_MARGIN and TERRAIN_SPACING set (:class:`flight.legs.TerrainFollower`).
     """
     if vehicle_type == "fixed_wing":
         return {"AIRSPEED_CRUISE": cruise_speed_mps} if autopilot == "ardupilot" else {"FW_AIRSPD_TRIM":
@@ -328,9 +330,15 @@ def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: floa
                 "MPC_Z_V_AUTO_DN": descent_rate_mps}
     # NAV_LAND descends at LAND_SPEED_HIGH (WPNAV_SPEED_DN's parameter value when 0), not at a DO_CHANGE_SPEED
     # descent rate (mode_land.cpp land_run_vertical_control; seen on ArduCopter 4.7 SITL)
-    return {"WPNAV_SPEED": round(cruise_speed_mps * 100.0, 1), "WPNAV_SPEED_UP": round(climb_rate_mps * 100.0, 1),
-            "WPNAV_SPEED_DN": round(descent_rate_mps * 100.0, 1),
-            "LAND_SPEED_HIGH": round(descent_rate_mps * 100.0, 1)}
+    params = {"WPNAV_SPEED": round(cruise_speed_mps * 100.0, 1), "WPNAV_SPEED_UP": round(climb_rate_mps * 100.0, 1),
+              "WPNAV_SPEED_DN": round(descent_rate_mps * 100.0, 1),
+              "LAND_SPEED_HIGH": round(descent_rate_mps * 100.0, 1)}
+    if frame == "terrain":
+        from .flight.legs import ARDUCOPTER_TERRAIN as f
+
+        params.update({"WPNAV_ACCEL_Z": round(f.accel_z_mps2 * 100.0, 1), "WPNAV_TER_MARGIN": f.margin_m,
+                       "TERRAIN_SPACING": f.grid_spacing_m})
+    return params
 
 
 def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, home, landing,
@@ -399,4 +407,4 @@ def summarize(mission: Mission, spec, report=None) -> dict:
             "adjusted_points": int(mission.metadata.get("adjusted_points", 0)),
             "vehicle_parameters": assumed_parameters(spec.vehicle.type, mission.autopilot,
                                                      spec.vehicle.cruise_speed_mps, spec.vehicle.climb_rate_mps,
-                                                     spec.vehicle.descent_rate_mps)}
+                                                     spec.vehicle.descent_rate_mps, spec.output.frame)}

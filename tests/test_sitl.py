@@ -221,8 +221,8 @@ def test_arducopter_honours_do_change_speed_ground_climb_and_descent(arducopter_
 
 @pytest.fixture(scope="module")
 def default_flight(tmp_path_factory):
-    """``nica-mission rehearse`` of the default mission (terrain frame) at speed-up 20, flown once: about 3-4
-    minutes of wall time (3,870 s planned)."""
+    """``nica-mission rehearse`` of the default mission (terrain frame) at speed-up 20, flown once: about 4-6
+    minutes of wall time (4,458 s planned, about 4,540 s flown)."""
     from nica_mission.mission import build_mission
     from nica_mission.planner import plan
     from nica_mission.spec import load_spec
@@ -249,12 +249,9 @@ def test_rehearse_flies_the_default_mission_clear_of_the_conservative_terrain(de
     assert out["segments_below"] == 0 and out["min_flown_clearance_m"] >= out["clearance_limit_m"], out
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the flight model's time (nica_mission.flight: the terrain-following profile sampled every half cell, each "
-    "stretch at the slower of the speed and the climb/descent rate) has no ArduCopter acceleration limits: over "
-    "the terrain frame ArduCopter slows its track to keep the vertical error small (AC_WPNav track scaler, "
-    "WPNAV_ACCEL_Z); measured 4,649 s flown against 3,962 s planned (+17 %); AMSL frame within 3 %"))
 def test_rehearse_flies_the_default_mission_within_10_percent_of_the_planned_time(default_flight):
+    """Done-when of issue 10 for the default mission (terrain frame): the flight model's time, with ArduCopter's
+    terrain-following pace (flight/legs.py TerrainFollower), is what the real autopilot flies."""
     out, code, _, _ = default_flight
     assert abs(out["time_error"]) <= 0.10, out
     assert code == 0
