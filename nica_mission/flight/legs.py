@@ -243,7 +243,11 @@ class TerrainFollower:
     4 m/s, and the vehicle spent 464 of 633 s in the air with the track slowed (median 7.8 m/s of 12).
     So a terrain-following copter climbs with the terrain at full speed only up to ``sqrt(accel_z *
     margin / 2)`` (2.2 m/s by default) and never faster than ``sqrt(accel_z * margin)`` (3.2 m/s), whatever
-    the climb rate it is given.
+    the climb rate it is given. The steady state of that law over the ground the vehicle holds gave every leg's
+    time within 1-5 s of the flown one on damavand (10 legs) and north_tehran (28 legs; 4,175 s against
+    4,228 s flown en route); the accelerations between stretches (WPNAV_ACCEL, WPNAV_ACCEL_Z, PSC_JERK_Z) are
+    left out. No mission item changes this pace: smoother AGL targets would not help, since the offset follows
+    the terrain under the vehicle, not the waypoints; WPNAV_TER_MARGIN and WPNAV_ACCEL_Z on the vehicle do.
     """
 
     accel_z_mps2: float = 1.0       # WPNAV_ACCEL_Z (100 cm/s/s)

@@ -3,7 +3,8 @@
 :func:`planned_flight_time_s` is the one place ``rehearse`` gets the figure it compares the flown time with:
 the flight model's (:func:`nica_mission.flight.checks.flight_time_s`, the same figure ``plan`` and
 ``validate`` print), over the path the vehicle flies, with the mission's own DO_CHANGE_SPEED items (speed
-types 0/1 horizontal, 2 climb, 3 descent), else the vehicle's defaults given by the caller.
+types 0/1 horizontal, 2 climb, 3 descent), else the vehicle's defaults given by the caller. ArduCopter's
+terrain-frame legs are timed at its terrain-following pace there (:class:`..flight.legs.TerrainFollower`).
 """
 
 from __future__ import annotations
