@@ -19,7 +19,7 @@ from ..errors import LinkError
 from ..link import LinkOptions, PymavlinkSession, UploadReport, Vehicle, resolve_autopilot, upload
 from ..link.commands import MAV_RESULT_ACCEPTED, set_message_interval
 from ..link.terrain_server import TerrainServer, TerrainStats, serve_terrain
-from ..mavlink import MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF
+from ..mavlink import FRAME_KIND, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF
 from ..mission import assumed_parameters
 from .autopilots import ADAPTERS, NotASimulator, SimulatorAutopilot, adapter_for
 from .planned import Speeds, mission_speeds, planned_flight_time_s
@@ -111,8 +111,10 @@ def rehearse(url: str, mission, terrain, *, clearance_m: float, speedup: float |
         defaults = rates or adapter.default_speeds(link, v)
         planned_speeds = mission_speeds(mission, defaults)
         planned_s = planned_flight_time_s(mission, terrain, defaults)
+        terrain_frame = any(FRAME_KIND.get(it.frame) == "terrain" for it in mission.mission_items)
         params = assumed_parameters(mission.vehicle_type, autopilot, planned_speeds.horizontal_mps,
-                                    planned_speeds.climb_mps, planned_speeds.descent_mps)
+                                    planned_speeds.climb_mps, planned_speeds.descent_mps,
+                                    "terrain" if terrain_frame else None)
         configured = adapter.configure(link, v, params)
         if configured:
             notify("set what the plan assumes and no mission item sets: "
