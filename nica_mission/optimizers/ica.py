@@ -93,9 +93,8 @@ class ICA(Optimizer):
             colonies = np.sort(self.rng.permutation(colonies)[:int(self.evaluate.remaining)])
         if colonies.size:
             moved = self.clip(self.assimilate(colonies))
-            self.revolve(colonies, moved)
-            self.X[colonies] = moved
-            self.f[colonies], self.cv[colonies] = self.evaluate(moved)
+            revolved = self.revolve(colonies, moved)
+            self.settle(colonies, moved, revolved)
             self.m = merit(self.f, self.cv)
         self.revolution_rate *= self.params["revolution_damping"]
         self.exchange(members)
@@ -118,6 +117,12 @@ class ICA(Optimizer):
         target = self.X.take(self.imperialist[self.empire[colonies]], axis=0)
         x = self.X.take(colonies, axis=0)
         return x + self.params["beta"] * self.rng.random(x.shape) * (target - x)
+
+    def settle(self, colonies: np.ndarray, moved: np.ndarray, revolved: np.ndarray) -> None:
+        """Evaluate the new positions ``moved`` of ``colonies`` and put the colonies there (``revolved``: the
+        ones revolution re-drew; NICA's greedy end-game keeps a colony where it was unless its move improved)."""
+        self.X[colonies] = moved
+        self.f[colonies], self.cv[colonies] = self.evaluate(moved)
 
     def revolve(self, colonies: np.ndarray, moved: np.ndarray) -> np.ndarray:
         """Re-draw ``round(rate * m)`` random rows of ``moved`` (the new positions of ``colonies``) uniformly

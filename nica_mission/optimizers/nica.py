@@ -137,7 +137,7 @@ import math
 
 import numpy as np
 
-from .base import checks
+from .base import checks, improves
 from .ica import ICA
 
 _PAPER_HALF_WIDTH = 10.0
@@ -176,6 +176,11 @@ class NICA(ICA):
                                      else "a number in [0, 1)")),
         "inertia": (None, _or_default(checks["non_negative"])),
         "kbest_end": (0.5, checks["fraction"]),
+        "kbest_start": (1.0, checks["fraction"]),
+        "revolution_share": (1.0, checks["fraction"]),
+        "revolution_scale": (0.0, checks["non_negative"]),
+        "mass": ("fitness", lambda v: None if v in ("fitness", "rank") else "'fitness' or 'rank'"),
+        "greedy": ("off", lambda v: None if v in ("off", "on", "late") else "'off', 'on' or 'late'"),
         "revolution_rate": (0.3, checks["fraction"]),
         "revolution_damping": (0.99, checks["fraction"]),
     }
@@ -204,9 +209,40 @@ class NICA(ICA):
 
     def revolve(self, colonies: np.ndarray, moved: np.ndarray) -> np.ndarray:
         """ICA's revolution; a re-drawn colony starts at rest."""
-        chosen = super().revolve(colonies, moved)
+        share = self.params["revolution_share"]
+        if share >= 1.0 or self.params["variant"] == "paper":
+            chosen = super().revolve(colonies, moved)
+        else:
+            k = int(round(self.revolution_rate * colonies.size))
+            if not k:
+                return colonies[:0]
+            rows = self.rng.permutation(colonies.size)[:k]
+            redraw = self.rng.random((k, self.dim)) < share
+            redraw[np.arange(k), self.rng.integers(0, self.dim, k)] = True     # at least one coordinate
+            sub = moved[rows]
+            if self.params["revolution_scale"] > 0:
+                fresh = sub + self.rng.standard_normal(sub.shape) * (self.params["revolution_scale"] * self._width)
+                fresh = self.clip(fresh)
+            else:
+                fresh = self.random_population(k)
+            moved[rows] = np.where(redraw, fresh, sub)
+            chosen = colonies[rows]
         self.velocity[chosen] = 0.0
         return chosen
+
+    def greedy_now(self) -> bool:
+        g = self.params["greedy"]
+        return g == "on" or (g == "late" and self.iteration - 1 >= self.kbest_generations())
+
+    def settle(self, colonies: np.ndarray, moved: np.ndarray, revolved: np.ndarray) -> None:
+        if self.params["variant"] == "paper" or not self.greedy_now():
+            return super().settle(colonies, moved, revolved)
+        f, cv = self.evaluate(moved)
+        keep = improves(f, cv, self.f[colonies], self.cv[colonies])
+        keep[np.searchsorted(colonies, revolved)] = True        # revolution re-draws regardless
+        idx = colonies[keep]
+        self.X[idx], self.f[idx], self.cv[idx] = moved[keep], f[keep], cv[keep]
+        self.velocity[colonies[~keep]] = 0.0
 
     def zeta(self) -> float:
         """Eq. (9) with t0 = 1."""
@@ -247,11 +283,11 @@ class NICA(ICA):
         fade = math.inf if damping >= 1.0 else 1.0 / (1.0 - damping)
         return max(min(self.params["kbest_end"] * (self.planned_iterations - 1), fade), 1.0)
 
-    def kbest(self) -> np.ndarray:
+    def kbest(self, ranks: bool = False) -> np.ndarray:
         """``strong[i]``: country i is one of the Kbest strongest members of its empire (GSA's shrinking set of
         attracting agents): every member at the first generation, falling linearly to the imperialist alone at
         :meth:`kbest_generations`, and the imperialist alone after that."""
-        frac = 1.0 - min(1.0, (self.iteration - 1) / self.kbest_generations())
+        frac = self.params["kbest_start"] * (1.0 - min(1.0, (self.iteration - 1) / self.kbest_generations()))
         empire = self.empire
         order = np.lexsort((self.m, empire))                                 # by empire, then best first
         sizes = np.bincount(empire, minlength=self.imperialist.size)
@@ -259,13 +295,19 @@ class NICA(ICA):
         rank = np.empty(empire.size, dtype=np.intp)
         rank[order] = np.arange(order.size) - np.repeat(start, sizes)
         k = np.maximum(1, np.ceil(frac * sizes).astype(np.intp))
+        if ranks:
+            return rank < k[empire], rank, sizes
         return rank < k[empire]
 
     def assimilate_repaired(self, colonies: np.ndarray) -> np.ndarray:
         """The repaired gravitational move (module docstring): a_i = G sum_{j in Kbest} rand_j C_j (x_j - x_i)
         with C renormalised over Kbest, per-coordinate U(0, 1) on a_i, velocity memory ``inertia``."""
         p = self.params
-        C = np.where(self.kbest(), self.powers(), 0.0)
+        if p["mass"] == "rank":
+            strong, rank, sizes = self.kbest(ranks=True)
+            C = np.where(strong, (sizes[self.empire] - rank).astype(float), 0.0)
+        else:
+            C = np.where(self.kbest(), self.powers(), 0.0)
         pull = self._members * C                                             # (n_emp, n): C_j in empire e
         total = pull.sum(axis=1, keepdims=True)
         if total.min() <= 0:                         # every Kbest member massless: the imperialist pulls
