@@ -71,6 +71,55 @@ def test_nica_kbest_shrinks_to_the_imperialist():
     assert counts[-1] == opt.imperialist.size                           # one attractor per empire
 
 
+def test_nica_greedy_colonies_never_get_worse_unless_revolution_redraws_them():
+    """greedy = 'on': a colony moves only where its move improves on it (revolution re-draws regardless)."""
+    opt = ALGORITHMS["nica"](population=30, greedy="on", revolution_rate=0.0)
+    seen = []
+
+    def watch(iteration, best):
+        seen.append((opt.colony_indices().copy(), opt.m.copy(), opt.empire.copy()))
+
+    minimize(Bowl(), opt, rng=2, max_iterations=15, callback=watch)
+    for (cols, before, _), (cols_after, after, _) in zip(seen, seen[1:]):
+        both = np.intersect1d(cols, cols_after)                   # colonies in both generations
+        assert np.all(after[both] <= before[both])
+
+
+def test_nica_partial_revolution_redraws_only_some_coordinates():
+    """revolution_share < 1: a revolving colony keeps most coordinates; with revolution_scale it moves by a
+    Gaussian step of that share of the box instead of a uniform re-draw."""
+    class Wide(Bowl):
+        lower = np.full(20, -5.0)
+        upper = np.full(20, 5.0)
+        CENTRE = np.zeros(20)
+
+        def evaluate(self, X):
+            return np.sum(X ** 2, axis=1)
+
+    for scale, largest in ((0.0, 10.0), (0.01, 0.5)):
+        opt = ALGORITHMS["nica"](population=40, revolution_share=0.1, revolution_scale=scale)
+        minimize(Wide(), opt, rng=0, max_iterations=1)
+        colonies = opt.colony_indices()
+        moved = opt.X[colonies].copy()
+        chosen = opt.revolve(colonies, moved)
+        rows = np.searchsorted(colonies, chosen)
+        changed = moved[rows] != opt.X[chosen]
+        assert chosen.size == round(opt.revolution_rate * colonies.size) > 0
+        assert changed.any(axis=1).all() and changed.sum(axis=1).max() < 20
+        assert np.abs(moved[rows] - opt.X[chosen]).max() <= largest
+
+
+def test_nica_kbest_start_and_rank_masses():
+    """kbest_start: the share of an empire attracting at the first generation; mass = 'rank': masses by rank."""
+    opt = ALGORITHMS["nica"](population=30, kbest_start=0.25)
+    minimize(Bowl(), opt, rng=0, max_iterations=1)
+    opt.iteration = 1                                   # kbest() of the first generation
+    sizes = np.bincount(opt.empire)
+    assert opt.kbest().sum() == np.maximum(1, np.ceil(0.25 * sizes)).sum()
+    res = minimize(Bowl(), "nica", rng=1, max_iterations=100, population=40, mass="rank")
+    assert res.fun < 1e-3
+
+
 def test_nica_paper_variant_keeps_table2():
     nica = ALGORITHMS["nica"](variant="paper").params
     assert (nica["zeta0"], nica["alpha"], nica["inertia"]) == (10.0, 0.3, 1.0)
