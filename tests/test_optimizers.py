@@ -110,12 +110,15 @@ def test_nica_partial_revolution_redraws_only_some_coordinates():
 
 
 def test_nica_kbest_start_and_rank_masses():
-    """kbest_start: the share of an empire attracting at the first generation; mass = 'rank': masses by rank."""
+    """kbest_start / kbest_min: the share of an empire attracting at the first generation and the attractors
+    left at the end; mass = 'rank': masses by rank."""
     opt = ALGORITHMS["nica"](population=30, kbest_start=0.25)
     minimize(Bowl(), opt, rng=0, max_iterations=1)
     opt.iteration = 1                                   # kbest() of the first generation
     sizes = np.bincount(opt.empire)
     assert opt.kbest().sum() == np.maximum(1, np.ceil(0.25 * sizes)).sum()
+    opt.params["kbest_min"], opt.iteration = 2, 10 ** 6                # long after Kbest's end: 2 per empire
+    assert opt.kbest().sum() == np.minimum(2, sizes).sum()
     res = minimize(Bowl(), "nica", rng=1, max_iterations=100, population=40, mass="rank")
     assert res.fun < 1e-3
 

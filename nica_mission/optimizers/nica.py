@@ -126,6 +126,43 @@ PSO 130, the paper's NICA 21. On F1-F4 (Table 3's budget) the repaired NICA hits
 10-D functions: Rastrigin 2.0 (ICA 17.4, GA 5.8), Ackley 0.05 (ICA 0.005), Griewank 0.16 (ICA 0.14),
 Schwefel 535 (GA 366, ICA 711).
 
+Study options (off by default: the defaults above are bit-identical with and without them; each measured,
+none adopted). They answer why NICA's median on the shipped White Mountains mission stays about 1 % above
+the GA's (README, "Where NICA stands"), and were chosen from the gravitational search and ICA literature:
+
+* ``greedy``: ``"on"``, a colony moves only where its move improves on it (by Deb's rule; revolution
+  re-draws regardless), the greedy one-to-one selection of differential evolution and of memory-keeping GSA
+  variants such as PSOGSA; ``"late"``, only once Kbest is the imperialist alone (the end-game).
+* ``revolution_share`` < 1: a revolving colony re-draws only that share of its coordinates (at least one),
+  as mealpy's OriginalICA revolves a share of the variables; ``revolution_scale`` > 0 makes the re-draw a
+  Gaussian step of that share of the box (the GA's mutation) instead of uniform.
+* ``kbest_start``: the share of an empire attracting at the first generation (1: GSA's every agent);
+  ``kbest_min``: the attractors left at the end (GSA's reference code ends at 2 % of the agents, not 1).
+* ``mass = "rank"``: masses from the rank within the empire instead of eq. (11)'s linear scale (one very
+  infeasible member makes every feasible member's c_i about 1).
+
+What was measured. White Mountains has two route families: a detour south of the high ground (the six free
+control points' mean y about 0.43 of the box, 15.48 km) and the line over it (mean y 0.52, 15.22 km, about
+15 s faster). Following the best route of seeds 0-3 every few generations: the GA finds the southern family
+first and then crosses to the northern one in 3 of 4 runs (between generations 60 and 100; the fourth is
+north from generation 20), ICA is north early in 2 and crosses late in 1, NICA crosses in 1 (generations
+60-100) and stays south in 3; at three times the budget (60,100 evaluations, 4 seeds) NICA still ends north
+in 1 of 4 (median 1454.3 s), the GA in 4 of 4 (1438.7 s). Medians over seeds 0-5 at the spec's budget of 20,100
+evaluations (in brackets the runs ending below 1445 s, i.e. north): shipped NICA 1455.4 (1), GA 1439.7 (6),
+ICA 1451.7 (1); greedy on 1454.9 (0), late 1454.8 (1); a uniform re-draw of 0.3 of the coordinates 1455.8
+(0), with greedy late 1455.5 (0); Gaussian revolution (share 0.2, sigma 0.1 of the box, the GA's mutation)
+1455.9 (1), with greedy 1454.5 (1); the same with a revolution that does not fade (revolution_damping 1)
+1455.5 (1), with greedy 1455.2 (2); every colony mutated every generation, greedy 1457.8 (1); kbest_end 0.25
+1456.2 (1); the imperialist alone from the start (kbest_end 0) 1457.7 (1); kbest_start 0.1, 0.3, 0.5: 1456.5
+(1), 1449.7 (2), 1455.5 (1); kbest_min 2 and 3: 1455.7 and 1455.2 (1 each); G = 2, 3, 5, 6: 1460.4, 1459.5,
+1455.9, 1455.1; rank masses 1458.0 (0). Every change moves which seeds end north, none how many (0-2 of 6,
+as the shipped 1): by generation 80 one empire is left (ICA's competition), and colonies contracting on one
+imperialist rarely cross to the other family, where the GA's 100 survivors of (mu + lambda) hold points of
+both and its crossover combines them. On F1-F4
+and the held-out functions (20 runs, 100 generations, hits of 240) none improves: shipped 151, greedy on 144,
+late 149, kbest_start 0.3 144, 0.5 146. So no default changed; closing the gap would take an elitist pool
+of distinct routes, which is the GA, not the paper's gravitational assimilation inside ICA's empires.
+
 Nothing here was tuned on the shipped missions: F1-F4, the held-out functions (Rastrigin, Ackley, Griewank,
 Schwefel in 2 and 10 dimensions, optimizers/functions.py) and the random routes chose every value; the
 shipped missions' figures are in the README, measured afterwards.
@@ -177,6 +214,7 @@ class NICA(ICA):
         "inertia": (None, _or_default(checks["non_negative"])),
         "kbest_end": (0.5, checks["fraction"]),
         "kbest_start": (1.0, checks["fraction"]),
+        "kbest_min": (1, checks["positive_int"]),
         "revolution_share": (1.0, checks["fraction"]),
         "revolution_scale": (0.0, checks["non_negative"]),
         "mass": ("fitness", lambda v: None if v in ("fitness", "rank") else "'fitness' or 'rank'"),
@@ -294,7 +332,7 @@ class NICA(ICA):
         start = np.cumsum(sizes) - sizes
         rank = np.empty(empire.size, dtype=np.intp)
         rank[order] = np.arange(order.size) - np.repeat(start, sizes)
-        k = np.maximum(1, np.ceil(frac * sizes).astype(np.intp))
+        k = np.maximum(self.params["kbest_min"], np.ceil(frac * sizes).astype(np.intp))
         if ranks:
             return rank < k[empire], rank, sizes
         return rank < k[empire]
