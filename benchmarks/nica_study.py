@@ -1,7 +1,7 @@
 """The measurements behind the NICA docstring: variants of an algorithm on F1-F4 and on held-out functions.
 
     python benchmarks/nica_study.py                                  # shipped NICA vs the paper's vs ICA
-    python benchmarks/nica_study.py --config "k0:nica:kbest_final=0" --config "k1:nica:kbest_final=1"
+    python benchmarks/nica_study.py --config "gl:nica:greedy='late'" --config "k2:nica:kbest_min=2"
     python benchmarks/nica_study.py --suite held-out --runs 10 --iterations 300
 
 A config is ``LABEL:ALGORITHM[:KEY=VALUE,...]`` (values parsed as Python literals). Per function it prints the

@@ -155,7 +155,8 @@ ICA 1451.7 (1); greedy on 1454.9 (0), late 1454.8 (1); a uniform re-draw of 0.3 
 1455.5 (1), with greedy 1455.2 (2); every colony mutated every generation, greedy 1457.8 (1); kbest_end 0.25
 1456.2 (1); the imperialist alone from the start (kbest_end 0) 1457.7 (1); kbest_start 0.1, 0.3, 0.5: 1456.5
 (1), 1449.7 (2), 1455.5 (1); kbest_min 2 and 3: 1455.7 and 1455.2 (1 each); G = 2, 3, 5, 6: 1460.4, 1459.5,
-1455.9, 1455.1; rank masses 1458.0 (0). Every change moves which seeds end north, none how many (0-2 of 6,
+1455.9, 1455.1; rank masses 1458.0 (0) (the medians: ``python benchmarks/planner_routes.py --shipped --specs
+missions/white_mountains.toml --runs 6 --config "gon:nica:greedy='on'" ...``, the same seeds and budget). Every change moves which seeds end north, none how many (0-2 of 6,
 as the shipped 1): by generation 80 one empire is left (ICA's competition), and colonies contracting on one
 imperialist rarely cross to the other family, where the GA's 100 survivors of (mu + lambda) hold points of
 both and its crossover combines them. On F1-F4
