@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 #: weights of the constraints in ``Violations.total`` (planner.py), and their units
-_WEIGHT = {"clearance_m": 1.0, "turn_deg": 10.0, "ceiling_m": 1.0, "outside": 1.0e4, "gradient_deg": 10.0}
+_WEIGHT = {"clearance_m": 1.0, "turn_deg": 10.0, "ceiling_m": 1.0, "outside": 1.0e4, "gradient_deg": 10.0,
+           "airspace_m": 1.0}
 _NAME = {"clearance_m": "clearance", "turn_deg": "turn", "ceiling_m": "ceiling", "outside": "outside",
-         "gradient_deg": "gradient"}
+         "gradient_deg": "gradient", "airspace_m": "airspace"}
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,7 @@ class BindingConstraint:
     length_m: float
     limit: float | None
     terrain_top_m: float | None = None
+    zone: str | None = None       # airspace: the zone's description (nica_mission.airspace.Zone.describe)
 
     def short(self) -> str:
         """A few words for a figure label (the numbers of :meth:`describe`)."""
@@ -50,6 +52,8 @@ class BindingConstraint:
             return f"clearance {self.amount:.0f} m short of S_d ({depth})"
         if self.constraint == "outside":
             return f"outside: {self.amount:.0%} off the DTM"
+        if self.constraint == "airspace":
+            return f"airspace: {self.amount:.0f} m into {self.zone.split(' (')[0]}"
         return f"{self.constraint} {self.amount:.{1 if self.unit == 'deg' else 0}f} {self.unit} over"
 
     def describe(self) -> str:
@@ -65,6 +69,9 @@ class BindingConstraint:
                     f"(curve at {self.alt_amsl_m:,.0f} m) {where}")
         if self.constraint == "turn":
             return f"turn: {self.amount:.1f} deg beyond the {self.limit:g} deg turn limit {where}"
+        if self.constraint == "airspace":
+            return (f"airspace: {self.amount:.0f} m into {self.zone} with its buffer (curve at "
+                    f"{self.alt_amsl_m:,.0f} m AMSL) {where}")
         if self.constraint == "gradient":
             return f"gradient: {self.amount:.1f} deg steeper than the vehicle can climb or descend {where}"
         return f"outside: {self.amount:.0%} of the path off the DTM or over nodata, first {where}"
@@ -79,11 +86,11 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
     total = float(dist[-1])
     found = []
 
-    def add(key, amount, unit, i, limit, top=None):
+    def add(key, amount, unit, i, limit, top=None, zone=None):
         lat, lon = problem.terrain.latlon_from_local(pts[i, 0], pts[i, 1])
-        found.append((_WEIGHT[key] * float(getattr(d.violations, key)[0]), BindingConstraint(
+        found.append((_WEIGHT[key] * float(np.ravel(getattr(d.violations, key))[0]), BindingConstraint(
             _NAME[key], float(amount), unit, int(i), float(lat), float(lon), float(pts[i, 2]), float(dist[i]),
-            total, limit, None if top is None or not math.isfinite(top) else float(top))))
+            total, limit, None if top is None or not math.isfinite(top) else float(top), zone)))
 
     deficit = s.clearance_deficit_m[0]
     if deficit.max() > 0:
@@ -102,4 +109,9 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
     if grad.size and grad.max() > 0:
         i = int(np.argmax(grad))
         add("gradient_deg", grad[i], "deg", i + 1 if i + 1 < pts.shape[0] else i, None)
+    if s.airspace_depth_m is not None and s.airspace_depth_m[0].max() > 0:
+        i = int(np.argmax(s.airspace_depth_m[0]))
+        lz = problem.airspace.zones[int(s.airspace_zone[0, i])]
+        add("airspace_m", s.airspace_depth_m[0, i], "m", i, problem.airspace.airspace.buffer_m,
+            zone=("the operating area " if lz.inclusion else "") + lz.zone.describe())
     return [b for _, b in sorted(found, key=lambda t: -t[0])]

@@ -23,6 +23,11 @@ Objective and constraints (eq. 16, with the paper's stated goal of minimum missi
 * ``turn_deg``: turn angle theta_{i,i+1} beyond theta_s;
 * ``ceiling_m``: altitude beyond A^L;
 * ``outside``: share of samples off the DTM or over nodata;
+* ``airspace_m`` (spec ``[airspace]``, nica_mission.airspace): per sample, how deep it is inside an exclusion
+  zone (or outside the operating area) grown by the buffer and by half the curve's longest sample spacing
+  (the samples' polyline then stays ``buffer_m`` clear: every point of it lies within half a segment of a
+  sample), a volume honoured against the curve's altitude; max + mean over the samples, as the clearance.
+  The conversion proves the flown legs exactly (airspace.leg_breaches);
 * ``gradient_deg`` (fixed wing only): climb angle beyond atan(climb rate / cruise speed), or descent angle
   beyond atan(descent rate / cruise speed): ``Limits.climb_gradient`` / ``descent_gradient``, the rule
   ``validate`` and ``follow`` apply (a multirotor slows down instead, which the objective already charges).
@@ -60,21 +65,22 @@ class Violations:
     ceiling_m: np.ndarray
     outside: np.ndarray
     gradient_deg: np.ndarray
+    airspace_m: np.ndarray | float = 0.0     # metres into a buffered no-fly zone (or out of the area)
 
     @property
     def total(self) -> np.ndarray:
         """The constraint violation handed to the optimizers: one weighted sum (m, with 10 m per degree and
         1e4 for the whole curve off the DTM), 0 when feasible."""
         return (self.clearance_m + 10.0 * self.turn_deg + self.ceiling_m + 1.0e4 * self.outside
-                + 10.0 * self.gradient_deg)
+                + 10.0 * self.gradient_deg + self.airspace_m)
 
     @property
     def feasible(self) -> np.ndarray:
         return self.total <= 0.0
 
     def row(self, i: int) -> dict:
-        return {k: float(getattr(self, k)[i]) for k in ("clearance_m", "turn_deg", "ceiling_m", "outside",
-                                                         "gradient_deg")}
+        return {k: float(np.broadcast_to(getattr(self, k), self.clearance_m.shape)[i])
+                for k in ("clearance_m", "turn_deg", "ceiling_m", "outside", "gradient_deg", "airspace_m")}
 
 
 @dataclass(frozen=True)
@@ -90,6 +96,8 @@ class SampleViolations:
     ceiling_excess_m: np.ndarray
     outside: np.ndarray           # bool
     gradient_excess_deg: np.ndarray
+    airspace_depth_m: np.ndarray | None = None   # (pop, S) metres into a buffered zone; None without airspace
+    airspace_zone: np.ndarray | None = None      # (pop, S) index of that zone in PlanningProblem.airspace.zones
 
 
 @dataclass(frozen=True)
@@ -148,6 +156,7 @@ class PlanningProblem:
         self.max_gradient_deg = ((math.degrees(math.atan(limits.climb_gradient)),
                                   math.degrees(math.atan(limits.descent_gradient)))
                                  if v.type == "fixed_wing" else None)
+        self.airspace = self._airspace()
 
     def _endpoint(self, latlon, key) -> np.ndarray:
         lat, lon = latlon
@@ -156,6 +165,28 @@ class PlanningProblem:
             raise TerrainError(f"{key}: ({lat:g}, {lon:g}) is outside the DTM {self.terrain.path} or over nodata")
         x, y = self.terrain.local_from_latlon(lat, lon)
         return np.array([float(x), float(y), h + self.spec.constraints.takeoff_agl_m])
+
+    def _airspace(self):
+        """The spec's zones in the local frame, None without any; an end point inside a buffered zone (or its
+        vertical takeoff or landing column through a volume) makes every mission impossible: a bad spec."""
+        from .airspace import LocalAirspace
+
+        a = self.spec.airspace
+        if a.empty:
+            return None
+        local = LocalAirspace.build(a, self.terrain)
+        for key, p in (("launch", self.launch_local), ("landing", self.landing_local)):
+            ground = p[2] - self.spec.constraints.takeoff_agl_m
+            column = np.array([[p[0], p[1], ground], [p[0], p[1], p[2]], [p[0], p[1], 0.5 * (ground + p[2])]])
+            depth, which = local.depth_m(column)
+            if depth.max() > 0:
+                z = local.zones[int(which[int(np.argmax(depth))])]
+                how = "outside" if z.inclusion else "inside"
+                lat, lon = getattr(self.spec.mission, key)
+                raise SpecError(f"mission.{key}: ({lat:g}, {lon:g}) is {how} {z.zone.describe()} with the "
+                                f"{a.buffer_m:g} m buffer (by {depth.max():.0f} m): no mission can "
+                                f"{'take off' if key == 'launch' else 'land'} there")
+        return local
 
     def _search_box(self) -> LocalBox:
         return search_box(self.spec, self.terrain)
@@ -206,9 +237,15 @@ class PlanningProblem:
             angle = tr.climb_angles_deg(pts)
             gradient_excess = np.maximum(0.0, np.maximum(angle - up, -angle - down))
         gradient = gradient_excess.max(axis=1)
-        viol = Violations(clearance, turn, ceiling, outside, gradient)
+        depth = which = None
+        airspace = 0.0
+        if self.airspace is not None:
+            half_step = 0.5 * np.hypot(*np.diff(pts[..., :2], axis=1).transpose(2, 0, 1)).max(axis=1)
+            depth, which = self.airspace.depth_m(pts, half_step[:, None])
+            airspace = depth.max(axis=1) + depth.mean(axis=1)
+        viol = Violations(clearance, turn, ceiling, outside, gradient, airspace_m=airspace)
         samples = SampleViolations(pts, np.where(off, np.nan, terrain_top), deficit, turn_excess, ceiling_excess,
-                                   off, gradient_excess) if per_sample else None
+                                   off, gradient_excess, depth, which) if per_sample else None
         return Details(time_s, length, viol, samples)
 
     def evaluate(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

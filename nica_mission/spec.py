@@ -11,6 +11,10 @@ Sections and keys (``missions/north_tehran.toml`` is a complete example)::
                   plus the chosen algorithm's own options (e.g. zeta0, alpha for NICA)
     [output]      frame ("terrain" | "amsl" | "relative"), autopilot ("ardupilot" | "px4"),
                   waypoint_tolerance_m
+    [airspace]    (optional) buffer_m (lateral, metres), inclusion = [[lat, lon], ...] (the operating area),
+                  file = "zones.geojson" (GeoJSON, KML or a .plan's geoFence: nica_mission.airspace)
+    [[airspace.exclusion]]  (any number) polygon = [[lat, lon], ...] or center = [lat, lon] + radius_m,
+                  optional floor_amsl_m / ceiling_amsl_m (a 3-D volume), optional name
 
 Unknown sections or keys are errors, not ignored: a typo must not silently fall back to a default.
 
@@ -34,7 +38,8 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
-from .errors import SpecError
+from .airspace import NO_AIRSPACE, Airspace, Zone
+from .errors import FormatError, SpecError
 
 VEHICLE_TYPES = ("multirotor", "fixed_wing")
 FRAMES = ("terrain", "amsl", "relative")
@@ -92,6 +97,7 @@ class MissionSpec:
     planner: PlannerSection
     output: OutputSection
     source: str = ""
+    airspace: Airspace = NO_AIRSPACE
 
     def replace(self, section: str, **changes) -> "MissionSpec":
         """A copy with some keys of one section changed, re-validated (used for CLI overrides)."""
@@ -104,7 +110,7 @@ class MissionSpec:
         for sec in raw.values():
             for k in [k for k, v in sec.items() if v is None]:
                 del sec[k]
-        return _build(raw, base_dir=None, source=self.source)
+        return dataclasses.replace(_build(raw, base_dir=None, source=self.source), airspace=self.airspace)
 
 
 def _number(path: str, value: Any, *, positive=False, non_negative=False, integer=False, low=None, high=None):
@@ -171,8 +177,8 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
     if "network" in raw:
         raise SpecError("[network]: a network of routes; plan it with plan-batch")
     for name in raw:
-        if name not in _SECTIONS:
-            raise SpecError(f"[{name}]: unknown section (allowed: {', '.join(_SECTIONS)})")
+        if name not in _SECTIONS and name != "airspace":
+            raise SpecError(f"[{name}]: unknown section (allowed: {', '.join(_SECTIONS + ('airspace',))})")
         if not isinstance(raw[name], dict):
             raise SpecError(f"{name}: expected a table, got {raw[name]!r}")
     if "mission" not in raw:
@@ -250,7 +256,77 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
 
     if output.frame == "terrain" and not rules_for(output.autopilot).terrain_frame:
         raise SpecError(f"output.frame: {frame_refusal(output.autopilot)}; use frame = \"amsl\" (or --frame amsl)")
-    return MissionSpec(mission, vehicle, constraints, planner, output, source=source)
+    airspace = _airspace(raw.get("airspace"), base_dir)
+    return MissionSpec(mission, vehicle, constraints, planner, output, source=source, airspace=airspace)
+
+
+_AIRSPACE_KEYS = ("buffer_m", "inclusion", "file", "exclusion")
+_ZONE_KEYS = ("name", "polygon", "center", "radius_m", "floor_amsl_m", "ceiling_amsl_m")
+
+
+def _polygon(path: str, value: Any) -> tuple[tuple[float, float], ...]:
+    if not isinstance(value, list) or len(value) < 3:
+        raise SpecError(f"{path}: expected a polygon [[lat, lon], ...] of at least 3 vertices, got {value!r}")
+    verts = [_latlon(f"{path}[{i}]", v) for i, v in enumerate(value)]
+    if len(verts) > 3 and verts[0] == verts[-1]:
+        verts = verts[:-1]          # a closed ring: the closing vertex is the first again
+    if len(set(verts)) < 3:
+        raise SpecError(f"{path}: a polygon needs at least 3 distinct vertices")
+    return tuple(verts)
+
+
+def _airspace(raw: Any, base_dir: str | None) -> Airspace:
+    """The ``[airspace]`` section (nica_mission.airspace): every key checked, zones named for messages."""
+    if raw is None:
+        return NO_AIRSPACE
+    if not isinstance(raw, dict):
+        raise SpecError(f"airspace: expected a table, got {raw!r}")
+    _check_keys("airspace", raw, _AIRSPACE_KEYS)
+    buffer_m = _number("airspace.buffer_m", raw.get("buffer_m", 0.0), non_negative=True, high=100_000)
+    table = raw.get("exclusion", [])
+    if not isinstance(table, list) or not all(isinstance(z, dict) for z in table):
+        raise SpecError(f"airspace.exclusion: expected [[airspace.exclusion]] tables, got {table!r}")
+    exclusions, inclusions = [], []
+    for i, z in enumerate(table):
+        key = f"airspace.exclusion[{i}]"
+        _check_keys(key, z, _ZONE_KEYS)
+        name = _text(f"{key}.name", z["name"]) if "name" in z else key
+        band = {k: None if k not in z else _number(f"{key}.{k}", z[k], low=-500, high=20000)
+                for k in ("floor_amsl_m", "ceiling_amsl_m")}
+        if None not in band.values() and band["floor_amsl_m"] >= band["ceiling_amsl_m"]:
+            raise SpecError(f"{key}.floor_amsl_m: {band['floor_amsl_m']:g} m must be below ceiling_amsl_m "
+                            f"{band['ceiling_amsl_m']:g} m")
+        if ("polygon" in z) == ("center" in z):
+            raise SpecError(f"{key}: give either polygon = [[lat, lon], ...] or center = [lat, lon] with radius_m")
+        if "polygon" in z:
+            if "radius_m" in z:
+                raise SpecError(f"{key}.radius_m: only for a circle (center = [lat, lon]), not a polygon")
+            exclusions.append(Zone(name, vertices=_polygon(f"{key}.polygon", z["polygon"]), **band))
+        else:
+            if "radius_m" not in z:
+                raise SpecError(f"{key}.radius_m: missing (the circle's radius in metres)")
+            exclusions.append(Zone(name, center=_latlon(f"{key}.center", z["center"]),
+                                   radius_m=_number(f"{key}.radius_m", z["radius_m"], positive=True, high=1e6),
+                                   **band))
+    if "inclusion" in raw:
+        inclusions.append(Zone("airspace.inclusion", vertices=_polygon("airspace.inclusion", raw["inclusion"])))
+    if "file" in raw:
+        path = _text("airspace.file", raw["file"])
+        if base_dir is not None and not os.path.isabs(path):
+            path = os.path.normpath(os.path.join(base_dir, path))
+        try:
+            from .airspace import read_zone_file
+
+            exc_zones, inc_zones = read_zone_file(path)
+        except FormatError as exc:
+            raise SpecError(f"airspace.file: {exc}") from None
+        exclusions += exc_zones
+        inclusions += inc_zones
+    names = [z.name for z in exclusions + inclusions]
+    dup = next((n for n in names if names.count(n) > 1), None)
+    if dup is not None:
+        raise SpecError(f"airspace: two zones are named {dup!r}; every zone needs its own name")
+    return Airspace(tuple(exclusions), tuple(inclusions), buffer_m)
 
 
 def _algorithm_names():

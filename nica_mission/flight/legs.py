@@ -74,6 +74,8 @@ class LegFigures:
     max_alt_m: np.ndarray
     t_max_alt: np.ndarray
     top_m: np.ndarray
+    #: the lowest flown altitude AMSL of each leg (the airspace proof: over a no-fly volume's ceiling)
+    min_alt_m: np.ndarray | None = None
 
     @property
     def min_clearance_m(self) -> float:
@@ -122,7 +124,7 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
-        return LegFigures(e, e, e, e, e)
+        return LegFigures(e, e, e, e, e, e)
     leg, ta, tb, u0, v0, du, dv = _pieces(terrain, legs)
     tm = 0.5 * (ta + tb)
     top = terrain.quad_max_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
@@ -158,7 +160,9 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     t_max = ta[j] + (tb[j] - ta[j]) * s_high[j]
     top_leg = np.full(n, -np.inf)
     np.maximum.at(top_leg, leg, top)
-    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg)
+    low_leg = np.full(n, np.inf)
+    np.minimum.at(low_leg, leg, low)
+    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, low_leg)
 
 
 @dataclass(frozen=True, eq=False)
