@@ -263,11 +263,14 @@ def _slab(ax, ay, dx, dy, ex0, ey0, ex1, ey1, r):
     return (lo, hi) if lo <= hi else None
 
 
-def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None = None) -> list[ZoneBreach]:
+def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None = None,
+                 extra_radius_m=None) -> list[ZoneBreach]:
     """Every breach of the flown ``legs`` (flight.legs.Legs) against ``airspace``: a 2-D zone by
     flight/geofence.fence_hits with each leg widened by the buffer (exact); a volume by the flown altitude
     over the part of the leg within the buffered footprint (flight.legs.evaluate, exact), which must stay
-    under the floor or over the ceiling throughout."""
+    under the floor or over the ceiling throughout. ``extra_radius_m`` (per leg) widens legs further (a
+    loiter circle: a zero-length leg of its radius), and such a leg breaches a volume wherever it meets its
+    footprint, whatever its altitude (conservative: its altitude over the circle is not modelled here)."""
     from .flight.geofence import BOUNDARY_TOLERANCE_M, fence_hits
     from .flight.legs import Legs, evaluate
 
@@ -278,7 +281,8 @@ def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None 
     x1, y1 = (np.asarray(a, float) for a in terrain.local_from_latlon(legs.lat1, legs.lon1))
     seg = np.column_stack([x0, y0, x1, y1])
     buf = airspace.buffer_m
-    radii = np.full(len(legs), buf)
+    extra = np.zeros(len(legs)) if extra_radius_m is None else np.asarray(extra_radius_m, float)
+    radii = buf + extra
     out: list[ZoneBreach] = []
     for lz in local.zones:
         z = lz.zone
@@ -290,6 +294,10 @@ def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None 
                                "leaves" if lz.inclusion else "enters") for h in hits]
             continue
         for k in sorted({h.index for h in hits}):
+            if extra[k] > 0:
+                h = next(h for h in hits if h.index == k)
+                out.append(ZoneBreach(k, z, False, h.t, h.margin_m, "circles within the footprint of"))
+                continue
             span = _line_interval(*seg[k], lz, buf + BOUNDARY_TOLERANCE_M)
             if span is None:
                 continue
@@ -306,6 +314,43 @@ def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None 
             out.append(ZoneBreach(k, z, False, 0.5 * (t0 + t1), max(gaps),
                                   f"flies {lo:.0f}-{hi:.0f} m AMSL inside the footprint of"))
     return sorted(out, key=lambda b: b.index)
+
+
+def airspace_violations(flown, airspace: Airspace, terrain) -> list:
+    """``fence`` violations (flight.checks.Violation) of a flown mission (flight.model.fly) against the spec's
+    airspace: every flown leg, jump leg, loiter circle, and the vertical takeoff and landing columns (which
+    matter for volumes), by :func:`leg_breaches`."""
+    from .flight.checks import Violation
+    from .flight.model import legs_of
+
+    legs = [(a, b, "leg") for path in flown.paths for a, b in zip(path[:-1], path[1:])]
+    legs += [(a, b, "leg") for a, b, _, _ in flown.jumps if b is not None]
+    legs += [(g, path[0], "climb") for g, path in zip(flown.takeoffs, flown.paths)]
+    lasts = [path[-1] for path in flown.paths]
+    legs += [(p, td, "descent") for td in flown.touchdowns for p in lasts if p.seq == td.seq]
+    legs += [(path[0], path[0], "point") for path in flown.paths if len(path) == 1]
+    legs += [(lo.point, lo.point, "loiter") for lo in flown.loiters]
+    radii = [0.0] * (len(legs) - len(flown.loiters)) + [lo.radius_m for lo in flown.loiters]
+    if not legs:
+        return []
+    out = []
+    buf = airspace.buffer_m
+    for b in leg_breaches(terrain, legs_of([(p, q) for p, q, _ in legs]), airspace, extra_radius_m=radii):
+        p, q, kind = legs[b.index]
+        t = b.t
+        lat = p.lat_deg + (q.lat_deg - p.lat_deg) * t
+        lon = p.lon_deg + (q.lon_deg - p.lon_deg) * t
+        alt = p.alt_amsl_m + (q.alt_amsl_m - p.alt_amsl_m) * t
+        what = {"leg": f"the leg {p.seq}->{q.seq}", "climb": f"the vertical takeoff climb to seq {q.seq}",
+                "descent": f"the vertical landing descent at seq {q.seq}", "point": f"the position of seq {p.seq}",
+                "loiter": f"the loiter circle at seq {p.seq}"}[kind]
+        area = "the operating area " if b.inclusion else ""
+        msg = f"{what} {b.detail} {area}{b.zone.describe()}" + (f" (buffer {buf:g} m)" if buf else "")
+        seq = p.seq if t < 0.5 else q.seq
+        out.append(Violation("fence", seq, float(lat), float(lon), float(alt) if math.isfinite(alt) else None,
+                             b.margin_m, "m" if b.margin_m is not None else "", msg,
+                             (p.seq, q.seq) if kind == "leg" else None))
+    return out
 
 
 def _sub_leg(legs, k: int, t0: float, t1: float):

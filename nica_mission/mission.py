@@ -19,6 +19,12 @@ Conversion (:func:`build_mission`)
    (:func:`_lift`); a terrain-following leg over the ceiling has
    its higher AGL target lowered where that end keeps S_d. In the terrain frame every waypoint starts at
    least S_d above its own quad's highest corner.
+   With airspace (spec ``[airspace]``), every leg is also proven outside every no-fly zone with the buffer
+   (:func:`nica_mission.airspace.leg_breaches`: flight/geofence.py's exact segment tests; for a volume the
+   flown altitude over the part of the leg inside its footprint, by the same flight model); a breaching leg
+   gets the curve point in its middle, and where a leg between neighbouring curve points still breaches the
+   mission is refused naming the zone (the optimiser's curve itself is too close: its samples are kept clear
+   by the buffer plus half their spacing, so this is rare).
 
 4. Items: for ArduPilot a home item at seq 0 (replaced by the vehicle's own home, MAVLINK.md), then
    NAV_TAKEOFF at the launch, the NAV_WAYPOINTs (the last one above the landing station) and NAV_LAND.
@@ -191,7 +197,7 @@ class Waypoint:
 
 
 def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: float, max_turn_deg: float,
-                    ceiling_amsl_m: float, tolerance_m: float) -> tuple[list[Waypoint], dict]:
+                    ceiling_amsl_m: float, tolerance_m: float, airspace=None) -> tuple[list[Waypoint], dict]:
     """Dense curve -> safe waypoints (steps 1-3 of the module docstring). Returns waypoints and notes.
 
     Every candidate leg is judged by :func:`nica_mission.flight.legs.evaluate`, the flight model ``validate``
@@ -216,15 +222,27 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
         alt = np.where(low, top + clearance_m, alt)
     idx = list(rdp_indices(np.column_stack([dense[:, :2], alt]), tolerance_m))
     spacing_m = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).mean())
+    local = None
+    if airspace is not None and not airspace.empty:
+        from .airspace import LocalAirspace, leg_breaches
+
+        local = LocalAirspace.build(airspace, terrain)
     for _ in range(200):
         legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow)
         fig = evaluate(terrain, legs)
         turn = turn_angles(terrain, lat[idx], lon[idx], alt[idx], legs.follow)
         bad_turn = [k + 1 for k in np.flatnonzero(turn > max_turn_deg)]
         bad_leg = np.flatnonzero((fig.clearance_m < clearance_m) | (fig.max_alt_m > ceiling_amsl_m))
-        if not bad_turn and bad_leg.size == 0:
+        breaches = [] if local is None else leg_breaches(terrain, legs, airspace, local)
+        if not bad_turn and bad_leg.size == 0 and not breaches:
             break
         new_idx = _split(idx, bad_turn) if bad_turn else list(idx)
+        for br in breaches:
+            a, b = idx[br.index], idx[br.index + 1]
+            if b - a <= 1:
+                raise MissionError(f"the planned curve {br.detail} {br.zone.describe()} near "
+                                   f"{lat[a]:.5f}, {lon[a]:.5f} (buffer {airspace.buffer_m:g} m)")
+            new_idx.append((a + b) // 2)
         for leg in bad_leg:
             a, b = idx[leg], idx[leg + 1]
             high = fig.max_alt_m[leg] > ceiling_amsl_m
@@ -263,12 +281,12 @@ def build_mission(plan_result) -> Mission:
     check_frame(o.autopilot, o.frame)
     wps, notes = build_waypoints(plan_result.trajectory, terrain, frame=o.frame, clearance_m=c.clearance_m,
                                  max_turn_deg=c.max_turn_deg, ceiling_amsl_m=c.ceiling_amsl_m,
-                                 tolerance_m=o.waypoint_tolerance_m)
+                                 tolerance_m=o.waypoint_tolerance_m, airspace=spec.airspace)
     home_lat, home_lon = spec.mission.launch
     home_alt = round(float(terrain.height_at_latlon(home_lat, home_lon)), 3)
     land_lat, land_lon = spec.mission.landing
     land_ground = float(terrain.height_at_latlon(land_lat, land_lon))
-    return items_from_waypoints(
+    mission = items_from_waypoints(
         wps, frame=o.frame, autopilot=o.autopilot, vehicle_type=spec.vehicle.type,
         home=(home_lat, home_lon, home_alt), landing=(land_lat, land_lon, land_ground),
         cruise_speed_mps=spec.vehicle.cruise_speed_mps, climb_rate_mps=spec.vehicle.climb_rate_mps,
@@ -276,6 +294,8 @@ def build_mission(plan_result) -> Mission:
         # QGC times multirotor missions with hoverSpeed: the spec's cruise speed is what the vehicle flies.
         hover_speed_mps=spec.vehicle.cruise_speed_mps if spec.vehicle.type == "multirotor" else 5.0,
         metadata={**notes, "waypoints": wps})
+    # The zones a vehicle fence can hold go with the mission (.plan geoFence, upload): nica_mission.airspace.
+    return mission if spec.airspace.empty else replace(mission, fence=spec.airspace.geofence())
 
 
 def frame_altitude(wp: Waypoint, frame: str, home_alt_amsl_m: float) -> float:

@@ -106,12 +106,9 @@ def flown_legs(pts, home, firmware):
     return legs
 
 
-def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25):
-    """Return a list of problems (empty when the mission is safe)."""
-    raster = Raster(dtm_path)
-    pts, home, firmware = nav_points(plan_path)
-    problems = []
-    assert pts[0][4] == 22 and pts[-1][4] == 21, "takeoff first, land last"
+def flown_samples(pts, home, firmware, raster, step_cells=0.25):
+    """Every flown leg resampled every ``step_cells`` arc-seconds: (leg, kind, lat, lon, flown AMSL, conservative
+    terrain), or (leg, kind, None, ...) for a leg leaving the DTM."""
     cell_deg = 1.0 / 3600.0  # finer than any shipped DTM's cell
     prev_end = None  # flown altitude AMSL where the previous leg ended
     for k, (lat0, lon0, lat1, lon1, z0, z1, kind) in enumerate(flown_legs(pts, home, firmware)):
@@ -122,7 +119,7 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
         bilinear, nearest = raster.read(la, lo)
         top = raster.conservative(la, lo)
         if np.isnan(top).any() or np.isnan(bilinear).any():
-            problems.append(f"leg {k}: leaves the DTM")
+            yield k, kind, None, None, None, None
             continue
         assert (top >= bilinear - 1e-9).all() and (top >= nearest).all()
         if kind == "level":
@@ -135,6 +132,19 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
             z0 = prev_end if z0 is None else z0
             amsl = z0 + (z1 - z0) * t
         prev_end = float(amsl[-1])
+        yield k, kind, la, lo, amsl, top
+
+
+def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25):
+    """Return a list of problems (empty when the mission is safe)."""
+    raster = Raster(dtm_path)
+    pts, home, firmware = nav_points(plan_path)
+    problems = []
+    assert pts[0][4] == 22 and pts[-1][4] == 21, "takeoff first, land last"
+    for k, kind, la, lo, amsl, top in flown_samples(pts, home, firmware, raster, step_cells):
+        if la is None:
+            problems.append(f"leg {k}: leaves the DTM")
+            continue
         clear = amsl - top
         if clear.min() < clearance_m - 1e-6:
             problems.append(f"leg {k} ({kind}): clearance {clear.min():.2f} m above the conservative terrain "
@@ -160,4 +170,107 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
         ang = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
         if ang > max_turn_deg + 0.5:  # local-frame vs ellipsoid azimuths differ by a fraction of a degree
             problems.append(f"waypoint {k + 1}: turn {ang:.1f} deg > {max_turn_deg}")
+    return problems
+
+
+# ----- airspace ----------------------------------------------------------------------------------------------
+def spec_zones(spec_path):
+    """The no-fly zones and operating areas of a spec, read from its TOML (and GeoJSON zone file) directly:
+    [(kind, shape, floor, ceiling, name)] with kind "exclusion"/"inclusion", shape ("circle", lat, lon, r) or
+    ("polygon", [(lat, lon), ...]); and the buffer in metres."""
+    import os
+    import tomllib
+
+    with open(spec_path, "rb") as fh:
+        air = tomllib.load(fh).get("airspace", {})
+    zones = []
+    for z in air.get("exclusion", []):
+        shape = (("circle", z["center"][0], z["center"][1], z["radius_m"]) if "center" in z
+                 else ("polygon", [tuple(v) for v in z["polygon"]]))
+        zones.append(("exclusion", shape, z.get("floor_amsl_m"), z.get("ceiling_amsl_m"), z.get("name", "")))
+    if "inclusion" in air:
+        zones.append(("inclusion", ("polygon", [tuple(v) for v in air["inclusion"]]), None, None, "inclusion"))
+    if "file" in air:
+        with open(os.path.join(os.path.dirname(spec_path), air["file"])) as fh:
+            doc = json.load(fh)
+        for f in doc["features"]:
+            g, props = f["geometry"], f.get("properties", {})
+            kind = "inclusion" if props.get("inclusion") else "exclusion"
+            if g["type"] == "Point":
+                shape = ("circle", g["coordinates"][1], g["coordinates"][0], props["radius_m"])
+            else:
+                shape = ("polygon", [(lat, lon) for lon, lat, *_ in g["coordinates"][0]])
+            zones.append((kind, shape, props.get("floor_amsl_m"), props.get("ceiling_amsl_m"), props.get("name", "")))
+    return zones, float(air.get("buffer_m", 0.0))
+
+
+def _plane_distance(lat, lon, shape):
+    """Signed distance (m, negative inside) of points to a zone, on the ellipsoid for a circle, and for a
+    polygon in an azimuthal equidistant plane centred on it (distances from its centre are exact there)."""
+    from pyproj import Proj
+
+    if shape[0] == "circle":
+        _, clat, clon, r = shape
+        _, _, d = _GEOD.inv(np.full(lat.shape, clon), np.full(lat.shape, clat), lon, lat)
+        return d - r
+    verts = shape[1]
+    if verts[0] == verts[-1]:
+        verts = verts[:-1]
+    vlat = np.array([v[0] for v in verts])
+    vlon = np.array([v[1] for v in verts])
+    proj = Proj(proj="aeqd", lat_0=float(vlat.mean()), lon_0=float(vlon.mean()), ellps="WGS84")
+    vx, vy = proj(vlon, vlat)
+    px, py = proj(lon, lat)
+    px, py = np.asarray(px), np.asarray(py)
+    best = np.full(px.shape, np.inf)
+    inside = np.zeros(px.shape, bool)
+    for i in range(len(vx)):
+        ax, ay, bx, by = vx[i], vy[i], vx[(i + 1) % len(vx)], vy[(i + 1) % len(vx)]
+        ex, ey = bx - ax, by - ay
+        t = np.clip(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0, 1)
+        best = np.minimum(best, np.hypot(ax + t * ex - px, ay + t * ey - py))
+        crosses = (ay > py) != (by > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = ax + (py - ay) * ex / (ey if ey != 0 else np.inf)
+        inside ^= crosses & (px < xc)
+    return np.where(inside, -best, best)
+
+
+def check_zones(plan_path, dtm_path, spec_path, *, step_cells=0.25):
+    """Every flown sample (and the vertical takeoff and landing at the ends) against every zone of the spec:
+    no sample within the buffer of an exclusion zone's footprint while between its floor and ceiling, none
+    within the buffer of the operating area's edge or outside it. A list of problems (empty when clear)."""
+    raster = Raster(dtm_path)
+    zones, buffer_m = spec_zones(spec_path)
+    pts, home, firmware = nav_points(plan_path)
+    lat, lon, amsl = [], [], []
+    for k, kind, la, lo, alt, top in flown_samples(pts, home, firmware, raster, step_cells):
+        if la is not None:
+            lat.append(la), lon.append(lo), amsl.append(alt)
+    # the vertical columns: the climb at home from the ground, the descent at the landing to the ground
+    ground_home = float(raster.read(home[0], home[1])[0])
+    land = pts[-1]
+    ground_land = float(raster.read(land[0], land[1])[0])
+    first_alt, last_alt = float(amsl[0][0]), float(amsl[-1][-1])
+    for (la, lo), lo_alt, hi_alt in (((home[0], home[1]), ground_home, first_alt),
+                                     ((land[0], land[1]), ground_land, last_alt)):
+        col = np.linspace(lo_alt, hi_alt, 50)
+        lat.append(np.full(50, la)), lon.append(np.full(50, lo)), amsl.append(col)
+    lat, lon, amsl = (np.concatenate(a) for a in (lat, lon, amsl))
+    problems = []
+    for kind, shape, floor, ceiling, name in zones:
+        d = _plane_distance(lat, lon, shape)
+        if kind == "inclusion":
+            bad = d > -buffer_m
+        else:
+            bad = d < buffer_m
+            if floor is not None:
+                bad &= amsl >= floor
+            if ceiling is not None:
+                bad &= amsl <= ceiling
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            problems.append(f"{kind} zone {name!r}: {int(bad.sum())} flown samples within the {buffer_m:g} m "
+                            f"buffer, first at {lat[i]:.6f}, {lon[i]:.6f}, {amsl[i]:.0f} m AMSL "
+                            f"({d[i]:+.1f} m from its edge)")
     return problems

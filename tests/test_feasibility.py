@@ -1,13 +1,14 @@
 """Every shipped spec, seeds 0-9, every frame its autopilot takes: the emitted mission is safe by an
 independent referee (tests/independent.py: the conservative terrain along the flown path, from the raw
-raster) and by ``validate``."""
+raster) and by ``validate``; a spec with ``[airspace]`` also keeps every flown sample outside every zone with
+its buffer, by the referee's own zone check (independent.check_zones)."""
 
 import os
 
 import pytest
 
 from conftest import shipped_specs
-from independent import check_plan
+from independent import check_plan, check_zones
 from nica_mission.cli import main
 from nica_mission.mavlink import rules_for
 from nica_mission.spec import load_spec
@@ -36,5 +37,8 @@ def test_every_seed_emits_a_safe_mission(spec_path, frame, tmp_path, capsys):
         problems = check_plan(out, spec.mission.dtm, clearance_m=c.clearance_m, max_turn_deg=c.max_turn_deg,
                               ceiling_amsl_m=c.ceiling_amsl_m)
         assert problems == [], f"seed {seed}: {problems[:5]}"
+        if not spec.airspace.empty:
+            zones = check_zones(out, spec.mission.dtm, spec_path)
+            assert zones == [], f"seed {seed}: {zones[:5]}"
         assert main(["validate", str(out), "--spec", spec_path]) == 0, f"seed {seed}: validate refuses it"
         capsys.readouterr()

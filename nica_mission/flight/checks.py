@@ -13,7 +13,10 @@ interior points: horizontal between terrain-following legs, 3-D otherwise, as th
 ``climb`` / ``descent`` (the steepest altitude change of a leg against ``rate / speed`` times its horizontal
 length: the margin is the metres the vehicle falls short), ``takeoff``, ``unsupported`` (a command or frame
 the autopilot or this model cannot fly), ``fence`` (a flown leg or loiter circle leaving an inclusion zone or
-entering an exclusion zone of the mission's geofence, or a rally point outside it: :mod:`.geofence`).
+entering an exclusion zone of the mission's geofence, or a rally point outside it: :mod:`.geofence`; and,
+given ``Limits.airspace`` (a spec's ``[airspace]``), a flown leg, loiter or vertical takeoff/landing within
+the buffer of a no-fly zone, through a no-fly volume between its floor and ceiling, or within the buffer of
+the operating area's edge: :func:`nica_mission.airspace.airspace_violations`).
 
 Gradients are checked for fixed wings (which cannot slow down to keep a steep path) and, for any vehicle,
 when the limits ask for it (``Limits.check_gradients``). A multirotor slows its horizontal motion to hold a
@@ -73,6 +76,7 @@ class Limits:
     speed_mps: float | None = None           # None: the plan's (DO_CHANGE_SPEED, cruise or hover speed)
     vehicle_type: str | None = None          # None: the plan's
     check_gradients: bool | None = None      # None: fixed wings only
+    airspace: object | None = None           # nica_mission.airspace.Airspace: no-fly zones, with buffer
 
     def __post_init__(self):
         _positive("clearance_m", self.clearance_m, allow_zero=True)
@@ -87,7 +91,8 @@ class Limits:
         c, v = spec.constraints, spec.vehicle
         base = dict(clearance_m=c.clearance_m, max_turn_deg=c.max_turn_deg, ceiling_amsl_m=c.ceiling_amsl_m,
                     climb_rate_mps=v.climb_rate_mps, descent_rate_mps=v.descent_rate_mps,
-                    speed_mps=v.cruise_speed_mps, vehicle_type=v.type)
+                    speed_mps=v.cruise_speed_mps, vehicle_type=v.type,
+                    airspace=None if spec.airspace.empty else spec.airspace)
         base.update({k: val for k, val in overrides.items() if val is not None})
         return cls(**base)
 
@@ -102,7 +107,12 @@ class Limits:
             self.descent_rate_mps / self.speed_mps
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        if self.airspace is not None:
+            out["airspace"] = {"buffer_m": self.airspace.buffer_m,
+                               "exclusions": [z.describe() for z in self.airspace.exclusions],
+                               "inclusions": [z.describe() for z in self.airspace.inclusions]}
+        return out
 
 
 @dataclass(frozen=True)
@@ -288,6 +298,14 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
         notes.append(f"geofence: {len(fence.polygons)} polygons and {len(fence.circles)} circles checked "
                      "horizontally on every flown leg and loiter circle (an altitude fence is a vehicle "
                      "parameter, FENCE_ALT_MAX, not part of the plan)")
+    if limits.airspace is not None:
+        from ..airspace import airspace_violations
+
+        viol += airspace_violations(flown, limits.airspace, terrain)
+        a = limits.airspace
+        notes.append(f"airspace: {len(a.exclusions)} no-fly zones ({len(a.volumes)} with floor or ceiling) and "
+                     f"{len(a.inclusions)} operating areas checked on every flown leg with a {a.buffer_m:g} m "
+                     "buffer")
     viol.sort(key=lambda v: (v.seq, v.kind))
     return ValidationReport(
         violations=tuple(_dedupe(viol)), notes=tuple(notes), limits=limits, flown=flown,
