@@ -191,6 +191,106 @@ class PlanningProblem:
     def _search_box(self) -> LocalBox:
         return search_box(self.spec, self.terrain)
 
+    #: share of the first population seeded from the grid path around the zones (initial_points)
+    seed_fraction = 0.1
+    #: nodes of the coarse grid along the search box's longer side
+    seed_grid_nodes = 80
+
+    def initial_points(self, n: int, rng: np.random.Generator) -> np.ndarray | None:
+        """Decision vectors to put into the first population (the optimizers' hook, optimizers/base.py), or
+        None: without airspace none, so plans without zones are unchanged bit for bit.
+
+        With airspace, ``seed_fraction`` of the population starts from the shortest path on a coarse grid
+        over the search box around the buffered zones (every grid node whose column meets a zone grown by
+        the buffer and one and a half grid steps is removed; Dijkstra on the 8-connected rest,
+        scipy.sparse.csgraph), fitted by the Bezier curve's free control points in least squares (arc-length
+        parameter), each control point raised by the clearance deficit of the samples it weighs most on until the
+        curve clears the terrain (capped at the ceiling),
+        the first exactly and the others jittered (2 % of the box). A uniform random population (the
+        optimizers' own) crosses a zone on the line about as often as not, and NICA, ICA, PSO and GA still
+        found a way round in every run measured on the shipped no-fly spec (benchmarks/airspace.py prints
+        the feasible rate and mission time with and without the seeds); the seeds are a floor for harder
+        airspace, where the gap between zones is narrow and a random curve rarely threads it."""
+        if self.airspace is None or self.seed_fraction <= 0:
+            return None
+        path = self._grid_path()
+        if path is None:
+            return None
+        u = self._fit_control_points(path)
+        m = max(1, int(round(self.seed_fraction * n)))
+        out = np.repeat(u[None, :], m, axis=0)
+        out[1:] += rng.normal(0.0, 0.02, size=out[1:].shape)
+        return np.clip(out, 0.0, 1.0)
+
+    def _grid_path(self) -> np.ndarray | None:
+        """The shortest 8-connected path (local x, y) from launch to landing on the coarse grid (see
+        :meth:`initial_points`), or None when the zones leave no way round."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        b = self.box
+        step = max(b.x_max_m - b.x_min_m, b.y_max_m - b.y_min_m) / (self.seed_grid_nodes - 1)
+        xs = np.arange(b.x_min_m, b.x_max_m + 0.5 * step, step)
+        ys = np.arange(b.y_min_m, b.y_max_m + 0.5 * step, step)
+        X, Y = np.meshgrid(xs, ys)
+        free = ~self.airspace.blocked_xy(X, Y, 1.5 * step)
+        ny, nx = X.shape
+        ids = np.arange(X.size).reshape(ny, nx)
+        rows, cols, w = [], [], []
+        for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+            a = ids[max(0, -dy):ny - max(0, dy), max(0, -dx):nx - max(0, dx)]
+            c = ids[max(0, dy):ny + min(0, dy) or None, max(0, dx):nx + min(0, dx) or None]
+            ok = free.ravel()[a.ravel()] & free.ravel()[c.ravel()]
+            rows.append(a.ravel()[ok])
+            cols.append(c.ravel()[ok])
+            w.append(np.full(int(ok.sum()), step * math.hypot(dx, dy)))
+        graph = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
+                           shape=(X.size, X.size)).tocsr()
+        pos = np.column_stack([X.ravel(), Y.ravel()])
+
+        def nearest_free(p):
+            d = np.where(free.ravel(), np.hypot(*(pos - p[:2]).T), np.inf)
+            return int(np.argmin(d))
+
+        start, goal = nearest_free(self.launch_local), nearest_free(self.landing_local)
+        dist, pred = dijkstra(graph, directed=False, indices=start, return_predecessors=True)
+        if not math.isfinite(dist[goal]):
+            return None
+        chain = [goal]
+        while chain[-1] != start:
+            chain.append(int(pred[chain[-1]]))
+        return np.vstack([self.launch_local[:2], pos[chain[::-1]], self.landing_local[:2]])
+
+    def _fit_control_points(self, path: np.ndarray) -> np.ndarray:
+        """Decision vector of the Bezier curve whose free control points fit ``path`` (least squares at the
+        path's arc-length fractions), each raised until the curve clears the terrain by S_d."""
+        seg = np.hypot(*np.diff(path, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-9)
+        t = np.linspace(0.0, 1.0, 4 * (self.k + 2))
+        q = np.column_stack([np.interp(t, s, path[:, 0]), np.interp(t, s, path[:, 1])])
+        B = tr.bernstein_matrix(self.k + 1, t)
+        rhs = q - np.outer(B[:, 0], self.launch_local[:2]) - np.outer(B[:, -1], self.landing_local[:2])
+        inner, *_ = np.linalg.lstsq(B[:, 1:-1], rhs, rcond=None)
+        b = self.box
+        u = np.empty((self.k, 3))
+        u[:, 0] = (inner[:, 0] - b.x_min_m) / (b.x_max_m - b.x_min_m)
+        u[:, 1] = (inner[:, 1] - b.y_min_m) / (b.y_max_m - b.y_min_m)
+        u[:, 2] = 0.0
+        u = np.clip(u, 0.0, 1.0)
+        # Altitudes: raise each control point by the largest clearance deficit of the samples it weighs most
+        # on, until the curve clears the terrain (or the ceiling stops it): a few passes.
+        nearest = np.argmax(self._basis[:, 1:-1], axis=1)
+        span = self.ceiling_amsl_m - self.z_low_m
+        for _ in range(30):
+            d = self.details(u.reshape(1, -1), per_sample=True)
+            deficit = d.samples.clearance_deficit_m[0]
+            if deficit.max() <= 0:
+                break
+            lift = np.zeros(self.k)
+            np.maximum.at(lift, nearest, deficit)
+            u[:, 2] = np.minimum(1.0, u[:, 2] + 1.5 * lift / span)
+        return u.ravel()
+
     # ----- decoding ------------------------------------------------------------------------------------
     def control_points(self, U: np.ndarray) -> np.ndarray:
         """Decision vectors (pop, 3k) -> control points (pop, k + 2, 3), local metres, z AMSL."""

@@ -165,7 +165,8 @@ def figure_data(mission, terrain, report) -> dict:
             g["dist_m"], g["alt_amsl_m"] = float(dd), float(alt if alt is not None and math.isfinite(alt) else zz)
             g["short"] = "; ".join(dict.fromkeys(short_violation(v, lim) for v in g["violations"]))
     return {"profile": prof, "state": state, "items": labels, "climbs": climbs, "descents": descents,
-            "highest": highest, "violations": groups, "findings": findings(mission, report)}
+            "highest": highest, "violations": groups, "findings": findings(mission, report),
+            "fence": getattr(mission, "fence", None)}
 
 
 def findings(mission, report, *, planned_time_s: float | None = None, max_listed: int = MAX_LISTED) -> list[str]:
@@ -400,6 +401,7 @@ def draw_map(ax, terrain, report, *, data: dict, title: str | None = None, color
         X, Y = _xy_dtm(terrain, prof["lat_deg"], prof["lon_deg"])
         ax.plot(X, Y, color="white", lw=4.2, solid_capstyle="round", zorder=3)
         _coloured_line(ax, X, Y, data["state"])
+    draw_zones(ax, terrain, report.limits.airspace, data.get("fence"))
     _item_markers(ax, terrain, data["items"], (left, right, bottom, top))
     home = report.home
     if any(home[:2]):
@@ -413,6 +415,65 @@ def draw_map(ax, terrain, report, *, data: dict, title: str | None = None, color
     _scale_bar(ax, terrain, left, right, bottom, top, corners[0])
     _map_legend(ax)
     ax.set_title(title or "map: flown path over the hillshaded DTM", fontsize=11)
+
+
+_ZONE_COLOR, _AREA_COLOR = "#c2185b", "#1b5e20"
+
+
+def draw_zones(ax, terrain, airspace=None, fence=None) -> None:
+    """Outlines of the no-fly zones (solid; a volume dotted, labelled with its floor and ceiling), the
+    operating area (green) and, dashed, their buffer (nica_mission.airspace); without a spec's airspace the
+    mission's own geofence. Drawn under the path, over the terrain."""
+    from .airspace import Airspace, LocalAirspace, Zone
+
+    if airspace is None and fence is not None and not fence.empty:
+        airspace = Airspace(tuple(Zone(f"fence polygon {i}", vertices=p.vertices)
+                                  for i, p in enumerate(fence.polygons, 1) if not p.inclusion)
+                            + tuple(Zone(f"fence circle {i}", center=c.center, radius_m=c.radius_m)
+                                    for i, c in enumerate(fence.circles, 1) if not c.inclusion),
+                            tuple(Zone(f"fence inclusion {i}", vertices=p.vertices)
+                                  for i, p in enumerate(fence.polygons, 1) if p.inclusion))
+    if airspace is None or airspace.empty:
+        return
+    local = LocalAirspace.build(airspace, terrain)
+    ang = np.linspace(0.0, 2 * np.pi, 181)
+    outlines = []
+    for lz in local.zones:
+        if lz.zone.is_circle:
+            x, y = lz.cx + lz.zone.radius_m * np.cos(ang), lz.cy + lz.zone.radius_m * np.sin(ang)
+        else:
+            x, y = np.r_[lz.vx, lz.vx[:1]], np.r_[lz.vy, lz.vy[:1]]
+        outlines.append((lz, x, y))
+        lat, lon = terrain.latlon_from_local(x, y)
+        X, Y = _xy_dtm(terrain, lat, lon)
+        color = _AREA_COLOR if lz.inclusion else _ZONE_COLOR
+        label = ("operating area" if lz.inclusion else "no-fly volume (floor/ceiling)" if lz.zone.is_volume
+                 else "no-fly zone")
+        ax.plot(X, Y, color=color, lw=1.6, ls=":" if lz.zone.is_volume else "-", zorder=2.6, label=label)
+        if not lz.inclusion:
+            ax.fill(X, Y, color=color, alpha=0.12 if not lz.zone.is_volume else 0.06, lw=0, zorder=2.5)
+            band = ""
+            if lz.zone.is_volume:
+                lo = "GND" if lz.zone.floor_amsl_m is None else f"{lz.zone.floor_amsl_m:,.0f}"
+                hi = "" if lz.zone.ceiling_amsl_m is None else f"{lz.zone.ceiling_amsl_m:,.0f}"
+                band = f"\n{lo}-{hi} m AMSL"
+            ax.annotate(lz.zone.name + band, (float(np.mean(X[:-1])), float(np.mean(Y[:-1]))), ha="center",
+                        va="center", fontsize=7, color=color, zorder=2.7,
+                        bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.6))
+    buf = airspace.buffer_m
+    if buf > 0:
+        # the buffered boundary: the level set of the distance to each zone, on a local grid around it
+        for lz, x, y in outlines:
+            pad = 2 * buf + 0.05 * max(np.ptp(x), np.ptp(y))
+            gx, gy = np.meshgrid(np.linspace(x.min() - pad, x.max() + pad, 160),
+                                 np.linspace(y.min() - pad, y.max() + pad, 160))
+            lat, lon = terrain.latlon_from_local(gx, gy)
+            X, Y = _xy_dtm(terrain, lat, lon)
+            level = -buf if lz.inclusion else buf
+            ax.contour(X.reshape(gx.shape), Y.reshape(gx.shape), lz.signed_distance_m(gx, gy), levels=[level],
+                       colors=[_AREA_COLOR if lz.inclusion else _ZONE_COLOR], linewidths=0.9,
+                       linestyles="--", zorder=2.6)
+        ax.plot([], [], color=_ZONE_COLOR, lw=0.9, ls="--", label=f"buffer {buf:g} m")
 
 
 def _map_legend(ax):
@@ -827,6 +888,7 @@ def curve_figure(result, binding, *, algorithm: str = ""):
     fig, axes = _layout(plt, True, title, map_shape(terrain, lat, lon))
     ax = axes["map"]
     left, right, bottom, top = terrain_map(ax, terrain, lat, lon)
+    draw_zones(ax, terrain, None if spec.airspace.empty else spec.airspace)
     X, Y = _xy_dtm(terrain, data["lat_deg"], data["lon_deg"])
     ax.plot(X, Y, color="white", lw=4.2, zorder=3)
     _coloured_line(ax, X, Y, data["state"], labels=False)

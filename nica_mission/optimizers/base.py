@@ -196,6 +196,18 @@ class Optimizer:
     def random_population(self, n: int) -> np.ndarray:
         return self._lo + self.rng.random((n, self.dim)) * self._width
 
+    def initial_population(self, n: int) -> np.ndarray:
+        """The first population: uniform in the box, its first rows replaced by the problem's own starting
+        points where it offers some (``problem.initial_points(n, rng) -> (m, dim) or None``, e.g. the planner's
+        paths around no-fly zones); problems without them get exactly the uniform population."""
+        X = self.random_population(n)
+        hook = getattr(self.problem, "initial_points", None)
+        seeds = hook(n, self.rng) if hook is not None else None
+        if seeds is not None and len(seeds):
+            m = min(n, len(seeds))
+            X[:m] = self.clip(np.asarray(seeds, dtype=np.float64)[:m])
+        return X
+
     def clip(self, X: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """``X`` clipped to the box (``np.clip``'s values; ``out=X`` clips in place)."""
         return np.minimum(np.maximum(X, self._lo, out=out), self._hi, out=out)

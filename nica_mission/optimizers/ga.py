@@ -63,7 +63,7 @@ class GA(Optimizer):
                              f"got {self.params['elite']!r}")
 
     def initialize(self) -> None:
-        self.X = self.random_population(self.params["population"])
+        self.X = self.initial_population(self.params["population"])
         self.f, self.cv = self.evaluate(self.X)
 
     def step(self) -> None:

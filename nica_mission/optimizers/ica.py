@@ -61,7 +61,7 @@ class ICA(Optimizer):
         p = self.params
         n = p["population"]
         n_imp = min(p["n_imperialists"], max(1, n - 1))
-        X = self.random_population(n)
+        X = self.initial_population(n)
         self.f, self.cv = self.evaluate(X)
         self.m = f = merit(self.f, self.cv)
         order = np.argsort(f, kind="stable")

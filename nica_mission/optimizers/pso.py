@@ -61,7 +61,7 @@ class PSO(Optimizer):
 
     def initialize(self) -> None:
         n = self.params["population"]
-        self.X = self.random_population(n)
+        self.X = self.initial_population(n)
         self.f, self.cv = self.evaluate(self.X)
         if self.params["greedy"]:                                  # x is p_best throughout (one array)
             self.P, self.pf, self.pcv = self.X, self.f, self.cv
