@@ -187,3 +187,28 @@ def test_a_wall_across_the_search_box_is_infeasible_naming_the_zone(tmp_path, ca
     captured = capsys.readouterr()
     assert code == 1 and not out.exists()
     assert "airspace" in captured.err + captured.out and "border strip" in captured.err + captured.out
+
+
+def test_upload_sends_the_zones_as_the_vehicles_fence(tmp_path, capsys):
+    """The no-fly plan as written, uploaded to the real ArduCopter 4.7 SITL: the vehicle holds its zones as its
+    geofence (read back), beside the mission items."""
+    import sitl
+    from nica_mission.formats import read_mission
+    from nica_mission.link import LinkOptions, download, upload
+
+    if sitl.arducopter_binary() is None:
+        pytest.skip(sitl.MISSING)
+    out = tmp_path / "nofly.plan"
+    assert main(["plan", NOFLY, "-o", str(out), "--json"]) == 0
+    capsys.readouterr()
+    mission = read_mission(out)
+    assert len(mission.fence.circles) == 1 and len(mission.fence.polygons) == 1
+    s = sitl.start_arducopter(mission.home)
+    try:
+        rep = upload(s.url, mission, LinkOptions(no_space_retry_s=30.0), clear=True)
+        assert rep.verified, rep.differences
+        back = download(s.url, LinkOptions(), fence_and_rally=True)
+    finally:
+        s.stop()
+    assert back.fence == mission.fence
+    assert len(back.mission_items) == len(mission.mission_items)
