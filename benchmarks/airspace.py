@@ -6,7 +6,8 @@ grown to 8 km; a barrier across the route with one 6 km gap), seeds 0..N-1, the 
 limits) with the planner's grid-path seeds (PlanningProblem.seed_fraction 0.1, the default) and without them
 (0: the optimizers' uniform random population only), against the same mission without any zone
 (missions/north_tehran.toml). Prints, per case: missions emitted (feasible and passing validate) out of N,
-the median flight time of the emitted missions (flight model) and the median planning seconds.
+the median flight time of the emitted missions (flight model) and the median planning seconds; "seeded" is
+the share of the first population seeded from the grid path.
 
     python benchmarks/airspace.py [--seeds 10] [--algorithm nica]
 """
@@ -50,7 +51,7 @@ def main() -> int:
     ap.add_argument("--algorithm", default="nica")
     args = ap.parse_args()
     terrain = None
-    print(f"{'case':32s} {'seeds':>6s} {'emitted':>8s} {'median flight time s':>21s} {'median plan s':>14s}")
+    print(f"{'case':32s} {'seeded':>6s} {'emitted':>8s} {'median flight time s':>21s} {'median plan s':>14s}")
     for name, spec, fractions in cases():
         spec = spec.replace("planner", algorithm=args.algorithm)
         terrain = terrain or load_terrain_for(spec)

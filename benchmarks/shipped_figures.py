@@ -1,6 +1,7 @@
 """Regenerate the figures the README shows (missions/*.png), from the shipped specs.
 
 * ``missions/north_tehran_plan.png``: ``nica-mission plan --plot`` of the default mission;
+* ``missions/north_tehran_nofly_plan.png``: ``nica-mission plan --plot`` of the no-fly spec (its zones drawn);
 * ``missions/white_mountains_violation.png``: ``nica-mission show`` of the White Mountains plan with its
   waypoint over the highest terrain lowered 250 m, so it and the AMSL legs on either side of it are in the
   ridge.
@@ -43,6 +44,11 @@ def main(out_dir: str) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         code = cli(["plan", os.path.join(REPO, "missions", "north_tehran.toml"), "-o",
                     os.path.join(tmp, "north_tehran.plan"), "--plot", os.path.join(out_dir, "north_tehran_plan.png")])
+        if code != 0:
+            return code
+        code = cli(["plan", os.path.join(REPO, "missions", "north_tehran_nofly.toml"), "-o",
+                    os.path.join(tmp, "north_tehran_nofly.plan"), "--plot",
+                    os.path.join(out_dir, "north_tehran_nofly_plan.png")])
         if code != 0:
             return code
         bad = os.path.join(tmp, "white_mountains_lowered.plan")

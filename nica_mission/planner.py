@@ -204,13 +204,19 @@ class PlanningProblem:
         over the search box around the buffered zones (every grid node whose column meets a zone grown by
         the buffer and one and a half grid steps is removed; Dijkstra on the 8-connected rest,
         scipy.sparse.csgraph), fitted by the Bezier curve's free control points in least squares (arc-length
-        parameter), each control point raised by the clearance deficit of the samples it weighs most on until the
-        curve clears the terrain (capped at the ceiling),
-        the first exactly and the others jittered (2 % of the box). A uniform random population (the
-        optimizers' own) crosses a zone on the line about as often as not, and NICA, ICA, PSO and GA still
-        found a way round in every run measured on the shipped no-fly spec (benchmarks/airspace.py prints
-        the feasible rate and mission time with and without the seeds); the seeds are a floor for harder
-        airspace, where the gap between zones is narrow and a random curve rarely threads it."""
+        parameter), each control point raised by the clearance deficit of the samples it weighs most on
+        until the curve clears the terrain (capped at the ceiling), the first exactly and the others jittered
+        (2 % of the box). A random curve misses a zone only by chance, but the optimizers' uniform population
+        is never the straight line: it holds curves on either side of a zone.
+
+        Measured (``python benchmarks/airspace.py``, NICA, seeds 0-9, whole pipeline: missions emitted and
+        their median flight time, seeded / not seeded): the shipped north_tehran_nofly spec 10/10 at 4,062 s /
+        10/10 at 4,050 s (the same mission without zones: 4,067 s); its circle grown to 8 km 10/10 at 4,240 s
+        / 9/10 at 4,276 s; a barrier across the route with a 6 km gap 10/10 at 4,830 s / 10/10 at 4,864 s.
+        So the Bezier parameterisation finds the way round by itself while a zone is small next to the search
+        box; the seeds matter where the zones leave little room (the one lost run behind the 8 km circle,
+        about 1 % shorter missions behind it and the barrier) and cost nothing measurable elsewhere (the
+        4,062 / 4,050 s difference is the spread between seeds): a tenth of the population is seeded."""
         if self.airspace is None or self.seed_fraction <= 0:
             return None
         path = self._grid_path()
