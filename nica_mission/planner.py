@@ -26,7 +26,9 @@ Objective and constraints (eq. 16, with the paper's stated goal of minimum missi
 * ``airspace_m`` (spec ``[airspace]``, nica_mission.airspace): per sample, how deep it is inside an exclusion
   zone (or outside the operating area) grown by the buffer and by half the curve's longest sample spacing
   (the samples' polyline then stays ``buffer_m`` clear: every point of it lies within half a segment of a
-  sample), a volume honoured against the curve's altitude; max + mean over the samples, as the clearance.
+  sample; the two end samples, fixed at launch and landing, are held to the buffer alone, or a landing
+  near a zone could never be feasible), a volume honoured against the curve's altitude; max + mean over the
+  samples, as the clearance.
   The conversion proves the flown legs exactly (airspace.leg_breaches);
 * ``gradient_deg`` (fixed wing only): climb angle beyond atan(climb rate / cruise speed), or descent angle
   beyond atan(descent rate / cruise speed): ``Limits.climb_gradient`` / ``descent_gradient``, the rule
@@ -347,7 +349,9 @@ class PlanningProblem:
         airspace = 0.0
         if self.airspace is not None:
             half_step = 0.5 * np.hypot(*np.diff(pts[..., :2], axis=1).transpose(2, 0, 1)).max(axis=1)
-            depth, which = self.airspace.depth_m(pts, half_step[:, None])
+            grow = np.repeat(half_step[:, None], pts.shape[1], axis=1)
+            grow[:, 0] = grow[:, -1] = 0.0      # the end points are exactly launch and landing
+            depth, which = self.airspace.depth_m(pts, grow)
             airspace = depth.max(axis=1) + depth.mean(axis=1)
         viol = Violations(clearance, turn, ceiling, outside, gradient, airspace_m=airspace)
         samples = SampleViolations(pts, np.where(off, np.nan, terrain_top), deficit, turn_excess, ceiling_excess,
