@@ -303,8 +303,8 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
 
         viol += airspace_violations(flown, limits.airspace, terrain)
         a = limits.airspace
-        notes.append(f"airspace: {len(a.exclusions)} no-fly zones ({len(a.volumes)} with floor or ceiling) and "
-                     f"{len(a.inclusions)} operating areas checked on every flown leg with a {a.buffer_m:g} m "
+        notes.append(f"airspace: {len(a.exclusions)} no-fly zone(s) ({len(a.volumes)} with floor or ceiling) and "
+                     f"{len(a.inclusions)} operating area(s) checked on every flown leg with a {a.buffer_m:g} m "
                      "buffer")
     viol.sort(key=lambda v: (v.seq, v.kind))
     return ValidationReport(
