@@ -416,7 +416,6 @@ def _geojson_zones(data: bytes, path: str):
         props = (feat.get("properties") or {}) if isinstance(feat, dict) and feat.get("type") == "Feature" else {}
         if not isinstance(props, dict):
             raise FormatError(f"{where}: properties must be an object")
-        unknown = set(props) - {"name", "inclusion", "floor_amsl_m", "ceiling_amsl_m", "radius_m"}
         geoms = []
         _collect(feat, geoms, where)
         name = props.get("name", f"{os.path.basename(path)} feature {n}")
@@ -425,11 +424,11 @@ def _geojson_zones(data: bytes, path: str):
         inclusion = props.get("inclusion", False)
         if not isinstance(inclusion, bool):
             raise FormatError(f"{where}: property inclusion must be true or false")
+        # other properties (styles, ids) belong to other tools and are left alone
         band = {k: _prop_number(where, props, k) for k in ("floor_amsl_m", "ceiling_amsl_m")}
-        del unknown  # other properties (styles, ids) belong to other tools
         for kind, coords, w in geoms:
             if kind == "Polygon":
-                rings = [coords] if not isinstance(coords, list) else [coords]
+                rings = [coords]
             elif kind == "MultiPolygon":
                 rings = coords if isinstance(coords, list) else [None]
             elif kind == "Point":

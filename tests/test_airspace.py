@@ -14,7 +14,6 @@ from independent import check_zones
 from nica_mission.airspace import Airspace, LocalAirspace, Zone, leg_breaches, read_zone_file
 from nica_mission.cli import main
 from nica_mission.errors import SpecError
-from nica_mission.flight import Limits, validate
 from nica_mission.flight.geofence import inside_polygon, point_segment_distance
 from nica_mission.flight.legs import Legs
 from nica_mission.spec import load_spec
