@@ -23,6 +23,13 @@ Objective and constraints (eq. 16, with the paper's stated goal of minimum missi
 * ``turn_deg``: turn angle theta_{i,i+1} beyond theta_s;
 * ``ceiling_m``: altitude beyond A^L;
 * ``outside``: share of samples off the DTM or over nodata;
+* ``airspace_m`` (spec ``[airspace]``, nica_mission.airspace): per sample, how deep it is inside an exclusion
+  zone (or outside the operating area) grown by the buffer and by half the curve's longest sample spacing
+  (the samples' polyline then stays ``buffer_m`` clear: every point of it lies within half a segment of a
+  sample; the two end samples, fixed at launch and landing, are held to the buffer alone, or a landing
+  near a zone could never be feasible), a volume honoured against the curve's altitude; max + mean over the
+  samples, as the clearance.
+  The conversion proves the flown legs exactly (airspace.leg_breaches);
 * ``gradient_deg`` (fixed wing only): climb angle beyond atan(climb rate / cruise speed), or descent angle
   beyond atan(descent rate / cruise speed): ``Limits.climb_gradient`` / ``descent_gradient``, the rule
   ``validate`` and ``follow`` apply (a multirotor slows down instead, which the objective already charges).
@@ -60,21 +67,22 @@ class Violations:
     ceiling_m: np.ndarray
     outside: np.ndarray
     gradient_deg: np.ndarray
+    airspace_m: np.ndarray | float = 0.0     # metres into a buffered no-fly zone (or out of the area)
 
     @property
     def total(self) -> np.ndarray:
         """The constraint violation handed to the optimizers: one weighted sum (m, with 10 m per degree and
         1e4 for the whole curve off the DTM), 0 when feasible."""
         return (self.clearance_m + 10.0 * self.turn_deg + self.ceiling_m + 1.0e4 * self.outside
-                + 10.0 * self.gradient_deg)
+                + 10.0 * self.gradient_deg + self.airspace_m)
 
     @property
     def feasible(self) -> np.ndarray:
         return self.total <= 0.0
 
     def row(self, i: int) -> dict:
-        return {k: float(getattr(self, k)[i]) for k in ("clearance_m", "turn_deg", "ceiling_m", "outside",
-                                                         "gradient_deg")}
+        return {k: float(np.broadcast_to(getattr(self, k), self.clearance_m.shape)[i])
+                for k in ("clearance_m", "turn_deg", "ceiling_m", "outside", "gradient_deg", "airspace_m")}
 
 
 @dataclass(frozen=True)
@@ -90,6 +98,8 @@ class SampleViolations:
     ceiling_excess_m: np.ndarray
     outside: np.ndarray           # bool
     gradient_excess_deg: np.ndarray
+    airspace_depth_m: np.ndarray | None = None   # (pop, S) metres into a buffered zone; None without airspace
+    airspace_zone: np.ndarray | None = None      # (pop, S) index of that zone in PlanningProblem.airspace.zones
 
 
 @dataclass(frozen=True)
@@ -148,6 +158,7 @@ class PlanningProblem:
         self.max_gradient_deg = ((math.degrees(math.atan(limits.climb_gradient)),
                                   math.degrees(math.atan(limits.descent_gradient)))
                                  if v.type == "fixed_wing" else None)
+        self.airspace = self._airspace()
 
     def _endpoint(self, latlon, key) -> np.ndarray:
         lat, lon = latlon
@@ -157,8 +168,136 @@ class PlanningProblem:
         x, y = self.terrain.local_from_latlon(lat, lon)
         return np.array([float(x), float(y), h + self.spec.constraints.takeoff_agl_m])
 
+    def _airspace(self):
+        """The spec's zones in the local frame, None without any; an end point inside a buffered zone (or its
+        vertical takeoff or landing column through a volume) makes every mission impossible: a bad spec."""
+        from .airspace import LocalAirspace
+
+        a = self.spec.airspace
+        if a.empty:
+            return None
+        local = LocalAirspace.build(a, self.terrain)
+        for key, p in (("launch", self.launch_local), ("landing", self.landing_local)):
+            ground = p[2] - self.spec.constraints.takeoff_agl_m
+            column = np.array([[p[0], p[1], ground], [p[0], p[1], p[2]], [p[0], p[1], 0.5 * (ground + p[2])]])
+            depth, which = local.depth_m(column)
+            if depth.max() > 0:
+                z = local.zones[int(which[int(np.argmax(depth))])]
+                how = "outside" if z.inclusion else "inside"
+                lat, lon = getattr(self.spec.mission, key)
+                raise SpecError(f"mission.{key}: ({lat:g}, {lon:g}) is {how} {z.zone.describe()} with the "
+                                f"{a.buffer_m:g} m buffer (by {depth.max():.0f} m): no mission can "
+                                f"{'take off' if key == 'launch' else 'land'} there")
+        return local
+
     def _search_box(self) -> LocalBox:
         return search_box(self.spec, self.terrain)
+
+    #: share of the first population seeded from the grid path around the zones (initial_points)
+    seed_fraction = 0.1
+    #: nodes of the coarse grid along the search box's longer side
+    seed_grid_nodes = 80
+
+    def initial_points(self, n: int, rng: np.random.Generator) -> np.ndarray | None:
+        """Decision vectors to put into the first population (the optimizers' hook, optimizers/base.py), or
+        None: without airspace none, so plans without zones are unchanged bit for bit.
+
+        With airspace, ``seed_fraction`` of the population starts from the shortest path on a coarse grid
+        over the search box around the buffered zones (every grid node whose column meets a zone grown by
+        the buffer and one and a half grid steps is removed; Dijkstra on the 8-connected rest,
+        scipy.sparse.csgraph), fitted by the Bezier curve's free control points in least squares (arc-length
+        parameter), each control point raised by the clearance deficit of the samples it weighs most on
+        until the curve clears the terrain (capped at the ceiling), the first exactly and the others jittered
+        (2 % of the box). A random curve misses a zone only by chance, but the optimizers' uniform population
+        is never the straight line: it holds curves on either side of a zone.
+
+        Measured (``python benchmarks/airspace.py``, NICA, seeds 0-9, whole pipeline: missions emitted and
+        their median flight time, seeded / not seeded): the shipped north_tehran_nofly spec 10/10 at 4,062 s /
+        10/10 at 4,050 s (the same mission without zones: 4,067 s); its circle grown to 8 km 10/10 at 4,240 s
+        / 9/10 at 4,276 s; a barrier across the route with a 6 km gap 10/10 at 4,830 s / 10/10 at 4,864 s.
+        So the Bezier parameterisation finds the way round by itself while a zone is small next to the search
+        box; the seeds matter where the zones leave little room (the one lost run behind the 8 km circle,
+        about 1 % shorter missions behind it and the barrier) and cost nothing measurable elsewhere (the
+        4,062 / 4,050 s difference is the spread between seeds): a tenth of the population is seeded."""
+        if self.airspace is None or self.seed_fraction <= 0:
+            return None
+        path = self._grid_path()
+        if path is None:
+            return None
+        u = self._fit_control_points(path)
+        m = max(1, int(round(self.seed_fraction * n)))
+        out = np.repeat(u[None, :], m, axis=0)
+        out[1:] += rng.normal(0.0, 0.02, size=out[1:].shape)
+        return np.clip(out, 0.0, 1.0)
+
+    def _grid_path(self) -> np.ndarray | None:
+        """The shortest 8-connected path (local x, y) from launch to landing on the coarse grid (see
+        :meth:`initial_points`), or None when the zones leave no way round."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        b = self.box
+        step = max(b.x_max_m - b.x_min_m, b.y_max_m - b.y_min_m) / (self.seed_grid_nodes - 1)
+        xs = np.arange(b.x_min_m, b.x_max_m + 0.5 * step, step)
+        ys = np.arange(b.y_min_m, b.y_max_m + 0.5 * step, step)
+        X, Y = np.meshgrid(xs, ys)
+        free = ~self.airspace.blocked_xy(X, Y, 1.5 * step)
+        ny, nx = X.shape
+        ids = np.arange(X.size).reshape(ny, nx)
+        rows, cols, w = [], [], []
+        for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+            a = ids[max(0, -dy):ny - max(0, dy), max(0, -dx):nx - max(0, dx)]
+            c = ids[max(0, dy):ny + min(0, dy) or None, max(0, dx):nx + min(0, dx) or None]
+            ok = free.ravel()[a.ravel()] & free.ravel()[c.ravel()]
+            rows.append(a.ravel()[ok])
+            cols.append(c.ravel()[ok])
+            w.append(np.full(int(ok.sum()), step * math.hypot(dx, dy)))
+        graph = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
+                           shape=(X.size, X.size)).tocsr()
+        pos = np.column_stack([X.ravel(), Y.ravel()])
+
+        def nearest_free(p):
+            d = np.where(free.ravel(), np.hypot(*(pos - p[:2]).T), np.inf)
+            return int(np.argmin(d))
+
+        start, goal = nearest_free(self.launch_local), nearest_free(self.landing_local)
+        dist, pred = dijkstra(graph, directed=False, indices=start, return_predecessors=True)
+        if not math.isfinite(dist[goal]):
+            return None
+        chain = [goal]
+        while chain[-1] != start:
+            chain.append(int(pred[chain[-1]]))
+        return np.vstack([self.launch_local[:2], pos[chain[::-1]], self.landing_local[:2]])
+
+    def _fit_control_points(self, path: np.ndarray) -> np.ndarray:
+        """Decision vector of the Bezier curve whose free control points fit ``path`` (least squares at the
+        path's arc-length fractions), each raised until the curve clears the terrain by S_d."""
+        seg = np.hypot(*np.diff(path, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-9)
+        t = np.linspace(0.0, 1.0, 4 * (self.k + 2))
+        q = np.column_stack([np.interp(t, s, path[:, 0]), np.interp(t, s, path[:, 1])])
+        B = tr.bernstein_matrix(self.k + 1, t)
+        rhs = q - np.outer(B[:, 0], self.launch_local[:2]) - np.outer(B[:, -1], self.landing_local[:2])
+        inner, *_ = np.linalg.lstsq(B[:, 1:-1], rhs, rcond=None)
+        b = self.box
+        u = np.empty((self.k, 3))
+        u[:, 0] = (inner[:, 0] - b.x_min_m) / (b.x_max_m - b.x_min_m)
+        u[:, 1] = (inner[:, 1] - b.y_min_m) / (b.y_max_m - b.y_min_m)
+        u[:, 2] = 0.0
+        u = np.clip(u, 0.0, 1.0)
+        # Altitudes: raise each control point by the largest clearance deficit of the samples it weighs most
+        # on, until the curve clears the terrain (or the ceiling stops it): a few passes.
+        nearest = np.argmax(self._basis[:, 1:-1], axis=1)
+        span = self.ceiling_amsl_m - self.z_low_m
+        for _ in range(30):
+            d = self.details(u.reshape(1, -1), per_sample=True)
+            deficit = d.samples.clearance_deficit_m[0]
+            if deficit.max() <= 0:
+                break
+            lift = np.zeros(self.k)
+            np.maximum.at(lift, nearest, deficit)
+            u[:, 2] = np.minimum(1.0, u[:, 2] + 1.5 * lift / span)
+        return u.ravel()
 
     # ----- decoding ------------------------------------------------------------------------------------
     def control_points(self, U: np.ndarray) -> np.ndarray:
@@ -206,9 +345,17 @@ class PlanningProblem:
             angle = tr.climb_angles_deg(pts)
             gradient_excess = np.maximum(0.0, np.maximum(angle - up, -angle - down))
         gradient = gradient_excess.max(axis=1)
-        viol = Violations(clearance, turn, ceiling, outside, gradient)
+        depth = which = None
+        airspace = 0.0
+        if self.airspace is not None:
+            half_step = 0.5 * np.hypot(*np.diff(pts[..., :2], axis=1).transpose(2, 0, 1)).max(axis=1)
+            grow = np.repeat(half_step[:, None], pts.shape[1], axis=1)
+            grow[:, 0] = grow[:, -1] = 0.0      # the end points are exactly launch and landing
+            depth, which = self.airspace.depth_m(pts, grow)
+            airspace = depth.max(axis=1) + depth.mean(axis=1)
+        viol = Violations(clearance, turn, ceiling, outside, gradient, airspace_m=airspace)
         samples = SampleViolations(pts, np.where(off, np.nan, terrain_top), deficit, turn_excess, ceiling_excess,
-                                   off, gradient_excess) if per_sample else None
+                                   off, gradient_excess, depth, which) if per_sample else None
         return Details(time_s, length, viol, samples)
 
     def evaluate(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
