@@ -5,8 +5,11 @@ Decision vector
 ``u in [0, 1]^(3k)`` holds the k free control points of the Bezier curve (eq. 15); the end points are fixed at
 the launch and the landing station, each at ``takeoff_agl_m`` above its terrain. ``u`` decodes to local metres:
 x and y over the search box (the launch-landing rectangle grown by ``search_margin_m`` and cut to the DTM),
-z over [lowest terrain of the DTM, ceiling]. A unit box keeps every algorithm's step sizes comparable across
-missions.
+z over [lowest terrain of the terrain window the planner reads, ceiling]. A unit box keeps every algorithm's
+step sizes comparable across missions. The bottom is the window's lowest height, not the whole raster's: a
+curve is flown only over the window, so heights below its lowest terrain can never clear S_d, and a plan then
+depends only on the terrain around the mission, not on how the raster is cut into tiles or how far it reaches
+(nor does a 20000 x 20000 raster have to be scanned to plan a 6 km mission).
 
 Objective and constraints (eq. 16, with the paper's stated goal of minimum mission time)
 --------------------------------------------------------------------------------------
@@ -130,9 +133,10 @@ class PlanningProblem:
         self.k = spec.planner.control_points
         self.lower = np.zeros(3 * self.k)
         self.upper = np.ones(3 * self.k)
-        self.z_low_m = terrain.min_height_m
+        self.z_low_m = terrain.window_min_height_m
         if self.z_low_m >= c.ceiling_amsl_m:
-            raise SpecError(f"constraints.ceiling_amsl_m: {c.ceiling_amsl_m:g} m is below all terrain of the DTM")
+            raise SpecError(f"constraints.ceiling_amsl_m: {c.ceiling_amsl_m:g} m is below all terrain around the "
+                            "mission")
         straight = float(np.hypot(*(self.landing_local[:2] - self.launch_local[:2])))
         self.n_samples, radius = sampling(straight, terrain.cell_size_m)
         # What the vehicle must clear is the conservative terrain under the path it flies. A straight leg

@@ -279,6 +279,7 @@ class Terrain(RasterFrame):
         h = np.asarray(heights_m, dtype=np.float64)
         self.shape = h.shape
         self.heights_m = h
+        self._window_min = None
         if window is None:
             finite = h[np.isfinite(h)]
             if finite.size == 0:
@@ -327,6 +328,15 @@ class Terrain(RasterFrame):
     @property
     def max_height_m(self) -> float:
         return self._range()[1]
+
+    @property
+    def window_min_height_m(self) -> float:
+        """The lowest valid height of the loaded heights: the window's (the whole raster's when the whole was
+        read). Unlike :attr:`min_height_m` it never scans the raster beyond the window."""
+        if self._window_min is None:
+            finite = self.heights_m[np.isfinite(self.heights_m)]
+            self._window_min = float(finite.min()) if finite.size else math.nan
+        return self._window_min
 
     def __getstate__(self):
         from dataclasses import replace

@@ -104,3 +104,39 @@ def parse_option(text: str):
     except tomllib.TOMLDecodeError:
         parsed = value
     return key.strip(), parsed
+
+
+def recorded_dtm(mission, file: str):
+    """The DTM a mission file records (a .plan's ``nicaMission.dtm``, formats/plan.py): ``(dtm, note)`` with
+    ``dtm`` a path or the tuple of a mosaic's tiles, or None when the file records none. Each file is looked
+    for at its recorded relative path (against the plan's folder), then at its absolute one, and must be the
+    file recorded (size and SHA-256): a missing or changed DTM is a one-line error that says to give --dtm."""
+    import os
+
+    from ..errors import TerrainError
+    from ..formats.plan import DtmRecord, file_sha256
+
+    record = mission.metadata.get("dtm")
+    if not isinstance(record, DtmRecord):
+        return None
+    found = []
+    for f in record.files:
+        looked, changed = [], None
+        for cand in dict.fromkeys(c for c in (f.relative, f.absolute) if c):
+            looked.append(cand)
+            if not os.path.isfile(cand):
+                continue
+            if os.path.getsize(cand) == f.size_bytes and file_sha256(cand) == f.sha256:
+                found.append(cand)
+                break
+            changed = changed or cand
+        else:
+            if changed:
+                raise TerrainError(f"{file}: the DTM it was planned on ({f.recorded}) has changed since the plan "
+                                   f"was written ({changed}: size or SHA-256 differs); give --dtm to check it "
+                                   "against a DTM anyway")
+            raise TerrainError(f"{file}: the DTM it was planned on ({f.recorded}) is missing (looked at "
+                               f"{' and '.join(looked)}); give --dtm")
+    shown = ", ".join(os.path.relpath(p) if not os.path.relpath(p).startswith("../..") else p for p in found)
+    note = f"DTM {shown} as recorded in {os.path.basename(file)} (no --dtm given)"
+    return (found[0] if len(found) == 1 else tuple(found)), note

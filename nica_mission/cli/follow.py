@@ -11,7 +11,8 @@ HELP = "turn a KML / GeoJSON / .plan route into a mission with proven terrain cl
 def register(sub) -> None:
     p = sub.add_parser("follow", help=HELP, description=HELP + ". Method: the docstring of nica_mission.follow; figures: README.")
     p.add_argument("route", help="route file: .kml, .kmz, .geojson/.json, .plan, .waypoints")
-    p.add_argument("--dtm", required=True, help="DTM GeoTIFF (heights AMSL) covering the whole route")
+    p.add_argument("--dtm", help="DTM GeoTIFF (heights AMSL) covering the whole route (default: the one a .plan "
+                                 "route we wrote records)")
     p.add_argument("--clearance", type=float, required=True, metavar="M",
                    help="clearance S_d above the conservative terrain, metres")
     p.add_argument("-o", "--output", required=True, help="output mission file (.plan, .waypoints)")
@@ -60,15 +61,28 @@ def run(args) -> int:
     source = getattr(route, "mission", None)
     vehicle_type, mav_type = VEHICLES[args.vehicle] if args.vehicle else (
         (source.vehicle_type, source.mav_type) if source is not None else ("multirotor", None))
-    terrain = open_terrain(args.dtm, center_latlon=frame_centre((route.lat_deg[0], route.lon_deg[0]),
-                                                                (route.lat_deg[-1], route.lon_deg[-1])))
+    dtm, dtm_note = args.dtm, None
+    if dtm is None:
+        from ._common import recorded_dtm
+
+        found = recorded_dtm(source, args.route) if source is not None else None
+        if found is None:
+            raise SpecError(f"{args.route}: give --dtm DTM: the route file records no DTM")
+        dtm, dtm_note = found
+    terrain = open_terrain(dtm, center_latlon=frame_centre((route.lat_deg[0], route.lon_deg[0]),
+                                                           (route.lat_deg[-1], route.lon_deg[-1])))
     result = follow_route(route, terrain, clearance_m=args.clearance, frame=args.frame, autopilot=args.autopilot,
                           speed_mps=args.speed, climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
                           ceiling_amsl_m=args.ceiling, max_leg_m=args.max_leg_m, tolerance_m=args.tolerance,
                           takeoff=args.takeoff, land=args.land, keep_alt=args.keep_alt,
                           vehicle_type=vehicle_type, name=os.path.splitext(os.path.basename(args.route))[0])
-    write_mission(args.output, replace(result.mission, mav_type=mav_type))
-    summary = summary_dict(result, route=args.route, dtm=args.dtm, output=args.output)
+    # the result remembers the DTM it was proven on (formats/plan.py's nicaMission record)
+    write_mission(args.output, replace(result.mission, mav_type=mav_type,
+                                       metadata={**result.mission.metadata, "dtm": dtm}))
+    summary = summary_dict(result, route=args.route, dtm=dtm if isinstance(dtm, str) else list(dtm),
+                           output=args.output)
+    if dtm_note:
+        summary["note"] = "; ".join(n for n in (summary["note"], dtm_note) if n)
     if args.json:
         from ._common import print_json
 

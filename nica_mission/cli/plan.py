@@ -109,7 +109,10 @@ def run(args) -> int:
             _plot(args.plot, planned, summary)
         _report(summary, args.json, error=f"{planned.refused}; no mission written")
         return 1
-    write_mission(out, mission)
+    from dataclasses import replace
+
+    # the file remembers its DTM (formats/plan.py's nicaMission record): validate/show need no --dtm
+    write_mission(out, replace(mission, metadata={**mission.metadata, "dtm": spec.mission.dtm}))
     summary["output"] = out
     if getattr(args, "plot", None):
         _plot(args.plot, planned, summary)

@@ -105,7 +105,10 @@ def run(args) -> int:
         # Written as each route arrives: an interrupted batch keeps every finished mission. A refused route's
         # file from an earlier batch goes, so that every mission file in the folder is one that passed.
         if outcome.mission is not None:
-            write_mission(files[i], outcome.mission)
+            from dataclasses import replace
+
+            # with the DTM it was planned on (formats/plan.py's nicaMission record)
+            write_mission(files[i], replace(outcome.mission, metadata={"dtm": routes[i].spec.mission.dtm}))
             counts["ok"] += 1
         else:
             if os.path.isfile(files[i]):

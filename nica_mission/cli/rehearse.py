@@ -30,7 +30,8 @@ def register(sub) -> None:
 
 
 def _inputs(args):
-    """(mission, terrain, clearance_m, name) from PLAN, --spec, --dtm and --clearance."""
+    """(mission, terrain, clearance_m, name, rates, note) from PLAN, --spec, --dtm and --clearance (a .plan we
+    wrote gives its own DTM when neither --dtm nor --spec does; the note says so)."""
     import os
 
     from ..errors import SpecError
@@ -52,12 +53,20 @@ def _inputs(args):
         mission = read_mission(args.plan, autopilot=args.autopilot)
         spec = load_spec(args.spec) if args.spec else None
         terrain = None
+    dtm_note = None
     if args.dtm:
         terrain = open_terrain(args.dtm)
     elif terrain is None:
-        if spec is None:
-            raise SpecError(f"{args.plan}: give --dtm (or --spec): a mission file does not name its DTM")
-        terrain = open_terrain(spec.mission.dtm)
+        if spec is not None:
+            terrain = open_terrain(spec.mission.dtm)
+        else:
+            from ._common import recorded_dtm
+
+            found = recorded_dtm(mission, args.plan)   # a .plan we wrote remembers its DTM
+            if found is None:
+                raise SpecError(f"{args.plan}: give --dtm (or --spec): the mission file records no DTM")
+            terrain = open_terrain(found[0])
+            dtm_note = found[1]
     clearance = args.clearance if args.clearance is not None else (spec.constraints.clearance_m if spec else None)
     if clearance is None:
         raise SpecError(f"{args.plan}: give --clearance (or --spec): a mission file does not carry S_d")
@@ -68,7 +77,7 @@ def _inputs(args):
 
         v = spec.vehicle
         rates = Speeds(v.cruise_speed_mps, v.climb_rate_mps, v.descent_rate_mps)
-    return mission, terrain, clearance, name, rates
+    return mission, terrain, clearance, name, rates, dtm_note
 
 
 def run(args) -> int:
@@ -81,8 +90,10 @@ def run(args) -> int:
             raise SpecError(f"{flag} {value}: expected a {' or '.join(exts)} file")
     if args.speedup is not None and not args.speedup > 0:
         raise SpecError("--speedup must be positive")
-    mission, terrain, clearance, name, rates = _inputs(args)
+    mission, terrain, clearance, name, rates, dtm_note = _inputs(args)
     rep = Reporter(quiet=args.json)
+    if dtm_note:
+        rep.note(dtm_note)
     options = link_options(args)
     from dataclasses import replace
 

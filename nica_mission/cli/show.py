@@ -87,7 +87,7 @@ def run(args) -> int:
         raise SpecError(f"-o {exc}") from None
     limits, terrains = setup(args, "show")
     mission = read_mission(args.file, autopilot=args.autopilot, vehicle=args.vehicle)
-    terrain = terrains.for_mission(mission)
+    terrain, dtm_note = terrains.for_file(mission, args.file)
     report = validate(mission, terrain, limits)
     if sys.stderr.isatty():
         print(f"drawing {out} ...", file=sys.stderr, flush=True)
@@ -97,6 +97,8 @@ def run(args) -> int:
     save_mission_figure(out, mission, terrain, report)
     status = "OK" if report.ok else f"{len(report.violations)} violation(s)"
     print(f"{args.file}: {status}; figure written to {out}")
+    if dtm_note:
+        print(f"  note: {dtm_note}")
     for v in report.violations:
         print(f"  {v.describe()}")
     return 0 if report.ok else 1

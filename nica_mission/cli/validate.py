@@ -76,25 +76,26 @@ def _limits(args):
 
 
 def setup(args, command: str):
-    """Limits and DTM(s) from the shared flags: ``(Limits, _Terrains)``."""
-    from ..errors import SpecError
-
+    """Limits and DTM(s) from the shared flags: ``(Limits, _Terrains)``. A DTM the user names (``--dtm``, else
+    ``--spec``'s) serves every file; without one, each file's own record (a .plan we wrote remembers its DTM)."""
     limits, spec = _limits(args)
     dtm = args.dtm or (spec.mission.dtm if spec else None)
-    if dtm is None:
-        raise SpecError(f"{command}: give --dtm DTM (or --spec SPEC, whose DTM is used)")
-    return limits, _Terrains(dtm)
+    return limits, _Terrains(dtm, command)
 
 
 class _Terrains:
-    """DTMs opened once per run; a folder is searched for the finest DTM covering a mission."""
+    """DTMs opened once per run; a folder is searched for the finest DTM covering a mission; with no DTM
+    given, the one each mission file records."""
 
-    def __init__(self, dtm: str):
+    def __init__(self, dtm, command: str = "validate"):
         from ..errors import TerrainError
 
         self.dtm = dtm
+        self.command = command
         self._open = {}
-        if isinstance(dtm, tuple):  # a spec's mosaic of tiles
+        if dtm is None:
+            self.candidates = None
+        elif isinstance(dtm, tuple):  # a spec's mosaic of tiles
             self.candidates = [dtm]
         elif os.path.isdir(dtm):
             self.candidates = sorted(os.path.join(dtm, f) for f in os.listdir(dtm)
@@ -106,12 +107,29 @@ class _Terrains:
         else:
             self.candidates = [dtm]
 
-    def for_mission(self, mission):
+    def for_file(self, mission, file: str):
+        """``(terrain, note)``: :meth:`for_mission` with the DTM given, or else the one ``file`` records (the
+        note says so); a file that records none is a one-line error asking for --dtm."""
+        from ..errors import SpecError
+        from ._common import recorded_dtm
+
+        if self.candidates is not None:
+            return self.for_mission(mission), None
+        found = recorded_dtm(mission, file)
+        if found is None:
+            raise SpecError(f"{file}: the file records no DTM; give --dtm DTM (or --spec SPEC, whose DTM is used)")
+        dtm, note = found
+        return self.for_mission(mission, dtm), note
+
+    def for_mission(self, mission, dtm=None):
         """The DTM's window around this mission (in its own local frame): the DTM is opened once per run, and
         only the cells within the reach of the mission's positions, loiter circles included, are read."""
         from ..terrain import open_source, terrain_around
 
-        path = self.candidates[0] if len(self.candidates) == 1 else self._pick(mission)
+        if dtm is not None:
+            path = dtm
+        else:
+            path = self.candidates[0] if len(self.candidates) == 1 else self._pick(mission)
         if path not in self._open:
             self._open[path] = open_source(path)
         lat, lon = _positions(mission)
@@ -200,13 +218,12 @@ def run(args) -> int:
         if not os.path.isdir(folder):
             raise SpecError(f"--json {args.json}: folder {folder} does not exist")
     limits, terrains = setup(args, "validate")
-    dtm = terrains.dtm
     reports, worst = [], 0
     for path in args.files:
         entry = {"file": path}
         try:
             mission = read_mission(path, autopilot=args.autopilot, vehicle=args.vehicle)
-            terrain = terrains.for_mission(mission)
+            terrain, dtm_note = terrains.for_file(mission, path)
             report = validate(mission, terrain, limits)
         except NicaError as exc:
             if args.debug:
@@ -223,7 +240,7 @@ def run(args) -> int:
         reports.append(entry)
         if not report.ok:
             worst = max(worst, 1)
-        _print(path, report, args.quiet)
+        _print(path, report, args.quiet, [dtm_note] if dtm_note else [])
     if args.json:
         import json
 
@@ -234,7 +251,7 @@ def run(args) -> int:
     return worst
 
 
-def _print(path: str, report, quiet: bool) -> None:
+def _print(path: str, report, quiet: bool, notes=()) -> None:
     import math
 
     lim = report.limits
@@ -259,5 +276,5 @@ def _print(path: str, report, quiet: bool) -> None:
         for v in report.violations:
             print(f"  {v.describe()}")
     if not quiet:
-        for note in report.notes:
+        for note in (*notes, *report.notes):
             print(f"  note: {note}")

@@ -23,13 +23,28 @@ TransectStyleComplexItem.cc, GeoFenceController.cc, RallyPointController.cc):
 * ``geoFence`` polygons and circles (with ``inclusion``) and ``breachReturn``, and ``rallyPoints.points``
   (altitudes above home) become :class:`~nica_mission.fence.Geofence` and
   :class:`~nica_mission.fence.RallyPoint`.
+
+Our own extension: a top-level ``nicaMission`` object records the DTM the mission was planned (or followed) on,
+so that ``validate``, ``show``, ``follow`` and ``rehearse`` of the file need no ``--dtm``::
+
+    "nicaMission": {"version": 1, "dtm": [{"path": "../dtm/x.tif", "absolutePath": "/.../dtm/x.tif",
+                                           "bytes": 1069310, "sha256": "..."}]}
+
+one entry per file (the tiles of a mosaic in order), ``path`` relative to the .plan's folder where it can be
+(a moved clone still finds its DTM), ``absolutePath`` as the fallback, size and SHA-256 to tell a changed DTM
+from the one the plan was proven on. QGC tolerates it: PlanMasterController::loadFromFile validates the header
+and the ``mission``/``geoFence``/``rallyPoints`` keys only (extra top-level keys are left for plugins'
+pre/postLoadFromJson), and MAVSDK's importer reads only those too; QGC drops the key when it saves the plan
+again. Read into ``Mission.metadata["dtm"]`` as a :class:`DtmRecord`.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
-from dataclasses import replace
+import os
+from dataclasses import dataclass, replace
 
 from ..mavlink import (AUTOPILOT_CODES, MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
                        VEHICLE_CODES, rules_for)
@@ -55,7 +70,117 @@ def _num(v: float):
     return int(v) if v.is_integer() and abs(v) < 2**53 else v
 
 
-def plan_dict(mission: Mission) -> dict:
+#: the top-level key of our extension object (module docstring)
+EXTENSION_KEY = "nicaMission"
+EXTENSION_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DtmFile:
+    """One recorded DTM file: where to look (relative to the .plan's folder, resolved; then the absolute
+    path written), its size and SHA-256 when the plan was written."""
+
+    relative: str | None     # the recorded relative path, resolved against the .plan's folder (None if absent)
+    absolute: str              # the recorded absolute path
+    recorded: str              # the path as the file gives it (for messages)
+    size_bytes: int
+    sha256: str
+
+
+@dataclass(frozen=True)
+class DtmRecord:
+    """The DTM a .plan records (``nicaMission.dtm``): one file, or the tiles of a mosaic in order."""
+
+    files: tuple[DtmFile, ...]
+
+
+_HASHES: dict = {}
+
+
+def file_sha256(path: str) -> str:
+    """SHA-256 of a file, remembered per (path, size, mtime) within a process (a batch writes many plans on
+    one DTM)."""
+    st = os.stat(path)
+    key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
+    if key not in _HASHES:
+        h = hashlib.sha256()
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+        _HASHES[key] = h.hexdigest()
+    return _HASHES[key]
+
+
+def _dtm_entries(dtm, plan_path: str | None) -> list[dict] | None:
+    """``nicaMission.dtm`` for a mission's metadata["dtm"]: paths (a DTM or a mosaic's tiles) as given to the
+    planner, or the :class:`DtmRecord` read from a file (rewritten against the new file's folder)."""
+    if dtm is None:
+        return None
+    if isinstance(dtm, DtmRecord):
+        paths = [f.relative if f.relative and os.path.isfile(f.relative) else f.absolute for f in dtm.files]
+        known = {p: (f.size_bytes, f.sha256) for p, f in zip(paths, dtm.files)}
+    else:
+        paths, known = [dtm] if isinstance(dtm, (str, os.PathLike)) else list(dtm), {}
+    folder = os.path.dirname(os.path.abspath(plan_path)) if plan_path is not None else None
+    out = []
+    for p in paths:
+        a = os.path.abspath(os.fspath(p))
+        if a in known or not os.path.isfile(a):
+            size, digest = known.get(a, known.get(p, (None, None)))
+            if size is None:
+                return None          # nothing we can vouch for: record nothing rather than a wrong DTM
+        else:
+            size, digest = os.path.getsize(a), file_sha256(a)
+        entry = {"absolutePath": a, "bytes": size, "sha256": digest}
+        # relative only where the plan and the DTM share a folder below the root (a clone, a project folder):
+        # "../../../work/x.tif" from /tmp would find nothing after a move that the absolute path does not
+        common = os.path.commonpath([a, folder]) if folder is not None and _same_drive(a, folder) else None
+        if common is not None and os.path.dirname(common) != common:
+            entry["path"] = os.path.relpath(a, folder).replace(os.sep, "/")
+        out.append(dict(sorted(entry.items())))
+    return out
+
+
+def _same_drive(a: str, b: str) -> bool:
+    return os.path.splitdrive(a)[0].lower() == os.path.splitdrive(b)[0].lower()
+
+
+def read_dtm_record(doc: dict, where: str, plan_path: str | None) -> DtmRecord | None:
+    """``nicaMission.dtm`` of a .plan, if any (module docstring); a malformed one is an error naming it."""
+    from ._fields import as_int, fail
+
+    ext = doc.get(EXTENSION_KEY)
+    if ext is None:
+        return None
+    w = f"{where}: {EXTENSION_KEY}"
+    if not isinstance(ext, dict):
+        fail(w, "must be a JSON object")
+    entries = ext.get("dtm")
+    if entries is None:
+        return None
+    if not isinstance(entries, list) or not entries:
+        fail(w, "dtm must be a non-empty list of {path, absolutePath, bytes, sha256}")
+    folder = os.path.dirname(os.path.abspath(plan_path)) if plan_path is not None else None
+    files = []
+    for k, e in enumerate(entries, start=1):
+        ew = f"{w}.dtm[{k - 1}]"
+        if not isinstance(e, dict):
+            fail(ew, "must be a JSON object")
+        a, r, digest = e.get("absolutePath"), e.get("path"), e.get("sha256")
+        if not isinstance(a, str) or not a or not os.path.isabs(a):
+            fail(ew, "absolutePath must be an absolute path")
+        if r is not None and (not isinstance(r, str) or not r):
+            fail(ew, "path must be a path relative to the plan's folder")
+        if not isinstance(digest, str) or len(digest) != 64 or any(c not in "0123456789abcdef" for c in digest):
+            fail(ew, "sha256 must be 64 lower-case hex digits")
+        size = as_int(ew, "bytes", e.get("bytes"), 0, 2**63 - 1)
+        rel = (os.path.normpath(os.path.join(folder, r)) if folder is not None else None) if r else None
+        files.append(DtmFile(rel, a, r or a, size, digest))
+    return DtmRecord(tuple(files))
+
+
+def plan_dict(mission: Mission, path: str | None = None) -> dict:
+    """The .plan document of a mission; ``path`` (the file it goes to) makes the DTM record's relative path."""
     items = []
     modes = set()
     # doJumpId n is the n-th listed item; a DO_JUMP names its target by that id (file_jump_offset).
@@ -83,6 +208,8 @@ def plan_dict(mission: Mission) -> dict:
         items.append(entry)
     global_mode = modes.pop() if len(modes) == 1 and None not in modes else ALT_MODE_MIXED
     lat, lon, alt = mission.home
+    dtm = _dtm_entries(mission.metadata.get("dtm"), path)
+    extension = {EXTENSION_KEY: {"dtm": dtm, "version": EXTENSION_VERSION}} if dtm else {}
     return {
         "fileType": "Plan",
         "geoFence": fence_dict(mission.fence),
@@ -100,6 +227,7 @@ def plan_dict(mission: Mission) -> dict:
         "rallyPoints": {"points": [[_num(p.lat_deg), _num(p.lon_deg), _num(p.alt_m)] for p in mission.rally],
                         "version": 2},
         "version": 1,
+        **extension,
     }
 
 
@@ -125,13 +253,13 @@ def fence_dict(fence: Geofence) -> dict:
     return out
 
 
-def dumps_plan(mission: Mission) -> str:
-    return json.dumps(plan_dict(mission), indent=4, allow_nan=False) + "\n"
+def dumps_plan(mission: Mission, path: str | None = None) -> str:
+    return json.dumps(plan_dict(mission, path), indent=4, allow_nan=False) + "\n"
 
 
 def write_plan(path, mission: Mission) -> None:
-    """Write ``mission`` as a .plan file, atomically."""
-    atomic_write(path, dumps_plan(mission))
+    """Write ``mission`` as a .plan file, atomically (with its DTM record when ``metadata["dtm"]`` names one)."""
+    atomic_write(path, dumps_plan(mission, os.fspath(path)))
 
 
 # ----- reading --------------------------------------------------------------------------------------------
@@ -144,10 +272,9 @@ def read_plan(path) -> Mission:
     built from ``plannedHomePosition`` (what QGC uploads), so writing and reading a Mission gives it back.
     The mission's ``name`` is the file name without extension (a .plan has no name field).
     """
-    import os
-
     text = _read_text(path)
-    return loads_plan(text, where=os.fspath(path), name=os.path.splitext(os.path.basename(path))[0])
+    return loads_plan(text, where=os.fspath(path), name=os.path.splitext(os.path.basename(path))[0],
+                      path=os.fspath(path))
 
 
 def _read_text(path) -> str:
@@ -168,8 +295,9 @@ def _no_constant(token: str):
     raise FormatError(f"bare {token} literal, which is not JSON (NaN must be written as null)")
 
 
-def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
-    """Parse the text of a .plan file; see :func:`read_plan`. ``where`` prefixes every error message."""
+def loads_plan(text: str, *, where: str = "<plan>", name: str = "", path: str | None = None) -> Mission:
+    """Parse the text of a .plan file; see :func:`read_plan`. ``where`` prefixes every error message; ``path``
+    (the file's) resolves the relative path of its DTM record."""
     from ..errors import FormatError
     from ..mission import renumber
     from ..mission import home_item
@@ -248,9 +376,13 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
         fail(where, "the mission has no items")   # (a plan of a fence or rally points alone is one)
     items = _resolve_jumps(where, items, jump_ids, home_first=first == 1)
     code = as_int(where, "vehicleType", m["vehicleType"], 0, 255)
+    metadata = {"above_terrain_m": above} if above else {}
+    record = read_dtm_record(doc, where, path)
+    if record is not None:
+        metadata["dtm"] = record
     return Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
-                   fence=fence, rally=rally, mav_type=None if code == VEHICLE_CODES[vehicle] else code, metadata={"above_terrain_m": above} if above else {},
-                   **speeds)
+                   fence=fence, rally=rally, mav_type=None if code == VEHICLE_CODES[vehicle] else code,
+                   metadata=metadata, **speeds)
 
 
 # QGC's ComplexItem types whose generated items are in the file (TransectStyleComplexItem::_save)
