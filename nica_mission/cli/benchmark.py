@@ -3,13 +3,31 @@
 ``benchmark functions`` runs ICA, NICA, PSO and GA on F1-F4 (20 runs, population 100, 100 iterations by
 default), prints Table 3 with the paper's values and the true minima beside ours, and writes a convergence
 PNG per function. ``benchmark planner`` runs the four algorithms on planning scenarios at an equal evaluation
-budget and writes the Fig. 8 plot. Heavy modules are imported inside the command functions.
+budget and writes the Fig. 8 plot. Figures go to ``benchmarks-out/`` in the current folder unless ``--plots`` /
+``--plot`` say where (made when first needed: a benchmark never scatters files over the folder it runs in),
+and every file written is named in the output. Heavy modules are imported inside the command functions.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+
+
+#: where figures go unless a flag says otherwise (relative to the current folder)
+OUT_DIR = "benchmarks-out"
+
+
+def _default_dir() -> str:
+    """``benchmarks-out/`` in the current folder, made when a figure is first written there."""
+    from ..errors import SpecError
+
+    try:
+        os.makedirs(OUT_DIR, exist_ok=True)
+    except OSError as exc:
+        raise SpecError(f"cannot make {OUT_DIR}/ for the figures ({exc.strerror or exc}); give --plots/--plot or "
+                        "--no-plots") from None
+    return OUT_DIR
 
 
 def register(sub) -> None:
@@ -24,8 +42,8 @@ def register(sub) -> None:
                    help="an equal evaluation budget per run instead of the iteration limit")
     f.add_argument("--population", type=int, default=100, help="population of every algorithm (default 100)")
     f.add_argument("--functions", default="F1,F2,F3,F4", help="comma-separated subset (default F1,F2,F3,F4)")
-    f.add_argument("--plots", default=".", metavar="DIR",
-                   help="directory for convergence_F<n>.png (default: current directory)")
+    f.add_argument("--plots", metavar="DIR",
+                   help=f"directory for convergence_F<n>.png (default: {OUT_DIR}/, made if missing)")
     f.add_argument("--no-plots", action="store_true", help="write no PNG")
     f.set_defaults(func=run_functions)
 
@@ -36,7 +54,8 @@ def register(sub) -> None:
                    help="evaluation budget per run (default: the spec's population x (iterations + 1))")
     q.add_argument("--population", type=int, help="population of every algorithm (default: the spec's)")
     q.add_argument("--plot", metavar="PATH",
-                   help="Fig. 8 PNG (default fig8_<mission>.png in the current directory; one per spec)")
+                   help=f"Fig. 8 PNG (default {OUT_DIR}/fig8_<mission>.png, one per spec; the folder is made if "
+                        "missing)")
     q.add_argument("--no-plots", action="store_true", help="write no PNG")
     q.set_defaults(func=run_planner)
 
@@ -120,8 +139,9 @@ def run_functions(args) -> int:
     bad = [n for n in functions if n not in FUNCTIONS]
     if bad:
         raise SpecError(f"--functions: unknown {bad[0]!r} (known: {', '.join(FUNCTIONS)})")
-    if not args.no_plots and not os.path.isdir(args.plots):
+    if not args.no_plots and args.plots is not None and not os.path.isdir(args.plots):
         raise SpecError(f"--plots: {args.plots} is not a directory")
+    folder = None if args.no_plots else (args.plots if args.plots is not None else _default_dir())
     algorithms = _algorithms(args)
     iterations = None if args.evaluations is not None else args.iterations
     runs = cmp.function_runs(functions, algorithms, runs=args.runs, iterations=iterations,
@@ -136,9 +156,9 @@ def run_functions(args) -> int:
           f"{seconds:.2f} s", file=out)
     print(file=out)
     print(cmp.format_table3(summary, args.runs), file=out)
-    if not args.no_plots:
+    if folder is not None:
         for fname in functions:
-            path = os.path.join(args.plots, f"convergence_{fname}.png")
+            path = os.path.join(folder, f"convergence_{fname}.png")
             f = FUNCTIONS[fname]
             cmp.plot_convergence(cmp.convergence_curves(results, fname), path,
                                  title=f"{fname}: mean best-so-far over {args.runs} runs",
@@ -146,6 +166,8 @@ def run_functions(args) -> int:
             print(f"wrote {path}", file=out)
     if args.json:
         _write_json(args.json, summary)
+        if args.json != "-":
+            print(f"wrote {args.json}", file=out)
     return 0
 
 
@@ -177,7 +199,8 @@ def run_planner(args) -> int:
         _positive(value, flag)
     specs = args.specs or [default_spec_path()]
     if args.plot and len(specs) > 1 and not args.no_plots:
-        raise SpecError("--plot: give one spec, or leave --plot out to get fig8_<mission>.png per spec")
+        raise SpecError(f"--plot: give one spec, or leave --plot out to get {OUT_DIR}/fig8_<mission>.png per spec")
+    folder = None if args.no_plots or args.plot else _default_dir()
     algorithms = _algorithms(args)
     options = _options(args)
     runs, meta = [], []
@@ -205,7 +228,7 @@ def run_planner(args) -> int:
     print(cmp.format_planner(summary), file=out)
     if not args.no_plots:
         for m in meta:
-            path = args.plot or f"fig8_{_slug(m['label'])}.png"
+            path = args.plot or os.path.join(folder, f"fig8_{_slug(m['label'])}.png")
             cmp.plot_convergence(cmp.convergence_curves(results, m["label"]), path,
                                  title=f"{m['label']} (Fig. 8): best cost, mean of {args.runs} runs",
                                  ylabel="best mission time, s (feasible runs)",
@@ -213,6 +236,8 @@ def run_planner(args) -> int:
             print(f"wrote {path}", file=out)
     if args.json:
         _write_json(args.json, summary)
+        if args.json != "-":
+            print(f"wrote {args.json}", file=out)
     return 0
 
 
