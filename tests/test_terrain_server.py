@@ -255,3 +255,35 @@ def test_fill_outside_answers_blocks_beyond_the_dtm_with_its_highest_height(dtm)
             break
     else:
         pytest.fail("no sub-block across the DTM edge found")
+
+
+class _Tty(__import__("io").StringIO):
+    def isatty(self):
+        return True
+
+
+def test_serve_terrain_progress_is_drawn_on_a_terminal_while_it_waits(terrain_vehicle, dtm, default_mission):
+    """A silent wait shows its progress (waited, requests, sent, pending/loaded) on a terminal, and nothing on a
+    pipe; the line is cleared at the end."""
+    from nica_mission.cli.serve_terrain import TerrainProgress
+
+    (lat, lon), _ = mission_grids(default_mission, limit=1)[0]
+    link = MavlinkConnection(f"udpout:127.0.0.1:{terrain_vehicle.port}", LinkOptions())
+    link.open()
+    tty, pipe = _Tty(), __import__("io").StringIO()
+    try:
+        assert terrain_vehicle.heard_gcs.wait(5)
+        terrain_vehicle.send("terrain_request", lat, lon, SPACING, 0b1111)
+        terrain_vehicle.send("terrain_report", lat, lon, SPACING, 1500.0, 100.0, 3, 4)
+        shown, hidden = TerrainProgress(1.5, stream=tty), TerrainProgress(1.5, stream=pipe)
+        with shown:
+            stats = serve_terrain(link, dtm, timeout_s=1.5, system=1, progress=lambda s: (shown(s), hidden(s)))
+    finally:
+        link.close()
+    text = tty.getvalue()
+    frames = [f for f in text.split("\r") if f.strip()]
+    assert len(frames) >= 3, text                        # redrawn while nothing came (1.5 s, every 0.2 s)
+    assert "serving terrain: " in frames[0] and "of 1.5 s" in frames[0]
+    assert "4 TERRAIN_DATA sent; vehicle: pending 3, loaded 4" in frames[-1], frames[-1]
+    assert text.endswith("\r") and not text.rstrip("\r").split("\r")[-1].strip()   # cleared
+    assert pipe.getvalue() == "" and stats.blocks_sent == 4

@@ -174,10 +174,14 @@ def serve(link, terrain, vehicle, timeout_s: float, rep, source: str, *, fill_ou
     """
     from ..link.terrain_server import serve_terrain
 
+    from .serve_terrain import TerrainProgress
+
     rep.note(f"system {vehicle.system}: serving terrain from {source} for up to {timeout_s:g} s")
     serial = link.kind == "serial"
-    return serve_terrain(link, terrain, timeout_s=timeout_s, vehicle=vehicle, request_rate_hz=2.0 if serial else 50.0,
-                         max_rate_hz=50.0 if serial else None, fill_outside=fill_outside)
+    with TerrainProgress(timeout_s, enabled=not rep.quiet) as shown:   # a line on a terminal only
+        return serve_terrain(link, terrain, timeout_s=timeout_s, vehicle=vehicle,
+                             request_rate_hz=2.0 if serial else 50.0, max_rate_hz=50.0 if serial else None,
+                             fill_outside=fill_outside, progress=shown)
 
 
 def _print_result(args, source, report, terrain_stats, *, as_json: bool, stream) -> int:

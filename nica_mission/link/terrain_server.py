@@ -229,7 +229,7 @@ def serve_terrain(link, terrain, *, timeout_s: float = 60.0, vehicle=None, syste
     the ``vehicle`` the terrain messages are first asked for at that rate (:func:`request_terrain_messages`);
     without, another link must have asked for them. Done means: a TERRAIN_REPORT with pending 0 and no
     request for ``quiet_s`` (see :class:`TerrainServer` for the rest). ``progress(stats)`` is called after
-    each request.
+    each message and at least every 0.25 s while none comes (a display of a silent wait).
     """
     server = TerrainServer(link, terrain, max_rate_hz=max_rate_hz, resend_s=resend_s, fill_outside=fill_outside)
     stats = server.stats
@@ -244,14 +244,13 @@ def serve_terrain(link, terrain, *, timeout_s: float = 60.0, vehicle=None, syste
         if now >= deadline:
             break
         msg = link.recv(("TERRAIN_REQUEST", "TERRAIN_REPORT"), min(0.25, deadline - now), system=system)
-        if msg is None:
-            continue
-        server.handle(msg)
-        if msg.get_type() == "TERRAIN_REPORT" and server.nothing_pending(quiet_s):
-            stats.done = True
-            stats.nothing_pending_s = server.zero_since - t0
-            break
-        if msg.get_type() == "TERRAIN_REQUEST" and progress:
+        if msg is not None:
+            server.handle(msg)
+            if msg.get_type() == "TERRAIN_REPORT" and server.nothing_pending(quiet_s):
+                stats.done = True
+                stats.nothing_pending_s = server.zero_since - t0
+                break
+        if progress:
             progress(stats)
     stats.seconds = time.monotonic() - t0
     return stats
