@@ -85,6 +85,8 @@ def run(args) -> int:
         image_path(out)
     except argparse.ArgumentTypeError as exc:
         raise SpecError(f"-o {exc}") from None
+    if sys.stderr.isatty():   # reading, the DTM window and the check take seconds before the drawing does
+        print(f"reading and validating {args.file} ...", file=sys.stderr, flush=True)
     limits, terrains = setup(args, "show")
     mission = read_mission(args.file, autopilot=args.autopilot, vehicle=args.vehicle)
     terrain, dtm_note = terrains.for_file(mission, args.file)
