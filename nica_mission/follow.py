@@ -747,6 +747,14 @@ def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float,
         raise MissionError(f"{source}: item seq {_source_seq(mission, jump_legs[v.leg])}: the DO_JUMP flies the leg "
                            f"{v.leg[0]}->{v.leg[1]}, which is not on the route and fails the proof "
                            f"({v.describe()}): follow cannot keep this jump; remove it or add its leg to the route")
+    grounded = {(a.seq, b.seq) for path in report.flown.paths for a, b in zip(path[:-1], path[1:])
+                if a.role == "ground" or b.role == "touchdown"}
+    ends = [v for v in report.violations if v.leg in grounded]
+    if ends:   # a fixed wing's climb-out or glide (flight/model.py): follow keeps the route, it cannot reshape them
+        v = ends[0]
+        raise MissionError(f"{source}: {v.describe()}: a fixed wing climbs out from home towards its first "
+                           "waypoint and glides to NAV_LAND from its last one, which follow does not reshape: "
+                           "give the route an approach the glide can fly, or use --no-takeoff / --no-land")
     if not report.ok:
         raise MissionError("the built mission fails its own proof (" + "; ".join(v.describe() for v in
                                                                                 report.violations[:3])

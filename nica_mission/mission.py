@@ -272,7 +272,7 @@ def build_mission(plan_result) -> Mission:
         wps, frame=o.frame, autopilot=o.autopilot, vehicle_type=spec.vehicle.type,
         home=(home_lat, home_lon, home_alt), landing=(land_lat, land_lon, land_ground),
         cruise_speed_mps=spec.vehicle.cruise_speed_mps, climb_rate_mps=spec.vehicle.climb_rate_mps,
-        descent_rate_mps=spec.vehicle.descent_rate_mps, name=spec.mission.name,
+        descent_rate_mps=spec.vehicle.descent_rate_mps, name=spec.mission.name, takeoff_agl_m=c.takeoff_agl_m,
         # QGC times multirotor missions with hoverSpeed: the spec's cruise speed is what the vehicle flies.
         hover_speed_mps=spec.vehicle.cruise_speed_mps if spec.vehicle.type == "multirotor" else 5.0,
         metadata={**notes, "waypoints": wps})
@@ -333,11 +333,18 @@ def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: floa
             "LAND_SPEED_HIGH": round(descent_rate_mps * 100.0, 1)}
 
 
+#: NAV_TAKEOFF's minimum pitch (param1) in the fixed-wing missions written here
+FIXED_WING_TAKEOFF_PITCH_DEG = 15.0
+
+
 def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, home, landing,
                          cruise_speed_mps: float, hover_speed_mps: float = 5.0, name: str = "",
                          metadata=None, climb_rate_mps: float | None = None,
-                         descent_rate_mps: float | None = None) -> Mission:
+                         descent_rate_mps: float | None = None, takeoff_agl_m: float | None = None) -> Mission:
     """Waypoints (the first at the launch at takeoff altitude, the last above the landing) -> Mission.
+
+    A fixed wing's first waypoint is the top of its climb-out, away from home (``planner.fixed_wing_ends``):
+    NAV_TAKEOFF is then written at home, at ``takeoff_agl_m`` above it when given, followed by that waypoint.
 
     Given the vertical rates, the mission starts with :func:`speed_items`, before NAV_TAKEOFF so that the
     takeoff climbs at the planned rate too.
@@ -347,13 +354,22 @@ def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, 
     if climb_rate_mps is not None and descent_rate_mps is not None:
         items += speed_items(vehicle_type, autopilot, cruise_speed_mps, climb_rate_mps, descent_rate_mps)
     first = wps[0]
-    pitch = 15.0 if vehicle_type == "fixed_wing" else 0.0
+    pitch = FIXED_WING_TAKEOFF_PITCH_DEG if vehicle_type == "fixed_wing" else 0.0
     # Yaw (param4): PX4 reads NaN as "keep the heading mode" and 0 as north; ArduPilot does not use it on these
     # commands and stores NaN as 0, and Mission Planner refuses a .waypoints line holding NaN: 0 for ArduPilot.
     yaw = 0.0 if autopilot == "ardupilot" else NAN
-    items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=yaw, x=deg_e7(first.lat_deg),
-                             y=deg_e7(first.lon_deg), z=frame_altitude(first, frame, home[2])))
-    for wp in wps[1:]:
+    # A fixed wing's curve starts at the top of its climb-out, away from home (planner.fixed_wing_ends): the
+    # takeoff is written at home (ArduPlane ignores its position) and the curve's start is the waypoint it
+    # climbs out towards.
+    away = vehicle_type == "fixed_wing" and (abs(first.lat_deg - home[0]) > 1e-5 or abs(first.lon_deg - home[1]) > 1e-5)
+    at = (home[0], home[1]) if away else (first.lat_deg, first.lon_deg)
+    # (at the planned takeoff altitude: a curve start the conversion lifted is then climbed to, and judged)
+    top = first if not (away and takeoff_agl_m is not None) else Waypoint(home[0], home[1], home[2] + takeoff_agl_m,
+                                                                         takeoff_agl_m)
+    z_takeoff = frame_altitude(top, frame, home[2])
+    items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=yaw, x=deg_e7(at[0]),
+                             y=deg_e7(at[1]), z=z_takeoff))
+    for wp in (wps if away else wps[1:]):
         items.append(MissionItem(0, code, MAV_CMD_NAV_WAYPOINT, param4=yaw, x=deg_e7(wp.lat_deg),
                                  y=deg_e7(wp.lon_deg), z=frame_altitude(wp, frame, home[2])))
     land_alt = {"terrain": 0.0, "relative": landing[2] - home[2], "amsl": landing[2]}[frame]

@@ -116,9 +116,18 @@ class PlanningProblem:
         self.launch_local, self.landing_local = (
             self._endpoint(spec.mission.launch, "mission.launch"),
             self._endpoint(spec.mission.landing, "mission.landing"))
-        # The end points sit exactly at launch and landing: their own quad bounds the terrain there.
-        self._end_tops = tuple(float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(*ll)))
-                               for ll in (spec.mission.launch, spec.mission.landing))
+        ends = (spec.mission.launch, spec.mission.landing)
+        self._ground_ends = None
+        if v.type == "fixed_wing":
+            # the climb-out starts and the glide ends on the ground there: the turns onto and off the curve count
+            self._ground_ends = tuple(p - np.array([0.0, 0.0, c.takeoff_agl_m])
+                                      for p in (self.launch_local, self.landing_local))
+            self.launch_local, self.landing_local = fixed_wing_ends(spec, self.launch_local, self.landing_local,
+                                                                    terrain)
+            ends = tuple(tuple(float(c) for c in terrain.latlon_from_local(p[0], p[1]))
+                         for p in (self.launch_local, self.landing_local))
+        # The end points sit exactly there: their own quad bounds the terrain there.
+        self._end_tops = tuple(float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(*ll))) for ll in ends)
         for name, top, p in (("mission.launch", self._end_tops[0], self.launch_local),
                              ("mission.landing", self._end_tops[1], self.landing_local)):
             if p[2] - top < c.clearance_m - 1e-9:
@@ -149,8 +158,9 @@ class PlanningProblem:
         self._fixed_time_s = (takeoff_time_s(c.takeoff_agl_m, v.climb_rate_mps)
                               + landing_time_s(c.takeoff_agl_m, v.descent_rate_mps, spec.output.autopilot))
         limits = Limits.from_spec(spec)
-        self.max_gradient_deg = ((math.degrees(math.atan(limits.climb_gradient)),
-                                  math.degrees(math.atan(limits.descent_gradient)))
+        # 1 % in hand: the conversion's lifts and its millimetre rounding may steepen a leg at the limit a little
+        self.max_gradient_deg = ((math.degrees(math.atan(0.99 * limits.climb_gradient)),
+                                  math.degrees(math.atan(0.99 * limits.descent_gradient)))
                                  if v.type == "fixed_wing" else None)
 
     def _endpoint(self, latlon, key) -> np.ndarray:
@@ -198,7 +208,20 @@ class PlanningProblem:
         agl = pts[..., 2] - np.where(off, 0.0, terrain_top)
         deficit = np.where(off, 0.0, np.maximum(0.0, self.clearance_m - agl))
         clearance = deficit.max(axis=1) + deficit.mean(axis=1)
-        turn_excess = np.maximum(0.0, tr.turn_angles_deg(pts) - self.max_turn_deg)
+        if self._ground_ends is None:
+            turn_excess = np.maximum(0.0, tr.turn_angles_deg(pts) - self.max_turn_deg)
+        else:   # a fixed wing: also the turns from the climb-out onto the curve and from the curve onto the glide
+            n = pts.shape[0]
+            ext = np.concatenate([np.broadcast_to(self._ground_ends[0], (n, 1, 3)), pts,
+                                  np.broadcast_to(self._ground_ends[1], (n, 1, 3))], axis=1)
+            ang = tr.turn_angles_deg(ext)
+            full = np.maximum(0.0, ang - self.max_turn_deg)
+            # the waypoints' reduction (Ramer-Douglas-Peucker) shifts the direction of the first and last legs: the
+            # turns onto and off the curve keep a quarter of the limit in hand
+            full[:, [0, -1]] = np.maximum(0.0, ang[:, [0, -1]] - 0.75 * self.max_turn_deg)
+            turn_excess = full[:, 1:-1].copy()
+            turn_excess[:, 0] = np.maximum(turn_excess[:, 0], full[:, 0])
+            turn_excess[:, -1] = np.maximum(turn_excess[:, -1], full[:, -1])
         turn = turn_excess.max(axis=1)
         ceiling_excess = np.maximum(0.0, pts[..., 2] - self.ceiling_amsl_m)
         ceiling = ceiling_excess.max(axis=1)
@@ -226,6 +249,78 @@ def sampling(straight_m: float, cell_m: float) -> tuple[int, int]:
     n_samples = int(np.clip(math.ceil(1.5 * straight_m / cell_m), MIN_SAMPLES, MAX_SAMPLES))
     spacing = 1.5 * max(straight_m, cell_m) / (n_samples - 1)
     return n_samples, max(1, math.ceil(0.5 * spacing / cell_m))
+
+
+#: a fixed wing's glide starts this much farther out than its descent gradient needs (altitudes are rounded up
+#: to the millimetre, so a glide at exactly the gradient could exceed it)
+GLIDE_MARGIN = 1.02
+
+
+#: bearings tried for a fixed wing's climb-out and glide (degrees off the launch-landing line, nearest first)
+_FW_BEARINGS_DEG = [0.0] + [s * a for a in range(15, 181, 15) for s in (1, -1)][:-1]
+
+
+def _clear_line(terrain: Terrain, ground: np.ndarray, u: np.ndarray, run_m: float, rise_m: float,
+                clearance_m: float) -> bool:
+    """Whether a straight climb from ``ground`` along the unit vector ``u`` (``rise_m`` over ``run_m``) stays
+    out of the conservative terrain (as flight.checks judges a climb-out or a glide) and ends ``clearance_m`` (and 10 %) above
+    the quad maxima around its top (within half its run: room for the curve to arrive or leave)."""
+    cell = terrain.cell_size_m
+    d = np.arange(0.0, run_m + 0.25 * cell, 0.25 * cell)
+    x, y = ground[0] + u[0] * d, ground[1] + u[1] * d
+    top = terrain.quad_max_at_pixel(*terrain.pixel_from_local(x, y))
+    alt = ground[2] + rise_m * d / run_m
+    # (flight.checks judges these legs from where they rise above the conservative terrain at the ground end)
+    if not np.all((top <= alt) | (alt <= top[0])):
+        return False
+    ring = np.linspace(0.0, 2.0 * np.pi, 33)
+    ex, ey = ground[0] + u[0] * run_m, ground[1] + u[1] * run_m
+    radii = np.arange(cell, max(4.0 * cell, 0.5 * run_m) + cell, cell)[:, None]
+    near = terrain.quad_max_at_pixel(*terrain.pixel_from_local((ex + radii * np.cos(ring)).ravel(),
+                                                               (ey + radii * np.sin(ring)).ravel()))
+    here = terrain.quad_max_at_pixel(*terrain.pixel_from_local(np.array([ex]), np.array([ey])))
+    return bool(np.all(np.concatenate([near, here]) + 1.1 * clearance_m <= ground[2] + rise_m))
+
+
+def fixed_wing_ends(spec: MissionSpec, launch: np.ndarray, landing: np.ndarray, terrain: Terrain | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Where a fixed wing's curve starts and ends (local metres, z AMSL): the top of its climb-out and the
+    start of its glide (:mod:`nica_mission.flight.model`), on the launch-landing line at the takeoff altitude
+    above the launch and the landing ground. The climb-out runs at ``climb_out_gradient`` of the takeoff's
+    pitch (the mission writer's) towards the curve's start, the first waypoint; the glide from the curve's end
+    to the landing at the descent gradient (with :data:`GLIDE_MARGIN`): both are then flown as the model flies
+    them, and the curve between is what the optimizer shapes."""
+    from .flight.model import climb_out_gradient
+    from .mission import FIXED_WING_TAKEOFF_PITCH_DEG
+
+    lim = Limits.from_spec(spec)
+    h = spec.constraints.takeoff_agl_m
+    d = landing[:2] - launch[:2]
+    dist = float(np.hypot(*d))
+    climb_run = h / climb_out_gradient(FIXED_WING_TAKEOFF_PITCH_DEG, lim.climb_rate_mps, lim.speed_mps)
+    glide_run = GLIDE_MARGIN * h / lim.descent_gradient
+    if climb_run + glide_run >= dist:
+        raise SpecError(f"mission.landing: {dist:.0f} m from the launch leaves no room for a fixed wing's climb-out "
+                        f"({climb_run:.0f} m) and glide ({glide_run:.0f} m) at takeoff_agl_m {h:g}")
+    u = d / dist
+    start, end = launch.copy(), landing.copy()
+    # the climb-out and the glide along the launch-landing line, or, where the terrain stands in the way, the
+    # nearest bearing off it that clears (the optimizer's turn limit then covers the turns onto and off them)
+    picks = []
+    for ground, run, sign in ((launch, climb_run, 1.0), (landing, glide_run, -1.0)):
+        g = ground - np.array([0.0, 0.0, h])
+        chosen = sign * u
+        if terrain is not None:
+            for a in _FW_BEARINGS_DEG:
+                c, s_ = math.cos(math.radians(a)), math.sin(math.radians(a))
+                cand = sign * np.array([c * u[0] - s_ * u[1], s_ * u[0] + c * u[1]])
+                if _clear_line(terrain, g, cand, run, h, spec.constraints.clearance_m):
+                    chosen = cand
+                    break
+        picks.append(chosen)
+    start[:2] = launch[:2] + picks[0] * climb_run
+    end[:2] = landing[:2] + picks[1] * glide_run
+    return start, end
 
 
 def search_box(spec: MissionSpec, frame) -> LocalBox:

@@ -80,6 +80,7 @@ def sample_profile(report, terrain, *, step_m: float | None = None) -> dict:
     empty = np.zeros(0)
     if not pairs:
         return {"dist_m": empty, "ground_m": empty, "top_m": empty, "alt_m": empty, "clearance_m": empty,
+                "leg": np.zeros(0, int),
                 "lat_deg": empty, "lon_deg": empty, "point_dist_m": empty, "points": [], "path_start_m": [],
                 "path_end_m": []}
     step = step_m or max(5.0, 0.25 * terrain.cell_size_m)
@@ -94,7 +95,7 @@ def sample_profile(report, terrain, *, step_m: float | None = None) -> dict:
         k += len(path) - 1
         stops.append(float(ends[k]))
     return {"dist_m": s.dist_m, "ground_m": s.ground_m, "top_m": s.top_m, "alt_m": s.alt_m,
-            "clearance_m": s.alt_m - s.top_m, "lat_deg": s.lat_deg, "lon_deg": s.lon_deg,
+            "clearance_m": s.alt_m - s.top_m, "lat_deg": s.lat_deg, "lon_deg": s.lon_deg, "leg": s.leg,
             "point_dist_m": np.array(dists), "points": points, "path_start_m": starts, "path_end_m": stops}
 
 
@@ -138,6 +139,23 @@ def figure_data(mission, terrain, report) -> dict:
     lim = report.limits
     prof = sample_profile(report, terrain)
     state = flown_state(prof["clearance_m"], lim.clearance_m)
+    # A fixed wing's climb-out and glide meet the ground: S_d does not apply there (flight.checks), only
+    # staying out of the terrain, which the report judges; they are drawn as flown, red only where it failed.
+    pairs = [(a, b) for path in report.paths for a, b in zip(path[:-1], path[1:])]
+    if pairs and prof["leg"].size:
+        failed = {v.leg for v in report.violations if v.kind == "clearance" and ("climb-out" in v.message
+                                                                              or "glide slope" in v.message)}
+        state = state.copy()
+        for k, (a, b) in enumerate(pairs):
+            if not (a.role == "ground" or b.role == "touchdown"):
+                continue
+            idx = np.flatnonzero(prof["leg"] == k)
+            if not idx.size:
+                continue
+            # judged where it is above the conservative terrain at its ground end (flight.checks)
+            exempt = prof["top_m"][idx[0] if a.role == "ground" else idx[-1]]
+            into = (prof["clearance_m"][idx] < 0) & (prof["alt_m"][idx] > exempt)
+            state[idx] = np.where(into & ((a.seq, b.seq) in failed), 2, 0)
     labels, seen = [], set()
     for p, d in zip(prof["points"], prof["point_dist_m"]):
         if p.seq in seen:
@@ -531,12 +549,14 @@ def draw_profile(ax, terrain, report, *, data: dict):
     _coloured_line(ax, d, z, data["state"])
     for c in climbs:
         x = c["dist_m"] / 1000.0
-        ax.plot([x, x], [c["from_m"], c["to_m"]], color=_PATH_COLOR, lw=2.0, ls=(0, (2, 1)),
-                label="takeoff climb / landing descent (vertical, as modelled)")
+        if c["to_m"] - c["from_m"] > 0.01:   # (a fixed wing's climb-out is a flown leg, drawn above)
+            ax.plot([x, x], [c["from_m"], c["to_m"]], color=_PATH_COLOR, lw=2.0, ls=(0, (2, 1)),
+                    label="takeoff climb / landing descent (vertical, as modelled)")
         ax.plot(x, c["from_m"], "^", ms=12, mfc="#2ca02c", mec="white", mew=1.5, zorder=8, label="launch")
     for c in descents:
         x = c["dist_m"] / 1000.0
-        ax.plot([x, x], [c["from_m"], c["to_m"]], color=_PATH_COLOR, lw=2.0, ls=(0, (2, 1)))
+        if c["from_m"] - c["to_m"] > 0.01:
+            ax.plot([x, x], [c["from_m"], c["to_m"]], color=_PATH_COLOR, lw=2.0, ls=(0, (2, 1)))
         ax.plot(x, c["to_m"], "s", ms=10, mfc="#ff7f0e", mec="white", mew=1.5, zorder=8, label="landing")
     items = data["items"]
     if items:
@@ -576,8 +596,9 @@ def draw_profile(ax, terrain, report, *, data: dict):
                         arrowprops=dict(arrowstyle="-", color=_BAD_COLOR, lw=0.8))
     if report.vehicle_type == "fixed_wing":
         # centred: the launch and landing markers sit at the ends
-        ax.text(0.5, 0.02, "fixed wing: the flight model checks the climb-out and the landing as vertical "
-                "at the launch and the landing point (glide slope and flare not modelled)", transform=ax.transAxes,
+        ax.text(0.5, 0.02, "fixed wing: climb-out towards the first waypoint and glide slope from the last one, "
+                "as ArduPlane flies them; they meet the ground, so they are judged against the terrain, not S_d",
+                transform=ax.transAxes,
                 fontsize=7.5, style="italic", ha="center", va="bottom", bbox=dict(fc="white", ec="none", alpha=0.7))
     ax.set_ylim(floor, top)
     pad = 0.012 * ((d[-1] - d[0]) or 1.0)

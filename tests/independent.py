@@ -8,6 +8,14 @@ level transit at the current altitude and a vertical descent. Along every flown 
 raster, the altitude must clear the *conservative terrain* (the highest of the four cell centres around the
 point, which bounds both the bilinear and the nearest-cell reading) by S_d, and stay under the ceiling. It is
 the referee the planner's own proof must satisfy.
+
+A fixed wing (vehicleType 1) is flown as ArduPlane flies it (ArduPlane/commands_logic.cpp do_takeoff,
+AP_Landing's glide slope): from the ground at home it climbs straight towards the next positioned item at
+NAV_TAKEOFF's pitch (param1, 4 degrees when 0), no steeper than ``climb_gradient``, to the takeoff altitude;
+NAV_LAND is the straight line from the last waypoint down to the ground at the landing point. These two legs
+meet the ground, so they must stay out of the conservative terrain (clearance >= 0) wherever they are above
+the conservative terrain at their ground end (closer to the ground is the ground roll or the flare), and they
+do not count for S_d.
 """
 
 from __future__ import annotations
@@ -69,18 +77,20 @@ class Raster:
 
 
 def nav_points(plan_path):
-    """(lat, lon, z, frame, command) of every positioned item, the planned home and the firmware type."""
+    """(lat, lon, z, frame, command, param1) of every positioned item, the planned home, the firmware type
+    and whether the vehicle is a fixed wing."""
     with open(plan_path) as fh:
         doc = json.load(fh)
     items = doc["mission"]["items"]
     home = doc["mission"]["plannedHomePosition"]
-    pts = [(it["params"][4], it["params"][5], it["params"][6], it["frame"], it["command"]) for it in items
-           if it["command"] in (16, 21, 22)]
-    return pts, home, doc["mission"]["firmwareType"]
+    pts = [(it["params"][4], it["params"][5], it["params"][6], it["frame"], it["command"], it["params"][0] or 0.0)
+           for it in items if it["command"] in (16, 21, 22)]
+    return pts, home, doc["mission"]["firmwareType"], doc["mission"]["vehicleType"] == 1
 
 
-def flown_legs(pts, home, firmware):
-    """The flown legs: (lat0, lon0, lat1, lon1, z0, z1, kind) with kind "terrain" (z is AGL) or "amsl"."""
+def flown_legs(pts, home, firmware, *, raster=None, fixed_wing=False, climb_gradient=None):
+    """The flown legs: (lat0, lon0, lat1, lon1, z0, z1, kind) with kind "terrain" (z is AGL), "amsl", or, for
+    a fixed wing, "ground" (the climb-out and the glide: AMSL ends, the ground end first)."""
     legs = []
     home_lat, home_lon, home_alt = home
     cur = None  # (lat, lon, z, kind)
@@ -88,8 +98,23 @@ def flown_legs(pts, home, firmware):
     def amsl_or_agl(z, frame):
         return (z, "terrain") if frame == 10 else (z + (home_alt if frame == 3 else 0.0), "amsl")
 
-    for lat, lon, z, frame, cmd in pts:
-        if cmd == 22:
+    for k, (lat, lon, z, frame, cmd, p1) in enumerate(pts):
+        if cmd == 22 and fixed_wing:
+            zz, kind = amsl_or_agl(z, frame)
+            g = float(raster.read(home_lat, home_lon)[0])
+            top = g + zz if kind == "terrain" else zz
+            nxt = next(p for p in pts[k + 1:] if p[4] in (16, 21))
+            pitch = p1 if p1 > 0 else 4.0
+            grad = min(math.tan(math.radians(pitch)), climb_gradient or math.inf)
+            az, _, _ = _GEOD.inv(home_lon, home_lat, nxt[1], nxt[0])
+            lon1, lat1, _ = _GEOD.fwd(home_lon, home_lat, az, (top - g) / grad)
+            legs.append((home_lat, home_lon, lat1, lon1, g, top, "ground"))
+            cur = (lat1, lon1, top, "amsl")
+        elif cmd == 21 and fixed_wing:
+            g = float(raster.read(lat, lon)[0])
+            legs.append((lat, lon, cur[0], cur[1], g, None, "ground"))   # the glide, from its ground end
+            cur = None
+        elif cmd == 22:
             zz, kind = amsl_or_agl(z, frame)
             cur = (home_lat, home_lon, zz, kind)     # the vertical climb at home is not a leg to check
             if firmware == 12 and (lat, lon) != (home_lat, home_lon):
@@ -106,15 +131,23 @@ def flown_legs(pts, home, firmware):
     return legs
 
 
-def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25):
-    """Return a list of problems (empty when the mission is safe)."""
+def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25,
+               climb_gradient=None):
+    """Return a list of problems (empty when the mission is safe). ``climb_gradient``: the steepest climb of
+    a fixed wing (climb rate / speed), which caps its takeoff pitch."""
     raster = Raster(dtm_path)
-    pts, home, firmware = nav_points(plan_path)
+    pts, home, firmware, fixed_wing = nav_points(plan_path)
     problems = []
     assert pts[0][4] == 22 and pts[-1][4] == 21, "takeoff first, land last"
     cell_deg = 1.0 / 3600.0  # finer than any shipped DTM's cell
     prev_end = None  # flown altitude AMSL where the previous leg ended
-    for k, (lat0, lon0, lat1, lon1, z0, z1, kind) in enumerate(flown_legs(pts, home, firmware)):
+    for k, (lat0, lon0, lat1, lon1, z0, z1, kind) in enumerate(
+            flown_legs(pts, home, firmware, raster=raster, fixed_wing=fixed_wing, climb_gradient=climb_gradient)):
+        if kind == "ground":
+            z1 = prev_end if z1 is None else z1
+            problems += _ground_leg(raster, k, lat0, lon0, lat1, lon1, z0, z1, cell_deg * step_cells)
+            prev_end = z1
+            continue
         dist = max(abs(lat1 - lat0), abs(lon1 - lon0))
         n = max(2, int(math.ceil(dist / (cell_deg * step_cells))) + 1)
         t = np.linspace(0.0, 1.0, n)
@@ -142,6 +175,8 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
         if amsl.max() > ceiling_amsl_m + 1e-3:
             problems.append(f"leg {k}: altitude {amsl.max():.1f} m > ceiling {ceiling_amsl_m}")
     flown = [p for p in pts if p[4] in (16, 22)]
+    if fixed_wing and len(flown) > 1 and (flown[0][0], flown[0][1]) == tuple(home[:2]):
+        flown = flown[1:]    # the climb-out, not the takeoff item's position, leads to the first waypoint
     frame = flown[-1][3]
     lat = np.array([p[0] for p in flown])
     lon = np.array([p[1] for p in flown])
@@ -161,3 +196,22 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
         if ang > max_turn_deg + 0.5:  # local-frame vs ellipsoid azimuths differ by a fraction of a degree
             problems.append(f"waypoint {k + 1}: turn {ang:.1f} deg > {max_turn_deg}")
     return problems
+
+
+def _ground_leg(raster, k, lat0, lon0, lat1, lon1, z0, z1, step_deg):
+    """Problems of a leg from the ground (lat0, lon0 at z0) to the air (z1): into the conservative terrain
+    where it is above the conservative terrain at its ground end."""
+    exempt = float(raster.conservative(lat0, lon0))
+    dist = max(abs(lat1 - lat0), abs(lon1 - lon0))
+    n = max(2, int(math.ceil(dist / step_deg)) + 1)
+    t = np.linspace(0.0, 1.0, n)
+    la, lo = lat0 + (lat1 - lat0) * t, lon0 + (lon1 - lon0) * t
+    amsl = z0 + (z1 - z0) * t
+    top = raster.conservative(la, lo)
+    if np.isnan(top).any():
+        return [f"leg {k}: leaves the DTM"]
+    judged = amsl > exempt
+    clear = (amsl - top)[judged]
+    if clear.size and clear.min() < -1e-6:
+        return [f"leg {k} (climb-out or glide): {-clear.min():.2f} m into the conservative terrain"]
+    return []

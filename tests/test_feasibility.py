@@ -34,7 +34,8 @@ def test_every_seed_emits_a_safe_mission(spec_path, frame, tmp_path, capsys):
             continue
         assert code == 0, f"seed {seed}: no mission: {err}"
         problems = check_plan(out, spec.mission.dtm, clearance_m=c.clearance_m, max_turn_deg=c.max_turn_deg,
-                              ceiling_amsl_m=c.ceiling_amsl_m)
+                              ceiling_amsl_m=c.ceiling_amsl_m,
+                              climb_gradient=spec.vehicle.climb_rate_mps / spec.vehicle.cruise_speed_mps)
         assert problems == [], f"seed {seed}: {problems[:5]}"
         assert main(["validate", str(out), "--spec", spec_path]) == 0, f"seed {seed}: validate refuses it"
         capsys.readouterr()

@@ -213,6 +213,11 @@ def test_follow_keeps_home_and_every_command(tmp_path, capsys):
     write_mission(wpl, read_mission(write(tmp_path, "noloiter.plan", doc)))
     code, _, err = run(capsys, "follow", str(wpl), "--dtm", DEFAULT_DTM, "--clearance", "150", "--speed", "12",
                        "--vehicle", "vtol", "-o", str(tmp_path / "vtol.plan"))
+    # flown as a fixed wing, NAV_LAND is a glide from the last waypoint (flight/model.py): from overhead it
+    # cannot be flown, and follow says so in one line
+    assert code == 2 and "glides to NAV_LAND from its last one" in err and "descends 163.4 m over 0 m" in err
+    code, _, err = run(capsys, "follow", str(wpl), "--dtm", DEFAULT_DTM, "--clearance", "150", "--speed", "12",
+                       "--vehicle", "vtol", "--no-land", "-o", str(tmp_path / "vtol.plan"))
     assert code == 0, err
     assert json.loads((tmp_path / "vtol.plan").read_text())["mission"]["vehicleType"] == 20
 

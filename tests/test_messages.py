@@ -88,7 +88,7 @@ def test_gate_lists_every_violation_or_how_many_more():
 
 def test_pipeline_gate_keeps_all_violations(monkeypatch):
     """The validate gate's summary holds every finding (the text summary cuts, --json does not): the gate is
-    run under a 700 m clearance the planner (300 m) did not plan for."""
+    run under an 800 m clearance the planner (300 m) did not plan for."""
     from dataclasses import replace
 
     from nica_mission.flight import Limits
@@ -97,7 +97,7 @@ def test_pipeline_gate_keeps_all_violations(monkeypatch):
 
     original = Limits.from_spec.__func__
     monkeypatch.setattr(Limits, "from_spec", classmethod(lambda cls, spec, **kw: replace(
-        original(cls, spec, **kw), clearance_m=700.0)))
+        original(cls, spec, **kw), clearance_m=800.0)))
     planned = plan_mission(load_spec(DEFAULT_SPEC))
     assert planned.refused and planned.refused.startswith("the mission fails validate (")
     n = int(planned.refused.split("(")[1].split()[0])

@@ -327,9 +327,9 @@ def test_lowest_terrain_leaves_the_launch_marker_visible(default_report):
     assert luminance.min() > 0.15
 
 
-def test_fixed_wing_profile_says_how_takeoff_and_landing_are_modelled(default_mission, default_report):
-    """The flight model climbs and descends vertically at launch and landing for every vehicle; a fixed
-    wing's profile draws that and says that the climb-out and glide slope are not modelled."""
+def test_fixed_wing_profile_draws_the_climb_out_and_the_glide_as_flown(default_mission, default_report):
+    """A fixed wing climbs out and glides in (flight/model.py): the profile draws them as flown legs from and to
+    the ground (no vertical segment), colours them by the terrain they must stay out of, not by S_d, and says so."""
     from nica_mission.flight import Limits, validate
     from nica_mission.plots import figure_data, mission_figure
 
@@ -337,12 +337,20 @@ def test_fixed_wing_profile_says_how_takeoff_and_landing_are_modelled(default_mi
     fw = validate(default_mission, terrain, Limits(**{**report.limits.to_dict(), "vehicle_type": "fixed_wing",
                                                       "check_gradients": False}))
     assert fw.vehicle_type == "fixed_wing"
+    first, last = fw.paths[0][0], fw.paths[-1][-1]
+    assert first.role == "ground" and last.role == "touchdown" and first.alt_agl_m == 0 == last.alt_agl_m
     data = figure_data(default_mission, terrain, fw)
     (climb,) = data["climbs"]
-    assert climb["from_m"] == fw.flown.takeoffs[0].alt_amsl_m and climb["to_m"] == fw.paths[0][0].alt_amsl_m
+    assert climb["from_m"] == climb["to_m"] == first.alt_amsl_m          # nothing vertical to draw
+    prof = data["profile"]
+    low = prof["clearance_m"] < fw.limits.clearance_m
+    assert low[0] and low[-1]                                             # near the ground at both ends ...
+    assert data["state"][0] == 0 and data["state"][-1] == 0               # ... and not drawn as a shortfall
     fig = mission_figure(default_mission, terrain, fw)
-    prof = next(ax for ax in fig.axes if ax.get_title().startswith("altitude profile"))
-    assert any(t.get_text().startswith("fixed wing: the flight model checks the climb-out") for t in prof.texts)
+    ax = next(ax for ax in fig.axes if ax.get_title().startswith("altitude profile"))
+    assert any(t.get_text().startswith("fixed wing: climb-out towards the first waypoint and glide slope")
+               for t in ax.texts)
+    assert not any("vertical, as modelled" in (line.get_label() or "") for line in ax.lines)
     _check_layout(fig)
 
 

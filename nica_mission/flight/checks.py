@@ -449,10 +449,15 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
     turn = turn_angles(terrain, [p.lat_deg for p in pts], [p.lon_deg for p in pts], np.nan_to_num(amsl),
                        legs.follow) if len(pts) > 2 else np.zeros(0)
     out["length"] = float(np.hypot(horiz, np.diff(amsl)).sum())
-    clearance = fig.clearance_m
+    clearance = fig.clearance_m.copy()
     finite = np.isfinite(clearance)
+    grounded = np.array([a.role == "ground" or b.role == "touchdown" for a, b in pairs])
+    if grounded.any():
+        clearance[grounded] = _grounded_clearance(terrain, [pairs[k] for k in np.flatnonzero(grounded)])
     out["clearance"] = clearance
-    out["min_clearance"] = float(clearance[finite].min()) if finite.any() else -math.inf
+    en_route = finite & ~grounded
+    out["min_clearance"] = (float(clearance[en_route].min()) if en_route.any() else
+                            math.inf if finite.any() else -math.inf)
     out["max_amsl"] = float(np.nanmax(fig.max_alt_m[finite])) if finite.any() else -math.inf
 
     for k, (a, b) in enumerate(pairs):
@@ -463,7 +468,14 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
             viol.append(Violation("outside", b.seq, p.lat_deg, p.lon_deg, None, None, "",
                                   f"the leg from seq {a.seq} to seq {b.seq} leaves the DTM", leg))
             continue
-        if clearance[k] < limits.clearance_m - TOLERANCE.clearance_m:
+        if grounded[k]:
+            if clearance[k] < -TOLERANCE.clearance_m:
+                what = f"climb-out after the takeoff at seq {a.seq}" if a.role == "ground" else \
+                    f"glide slope of the landing at seq {b.seq}"
+                viol.append(Violation("clearance", a.seq if a.role == "ground" else b.seq, a.lat_deg, a.lon_deg,
+                                      None, float(clearance[k]) - limits.clearance_m, "m",
+                                      f"{-clearance[k]:.1f} m into the conservative terrain on the {what}", leg))
+        elif clearance[k] < limits.clearance_m - TOLERANCE.clearance_m:
             msg = (f"{-clearance[k]:.1f} m into the conservative terrain" if clearance[k] < 0 else
                    f"{clearance[k]:.1f} m above the conservative terrain, below the {limits.clearance_m:g} m limit")
             viol.append(_at(terrain, legs, k, a, b, float(fig.t_clearance[k]), "clearance",
@@ -482,6 +494,33 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
                                        (pts[k].seq, pts[k + 2].seq)))
     out["max_turn"] = float(turn.max()) if turn.size else 0.0
     _check_gradients(pairs, legs, horiz, terrain, limits, vehicle, viol)
+    return out
+
+
+def _grounded_clearance(terrain: Terrain, pairs) -> np.ndarray:
+    """Clearance over the conservative terrain of legs that meet the ground (a fixed wing's climb-out from
+    its ground point, its glide slope to the touchdown): the vehicle cannot be S_d above the terrain there, so
+    what is required is that it stays out of it -- from where the straight line rises above the conservative
+    terrain at its ground end (the highest corner of the quad it starts or ends in: below that the vehicle is
+    on its ground roll or in its flare, closer to the ground than the DTM resolves) to its airborne end, found
+    exactly by :func:`legs.evaluate` like every leg. +inf for a leg that never rises above that height."""
+    out = np.full(len(pairs), np.inf)
+    subs, which = [], []
+    for k, (a, b) in enumerate(pairs):
+        ground, air = (a, b) if a.role == "ground" else (b, a)
+        top = float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(ground.lat_deg, ground.lon_deg)))
+        rise = air.alt_amsl_m - ground.alt_amsl_m
+        if not (math.isfinite(top) and math.isfinite(rise)) or rise <= 0 or air.alt_amsl_m <= top:
+            continue
+        t = max(0.0, (top - ground.alt_amsl_m) / rise)
+        lat = ground.lat_deg + (air.lat_deg - ground.lat_deg) * t
+        lon = ground.lon_deg + (air.lon_deg - ground.lon_deg) * t
+        off = FlownPoint(ground.seq, lat, lon, max(top, ground.alt_amsl_m), math.nan, "amsl", "ground")
+        subs.append((off, FlownPoint(air.seq, air.lat_deg, air.lon_deg, air.alt_amsl_m, air.alt_agl_m, "amsl",
+                                     air.role)))
+        which.append(k)
+    if subs:
+        out[which] = lg.evaluate(terrain, legs_of(subs)).clearance_m
     return out
 
 

@@ -15,8 +15,17 @@ loiter circles, the speeds in force and what the walk found wrong on the way (it
 * ArduCopter reads a waypoint or loiter altitude of 0 as "hold the current altitude", expressed in the item's
   own frame (mode_auto.cpp: ``cmd.content.location.alt == 0``).
 * ``NAV_LAND`` / ``NAV_VTOL_LAND`` fly level at the current altitude to the landing point (lat = lon = 0: land
-  here), then descend vertically (Copter's and PX4's behaviour; a fixed wing's glide slope and flare are not
-  modelled, which the notes say).
+  here), then descend vertically (Copter's and PX4's behaviour).
+* A fixed wing flies ``NAV_TAKEOFF`` as ArduPlane does (ArduPlane/commands_logic.cpp ``do_takeoff`` /
+  ``verify_takeoff``): from the ground at home it climbs straight ahead, on the course it was pointed along
+  (taken as the bearing to the next positioned item: the plane is launched towards its first waypoint),
+  ignoring the item's latitude and longitude, until the takeoff altitude; the climb is at the takeoff
+  item's minimum pitch (param1; ArduPlane's 4 degrees when 0), no steeper than the climb rate allows at the
+  speed (TECS's TECS_CLMB_MAX), :func:`climb_out_gradient`. It lands (``NAV_LAND``) on the glide slope
+  ArduPlane's AP_Landing flies (``setup_landing_glide_slope``): the straight line from the previous waypoint to
+  the landing point on the ground (the flare, LAND_FLARE_ALT, a few metres above the ground, is not
+  modelled). Both are flown legs: roles ``"ground"`` (the climb-out's start) and ``"touchdown"`` (the glide's
+  end) in :attr:`FlownPath.paths`, checked by :mod:`nica_mission.flight.checks` as legs that meet the ground.
 * Loiters with a radius are a circle around the item (checked by :mod:`nica_mission.flight.checks` over the
   whole disc). ``DO_JUMP`` adds the leg from the jump back to its target; ``DO_CHANGE_SPEED`` sets the
   horizontal speed (types 0/1), the climb rate (2) or the descent rate (3) of the following legs, as
@@ -57,7 +66,8 @@ class FlownPoint:
     alt_amsl_m: float
     alt_agl_m: float
     frame: str
-    role: str          # "takeoff", "waypoint", "loiter", "land", "climb" (top of an implicit climb), "touchdown"
+    role: str          # "takeoff", "waypoint", "loiter", "land", "climb" (top of an implicit climb), "touchdown",
+    #                    "ground" (a fixed wing's climb-out starts here, on the ground)
     speed_mps: float | None = None
     climb_rate_mps: float | None = None
     descent_rate_mps: float | None = None
@@ -137,6 +147,20 @@ def changed_speeds(speeds: tuple, item, rules: mv.AutopilotRules) -> tuple:
     if slot is None:
         return speeds
     return tuple(value if i == slot else v for i, v in enumerate(speeds))
+
+
+#: ArduPlane's takeoff pitch when NAV_TAKEOFF's param1 is 0 (commands_logic.cpp do_takeoff: 4 degrees)
+PLANE_DEFAULT_TAKEOFF_PITCH_DEG = 4.0
+
+
+def climb_out_gradient(pitch_deg: float, climb_rate_mps: float | None, speed_mps: float | None) -> float:
+    """Rise over run of a fixed wing's takeoff climb: the takeoff's minimum pitch (ArduPlane's default when
+    not positive), no steeper than the climb rate allows at the speed."""
+    pitch = pitch_deg if math.isfinite(pitch_deg) and pitch_deg > 0 else PLANE_DEFAULT_TAKEOFF_PITCH_DEG
+    g = math.tan(math.radians(min(pitch, 89.0)))
+    if climb_rate_mps and speed_mps:
+        g = min(g, climb_rate_mps / speed_mps)
+    return g
 
 
 def takeoff_time_s(rise_m: float, climb_rate_mps: float) -> float:
@@ -238,7 +262,8 @@ class _Walk:
         home_lat, home_lon, _ = m.home
         needs_takeoff = self.rules.takeoff_required and self.vehicle == "multirotor"
         seen_nav = False
-        for it in m.mission_items:
+        items = m.mission_items
+        for k, it in enumerate(items):
             cmd = it.command
             if cmd == mv.MAV_CMD_DO_CHANGE_SPEED:
                 self._change_speed(it)
@@ -279,7 +304,9 @@ class _Walk:
                                                           "flown")
                 continue
             if cmd in mv.TAKEOFFS:
-                self._takeoff(it, kind, lat, lon, here)
+                ahead = next((n for n in items[k + 1:] if n.command in mv.POSITIONED and n.frame in mv.FRAME_KIND
+                              and not (n.x == 0 and n.y == 0)), None)
+                self._takeoff(it, kind, lat, lon, here, ahead)
                 seen_nav = True
                 continue
             if self.cur is None and self.in_flight and not seen_nav:
@@ -295,6 +322,9 @@ class _Walk:
             seen_nav = True
             if here:
                 lat, lon = self.cur.lat_deg, self.cur.lon_deg
+            if cmd == mv.MAV_CMD_NAV_LAND and self.vehicle == "fixed_wing":   # (NAV_VTOL_LAND is vertical)
+                self._glide(it, lat, lon)
+                continue
             if cmd in mv.LANDINGS or cmd == mv.MAV_CMD_NAV_PAYLOAD_PLACE:
                 amsl = self.cur.alt_amsl_m
                 p = FlownPoint(it.seq, lat, lon, amsl, amsl - self.ground(lat, lon), "amsl",
@@ -316,9 +346,6 @@ class _Walk:
                 self._loiter(it, p, prev)
         if self.cur is not None:
             self.notes.append("the mission ends in flight (no NAV_LAND): what the vehicle does next is not checked")
-        if self.vehicle == "fixed_wing" and self.touchdowns:
-            self.notes.append("fixed-wing landing approach (glide slope, flare) is not modelled: the descent is "
-                              "checked as vertical at the landing point")
 
     def _calculated_altitude(self, it, kind, lat, lon):
         """QGC's "calculated above terrain" (AltitudeMode 3, formats/plan.py): the item flies in AMSL at the
@@ -359,9 +386,12 @@ class _Walk:
         self.add(top)
         return top
 
-    def _takeoff(self, it, kind, lat, lon, here) -> None:
+    def _takeoff(self, it, kind, lat, lon, here, ahead=None) -> None:
         if self.cur is not None:  # already flying: a climb (or descent) where it is
             self.add(self.point(it.seq, self.cur.lat_deg, self.cur.lon_deg, kind, it.z, "takeoff"))
+            return
+        if self.vehicle == "fixed_wing" and it.command == mv.MAV_CMD_NAV_TAKEOFF and ahead is not None:
+            self._climb_out(it, kind, ahead)
             return
         top = self._leave_ground(it.seq, kind, it.z, "takeoff")
         if math.isfinite(top.alt_agl_m) and top.alt_agl_m <= 0:
@@ -370,6 +400,53 @@ class _Walk:
         moved = abs(lat - top.lat_deg) > 1e-7 or abs(lon - top.lon_deg) > 1e-7
         if self.rules.takeoff_moves and not here and moved:
             self.add(self.point(it.seq, lat, lon, kind, it.z, "takeoff"))
+
+    def _climb_out(self, it, kind, ahead) -> None:
+        """A fixed wing's takeoff (module docstring): from the ground at home (or where it last landed),
+        straight towards the next positioned item at :func:`climb_out_gradient` until the takeoff altitude,
+        which is reached on the way (or beyond the item: the plane holds its course until it is there)."""
+        base = self.touchdowns[-1] if self.touchdowns else None
+        blat, blon = (base.lat_deg, base.lon_deg) if base else (self.m.home[0], self.m.home[1])
+        g = self.ground(blat, blon)
+        start = FlownPoint(it.seq, blat, blon, g, 0.0, "amsl", "ground", self.speed, self.climb, self.descent)
+        self.takeoffs.append(start)
+        level = self.point(it.seq, blat, blon, kind, it.z, "takeoff")   # the takeoff altitude, above the start
+        if not (math.isfinite(g) and math.isfinite(level.alt_amsl_m)):
+            self.add(start)
+            self.add(level)
+            return
+        rise = level.alt_amsl_m - g
+        if rise <= 0:
+            self.problem("takeoff", it.seq, level, f"the takeoff altitude is {-rise:.1f} m below the ground at the "
+                                                   "launch", rise, "m")
+            self.add(start)
+            self.add(level)
+            return
+        run_m = rise / climb_out_gradient(it.param1, self.climb, self.speed)
+        x0, y0 = (float(v) for v in self.t.local_from_latlon(blat, blon))
+        x1, y1 = (float(v) for v in self.t.local_from_latlon(ahead.lat_deg, ahead.lon_deg))
+        d = math.hypot(x1 - x0, y1 - y0)
+        if d < 1e-6:   # the next item is overhead: nothing to point at, the climb is flown where it is
+            self.add(start)
+            self.add(level)
+            return
+        lat, lon = (float(v) for v in self.t.latlon_from_local(x0 + (x1 - x0) * run_m / d,
+                                                                y0 + (y1 - y0) * run_m / d))
+        self.add(start)
+        # the climb-out holds the takeoff's altitude target (ArduPlane climbs on its relative altitude): a
+        # straight line in AMSL to the takeoff altitude over the home's ground
+        amsl = level.alt_amsl_m
+        self.add(FlownPoint(it.seq, lat, lon, amsl, amsl - self.ground(lat, lon), "amsl", "takeoff", self.speed,
+                            self.climb, self.descent))
+
+    def _glide(self, it, lat, lon) -> None:
+        """A fixed wing's NAV_LAND (module docstring): the straight glide from where it is to the ground at the
+        landing point."""
+        g = self.ground(lat, lon)
+        td = FlownPoint(it.seq, lat, lon, g, 0.0, "amsl", "touchdown", self.speed, self.climb, self.descent)
+        self.add(td)
+        self.touchdowns.append(td)
+        self.cur = None
 
     def _loiter(self, it, p: FlownPoint, prev: FlownPoint | None) -> None:
         radius = abs(it.param2) if it.command == mv.MAV_CMD_NAV_LOITER_TO_ALT else abs(it.param3)
