@@ -103,14 +103,18 @@ waypoint_tolerance_m = 15.0
 # The command in a process that reports its own peak resident memory (getrusage's ru_maxrss, KiB) at exit.
 _WRAPPER = """
 import atexit, resource, sys
-atexit.register(lambda: sys.stderr.write("\\nPEAK_KIB %d\\n" % resource.getrusage(resource.RUSAGE_SELF).ru_maxrss))
+def _report():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    sys.stderr.write("\\nPEAK_KIB %d\\nCPU_S %.3f\\n" % (r.ru_maxrss, r.ru_utime + r.ru_stime))
+atexit.register(_report)
 from nica_mission.cli import main
 sys.exit(main(sys.argv[1:]))
 """
 
 
 def measure(args, tree=REPO, timeout=900):
-    """(seconds, peak RSS MiB, exit code, last line of output) of one command as its own process."""
+    """(seconds, peak RSS MiB, exit code, last line of output, CPU seconds) of one command as its own process
+    (the CPU seconds, user + system, are what a loaded machine's wall time hides)."""
     env = {**os.environ, "PYTHONPATH": tree}
     t0 = time.perf_counter()
     try:
@@ -118,11 +122,14 @@ def measure(args, tree=REPO, timeout=900):
         r = subprocess.run([sys.executable, "-c", _WRAPPER, *args], env=env, capture_output=True, text=True,
                            timeout=timeout, cwd=tempfile.gettempdir())
     except subprocess.TimeoutExpired:
-        return float(timeout), float("nan"), "timeout", ""
+        return float(timeout), float("nan"), "timeout", "", float("nan")
     seconds = time.perf_counter() - t0
     peak = [int(line.split()[1]) for line in r.stderr.splitlines() if line.startswith("PEAK_KIB ")]
-    text = [line for line in (r.stdout + r.stderr).splitlines() if line.strip() and not line.startswith("PEAK_KIB")]
-    return seconds, (peak[-1] / 1024.0 if peak else float("nan")), r.returncode, text[-1] if text else ""
+    cpu = [float(line.split()[1]) for line in r.stderr.splitlines() if line.startswith("CPU_S ")]
+    text = [line for line in (r.stdout + r.stderr).splitlines()
+            if line.strip() and not line.startswith(("PEAK_KIB", "CPU_S"))]
+    return (seconds, (peak[-1] / 1024.0 if peak else float("nan")), r.returncode, text[-1] if text else "",
+            cpu[-1] if cpu else float("nan"))
 
 
 def main() -> None:
@@ -160,7 +167,8 @@ def main() -> None:
     cases.append(("mosaic 7201^2, 40 km across tile edges", mosaic, crossing))
 
     print()
-    print(f"{'case':<44} {'plan s':>7} {'plan MiB':>9} {'validate s':>11} {'validate MiB':>13}")
+    print(f"{'case':<44} {'plan s':>7} {'cpu s':>6} {'plan MiB':>9} {'validate s':>11} {'cpu s':>6} "
+          f"{'validate MiB':>13}")
     rows = []
     for i, (label, dtm, ends) in enumerate(cases):
         out = os.path.join(work, f"case{i}.plan")
@@ -171,24 +179,25 @@ def main() -> None:
             sp = spec(os.path.join(work, f"case{i}.toml"), dtm, f"case{i}", *ends)
             plan_args = ["plan", sp, "-o", out]
             val_args = ["validate", out, "--spec", sp]
-        ps, pm, pc, pl = measure(plan_args)
-        vs, vm, vc, vl = measure(val_args) if pc == 0 else (float("nan"), float("nan"), "-", "")
-        rows.append((label, ps, pm, vs, vm))
+        ps, pm, pc, pl, pcpu = measure(plan_args)
+        vs, vm, vc, vl, vcpu = measure(val_args) if pc == 0 else (float("nan"), float("nan"), "-", "", float("nan"))
+        rows.append((label, ps, pm, vs, vm, pcpu))
         note = "" if pc == 0 and vc == 0 else f"   (plan exit {pc}: {pl}; validate exit {vc}: {vl})"
-        print(f"{label:<44} {ps:>7.2f} {pm:>9.0f} {vs:>11.2f} {vm:>13.0f}{note}", flush=True)
+        print(f"{label:<44} {ps:>7.2f} {pcpu:>6.2f} {pm:>9.0f} {vs:>11.2f} {vcpu:>6.2f} {vm:>13.0f}{note}",
+              flush=True)
     if args.before:
         for i, label in ((2, "tile 3601^2, 6 km"), (3, "tile 3601^2, 47 km")):
             sp = os.path.join(work, f"case{i}.toml")
-            ps, pm, pc, pl = measure(["plan", sp, "-o", os.path.join(work, "before.plan")], tree=args.before)
-            vs, vm, vc, vl = measure(["validate", os.path.join(work, f"case{i}.plan"), "--spec", sp],
-                                     tree=args.before)
-            print(f"{'before (whole raster): ' + label:<44} {ps:>7.2f} {pm:>9.0f} {vs:>11.2f} {vm:>13.0f}"
-                  f"   (plan exit {pc}, validate exit {vc})", flush=True)
-    ref, crop_s = rows[0][1], rows[1][1]
+            ps, pm, pc, pl, pcpu = measure(["plan", sp, "-o", os.path.join(work, "before.plan")], tree=args.before)
+            vs, vm, vc, vl, vcpu = measure(["validate", os.path.join(work, f"case{i}.plan"), "--spec", sp],
+                                           tree=args.before)
+            print(f"{'before (whole raster): ' + label:<44} {ps:>7.2f} {pcpu:>6.2f} {pm:>9.0f} {vs:>11.2f} "
+                  f"{vcpu:>6.2f} {vm:>13.0f}   (plan exit {pc}, validate exit {vc})", flush=True)
+    ref, crop_s, ref_cpu = rows[0][1], rows[1][1], rows[0][5]
     print()
-    for label, ps, *_ in rows[1:]:
-        print(f"{label:<44} plan takes {ps / ref:.2f}x the default mission's time"
-              + (f", {ps / crop_s:.2f}x the 6 km mission's on the crop" if "6 km" in label else ""))
+    for label, ps, _, _, _, pcpu in rows[1:]:
+        print(f"{label:<44} plan takes {ps / ref:.2f}x the default mission's time ({pcpu / ref_cpu:.2f}x its CPU "
+              "time)" + (f", {ps / crop_s:.2f}x the 6 km mission's on the crop" if "6 km" in label else ""))
 
 
 if __name__ == "__main__":
