@@ -5,7 +5,7 @@ Decision vector
 ``u in [0, 1]^(3k)`` holds the k free control points of the Bezier curve (eq. 15); the end points are fixed at
 the launch and the landing station, each at ``takeoff_agl_m`` above its terrain. ``u`` decodes to local metres:
 x and y over the search box (the launch-landing rectangle grown by ``search_margin_m`` and cut to the DTM),
-z over [lowest terrain of the terrain window the planner reads, ceiling]. A unit box keeps every algorithm's
+z over [lowest terrain of the window the planner reads (:func:`planner_window`), ceiling]. A unit box keeps every algorithm's
 step sizes comparable across missions. The bottom is the window's lowest height, not the whole raster's: a
 curve is flown only over the window, so heights below its lowest terrain can never clear S_d, and a plan then
 depends only on the terrain around the mission, not on how the raster is cut into tiles or how far it reaches
@@ -142,7 +142,7 @@ class PlanningProblem:
         self.k = spec.planner.control_points
         self.lower = np.zeros(3 * self.k)
         self.upper = np.ones(3 * self.k)
-        self.z_low_m = terrain.window_min_height_m
+        self.z_low_m = terrain.lowest_height_in(planner_window(spec, terrain))
         if self.z_low_m >= c.ceiling_amsl_m:
             raise SpecError(f"constraints.ceiling_amsl_m: {c.ceiling_amsl_m:g} m is below all terrain around the "
                             "mission")
@@ -375,11 +375,18 @@ def load_terrain_for(spec: MissionSpec, source=None) -> Terrain:
         with open_source(spec.mission.dtm) as opened:
             return load_terrain_for(spec, opened)
     frame = source.frame(frame_centre(spec.mission.launch, spec.mission.landing))
+    return source.terrain(frame, window_cells=planner_window(spec, frame))
+
+
+def planner_window(spec: MissionSpec, frame) -> tuple[int, int, int, int]:
+    """(row_off, col_off, rows, cols) of the raster cells the planner reads: the search box grown by what the
+    envelope and the supports reach. The bottom of the altitude range is their lowest height, whatever else
+    of the raster a terrain holds, so a plan on a window is the plan on the whole raster."""
     box = search_box(spec, frame)
     a, b = (np.array([float(c) for c in frame.local_from_latlon(*ll)]) for ll in (spec.mission.launch,
                                                                                  spec.mission.landing))
     _, radius = sampling(float(np.hypot(*(b - a))), frame.cell_size_m)
-    return source.terrain(frame, box=box, margin_cells=radius + WINDOW_SLACK_CELLS)
+    return frame.pixel_window(box, radius + WINDOW_SLACK_CELLS)
 
 
 def plan(spec: MissionSpec, terrain: Terrain | None = None, *, callback=None) -> PlanResult:

@@ -279,7 +279,6 @@ class Terrain(RasterFrame):
         h = np.asarray(heights_m, dtype=np.float64)
         self.shape = h.shape
         self.heights_m = h
-        self._window_min = None
         if window is None:
             finite = h[np.isfinite(h)]
             if finite.size == 0:
@@ -329,14 +328,16 @@ class Terrain(RasterFrame):
     def max_height_m(self) -> float:
         return self._range()[1]
 
-    @property
-    def window_min_height_m(self) -> float:
-        """The lowest valid height of the loaded heights: the window's (the whole raster's when the whole was
-        read). Unlike :attr:`min_height_m` it never scans the raster beyond the window."""
-        if self._window_min is None:
-            finite = self.heights_m[np.isfinite(self.heights_m)]
-            self._window_min = float(finite.min()) if finite.size else math.nan
-        return self._window_min
+    def lowest_height_in(self, cells: tuple[int, int, int, int]) -> float:
+        """The lowest valid height of the raster cells ``(row_off, col_off, rows, cols)`` that are loaded (a
+        window and the whole raster give the same answer for cells inside the window); NaN if none is valid.
+        Unlike :attr:`min_height_m` it never scans the raster beyond what is loaded."""
+        r0, c0, rows, cols = cells
+        i0, j0 = max(r0 - self._r0, 0), max(c0 - self._c0, 0)
+        i1, j1 = min(r0 + rows - self._r0, self.shape[0]), min(c0 + cols - self._c0, self.shape[1])
+        block = self.heights_m[i0:max(i0, i1), j0:max(j0, j1)]
+        finite = block[np.isfinite(block)]
+        return float(finite.min()) if finite.size else math.nan
 
     def __getstate__(self):
         from dataclasses import replace
