@@ -4,10 +4,15 @@ Sections and keys (``missions/north_tehran.toml`` is a complete example)::
 
     [mission]     name, dtm (relative to the spec file; a list of tiles on one grid makes a mosaic),
                   launch = [lat, lon], landing = [lat, lon],
-                  search_margin_m (optional: how far around the launch-landing box the path may roam)
+                  search_margin_m (optional: how far around the launch-landing box the path may roam),
+                  via (optional: points visited in order, ``[[lat, lon], ...]`` or tables
+                  ``{position = [lat, lon], agl_m = 80, loiter_s = 30}``, forms mixed freely)
     [vehicle]     type ("multirotor" | "fixed_wing"), cruise_speed_mps, climb_rate_mps, descent_rate_mps
-    [constraints] clearance_m (S_d), max_turn_deg (theta_s), ceiling_amsl_m (A^L), takeoff_agl_m
+    [constraints] clearance_m (S_d), max_turn_deg (theta_s), ceiling_amsl_m (A^L), takeoff_agl_m,
+                  max_agl_m (optional: the band's upper edge, S_d <= AGL <= max_agl_m along the flown path),
+                  max_flight_time_s (optional: the endurance) and reserve_s (seconds of it kept at landing)
     [planner]     algorithm, control_points, population, iterations, seed, max_evaluations (optional),
+                  agl_weight_s_per_m (optional: seconds of cost per metre of mean height above terrain),
                   plus the chosen algorithm's own options (e.g. zeta0, alpha for NICA)
     [output]      frame ("terrain" | "amsl" | "relative"), autopilot ("ardupilot" | "px4"),
                   waypoint_tolerance_m
@@ -42,12 +47,24 @@ AUTOPILOTS = ("ardupilot", "px4")
 
 
 @dataclass(frozen=True)
+class ViaPoint:
+    """A point the mission must pass, in order: where, optionally how high (above the terrain, or AMSL; None:
+    the planner chooses) and how long the vehicle holds there."""
+
+    position: tuple[float, float]
+    agl_m: float | None = None
+    alt_amsl_m: float | None = None
+    loiter_s: float = 0.0
+
+
+@dataclass(frozen=True)
 class MissionSection:
     name: str
     dtm: str | tuple[str, ...]   # a DTM, or the tiles of a mosaic
     launch: tuple[float, float]
     landing: tuple[float, float]
     search_margin_m: float | None = None
+    via: tuple[ViaPoint, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -64,6 +81,9 @@ class ConstraintsSection:
     max_turn_deg: float = 60.0
     ceiling_amsl_m: float = 5000.0
     takeoff_agl_m: float = 120.0
+    max_agl_m: float | None = None
+    max_flight_time_s: float | None = None
+    reserve_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -74,6 +94,7 @@ class PlannerSection:
     iterations: int = 200
     seed: int = 0
     max_evaluations: int | None = None
+    agl_weight_s_per_m: float = 0.0
     options: dict = field(default_factory=dict)
 
 
@@ -145,6 +166,54 @@ def _latlon(path: str, value: Any) -> tuple[float, float]:
     return (lat, lon)
 
 
+_VIA_KEYS = ("position", "agl_m", "alt_amsl_m", "loiter_s")
+
+
+def _via(value: Any) -> tuple[ViaPoint, ...]:
+    """``via``: a list whose entries are ``[lat, lon]`` or ``{position = [lat, lon], agl_m | alt_amsl_m,
+    loiter_s}``; the plain pair is the table with only a position."""
+    if not isinstance(value, (list, tuple)):
+        raise SpecError(f"mission.via: expected a list of [lat, lon] or {{position = [lat, lon], ...}}, got {value!r}")
+    out = []
+    for i, v in enumerate(value):
+        key = f"mission.via[{i}]"
+        if isinstance(v, dict):
+            _check_keys(key, v, _VIA_KEYS)
+            if "position" not in v:
+                raise SpecError(f"{key}.position: missing")
+            agl, amsl = v.get("agl_m"), v.get("alt_amsl_m")
+            if agl is not None and amsl is not None:
+                raise SpecError(f"{key}: give agl_m or alt_amsl_m, not both")
+            out.append(ViaPoint(
+                _latlon(f"{key}.position", v["position"]),
+                None if agl is None else _number(f"{key}.agl_m", agl, positive=True),
+                None if amsl is None else _number(f"{key}.alt_amsl_m", amsl, low=-500, high=20000),
+                _number(f"{key}.loiter_s", v.get("loiter_s", 0.0), non_negative=True, high=86400)))
+        else:
+            out.append(ViaPoint(_latlon(key, v)))
+    return tuple(out)
+
+
+def _check_via(mission: MissionSection, vehicle: "VehicleSection", c: "ConstraintsSection") -> None:
+    stops = [mission.launch, *(v.position for v in mission.via), mission.landing]
+    for i, v in enumerate(mission.via):
+        key = f"mission.via[{i}]"
+        if v.position in (stops[i], stops[i + 2]):
+            raise SpecError(f"{key}.position: {list(v.position)} is also the stop before or after it; a via "
+                            "point must be a new place")
+        if v.agl_m is not None:
+            if v.agl_m < c.clearance_m:
+                raise SpecError(f"{key}.agl_m: {v.agl_m:g} m is below constraints.clearance_m {c.clearance_m:g}")
+            if c.max_agl_m is not None and v.agl_m > c.max_agl_m:
+                raise SpecError(f"{key}.agl_m: {v.agl_m:g} m is above constraints.max_agl_m {c.max_agl_m:g}")
+        if v.alt_amsl_m is not None and v.alt_amsl_m > c.ceiling_amsl_m:
+            raise SpecError(f"{key}.alt_amsl_m: {v.alt_amsl_m:g} m is above constraints.ceiling_amsl_m "
+                            f"{c.ceiling_amsl_m:g}")
+        if v.loiter_s > 0 and vehicle.type == "fixed_wing":
+            raise SpecError(f"{key}.loiter_s: a fixed wing cannot hold over a point (its loiter circle is not "
+                            "planned); leave loiter_s out")
+
+
 def _dtm(value: Any, base_dir: str | None):
     """A DTM path, or a list of tile paths (a mosaic), each relative to the spec's folder."""
     def resolve(path: str) -> str:
@@ -187,7 +256,8 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
     mission = MissionSection(
         name=_text("mission.name", m["name"]), dtm=dtm,
         launch=_latlon("mission.launch", m["launch"]), landing=_latlon("mission.landing", m["landing"]),
-        search_margin_m=None if margin is None else _number("mission.search_margin_m", margin, positive=True))
+        search_margin_m=None if margin is None else _number("mission.search_margin_m", margin, positive=True),
+        via=_via(m.get("via", ())))
 
     v = dict(raw.get("vehicle", {}))
     _check_keys("vehicle", v, [f.name for f in dataclasses.fields(VehicleSection)])
@@ -211,7 +281,12 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
         ceiling_amsl_m=_number("constraints.ceiling_amsl_m", c.get("ceiling_amsl_m", d.ceiling_amsl_m),
                                low=-500, high=20000),
         takeoff_agl_m=_number("constraints.takeoff_agl_m", c.get("takeoff_agl_m", d.takeoff_agl_m),
-                              positive=True))
+                              positive=True),
+        max_agl_m=None if c.get("max_agl_m") is None else _number("constraints.max_agl_m", c["max_agl_m"],
+                                                                  positive=True),
+        max_flight_time_s=None if c.get("max_flight_time_s") is None else _number(
+            "constraints.max_flight_time_s", c["max_flight_time_s"], positive=True),
+        reserve_s=_number("constraints.reserve_s", c.get("reserve_s", d.reserve_s), non_negative=True))
 
     p = dict(raw.get("planner", {}))
     d = PlannerSection()
@@ -230,6 +305,8 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
         seed=_number("planner.seed", p.get("seed", d.seed), integer=True, low=0),
         max_evaluations=None if max_eval is None else _number("planner.max_evaluations", max_eval,
                                                               integer=True, low=1),
+        agl_weight_s_per_m=_number("planner.agl_weight_s_per_m", p.get("agl_weight_s_per_m",
+                                                                        d.agl_weight_s_per_m), non_negative=True),
         options=options)
 
     o = dict(raw.get("output", {}))
@@ -246,11 +323,28 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
     if constraints.takeoff_agl_m < constraints.clearance_m:
         raise SpecError(f"constraints.takeoff_agl_m: {constraints.takeoff_agl_m:g} m is below clearance_m "
                         f"{constraints.clearance_m:g} m; the path starts and ends at the takeoff altitude")
+    _check_band(constraints)
+    _check_via(mission, vehicle, constraints)
     from .mavlink import frame_refusal, rules_for
 
     if output.frame == "terrain" and not rules_for(output.autopilot).terrain_frame:
         raise SpecError(f"output.frame: {frame_refusal(output.autopilot)}; use frame = \"amsl\" (or --frame amsl)")
     return MissionSpec(mission, vehicle, constraints, planner, output, source=source)
+
+
+def _check_band(c: ConstraintsSection) -> None:
+    if c.max_agl_m is not None:
+        if c.max_agl_m <= c.clearance_m:
+            raise SpecError(f"constraints.max_agl_m: {c.max_agl_m:g} m leaves no band above clearance_m "
+                            f"{c.clearance_m:g} m")
+        if c.takeoff_agl_m > c.max_agl_m:
+            raise SpecError(f"constraints.takeoff_agl_m: {c.takeoff_agl_m:g} m is above max_agl_m "
+                            f"{c.max_agl_m:g} m; the path starts and ends at the takeoff altitude")
+    if c.max_flight_time_s is None and c.reserve_s > 0:
+        raise SpecError("constraints.reserve_s: a reserve of the endurance needs constraints.max_flight_time_s")
+    if c.max_flight_time_s is not None and c.reserve_s >= c.max_flight_time_s:
+        raise SpecError(f"constraints.reserve_s: {c.reserve_s:g} s leaves nothing of max_flight_time_s "
+                        f"{c.max_flight_time_s:g} s to fly")
 
 
 def _algorithm_names():

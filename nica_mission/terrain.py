@@ -367,6 +367,18 @@ class Terrain(RasterFrame):
         """Highest corner of the quad holding each point; +inf outside the footprint or next to nodata."""
         return self._lookup(self._quad_max, *self._to_raster(u, v))
 
+    def quad_min_at_pixel(self, u, v):
+        """Lowest corner of the quad holding each point (the lowest plausible terrain there, which bounds
+        an altitude band's upper edge); -inf outside the footprint or next to nodata."""
+        q = self._lookup(self._quad_min, *self._to_raster(u, v))   # +inf beyond the grid
+        return np.where(np.isinf(q), -np.inf, q)
+
+    def floor_envelope(self, radius_quads: int) -> "Envelope":
+        """The *negated* lowest quad corner within ``radius_quads`` quads of a point (+inf: not flyable):
+        ``-floor_envelope(r).at_local(x, y)`` is a lower bound of the terrain between the optimiser's samples,
+        what an upper AGL limit must be proven against."""
+        return Envelope(self, radius_quads, -self._quad_min)
+
     def _lookup(self, grid_q, u, v):
         return _lookup(grid_q, u, v, (self._r0, self._c0))
 

@@ -14,6 +14,8 @@ patches of the bilinear interpolant, so a leg cut at every grid line it crosses 
 quad each; on a piece the conservative terrain is one number and the flown altitude is linear (straight) or a
 quadratic (terrain-following: a bilinear patch along a line), so the smallest clearance and the highest
 altitude of every piece, and of the leg, are found exactly (ends and the parabola's vertex), not sampled.
+The same pieces give the greatest height above the *lowest* corner of each quad, exactly: the upper edge of an
+altitude band (``max_agl_m``) is proven over the lowest plausible terrain, as clearance is over the highest.
 """
 
 from __future__ import annotations
@@ -67,13 +69,17 @@ class Legs:
 @dataclass(frozen=True, eq=False)
 class LegFigures:
     """Per leg: smallest height above the conservative terrain (``-inf``: off the DTM or over nodata), the leg
-    fraction where it occurs, the highest flown altitude AMSL and where, and the highest conservative terrain."""
+    fraction where it occurs, the highest flown altitude AMSL and where, the highest conservative terrain, and
+    the greatest height above the *lowest* terrain (the lowest corner of each quad: what an altitude band's
+    upper edge, ``max_agl_m``, is proven against; ``+inf`` off the DTM) and where."""
 
     clearance_m: np.ndarray
     t_clearance: np.ndarray
     max_alt_m: np.ndarray
     t_max_alt: np.ndarray
     top_m: np.ndarray
+    max_agl_m: np.ndarray
+    t_max_agl: np.ndarray
 
     @property
     def min_clearance_m(self) -> float:
@@ -122,10 +128,11 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
-        return LegFigures(e, e, e, e, e)
+        return LegFigures(e, e, e, e, e, e, e)
     leg, ta, tb, u0, v0, du, dv = _pieces(terrain, legs)
     tm = 0.5 * (ta + tb)
     top = terrain.quad_max_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
+    bottom = terrain.quad_min_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
     z0, dz = legs.z0[leg], (legs.z1 - legs.z0)[leg]
     fa, fb = z0 + dz * ta, z0 + dz * tb
     follow = legs.follow[leg]
@@ -158,7 +165,12 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     t_max = ta[j] + (tb[j] - ta[j]) * s_high[j]
     top_leg = np.full(n, -np.inf)
     np.maximum.at(top_leg, leg, top)
-    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg)
+    # On a piece the lowest corner is one number and the flown altitude peaks at ``high``: the piece's greatest
+    # height above the lowest plausible terrain is exactly their difference.
+    above_low = np.where(np.isfinite(bottom) & np.isfinite(high), high - bottom, np.inf)
+    m = _first_per_leg(-above_low, leg, n)
+    t_agl = ta[m] + (tb[m] - ta[m]) * s_high[m]
+    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, above_low[m], t_agl)
 
 
 @dataclass(frozen=True, eq=False)
