@@ -12,7 +12,10 @@ item or a leg off the DTM or over nodata), ``ceiling`` (the highest flown altitu
 interior points: horizontal between terrain-following legs, 3-D otherwise, as the planner measures it),
 ``climb`` / ``descent`` (the steepest altitude change of a leg against ``rate / speed`` times its horizontal
 length: the margin is the metres the vehicle falls short), ``takeoff``, ``unsupported`` (a command or frame
-the autopilot or this model cannot fly), ``fence`` (a flown leg or loiter circle leaving an inclusion zone or
+the autopilot or this model cannot fly), ``max_agl`` (the flown height above the *lowest* corner of the DTM
+quad under the vehicle, the lowest plausible terrain, above the band's upper edge ``Limits.max_agl_m``: exact per
+quad piece like the clearance), ``endurance`` (the flight time plus ``reserve_s`` beyond ``max_flight_time_s``),
+``via`` (a via point not passed within ``TOLERANCE.via_m``, in order, or held there shorter than asked), ``fence`` (a flown leg or loiter circle leaving an inclusion zone or
 entering an exclusion zone of the mission's geofence, or a rally point outside it: :mod:`.geofence`).
 
 Gradients are checked for fixed wings (which cannot slow down to keep a steep path) and, for any vehicle,
@@ -46,6 +49,8 @@ class Tolerance:
     altitude_m: float = 1e-3
     turn_deg: float = 1e-2
     same_point_m: float = 0.01
+    via_m: float = 0.5        # a via point is passed when the flown path comes this close (1e-7 deg is ~1 cm)
+    time_s: float = 1e-6
 
 
 TOLERANCE = Tolerance()
@@ -73,10 +78,16 @@ class Limits:
     speed_mps: float | None = None           # None: the plan's (DO_CHANGE_SPEED, cruise or hover speed)
     vehicle_type: str | None = None          # None: the plan's
     check_gradients: bool | None = None      # None: fixed wings only
+    max_agl_m: float | None = None           # the band's upper edge, over the lowest quad corner
+    max_flight_time_s: float | None = None   # the endurance, of which reserve_s must be left at landing
+    reserve_s: float = 0.0
+    via: tuple = ()                          # ((lat_deg, lon_deg, hold_s), ...) passed in this order
 
     def __post_init__(self):
         _positive("clearance_m", self.clearance_m, allow_zero=True)
-        for name in ("max_turn_deg", "climb_rate_mps", "descent_rate_mps", "speed_mps"):
+        _positive("reserve_s", self.reserve_s, allow_zero=True)
+        for name in ("max_turn_deg", "climb_rate_mps", "descent_rate_mps", "speed_mps", "max_agl_m",
+                     "max_flight_time_s"):
             _positive(name, getattr(self, name))
         if self.ceiling_amsl_m is not None and not math.isfinite(self.ceiling_amsl_m):
             raise SpecError(f"ceiling_amsl_m: must be a finite number of metres AMSL, got {self.ceiling_amsl_m!r}")
@@ -87,7 +98,9 @@ class Limits:
         c, v = spec.constraints, spec.vehicle
         base = dict(clearance_m=c.clearance_m, max_turn_deg=c.max_turn_deg, ceiling_amsl_m=c.ceiling_amsl_m,
                     climb_rate_mps=v.climb_rate_mps, descent_rate_mps=v.descent_rate_mps,
-                    speed_mps=v.cruise_speed_mps, vehicle_type=v.type)
+                    speed_mps=v.cruise_speed_mps, vehicle_type=v.type, max_agl_m=c.max_agl_m,
+                    max_flight_time_s=c.max_flight_time_s, reserve_s=c.reserve_s,
+                    via=tuple((*p.position, p.loiter_s) for p in spec.mission.via))
         base.update({k: val for k, val in overrides.items() if val is not None})
         return cls(**base)
 
@@ -102,7 +115,8 @@ class Limits:
             self.descent_rate_mps / self.speed_mps
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return {k: [list(p) for p in v] if k == "via" else v
+                for k, v in ((k, getattr(self, k)) for k in self.__dataclass_fields__)}
 
 
 @dataclass(frozen=True)
@@ -157,6 +171,8 @@ class ValidationReport:
     length_m: float
     flight_time_s: float | None
     extra: dict = field(default_factory=dict, compare=False)
+    #: the highest flown height above the lowest quad corner (what ``Limits.max_agl_m`` bounds)
+    max_agl_m: float = -math.inf
 
     @property
     def ok(self) -> bool:
@@ -203,7 +219,8 @@ class ValidationReport:
             "length_m": _r(self.length_m, 1), "min_clearance_m": _r(self.min_clearance_m, 2),
             "clearance_reference": "conservative terrain (highest corner of the DTM quad under the flown path)",
             "max_alt_amsl_m": _r(self.max_amsl_m, 2), "max_turn_deg": _r(self.max_turn_deg, 2),
-            "flight_time_s": _r(self.flight_time_s, 1),
+            "flight_time_s": _r(self.flight_time_s, 1), "max_agl_m": _r(self.max_agl_m, 2),
+            "max_agl_reference": "lowest terrain (lowest corner of the DTM quad under the flown path)",
         }
 
 
@@ -254,7 +271,7 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
                          f"({g:.1f} m) by {home_alt - g:+.1f} m; relative altitudes are taken from the plan's")
 
     clear_all: list[np.ndarray] = []
-    min_clear, max_amsl, max_turn, length = math.inf, -math.inf, 0.0, 0.0
+    min_clear, max_amsl, max_turn, length, max_agl = math.inf, -math.inf, 0.0, 0.0, -math.inf
     for path in flown.paths:
         for p in path:
             if not math.isfinite(p.alt_agl_m):
@@ -265,6 +282,7 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
         min_clear = min(min_clear, res["min_clearance"])
         max_amsl = max(max_amsl, res["max_amsl"])
         max_turn = max(max_turn, res["max_turn"])
+        max_agl = max(max_agl, res["max_agl"])
         length += res["length"]
     for src, dst, target, jseq in flown.jumps:
         if dst is None:
@@ -274,9 +292,11 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
         res = _check_path((src, dst), terrain, limits, flown.vehicle_type, viol, turns=False)
         min_clear = min(min_clear, res["min_clearance"])
         max_amsl = max(max_amsl, res["max_amsl"])
+        max_agl = max(max_agl, res["max_agl"])
     for loiter in flown.loiters:
-        c = _check_loiter(loiter, terrain, limits, viol)
+        c, above_low = _check_loiter(loiter, terrain, limits, viol)
         min_clear = min(min_clear, c)
+        max_agl = max(max_agl, above_low)
     for p in flown.touchdowns:
         if not math.isfinite(p.alt_amsl_m):
             viol.append(_violation("outside", p.seq, p, None, "", "the landing point is outside the DTM"))
@@ -288,11 +308,81 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
         notes.append(f"geofence: {len(fence.polygons)} polygons and {len(fence.circles)} circles checked "
                      "horizontally on every flown leg and loiter circle (an altitude fence is a vehicle "
                      "parameter, FENCE_ALT_MAX, not part of the plan)")
+    if limits.via:
+        viol += via_violations(flown, terrain, limits.via)
+    time_s = flight_time_s(flown, terrain)
+    if limits.max_flight_time_s is not None:
+        viol += endurance_violations(flown, time_s, limits)
     viol.sort(key=lambda v: (v.seq, v.kind))
     return ValidationReport(
         violations=tuple(_dedupe(viol)), notes=tuple(notes), limits=limits, flown=flown,
         leg_clearance_m=tuple(clear_all), min_clearance_m=min_clear, max_amsl_m=max_amsl, max_turn_deg=max_turn,
-        length_m=length, flight_time_s=flight_time_s(flown, terrain))
+        length_m=length, flight_time_s=time_s, max_agl_m=max_agl)
+
+
+def endurance_violations(flown: FlownPath, time_s: float | None, limits: Limits) -> list[Violation]:
+    """``endurance``: the flight time (:func:`flight_time_s`, what the summary prints) plus the reserve beyond
+    ``max_flight_time_s``; placed at the last touchdown, where the reserve must still be in the battery."""
+    end = flown.touchdowns[-1] if flown.touchdowns else (flown.paths[-1][-1] if flown.paths else None)
+    seq = end.seq if end is not None else 0
+    budget = limits.max_flight_time_s - limits.reserve_s
+    if time_s is None:
+        return [_violation("endurance", seq, end, None, "", "the flight time is unknown (a speed or rate is "
+                                                           "missing), so the endurance cannot be checked")]
+    if time_s <= budget + TOLERANCE.time_s:
+        return []
+    reserve = f" + reserve {limits.reserve_s:g} s" if limits.reserve_s else ""
+    return [_violation("endurance", seq, end, budget - time_s, "s",
+                       f"flight time {time_s:.1f} s{reserve} exceeds max_flight_time_s "
+                       f"{limits.max_flight_time_s:g} s by {time_s - budget:.1f} s")]
+
+
+def via_violations(flown: FlownPath, terrain: Terrain, via) -> list[Violation]:
+    """``via``: each via point (lat, lon, hold_s) must be passed in order -- the flown path (legs and points, in
+    flying order) within ``TOLERANCE.via_m`` of it, after the previous one -- and, when a hold is asked, at a
+    point of the path held at least that long."""
+    pts = [p for path in flown.paths for p in path]
+    if not pts:
+        return []
+    x, y = (np.asarray(a, float) for a in terrain.local_from_latlon(np.array([p.lat_deg for p in pts]),
+                                                                    np.array([p.lon_deg for p in pts])))
+    hold = np.array([p.hold_s for p in pts])
+    # spans k: from point k to point k + 1 (none across a landing: the vehicle is on the ground between paths)
+    starts = {id(path[0]) for path in flown.paths}
+    cross = np.array([id(pts[k + 1]) not in starts for k in range(len(pts) - 1)], bool)
+    out, cursor = [], 0.0   # position along the flown path, as point index + fraction of the next leg
+    for i, (lat, lon, hold_s) in enumerate(via):
+        vx, vy = (float(a) for a in terrain.local_from_latlon(lat, lon))
+        dp = np.hypot(x - vx, y - vy)
+        ax, ay = x[:-1], y[:-1]
+        bx, by = x[1:] - ax, y[1:] - ay
+        n2 = bx * bx + by * by
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.clip(np.where(n2 > 0, ((vx - ax) * bx + (vy - ay) * by) / n2, 0.0), 0.0, 1.0)
+        dl = np.where(cross, np.hypot(ax + t * bx - vx, ay + t * by - vy), np.inf)
+        # candidates in flying order: point k at position k, leg k at k + t
+        pos = np.concatenate([np.arange(len(pts), dtype=float), np.arange(len(pts) - 1) + t])
+        dist = np.concatenate([dp, dl])
+        held = np.concatenate([hold, np.zeros(len(pts) - 1)])
+        ok = (pos >= cursor) & (dist <= TOLERANCE.via_m) & (held >= hold_s - TOLERANCE.time_s)
+        where = f"via point {i + 1} ({lat:.7f}, {lon:.7f})"
+        if ok.any():
+            cursor = float(pos[ok].min())
+            continue
+        later = pos >= cursor
+        near = later & (dist <= TOLERANCE.via_m)
+        k = int(np.argmin(np.where(later, dist, np.inf))) if later.any() else int(np.argmin(dist))
+        p = pts[min(int(pos[k]) + (1 if pos[k] % 1 >= 0.5 else 0), len(pts) - 1)]
+        if near.any():
+            j = int(np.flatnonzero(near)[np.argmax(held[near])])
+            q = pts[min(int(pos[j]), len(pts) - 1)]
+            out.append(Violation("via", q.seq, lat, lon, None, float(held[j] - hold_s), "s",
+                                 f"{where} is passed but held {held[j]:g} s, not the {hold_s:g} s asked"))
+        else:
+            out.append(Violation("via", p.seq, lat, lon, None, TOLERANCE.via_m - float(dist[k]), "m",
+                                 f"{where} is not visited in order: the flown path passes {dist[k]:.1f} m from it "
+                                 "at the nearest"))
+    return out
 
 
 def fence_violations(flown: FlownPath, fence, rally, terrain: Terrain) -> list[Violation]:
@@ -356,7 +446,8 @@ def fence_violations(flown: FlownPath, fence, rally, terrain: Terrain) -> list[V
 
 def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
     """Time from the first climb off the ground to the last touchdown: every climb from the ground, every leg
-    (:func:`legs.flight_times_s`, the objective's law) and every landing descent, the last
+    (:func:`legs.flight_times_s`, the objective's law), every hold (``FlownPoint.hold_s``) and every landing
+    descent, the last
     ``land_final_m`` of which at the autopilot's slow landing speed (ArduCopter LAND_SPEED, PX4
     MPC_LAND_SPEED). None when a speed or rate is unknown."""
     pairs = [(a, b) for path in flown.paths for a, b in zip(path[:-1], path[1:])]
@@ -366,6 +457,7 @@ def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
         return None
     speed, climb, descent = (np.array(r) for r in zip(*rates[:len(pairs)]))
     total = float(lg.flight_times_s(terrain, legs_of(pairs), speed, climb, descent).sum())
+    total += sum(p.hold_s for path in flown.paths for p in path)   # holds at waypoints, NAV_LOITER_TIME
     for ground, path in zip(flown.takeoffs, flown.paths):
         total += takeoff_time_s(path[0].alt_amsl_m - ground.alt_amsl_m, ground.climb_rate_mps)
     lasts = [path[-1] for path in flown.paths]
@@ -435,7 +527,7 @@ def turn_angles(terrain: Terrain, lat, lon, amsl, follow) -> np.ndarray:
 def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list, *, turns: bool = True) -> dict:
     pts = _drop_repeats(list(path))
     out = {"clearance": np.zeros(0), "min_clearance": math.inf, "max_amsl": -math.inf, "max_turn": 0.0,
-           "length": 0.0}
+           "length": 0.0, "max_agl": -math.inf}
     if not pts:
         return out
     if len(pts) < 2:
@@ -454,6 +546,7 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
     out["clearance"] = clearance
     out["min_clearance"] = float(clearance[finite].min()) if finite.any() else -math.inf
     out["max_amsl"] = float(np.nanmax(fig.max_alt_m[finite])) if finite.any() else -math.inf
+    out["max_agl"] = float(np.max(fig.max_agl_m[finite])) if finite.any() else -math.inf
 
     for k, (a, b) in enumerate(pairs):
         leg = (a.seq, b.seq)
@@ -473,6 +566,11 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
                             limits.ceiling_amsl_m - fig.max_alt_m[k], "m",
                             f"reaches {fig.max_alt_m[k]:.1f} m AMSL on the leg {a.seq}->{b.seq}, above the "
                             f"ceiling {limits.ceiling_amsl_m:g} m", leg))
+        if limits.max_agl_m is not None and fig.max_agl_m[k] > limits.max_agl_m + TOLERANCE.altitude_m:
+            viol.append(_at(terrain, legs, k, a, b, float(fig.t_max_agl[k]), "max_agl",
+                            limits.max_agl_m - fig.max_agl_m[k], "m",
+                            f"{fig.max_agl_m[k]:.1f} m above the lowest terrain (lowest quad corner) on the leg "
+                            f"{a.seq}->{b.seq} ({how}), above the band's {limits.max_agl_m:g} m", leg))
     if turns and limits.max_turn_deg is not None:
         for k, ang in enumerate(turn):
             if ang > limits.max_turn_deg + TOLERANCE.turn_deg:
@@ -522,7 +620,7 @@ def _check_gradients(pairs, legs, horiz, terrain: Terrain, limits: Limits, vehic
                                 f"{speed:g} m/s and {rate:g} m/s the vehicle manages {can:.1f} m", (a.seq, b.seq)))
 
 
-def _check_loiter(loiter, terrain: Terrain, limits: Limits, viol: list) -> float:
+def _check_loiter(loiter, terrain: Terrain, limits: Limits, viol: list) -> tuple[float, float]:
     """The conservative terrain anywhere within the loiter radius, against the loiter's lowest altitude.
 
     Terrain frame: the vehicle circles at its AGL over the bilinear terrain, which within the disc is no lower
@@ -532,7 +630,7 @@ def _check_loiter(loiter, terrain: Terrain, limits: Limits, viol: list) -> float
     if not (math.isfinite(top) and math.isfinite(low)):
         viol.append(_violation("outside", p.seq, p, None, "",
                                f"the loiter circle (radius {radius:g} m) leaves the DTM"))
-        return -math.inf
+        return -math.inf, math.inf
     if p.follows_terrain:
         clearance = low + p.alt_agl_m - top
         highest = top + p.alt_agl_m
@@ -548,7 +646,12 @@ def _check_loiter(loiter, terrain: Terrain, limits: Limits, viol: list) -> float
         viol.append(Violation("ceiling", p.seq, p.lat_deg, p.lon_deg, highest, limits.ceiling_amsl_m - highest,
                               "m", f"the loiter circle reaches {highest:.1f} m AMSL, above the ceiling "
                                    f"{limits.ceiling_amsl_m:g} m"))
-    return clearance
+    above_low = highest - low
+    if limits.max_agl_m is not None and above_low > limits.max_agl_m + TOLERANCE.altitude_m:
+        viol.append(Violation("max_agl", p.seq, p.lat_deg, p.lon_deg, highest, limits.max_agl_m - above_low, "m",
+                              f"the loiter circle (radius {radius:g} m) flies {above_low:.1f} m above the lowest "
+                              f"terrain within it, above the band's {limits.max_agl_m:g} m"))
+    return clearance, above_low
 
 
 def disc_terrain_bounds(terrain: Terrain, lat_deg: float, lon_deg: float, radius_m: float) -> tuple[float, float]:

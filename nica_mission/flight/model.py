@@ -61,6 +61,7 @@ class FlownPoint:
     speed_mps: float | None = None
     climb_rate_mps: float | None = None
     descent_rate_mps: float | None = None
+    hold_s: float = 0.0  # time spent here: NAV_WAYPOINT's hold (param1, multirotors) or NAV_LOITER_TIME's time
 
     @property
     def follows_terrain(self) -> bool:
@@ -137,6 +138,16 @@ def changed_speeds(speeds: tuple, item, rules: mv.AutopilotRules) -> tuple:
     if slot is None:
         return speeds
     return tuple(value if i == slot else v for i, v in enumerate(speeds))
+
+
+def hold_time_s(item, vehicle_type: str) -> float:
+    """Seconds the vehicle stays at a positioned item: NAV_WAYPOINT's param1 ("Hold time. (ignored by fixed
+    wing, time to stay at waypoint for rotary wing)", MAVLink common.xml) and NAV_LOITER_TIME's param1."""
+    if item.command == mv.MAV_CMD_NAV_LOITER_TIME or (item.command == mv.MAV_CMD_NAV_WAYPOINT
+                                                      and vehicle_type != "fixed_wing"):
+        value = float(item.param1)
+        return value if math.isfinite(value) and value > 0 else 0.0
+    return 0.0
 
 
 def takeoff_time_s(rise_m: float, climb_rate_mps: float) -> float:
@@ -310,6 +321,9 @@ class _Walk:
                 z = altitude_in_frame(kind, self.cur.alt_amsl_m, self.cur.alt_agl_m, m.home[2])
                 self.notes.append(f"seq {it.seq}: altitude 0 holds the current altitude ({m.autopilot})")
             p = self.point(it.seq, lat, lon, kind, z, "loiter" if cmd in mv.LOITERS else "waypoint")
+            hold = hold_time_s(it, self.vehicle)
+            if hold:
+                p = replace(p, hold_s=hold)
             prev = self.cur
             self.add(p)
             if cmd in mv.LOITERS:
