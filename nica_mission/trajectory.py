@@ -38,6 +38,20 @@ def bezier_points(control_points: np.ndarray, n_samples: int) -> np.ndarray:
     return B @ cp  # broadcasts over the population: one BLAS call per curve
 
 
+def piecewise_points(control_points: np.ndarray, pieces: int, n_per_piece: int) -> tuple[np.ndarray, np.ndarray]:
+    """A chain of ``pieces`` Bezier curves of one degree sharing their end points (a mission through via
+    points): the control polygon (..., pieces * n + 1, 3) holds piece j's points at ``j * n .. (j + 1) * n``.
+    Returns the samples (``n_per_piece`` per piece, the shared ends once) and the sample index of every join
+    (the via points, where each piece passes exactly through its end point)."""
+    cp = np.asarray(control_points, dtype=np.float64)
+    n = (cp.shape[-2] - 1) // pieces
+    B = bernstein_matrix(n, np.linspace(0.0, 1.0, n_per_piece))
+    parts = [B @ cp[..., j * n:(j + 1) * n + 1, :] for j in range(pieces)]
+    pts = np.concatenate([parts[0]] + [p[..., 1:, :] for p in parts[1:]], axis=-2)
+    joins = np.arange(1, pieces) * (n_per_piece - 1)
+    return pts, joins
+
+
 def segment_lengths(points: np.ndarray, *, horizontal: bool = False) -> np.ndarray:
     seg = np.diff(points, axis=-2)
     sq = seg[..., 0] ** 2 + seg[..., 1] ** 2
@@ -86,13 +100,23 @@ def segment_times_s(points: np.ndarray, cruise_speed_mps: float, climb_rate_mps:
 class Trajectory:
     """One planned curve in the local frame: control points and a sampled polyline (metres, z AMSL)."""
 
-    control_points: np.ndarray  # (n + 1, 3)
+    control_points: np.ndarray  # (pieces * n + 1, 3): one polygon, piece j at j * n .. (j + 1) * n
     points: np.ndarray          # (S, 3)
+    pieces: int = 1             # Bezier pieces, joined at the via points
 
     @classmethod
-    def from_control_points(cls, control_points: np.ndarray, n_samples: int = 2001) -> "Trajectory":
+    def from_control_points(cls, control_points: np.ndarray, n_samples: int = 2001, pieces: int = 1
+                            ) -> "Trajectory":
         cp = np.asarray(control_points, dtype=np.float64)
-        return cls(cp, bezier_points(cp, n_samples))
+        if pieces == 1:
+            return cls(cp, bezier_points(cp, n_samples))
+        return cls(cp, piecewise_points(cp, pieces, n_samples)[0], pieces)
+
+    def dense(self, n_per_piece: int) -> tuple[np.ndarray, np.ndarray]:
+        """Samples of the curve, ``n_per_piece`` per piece, and the indices of the joins (via points)."""
+        if self.pieces == 1:
+            return bezier_points(self.control_points, n_per_piece), np.zeros(0, dtype=np.int64)
+        return piecewise_points(self.control_points, self.pieces, n_per_piece)
 
     @property
     def length_m(self) -> float:
