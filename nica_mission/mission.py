@@ -14,11 +14,15 @@ Conversion (:func:`build_mission`)
    check ``validate`` runs): along every leg, as the vehicle flies it in the output frame -- the straight 3-D
    line (AMSL, relative) or the DTM under it plus the AGL target interpolated along the leg (terrain) -- the
    altitude must clear the conservative terrain (the highest corner of the DTM quad under it) by S_d, and stay
-   under the ceiling. A failing leg gets the curve point in its middle; where a leg between two neighbouring
+   under the ceiling, and, with an altitude band, stay within ``max_agl_m`` of the lowest terrain (the lowest
+   corner of each quad: :attr:`~nica_mission.flight.legs.LegFigures.max_agl_m`). A failing leg gets the curve
+   point in its middle; where a leg between two neighbouring
    curve points still fails, the curve is lifted over it by the deficit with smooth ramps either side
-   (:func:`_lift`); a terrain-following leg over the ceiling has
-   its higher AGL target lowered where that end keeps S_d. In the terrain frame every waypoint starts at
-   least S_d above its own quad's highest corner.
+   (:func:`_lift`), and lowered the same way where it rises above the band; a terrain-following leg over the
+   ceiling or the band has its higher AGL target lowered where that end keeps S_d. In the terrain frame every
+   waypoint starts at least S_d above its own quad's highest corner (and, with a band, at most ``max_agl_m``
+   above its lowest where both fit). Via points are joins of the curve's pieces: each is a waypoint, always kept,
+   at exactly its position (on the 1e-7 degree grid), with its hold time in NAV_WAYPOINT's param1.
 
 4. Items: for ArduPilot a home item at seq 0 (replaced by the vehicle's own home, MAVLINK.md), then
    NAV_TAKEOFF at the launch, the NAV_WAYPOINTs (the last one above the landing station) and NAV_LAND.
@@ -40,7 +44,6 @@ from .mavlink import (FRAME_CODES, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MA
                       MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, SPEED_TYPE_AIRSPEED,
                       SPEED_TYPE_CLIMB, SPEED_TYPE_DESCENT, SPEED_TYPE_GROUNDSPEED, check_frame, rules_for)
 from .terrain import Terrain
-from .trajectory import bezier_points
 
 DENSE_SAMPLES = 2001
 NAN = float("nan")
@@ -154,7 +157,8 @@ def _lift(alt: np.ndarray, a: int, b: int, lift_m: float, spacing_m: float, max_
     a ramp that would reach past an end is replaced by lifting all the way to that end. Returns the points
     the waypoints must hold to follow the new shape."""
     n = len(alt)
-    ramp = int(math.ceil(1.5 * lift_m / (max(spacing_m, 1e-9) * math.tan(math.radians(max_turn_deg / 4)))))
+    # a negative lift lowers the curve (below an altitude band's upper edge) with the same ramps
+    ramp = int(math.ceil(1.5 * abs(lift_m) / (max(spacing_m, 1e-9) * math.tan(math.radians(max_turn_deg / 4)))))
     lo, hi = a - ramp, b + ramp
     shape = np.zeros(n)
     shape[a:b + 1] = 1.0
@@ -188,16 +192,20 @@ class Waypoint:
     lon_deg: float
     alt_amsl_m: float
     alt_agl_m: float
+    hold_s: float = 0.0     # NAV_WAYPOINT param1: seconds held here (a via point's loiter_s)
 
 
 def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: float, max_turn_deg: float,
-                    ceiling_amsl_m: float, tolerance_m: float) -> tuple[list[Waypoint], dict]:
+                    ceiling_amsl_m: float, tolerance_m: float, max_agl_m: float | None = None,
+                    holds_s=()) -> tuple[list[Waypoint], dict]:
     """Dense curve -> safe waypoints (steps 1-3 of the module docstring). Returns waypoints and notes.
 
     Every candidate leg is judged by :func:`nica_mission.flight.legs.evaluate`, the flight model ``validate``
-    uses: its exact clearance over the conservative terrain, as the leg is flown in ``frame``.
+    uses: its exact clearance over the conservative terrain, as the leg is flown in ``frame`` (and its exact
+    height above the lowest terrain, given ``max_agl_m``). ``holds_s``: the hold at each join of the
+    trajectory's pieces (its via points).
     """
-    dense = bezier_points(trajectory.control_points, DENSE_SAMPLES)
+    dense, joins = trajectory.dense(DENSE_SAMPLES)
     lat, lon = terrain.latlon_from_local(dense[:, 0], dense[:, 1])
     # Check exactly what will be emitted: positions on MISSION_ITEM_INT's 1e-7 degree grid.
     lat, lon = np.round(np.asarray(lat) * 1e7) / 1e7, np.round(np.asarray(lon) * 1e7) / 1e7
@@ -214,31 +222,45 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
         low = alt - top < clearance_m
         adjusted += int(low.sum())
         alt = np.where(low, top + clearance_m, alt)
-    idx = list(rdp_indices(np.column_stack([dense[:, :2], alt]), tolerance_m))
+        if max_agl_m is not None:
+            floor = terrain.quad_min_at_pixel(u, v)
+            over = (alt - floor > max_agl_m) & (floor + max_agl_m - top >= clearance_m)
+            adjusted += int(over.sum())
+            alt = np.where(over, floor + max_agl_m, alt)
+    band = math.inf if max_agl_m is None else max_agl_m
+    idx = _rdp_pieces(np.column_stack([dense[:, :2], alt]), tolerance_m, joins)
     spacing_m = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).mean())
     for _ in range(200):
         legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow)
         fig = evaluate(terrain, legs)
         turn = turn_angles(terrain, lat[idx], lon[idx], alt[idx], legs.follow)
         bad_turn = [k + 1 for k in np.flatnonzero(turn > max_turn_deg)]
-        bad_leg = np.flatnonzero((fig.clearance_m < clearance_m) | (fig.max_alt_m > ceiling_amsl_m))
+        bad_leg = np.flatnonzero((fig.clearance_m < clearance_m) | (fig.max_alt_m > ceiling_amsl_m)
+                                 | (fig.max_agl_m > band))
         if not bad_turn and bad_leg.size == 0:
             break
         new_idx = _split(idx, bad_turn) if bad_turn else list(idx)
         for leg in bad_leg:
             a, b = idx[leg], idx[leg + 1]
-            high = fig.max_alt_m[leg] > ceiling_amsl_m
+            short = fig.clearance_m[leg] < clearance_m
+            # how far the leg must come down: under the ceiling, and within the band over the lowest terrain
+            drop = max(fig.max_alt_m[leg] - ceiling_amsl_m, fig.max_agl_m[leg] - band)
+            high = drop > 0
             if follow and high:
                 # Terrain following carries the vehicle over the leg's terrain at the interpolated AGL: lower
-                # the higher AGL target so the flown altitude stays under the ceiling, if that end keeps S_d.
+                # the higher AGL target so the flown altitude comes down by the drop, if that end keeps S_d.
                 end = a if alt[a] - ground[a] >= alt[b] - ground[b] else b
-                lowered = alt[end] - (fig.max_alt_m[leg] - ceiling_amsl_m + 0.01)
+                lowered = alt[end] - (drop + 0.01)
                 if lowered - float(terrain.quad_max_at_pixel(u[end], v[end])) >= clearance_m:
                     alt[end] = lowered
                     adjusted += 1
                     continue
             if b - a > 1:
                 new_idx.append((a + b) // 2)
+            elif high and not short and fig.max_agl_m[leg] > band:
+                # Neighbouring curve points above the band: lower the curve over the leg with smooth ramps.
+                new_idx.extend(_lift(alt, a, b, -(fig.max_agl_m[leg] - band + 0.01), spacing_m, max_turn_deg))
+                adjusted += 1
             elif not high:
                 # Neighbouring curve points and still short (the optimizer's samples straddle a ridge, or the
                 # curve descends into an end point whose neighbourhood is higher): lift the curve over the leg
@@ -252,8 +274,19 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
         idx = sorted(set(new_idx))
     else:
         raise MissionError("could not make every leg safe within 200 refinements")
-    wps = [Waypoint(float(lat[i]), float(lon[i]), float(alt[i]), float(alt[i] - ground[i])) for i in idx]
+    hold = dict(zip((int(j) for j in joins), holds_s))
+    wps = [Waypoint(float(lat[i]), float(lon[i]), float(alt[i]), float(alt[i] - ground[i]), hold.get(i, 0.0))
+           for i in idx]
     return wps, {"adjusted_points": adjusted}
+
+
+def _rdp_pieces(points: np.ndarray, tolerance_m: float, joins) -> list[int]:
+    """:func:`rdp_indices` on each piece between the joins (via points), which are always kept."""
+    cuts = [0, *(int(j) for j in joins), len(points) - 1]
+    idx = set()
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        idx.update(int(i) + a for i in rdp_indices(points[a:b + 1], tolerance_m))
+    return sorted(idx)
 
 
 def build_mission(plan_result) -> Mission:
@@ -263,7 +296,8 @@ def build_mission(plan_result) -> Mission:
     check_frame(o.autopilot, o.frame)
     wps, notes = build_waypoints(plan_result.trajectory, terrain, frame=o.frame, clearance_m=c.clearance_m,
                                  max_turn_deg=c.max_turn_deg, ceiling_amsl_m=c.ceiling_amsl_m,
-                                 tolerance_m=o.waypoint_tolerance_m)
+                                 tolerance_m=o.waypoint_tolerance_m, max_agl_m=c.max_agl_m,
+                                 holds_s=[v.loiter_s for v in spec.mission.via])
     home_lat, home_lon = spec.mission.launch
     home_alt = round(float(terrain.height_at_latlon(home_lat, home_lon)), 3)
     land_lat, land_lon = spec.mission.landing
@@ -354,7 +388,8 @@ def items_from_waypoints(wps, *, frame: str, autopilot: str, vehicle_type: str, 
     items.append(MissionItem(0, code, MAV_CMD_NAV_TAKEOFF, param1=pitch, param4=yaw, x=deg_e7(first.lat_deg),
                              y=deg_e7(first.lon_deg), z=frame_altitude(first, frame, home[2])))
     for wp in wps[1:]:
-        items.append(MissionItem(0, code, MAV_CMD_NAV_WAYPOINT, param4=yaw, x=deg_e7(wp.lat_deg),
+        items.append(MissionItem(0, code, MAV_CMD_NAV_WAYPOINT, param1=float(wp.hold_s), param4=yaw,
+                                 x=deg_e7(wp.lat_deg),
                                  y=deg_e7(wp.lon_deg), z=frame_altitude(wp, frame, home[2])))
     land_alt = {"terrain": 0.0, "relative": landing[2] - home[2], "amsl": landing[2]}[frame]
     items.append(MissionItem(0, code, MAV_CMD_NAV_LAND, param4=yaw, x=deg_e7(landing[0]), y=deg_e7(landing[1]),
@@ -397,6 +432,20 @@ def summarize(mission: Mission, spec, report=None) -> dict:
                                                               for it in mission.mission_items),
             "items": len(mission.items), "frame": spec.output.frame, "autopilot": mission.autopilot,
             "adjusted_points": int(mission.metadata.get("adjusted_points", 0)),
+            **_band_summary(spec, report),
             "vehicle_parameters": assumed_parameters(spec.vehicle.type, mission.autopilot,
                                                      spec.vehicle.cruise_speed_mps, spec.vehicle.climb_rate_mps,
                                                      spec.vehicle.descent_rate_mps)}
+
+
+def _band_summary(spec, report) -> dict:
+    """The band, endurance and via figures of a summary, only where the spec asks for them."""
+    c, out = spec.constraints, {}
+    if c.max_agl_m is not None:
+        out.update(max_agl_m=round(report.max_agl_m, 2), max_agl_limit_m=c.max_agl_m,
+                   max_agl_reference="lowest terrain")
+    if c.max_flight_time_s is not None:
+        out.update(max_flight_time_s=c.max_flight_time_s, reserve_s=c.reserve_s)
+    if spec.mission.via:
+        out["via_points"] = len(spec.mission.via)
+    return out

@@ -11,7 +11,9 @@ _LABELS = [
     ("length_m", "path length", "{:,.0f} m"), ("flight_time_s", "flight time", None),
     ("curve_time_s", "curve time", "{:,.0f} s (the optimizer's time model of its best curve, before conversion)"),
     ("min_clearance_m", "min clearance", "{:.1f} m"), ("max_turn_deg", "max turn", "{:.1f} deg"),
-    ("max_alt_amsl_m", "max altitude", "{:,.0f} m AMSL flown"), ("waypoints", "waypoints", "{}"),
+    ("max_alt_amsl_m", "max altitude", "{:,.0f} m AMSL flown"),
+    ("max_agl_m", "max AGL", "{:.1f} m above the lowest terrain along the flown path"),
+    ("via_points", "via points", "{} visited in order"), ("waypoints", "waypoints", "{}"),
     ("items", "items", "{}"), ("frame", "frame", "{}"), ("autopilot", "autopilot", "{}"),
     ("algorithm", "algorithm", "{}"), ("seed", "seed", "{}"), ("evaluations", "evaluations", "{:,}"),
     ("seconds", "seconds", "{:.2f}"),
@@ -19,7 +21,9 @@ _LABELS = [
 
 _UNITS = {"clearance_m": "m below the clearance (max + mean over the path)",
           "turn_deg": "deg over the turn limit", "ceiling_m": "m over the ceiling",
-          "outside": "of the path off the DTM", "gradient_deg": "deg over the gradient limit"}
+          "outside": "of the path off the DTM", "gradient_deg": "deg over the gradient limit",
+          "max_agl_m": "m above the band's max_agl_m (max + mean over the path)",
+          "endurance_s": "s beyond max_flight_time_s less the reserve"}
 
 
 def _duration(s: float) -> str:
@@ -45,8 +49,13 @@ def format_summary(summary: dict) -> str:
         text = _duration(value) if key == "flight_time_s" else fmt.format(value)
         if key == "flight_time_s":
             text += ", the converted mission as the flight model flies it"
+            if summary.get("max_flight_time_s") is not None:
+                text += (f" (endurance {summary['max_flight_time_s']:,.0f} s, reserve "
+                         f"{summary.get('reserve_s', 0):,.0f} s: a limit)")
         if key == "min_clearance_m" and "clearance_m" in summary:
             text += f" above the conservative terrain along the flown path (S_d {summary['clearance_m']:g} m)"
+        if key == "max_agl_m" and "max_agl_limit_m" in summary:
+            text += f" (band {summary['clearance_m']:g}-{summary['max_agl_limit_m']:g} m: a limit)"
         if key == "max_turn_deg" and "max_turn_limit_deg" in summary:
             text += f" (limit {summary['max_turn_limit_deg']:g})"
         if key == "max_alt_amsl_m" and summary.get("ceiling_amsl_m") is not None:
