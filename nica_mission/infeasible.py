@@ -16,21 +16,24 @@ from dataclasses import dataclass
 import numpy as np
 
 #: weights of the constraints in ``Violations.total`` (planner.py), and their units
-_WEIGHT = {"clearance_m": 1.0, "turn_deg": 10.0, "ceiling_m": 1.0, "outside": 1.0e4, "gradient_deg": 10.0}
+_WEIGHT = {"clearance_m": 1.0, "turn_deg": 10.0, "ceiling_m": 1.0, "outside": 1.0e4, "gradient_deg": 10.0,
+           "max_agl_m": 1.0, "endurance_s": 1.0}
 _NAME = {"clearance_m": "clearance", "turn_deg": "turn", "ceiling_m": "ceiling", "outside": "outside",
-         "gradient_deg": "gradient"}
+         "gradient_deg": "gradient", "max_agl_m": "max_agl", "endurance_s": "endurance"}
 
 
 @dataclass(frozen=True)
 class BindingConstraint:
     """The worst sample of one broken constraint of a curve.
 
-    ``amount`` is how far the sample breaks the limit (metres below the clearance or above the ceiling,
-    degrees beyond the turn or gradient limit; for ``outside`` the share of the samples off the DTM);
+    ``amount`` is how far the sample breaks the limit (metres below the clearance, above the ceiling or above
+    the band's ``max_agl_m``, degrees beyond the turn or gradient limit, seconds of flight time beyond the
+    endurance less its reserve; for ``outside`` the share of the samples off the DTM); for ``endurance`` the
+    sample is where the curve's time runs out, and ``terrain_top_m`` holds, for ``max_agl``, the lowest terrain;
     ``dist_m`` the horizontal distance from the launch along the curve, ``length_m`` the curve's.
     """
 
-    constraint: str          # "clearance", "turn", "ceiling", "outside", "gradient"
+    constraint: str          # "clearance", "turn", "ceiling", "outside", "gradient", "max_agl", "endurance"
     amount: float
     unit: str
     sample: int
@@ -50,6 +53,8 @@ class BindingConstraint:
             return f"clearance {self.amount:.0f} m short of S_d ({depth})"
         if self.constraint == "outside":
             return f"outside: {self.amount:.0%} off the DTM"
+        if self.constraint == "endurance":
+            return f"endurance {self.amount:.0f} s over"
         return f"{self.constraint} {self.amount:.{1 if self.unit == 'deg' else 0}f} {self.unit} over"
 
     def describe(self) -> str:
@@ -67,6 +72,12 @@ class BindingConstraint:
             return f"turn: {self.amount:.1f} deg beyond the {self.limit:g} deg turn limit {where}"
         if self.constraint == "gradient":
             return f"gradient: {self.amount:.1f} deg steeper than the vehicle can climb or descend {where}"
+        if self.constraint == "max_agl":
+            return (f"max_agl: {self.amount:.0f} m above the band's max_agl_m {self.limit:g} m (curve at "
+                    f"{self.alt_amsl_m:,.0f} m AMSL, lowest terrain {self.terrain_top_m:,.0f} m) {where}")
+        if self.constraint == "endurance":
+            return (f"endurance: the curve's time is {self.amount:.0f} s beyond max_flight_time_s less the "
+                    f"reserve ({self.limit:,.0f} s); the time runs out {where}")
         return f"outside: {self.amount:.0%} of the path off the DTM or over nodata, first {where}"
 
 
@@ -102,4 +113,12 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
     if grad.size and grad.max() > 0:
         i = int(np.argmax(grad))
         add("gradient_deg", grad[i], "deg", i + 1 if i + 1 < pts.shape[0] else i, None)
+    agl = s.max_agl_excess_m[0]
+    if agl.max() > 0:
+        i = int(np.argmax(agl))
+        add("max_agl_m", agl[i], "m", i, problem.max_agl_m, s.terrain_floor_m[0, i])
+    if problem.max_time_s is not None and d.violations.endurance_s[0] > 0:
+        late = s.time_at_s[0] > problem.max_time_s
+        add("endurance_s", d.violations.endurance_s[0], "s", int(np.argmax(late)) if late.any() else pts.shape[0] - 1,
+            problem.max_time_s)
     return [b for _, b in sorted(found, key=lambda t: -t[0])]

@@ -139,6 +139,8 @@ class PlanningProblem:
         self.launch_local, self.landing_local = (
             self._endpoint(spec.mission.launch, "mission.launch"),
             self._endpoint(spec.mission.landing, "mission.landing"))
+        if c.max_agl_m is not None:   # the DTM's own limit first: it is why a takeoff altitude cannot fit
+            band_provable(spec, terrain)
         # The end points sit exactly at launch and landing: their own quad bounds the terrain there.
         self._end_tops = tuple(float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(*ll)))
                                for ll in (spec.mission.launch, spec.mission.landing))
@@ -363,6 +365,51 @@ class PlanningProblem:
         d = self.details(U)
         cost = d.time_s if d.mean_agl_m is None else d.time_s + self.agl_weight * d.mean_agl_m
         return cost, d.violations.total
+
+
+def band_provable(spec: MissionSpec, terrain: Terrain) -> None:
+    """Raise :class:`SpecError` when the DTM's quads make the altitude band unprovable between the stops.
+
+    Over a quad the proof needs the flown altitude S_d above the highest corner and at most ``max_agl_m`` above
+    the lowest, which no altitude can do where the quad relief (highest - lowest corner) exceeds the band's width
+    ``max_agl_m - clearance_m``: a cell-size limit, not a planning one (GLOBE 30" quads over the Alborz hold
+    hundreds of metres). Every flown path between consecutive stops crosses a chain of quads (diagonal steps
+    through a shared corner allowed, so this refuses only what is certainly impossible); where the stops are not
+    joined by provable quads, the first unprovable quad on the straight line between them is named."""
+    from scipy import ndimage
+
+    c = spec.constraints
+    width = c.max_agl_m - c.clearance_m
+    relief = terrain.quad_relief_m
+    ok = relief <= width
+    labels, _ = ndimage.label(ok, structure=np.ones((3, 3), bool))
+    names = ["the launch", *(f"mission.via[{i}]" for i in range(len(spec.mission.via))), "the landing"]
+    stops = [spec.mission.launch, *(v.position for v in spec.mission.via), spec.mission.landing]
+    rows, cols = relief.shape
+
+    def label_at(lat, lon):
+        r, q = (np.atleast_1d(a) for a in terrain.quad_index_at_latlon(lat, lon))
+        inside = (r >= 0) & (r < rows) & (q >= 0) & (q < cols)
+        rr, qq = np.where(inside, r, 0), np.where(inside, q, 0)
+        return np.where(inside, labels[rr, qq], 0), np.where(inside, relief[rr, qq], np.inf)
+
+    head = (f"constraints.max_agl_m: the band {c.clearance_m:g}-{c.max_agl_m:g} m AGL cannot be proven on "
+            f"{terrain.path or 'the DTM'} (cells of ~{terrain.cell_size_m:.0f} m): ")
+    tail = (f"relief (highest - lowest corner) above the band's {width:g} m width, so no flown altitude is both "
+            f"S_d above its highest corner and within max_agl_m of its lowest; use a finer DTM or widen the band")
+    for name, ll in zip(names, stops):
+        lab, rel = label_at(*ll)
+        if lab[0] == 0 and np.isfinite(rel[0]):   # off the DTM or over nodata: said by the stop's own check
+            raise SpecError(head + f"the quad at {name} ({ll[0]:.5f}, {ll[1]:.5f}) has {rel[0]:.0f} m of " + tail)
+    for (na, a), (nb, b) in zip(zip(names, stops), zip(names[1:], stops[1:])):
+        if label_at(*a)[0][0] in (0, label_at(*b)[0][0]):
+            continue
+        t = np.linspace(0.0, 1.0, 4096)
+        lab, rel = label_at(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t)
+        k = int(np.argmax(lab == 0))
+        lat, lon = a[0] + (b[0] - a[0]) * t[k], a[1] + (b[1] - a[1]) * t[k]
+        raise SpecError(head + f"every path from {na} to {nb} crosses quads of more, e.g. {rel[k]:.0f} m at "
+                        f"{lat:.5f}, {lon:.5f} on the straight line between them, " + tail)
 
 
 def _mirror_scale(v: np.ndarray, d: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:

@@ -382,6 +382,19 @@ class Terrain(RasterFrame):
     def _lookup(self, grid_q, u, v):
         return _lookup(grid_q, u, v, (self._r0, self._c0))
 
+    @property
+    def quad_relief_m(self) -> np.ndarray:
+        """Highest minus lowest corner of every loaded quad (+inf where not flyable); index it with
+        :meth:`quad_index_at_latlon`."""
+        r = self._quad_max - self._quad_min
+        return np.where(np.isfinite(r), r, np.inf)
+
+    def quad_index_at_latlon(self, lat_deg, lon_deg) -> tuple[np.ndarray, np.ndarray]:
+        """(row, column) in the loaded quad grids of the quad holding each point (may fall outside them)."""
+        u, v = self._raster_pixel_from_latlon(np.asarray(lat_deg, float), np.asarray(lon_deg, float))
+        return (np.floor(np.asarray(v) + 1.0).astype(np.int64) - self._r0,
+                np.floor(np.asarray(u) + 1.0).astype(np.int64) - self._c0)
+
     def relief_envelope(self, radius_quads: int) -> "Envelope":
         """The largest quad relief (highest minus lowest corner) within ``radius_quads`` quads of a point: how
         far the bilinear terrain there can lie below the conservative terrain."""
