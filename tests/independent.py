@@ -6,8 +6,14 @@ every leg under its destination's frame -- straight between AMSL (or home-relati
 terrain frame, the bilinear DTM under the vehicle plus the AGL interpolated along the leg -- then NAV_LAND's
 level transit at the current altitude and a vertical descent. Along every flown leg, resampled from the raw
 raster, the altitude must clear the *conservative terrain* (the highest of the four cell centres around the
-point, which bounds both the bilinear and the nearest-cell reading) by S_d, and stay under the ceiling. It is
-the referee the planner's own proof must satisfy.
+point, which bounds both the bilinear and the nearest-cell reading) by S_d, and stay under the ceiling; with an
+altitude band, stay within ``max_agl_m`` of the *lowest* of those four cell centres. Via points must each be
+passed by a positioned item within half a metre, in order, holding (param1) at least the time asked. The flight
+time (:func:`flight_time_s`) is computed here from the same first principles: the vertical climb, every leg at
+the slower of its horizontal run at the cruise speed and its rise or fall at the climb or descent rate (terrain
+following over the DTM profile resampled every half cell), the holds, and the vertical landing with the
+autopilot's slow final metres (ArduCopter LAND_ALT_LOW 10 m at LAND_SPEED 0.5 m/s, PX4 MPC_LAND_ALT2 5 m at
+MPC_LAND_SPEED 0.7 m/s: their parameter defaults). It is the referee the planner's own proof must satisfy.
 """
 
 from __future__ import annotations
@@ -67,6 +73,17 @@ class Raster:
         inside = (col >= 0) & (col <= self.cols) & (row >= 0) & (row <= self.rows)
         return np.where(inside, np.max(tops, axis=0), np.nan)
 
+    def lowest(self, lat, lon):
+        """The lowest of the four cell centres around each point (what an upper AGL limit is judged over)."""
+        col, row = self.inv @ (np.asarray(lon, float), np.asarray(lat, float))
+        fu, fv = np.asarray(col) - 0.5, np.asarray(row) - 0.5
+        j0 = np.clip(np.floor(fu).astype(int), -1, self.cols - 1)
+        i0 = np.clip(np.floor(fv).astype(int), -1, self.rows - 1)
+        lows = [self.h[np.clip(i0 + di, 0, self.rows - 1), np.clip(j0 + dj, 0, self.cols - 1)]
+                for di in (0, 1) for dj in (0, 1)]
+        inside = (col >= 0) & (col <= self.cols) & (row >= 0) & (row <= self.rows)
+        return np.where(inside, np.min(lows, axis=0), np.nan)
+
 
 def nav_points(plan_path):
     """(lat, lon, z, frame, command) of every positioned item, the planned home and the firmware type."""
@@ -74,8 +91,8 @@ def nav_points(plan_path):
         doc = json.load(fh)
     items = doc["mission"]["items"]
     home = doc["mission"]["plannedHomePosition"]
-    pts = [(it["params"][4], it["params"][5], it["params"][6], it["frame"], it["command"]) for it in items
-           if it["command"] in (16, 21, 22)]
+    pts = [(it["params"][4], it["params"][5], it["params"][6], it["frame"], it["command"], it["params"][0])
+           for it in items if it["command"] in (16, 21, 22)]
     return pts, home, doc["mission"]["firmwareType"]
 
 
@@ -88,7 +105,7 @@ def flown_legs(pts, home, firmware):
     def amsl_or_agl(z, frame):
         return (z, "terrain") if frame == 10 else (z + (home_alt if frame == 3 else 0.0), "amsl")
 
-    for lat, lon, z, frame, cmd in pts:
+    for lat, lon, z, frame, cmd, _ in pts:
         if cmd == 22:
             zz, kind = amsl_or_agl(z, frame)
             cur = (home_lat, home_lon, zz, kind)     # the vertical climb at home is not a leg to check
@@ -106,11 +123,19 @@ def flown_legs(pts, home, firmware):
     return legs
 
 
-def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25):
-    """Return a list of problems (empty when the mission is safe)."""
+def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25,
+               max_agl_m=None, via=(), max_flight_time_s=None, reserve_s=0.0, speeds=None):
+    """Return a list of problems (empty when the mission is safe). ``via``: ((lat, lon, hold_s), ...);
+    ``speeds`` (cruise, climb, descent m/s) for the endurance."""
     raster = Raster(dtm_path)
     pts, home, firmware = nav_points(plan_path)
     problems = []
+    problems += _check_via(pts, via)
+    if max_flight_time_s is not None:
+        t = flight_time_s(plan_path, dtm_path, *speeds)
+        # two independent time models of one flight: measured to agree within 0.05 % on the shipped specs
+        if t + reserve_s > max_flight_time_s * 1.002:
+            problems.append(f"flight time {t:.1f} s + reserve {reserve_s:g} s > {max_flight_time_s:g} s")
     assert pts[0][4] == 22 and pts[-1][4] == 21, "takeoff first, land last"
     cell_deg = 1.0 / 3600.0  # finer than any shipped DTM's cell
     prev_end = None  # flown altitude AMSL where the previous leg ended
@@ -141,6 +166,11 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
                             f"< {clearance_m}")
         if amsl.max() > ceiling_amsl_m + 1e-3:
             problems.append(f"leg {k}: altitude {amsl.max():.1f} m > ceiling {ceiling_amsl_m}")
+        if max_agl_m is not None:
+            above = amsl - raster.lowest(la, lo)
+            if above.max() > max_agl_m + 1e-3:
+                problems.append(f"leg {k} ({kind}): {above.max():.2f} m above the lowest cell centre > max AGL "
+                                f"{max_agl_m}")
     flown = [p for p in pts if p[4] in (16, 22)]
     frame = flown[-1][3]
     lat = np.array([p[0] for p in flown])
@@ -161,3 +191,65 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
         if ang > max_turn_deg + 0.5:  # local-frame vs ellipsoid azimuths differ by a fraction of a degree
             problems.append(f"waypoint {k + 1}: turn {ang:.1f} deg > {max_turn_deg}")
     return problems
+
+
+def _check_via(pts, via):
+    """Each via point (lat, lon, hold_s) at a positioned item within 0.5 m, after the previous one, held."""
+    problems, start = [], 0
+    for n, (lat, lon, hold) in enumerate(via):
+        for k in range(start, len(pts)):
+            plat, plon, _, _, cmd, param1 = pts[k]
+            _, _, d = _GEOD.inv(lon, lat, plon, plat)
+            if d <= 0.5 and cmd == 16 and param1 >= hold - 1e-6:
+                start = k + 1
+                break
+        else:
+            problems.append(f"via point {n + 1} ({lat}, {lon}) is not at a waypoint held {hold} s after the "
+                            "previous one")
+    return problems
+
+
+#: (metres flown at the slow landing speed, that speed m/s) per firmware: ArduCopter LAND_ALT_LOW / LAND_SPEED,
+#: PX4 MPC_LAND_ALT2 / MPC_LAND_SPEED (parameter defaults)
+_LAND_FINAL = {3: (10.0, 0.5), 12: (5.0, 0.7)}
+
+
+def flight_time_s(plan_path, dtm_path, cruise_mps, climb_mps, descent_mps):
+    """The mission's flight time from first principles (module docstring), in seconds."""
+    raster = Raster(dtm_path)
+    pts, home, firmware = nav_points(plan_path)
+    cell_deg = raster.cell_deg()
+
+    def leg_time(dist_m, dz):
+        rate = np.where(dz > 0, dz / climb_mps, -dz / descent_mps)
+        return np.maximum(dist_m / cruise_mps, rate)
+
+    total, prev_end = 0.0, None
+    takeoff = pts[0]
+    g0 = float(raster.read(home[0], home[1])[0][()])
+    top = takeoff[2] + (g0 if takeoff[3] == 10 else home[2] if takeoff[3] == 3 else 0.0)
+    total += (top - g0) / climb_mps
+    prev_end = top
+    for k, (lat0, lon0, lat1, lon1, z0, z1, kind) in enumerate(flown_legs(pts, home, firmware)):
+        dist = max(abs(lat1 - lat0), abs(lon1 - lon0))
+        n = max(2, int(math.ceil(dist / (cell_deg * 0.5))) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        la, lo = lat0 + (lat1 - lat0) * t, lon0 + (lon1 - lon0) * t
+        if kind == "level":
+            amsl = np.full(n, prev_end)
+        elif kind == "terrain":
+            bil = raster.read(la, lo)[0]
+            z0 = prev_end - float(bil[0]) if z0 is None else z0
+            amsl = bil + z0 + (z1 - z0) * t
+        else:
+            z0 = prev_end if z0 is None else z0
+            amsl = z0 + (z1 - z0) * t
+        _, _, step = _GEOD.inv(lo[:-1], la[:-1], lo[1:], la[1:])
+        total += float(leg_time(np.asarray(step), np.diff(amsl)).sum())
+        prev_end = float(amsl[-1])
+    total += sum(p[5] for p in pts if p[4] == 16)      # hold times (param1) of the waypoints
+    land = pts[-1]
+    drop = prev_end - float(raster.read(land[0], land[1])[0][()])
+    slow_m, slow_mps = _LAND_FINAL.get(firmware, (0.0, 1.0))
+    slow = min(max(drop, 0.0), slow_m)
+    return total + (max(drop, 0.0) - slow) / descent_mps + slow / slow_mps
