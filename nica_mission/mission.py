@@ -438,6 +438,21 @@ def summarize(mission: Mission, spec, report=None) -> dict:
                                                      spec.vehicle.descent_rate_mps)}
 
 
+def mean_agl_m(report, terrain: Terrain) -> float:
+    """The flown path's mean height above the DTM (bilinear), weighted by horizontal distance: the figure
+    ``planner.agl_weight_s_per_m`` trades against time (sampled every quarter cell: a figure, not a proof)."""
+    from .flight.legs import sample
+
+    legs, _ = report.flown.legs()
+    if not len(legs):
+        return math.nan
+    s = sample(terrain, legs)
+    same = s.leg[1:] == s.leg[:-1]
+    w = np.diff(s.dist_m)[same]
+    mid = 0.5 * (s.alt_m - s.ground_m)[1:][same] + 0.5 * (s.alt_m - s.ground_m)[:-1][same]
+    return float((w * mid).sum() / w.sum()) if w.sum() > 0 else math.nan
+
+
 def _band_summary(spec, report) -> dict:
     """The band, endurance and via figures of a summary, only where the spec asks for them."""
     c, out = spec.constraints, {}

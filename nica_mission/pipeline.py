@@ -76,6 +76,10 @@ def plan_mission(spec, terrain=None, *, callback=None) -> PlannedMission:
     report = validate(mission, result.terrain, Limits.from_spec(spec))
     summary.update(summarize(mission, spec, report))
     summary["curve_time_s"] = round(result.time_s, 1)   # the optimizer's model of the curve, before conversion
+    if spec.constraints.max_agl_m is not None or spec.planner.agl_weight_s_per_m > 0:
+        from .mission import mean_agl_m
+
+        summary["mean_agl_m"] = round(mean_agl_m(report, result.terrain), 1)
     summary["seconds"] = seconds
     summary["validated"] = report.ok
     if not report.ok:

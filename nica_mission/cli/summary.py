@@ -13,6 +13,7 @@ _LABELS = [
     ("min_clearance_m", "min clearance", "{:.1f} m"), ("max_turn_deg", "max turn", "{:.1f} deg"),
     ("max_alt_amsl_m", "max altitude", "{:,.0f} m AMSL flown"),
     ("max_agl_m", "max AGL", "{:.1f} m above the lowest terrain along the flown path"),
+    ("mean_agl_m", "mean AGL", "{:.1f} m above the DTM along the flown path"),
     ("via_points", "via points", "{} visited in order"), ("waypoints", "waypoints", "{}"),
     ("items", "items", "{}"), ("frame", "frame", "{}"), ("autopilot", "autopilot", "{}"),
     ("algorithm", "algorithm", "{}"), ("seed", "seed", "{}"), ("evaluations", "evaluations", "{:,}"),
