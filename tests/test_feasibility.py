@@ -1,6 +1,7 @@
 """Every shipped spec, seeds 0-9, every frame its autopilot takes: the emitted mission is safe by an
 independent referee (tests/independent.py: the conservative terrain along the flown path, from the raw
-raster) and by ``validate``."""
+raster; the altitude band over the lowest cell centres, the via points and the endurance where the spec asks)
+and by ``validate``."""
 
 import os
 
@@ -33,8 +34,12 @@ def test_every_seed_emits_a_safe_mission(spec_path, frame, tmp_path, capsys):
             assert "climb" in captured.out or "descent" in captured.out
             continue
         assert code == 0, f"seed {seed}: no mission: {err}"
+        v = spec.vehicle
         problems = check_plan(out, spec.mission.dtm, clearance_m=c.clearance_m, max_turn_deg=c.max_turn_deg,
-                              ceiling_amsl_m=c.ceiling_amsl_m)
+                              ceiling_amsl_m=c.ceiling_amsl_m, max_agl_m=c.max_agl_m,
+                              via=[(*p.position, p.loiter_s) for p in spec.mission.via],
+                              max_flight_time_s=c.max_flight_time_s, reserve_s=c.reserve_s,
+                              speeds=(v.cruise_speed_mps, v.climb_rate_mps, v.descent_rate_mps))
         assert problems == [], f"seed {seed}: {problems[:5]}"
         assert main(["validate", str(out), "--spec", spec_path]) == 0, f"seed {seed}: validate refuses it"
         capsys.readouterr()
