@@ -3,7 +3,9 @@
 * ``missions/north_tehran_plan.png``: ``nica-mission plan --plot`` of the default mission;
 * ``missions/white_mountains_violation.png``: ``nica-mission show`` of the White Mountains plan with its
   waypoint over the highest terrain lowered 250 m, so it and the AMSL legs on either side of it are in the
-  ridge.
+  ridge;
+* ``missions/damavand_band_plan.png`` and ``missions/white_mountains_inspection_plan.png``: ``plan --plot`` of
+  the altitude-band and the via-point missions.
 
 Run from the repository root: ``PYTHONPATH=$PWD python benchmarks/shipped_figures.py [OUT_DIR]`` (default
 missions/). Prints what ``show`` prints for the violation figure.
@@ -45,6 +47,11 @@ def main(out_dir: str) -> int:
                     os.path.join(tmp, "north_tehran.plan"), "--plot", os.path.join(out_dir, "north_tehran_plan.png")])
         if code != 0:
             return code
+        for name in ("damavand_band", "white_mountains_inspection"):
+            code = cli(["plan", os.path.join(REPO, "missions", f"{name}.toml"), "-o", os.path.join(tmp, f"{name}.plan"),
+                        "--plot", os.path.join(out_dir, f"{name}_plan.png")])
+            if code != 0:
+                return code
         bad = os.path.join(tmp, "white_mountains_lowered.plan")
         write_mission(bad, lowered_white_mountains())
         code = cli(["show", bad, "--spec", os.path.join(REPO, "missions", "white_mountains.toml"), "-o",

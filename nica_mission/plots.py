@@ -408,6 +408,11 @@ def draw_map(ax, terrain, report, *, data: dict, title: str | None = None, color
     for p in report.touchdowns:
         X, Y = _xy_dtm(terrain, [p.lat_deg], [p.lon_deg])
         ax.plot(X, Y, "s", ms=11, mfc="#ff7f0e", mec="white", mew=1.6, zorder=8, label="landing")
+    if report.limits.via:
+        vlat, vlon, _ = zip(*report.limits.via)
+        X, Y = _xy_dtm(terrain, vlat, vlon)
+        ax.plot(X, Y, "D", ms=9, mfc="none", mec="#7b2cbf", mew=1.8, zorder=8, ls="none",
+                label="via points (in order)")
     _violation_markers_map(ax, terrain, data["violations"], (left, right, bottom, top))
     corners = _free_corners(*_xy_dtm(terrain, lat, lon), left, right, bottom, top)
     _scale_bar(ax, terrain, left, right, bottom, top, corners[0])
@@ -528,6 +533,10 @@ def draw_profile(ax, terrain, report, *, data: dict):
     if lim.clearance_m > 0:
         ax.fill_between(d, q, q + lim.clearance_m, color="#ff9f1c", alpha=0.25, lw=0,
                         label=f"clearance band S_d = {lim.clearance_m:g} m")
+    if lim.max_agl_m is not None:
+        lowest = terrain.quad_min_at_pixel(*terrain.pixel_from_latlon(prof["lat_deg"], prof["lon_deg"]))
+        ax.plot(d, np.where(np.isfinite(lowest), lowest + lim.max_agl_m, np.nan), color="#7b2cbf", lw=1.0,
+                ls=(0, (4, 2)), label=f"band top: lowest terrain (cell-quad min) + max AGL {lim.max_agl_m:g} m")
     _coloured_line(ax, d, z, data["state"])
     for c in climbs:
         x = c["dist_m"] / 1000.0
