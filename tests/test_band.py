@@ -188,6 +188,10 @@ def test_the_planned_band_mission_passes_and_a_narrower_band_fails_in_both_check
     narrow = _variant(tmp_path, BAND_SPEC, lambda t: t.replace("max_agl_m = 120.0", "max_agl_m = 90.0"))
     code, out = _violations(band_plan, narrow, capsys)
     assert code == 1 and "max_agl: " in out and "above the band's 90 m" in out, out
+    assert main(["validate", band_plan, "--dtm", DAMAVAND_DTM, "--clearance", "30", "--max-agl", "90"]) == 1
+    assert "above the band's 90 m" in capsys.readouterr().out
+    assert main(["validate", band_plan, "--dtm", DAMAVAND_DTM, "--max-agl", "0"]) == 2
+    assert "--max-agl: must be > 0" in capsys.readouterr().err
     ref = check_plan(band_plan, DAMAVAND_DTM, clearance_m=30, max_turn_deg=60, ceiling_amsl_m=5000, max_agl_m=90)
     assert any("above the lowest cell centre > max AGL 90" in p for p in ref), ref
 

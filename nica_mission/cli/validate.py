@@ -35,6 +35,11 @@ def add_limit_arguments(p) -> None:
                    help="vehicle's climb rate (with --descent-rate: checks leg gradients for any vehicle)")
     p.add_argument("--descent-rate", type=float, dest="descent_rate", metavar="M/S")
     p.add_argument("--speed", type=float, metavar="M/S", help="horizontal speed (default: the plan's)")
+    p.add_argument("--max-agl", type=float, dest="max_agl", metavar="M",
+                   help="altitude band's top: highest flown height above the lowest terrain (quad corner), metres")
+    p.add_argument("--max-flight-time", type=float, dest="max_flight_time", metavar="S",
+                   help="endurance: the flight time plus --reserve may not exceed it, seconds")
+    p.add_argument("--reserve", type=float, metavar="S", help="seconds of the endurance left at touchdown")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"],
                    help="autopilot of a file that does not record it (QGC WPL); default ardupilot")
     p.add_argument("--vehicle", choices=["multirotor", "fixed_wing", "vtol"],
@@ -46,19 +51,21 @@ def _limits(args):
     from ..errors import SpecError
     from ..flight import Limits
 
-    for name in ("clearance", "max_turn", "ceiling", "climb_rate", "descent_rate", "speed"):
+    for name in ("clearance", "max_turn", "ceiling", "climb_rate", "descent_rate", "speed", "max_agl",
+                 "max_flight_time", "reserve"):
         value = getattr(args, name)
         if value is None:
             continue
         flag = "--" + name.replace("_", "-")
         if value != value or value in (float("inf"), float("-inf")):
             raise SpecError(f"{flag}: must be a finite number")
-        if name == "clearance" and value < 0:
+        if name in ("clearance", "reserve") and value < 0:
             raise SpecError(f"{flag}: must be >= 0, got {value:g}")
-        if name in ("max_turn", "climb_rate", "descent_rate", "speed") and value <= 0:
+        if name in ("max_turn", "climb_rate", "descent_rate", "speed", "max_agl", "max_flight_time") and value <= 0:
             raise SpecError(f"{flag}: must be > 0, got {value:g}")
     flags = dict(clearance_m=args.clearance, max_turn_deg=args.max_turn, ceiling_amsl_m=args.ceiling,
-                 climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate, speed_mps=args.speed)
+                 climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate, speed_mps=args.speed,
+                 max_agl_m=args.max_agl, max_flight_time_s=args.max_flight_time, reserve_s=args.reserve)
     explicit_rates = args.climb_rate is not None or args.descent_rate is not None
     spec = None
     if args.spec:
