@@ -11,7 +11,7 @@ one that binds most.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,6 +44,7 @@ class BindingConstraint:
     length_m: float
     limit: float | None
     terrain_top_m: float | None = None
+    lower_bound_s: float | None = None     # endurance: the least time any curve through the stops takes
 
     def short(self) -> str:
         """A few words for a figure label (the numbers of :meth:`describe`)."""
@@ -76,8 +77,11 @@ class BindingConstraint:
             return (f"max_agl: {self.amount:.0f} m above the band's max_agl_m {self.limit:g} m (curve at "
                     f"{self.alt_amsl_m:,.0f} m AMSL, lowest terrain {self.terrain_top_m:,.0f} m) {where}")
         if self.constraint == "endurance":
-            return (f"endurance: the curve's time is {self.amount:.0f} s beyond max_flight_time_s less the "
+            text = (f"endurance: the curve's time is {self.amount:.0f} s beyond max_flight_time_s less the "
                     f"reserve ({self.limit:,.0f} s); the time runs out {where}")
+            if self.lower_bound_s is not None and self.lower_bound_s > self.limit:
+                text += f"; no path can do it: the straight lines between the stops alone take {self.lower_bound_s:,.0f} s"
+            return text
         return f"outside: {self.amount:.0%} of the path off the DTM or over nodata, first {where}"
 
 
@@ -121,4 +125,5 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
         late = s.time_at_s[0] > problem.max_time_s
         add("endurance_s", d.violations.endurance_s[0], "s", int(np.argmax(late)) if late.any() else pts.shape[0] - 1,
             problem.max_time_s)
+        found[-1] = (found[-1][0], replace(found[-1][1], lower_bound_s=problem.time_lower_bound_s()))
     return [b for _, b in sorted(found, key=lambda t: -t[0])]

@@ -287,6 +287,16 @@ class PlanningProblem:
             used += self.k - 1
         return np.concatenate(parts + [end], axis=1)
 
+    def time_lower_bound_s(self) -> float:
+        """No curve through the stops is faster: each piece's straight horizontal run at the cruise speed, or
+        its net rise (fall) at the climb (descent) rate if slower, plus the fixed takeoff, landing and holds
+        (a sum of segment times is at least the time of their summed run and summed rise)."""
+        v = self.spec.vehicle
+        stops = np.vstack([self.launch_local, self.via_local, self.landing_local])
+        stops[1:-1, 2] = np.where(self._via_free, self._via_z_range[:, 0], self.via_local[:, 2])
+        return float(tr.segment_times_s(stops, v.cruise_speed_mps, v.climb_rate_mps, v.descent_rate_mps).sum()
+                     + self._fixed_time_s)
+
     def trajectory(self, u: np.ndarray) -> tr.Trajectory:
         return tr.Trajectory.from_control_points(self.control_points(u[None, :])[0], pieces=self.pieces)
 

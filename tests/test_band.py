@@ -172,6 +172,7 @@ def test_an_impossible_endurance_is_refused_naming_it_and_where(tmp_path, capsys
     s = json.loads(out)
     assert s["violations"]["endurance_s"] > 0
     assert any(b.startswith("endurance: the curve's time is") and "(400 s)" in b and "km along the path" in b
+               and "no path can do it: the straight lines between the stops alone take" in b
                for b in s["binding"]), s["binding"]
     assert "the best curve breaks the endurance most" in err or "endurance" in err
 
