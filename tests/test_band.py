@@ -228,3 +228,31 @@ def test_the_via_mission_visits_each_point_and_a_moved_or_unheld_one_fails(via_p
                        max_turn_deg=60, ceiling_amsl_m=2200,
                        via=((44.2706, -71.3033, 0.0), (44.2690, -71.3530, 0.0)))
     assert len(order) == 1 and order[0].startswith("via point 2")
+
+
+# ----- the planner's view ------------------------------------------------------------------------------------
+def test_the_curve_passes_each_via_point_with_a_continuous_tangent_and_the_population_gets_every_field():
+    from nica_mission.planner import PlanningProblem, load_terrain_for
+
+    spec = load_spec(VIA_SPEC)
+    terrain = load_terrain_for(spec)
+    p = PlanningProblem(spec, terrain)
+    U = np.random.default_rng(3).random((16, p.lower.size))
+    cp = p.control_points(U)
+    pts = p._sample(cp)
+    n = p.k + 1
+    assert cp.shape == (16, p.pieces * n + 1, 3) and p.lower.size == 3 * (p.k + 3 * (p.k - 1)) + 2
+    for j, idx in enumerate(p._joins):
+        assert np.allclose(pts[:, idx, :2], p.via_local[j, :2], atol=1e-6)
+        v, before, after = cp[:, (j + 1) * n], cp[:, (j + 1) * n - 1], cp[:, (j + 1) * n + 1]
+        a, b = v - before, after - v
+        cross = np.linalg.norm(np.cross(a, b), axis=1)
+        assert np.all(cross <= 1e-9 * np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1) + 1e-9)
+        assert np.all(np.einsum("ij,ij->i", a, b) >= 0)      # the same direction: no reversal at the join
+    ground = float(terrain.height_at_latlon(*spec.mission.via[1].position))
+    assert np.allclose(pts[:, p._joins[1], 2], ground + 150.0)           # agl_m fixes the hut's altitude
+    d = p.details(U, per_sample=True)
+    for name in ("clearance_m", "turn_deg", "ceiling_m", "outside", "gradient_deg", "max_agl_m", "endurance_s"):
+        assert getattr(d.violations, name).shape == (16,)
+    assert np.all(d.samples.time_at_s[:, -1] <= d.time_s)
+    assert np.allclose(d.time_s - d.samples.time_at_s[:, -1], p._fixed_time_s - p._takeoff_time_s - 30.0)
