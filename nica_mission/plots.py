@@ -192,6 +192,13 @@ def findings(mission, report, *, planned_time_s: float | None = None, max_listed
     lines.append(f"max altitude {report.max_amsl_m:,.0f} m AMSL flown{ceiling}")
     turn = f" (limit {lim.max_turn_deg:g})" if lim.max_turn_deg is not None else ""
     lines.append(f"max turn {report.max_turn_deg:.1f} deg{turn}")
+    if lim.max_agl_m is not None:
+        lines.append(f"max AGL {report.max_agl_m:,.1f} m above the lowest terrain (band {lim.clearance_m:g}-"
+                     f"{lim.max_agl_m:g} m: a limit)")
+    if lim.max_flight_time_s is not None:
+        lines.append(f"endurance {lim.max_flight_time_s:,.0f} s, reserve {lim.reserve_s:,.0f} s: a limit")
+    if lim.via:
+        lines.append(f"via points: {len(lim.via)}, checked passed in order and held")
     if report.ok:
         lines.append("validate: OK, no violation")
     else:
@@ -667,11 +674,12 @@ def draw_findings(ax, lines, *, width_chars: int = 62, height_pt: float = 400.0,
 
 # ----- convergence -----------------------------------------------------------------------------------------------
 def draw_convergence(ax, history_best, history_mean=None, history_maxcv=None, *, algorithm: str = "",
-                     mission_time_s: float | None = None):
+                     mission_time_s: float | None = None, agl_weight_s_per_m: float = 0.0):
     """Best cost per iteration on a linear scale once feasible (infeasible iterations shaded) and, under it,
     best and population mean on a log scale, where the penalised infeasible costs show. The best is the
     optimizer's model of the curve's mission time; ``mission_time_s`` (the converted mission's, from the
-    flight model) is drawn beside it when given."""
+    flight model) is drawn beside it when given. With ``planner.agl_weight_s_per_m`` the best is the cost the
+    optimizer minimises, the time plus that weight times the curve's mean AGL."""
     from matplotlib.patches import Patch
 
     best = np.asarray(history_best, float)
@@ -694,8 +702,10 @@ def draw_convergence(ax, history_best, history_mean=None, history_maxcv=None, *,
     low = fig.add_subplot(inner[1], sharex=top)
     if feasible.any():
         k = int(np.flatnonzero(feasible)[0])
+        what = (f"optimizer's time model + {agl_weight_s_per_m:g} s per m of mean AGL" if agl_weight_s_per_m
+                else "optimizer's time model")
         top.plot(it[feasible], best[feasible], color=_PATH_COLOR, lw=2.0, drawstyle="steps-post",
-                 label="best curve (optimizer's time model)")
+                 label=f"best curve ({what})")
         handles = []
         if k > 0:
             top.axvspan(0, k, color=_BAD_COLOR, alpha=0.12, lw=0)
@@ -705,8 +715,8 @@ def draw_convergence(ax, history_best, history_mean=None, history_maxcv=None, *,
                         label=f"mission as converted: {mission_time_s:,.0f} s (flight model)")
         gain = best[k] - best[-1]
         after = f", then -{gain:,.0f} s" if gain >= 0.5 else ", no gain after"
-        top.set_title(f"convergence{name}: best curve {best[-1]:,.0f} s\n(feasible from iteration {k}{after})",
-                      fontsize=10)
+        top.set_title(f"convergence{name}: best curve {best[-1]:,.0f} s{' of cost' if agl_weight_s_per_m else ''}"
+                      f"\n(feasible from iteration {k}{after})", fontsize=10)
         values = best[feasible].tolist() + ([mission_time_s] if mission_time_s is not None else [])
         lo_v, hi_v = min(values), max(values)
         span = max(hi_v - lo_v, 0.01 * abs(lo_v), 1.0)
@@ -773,7 +783,7 @@ def _layout(plt, has_history: bool, title: str, aspect: float = 1.0):
 
 
 def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "",
-                   planned_time_s: float | None = None):
+                   planned_time_s: float | None = None, agl_weight_s_per_m: float = 0.0):
     """The mission's figure: map, (convergence), findings above; profile and clearance strip below.
 
     ``history`` is ``(history_best, history_mean[, history_maxcv])`` of the optimizer (the plan result's
@@ -793,7 +803,8 @@ def mission_figure(mission, terrain, report, *, history=None, algorithm: str = "
         planned_time_s = float(history[0][-1]) if feasible_end else None
     draw_map(axes["map"], terrain, report, data=data)
     if history is not None:
-        draw_convergence(axes["conv"], *history, algorithm=algorithm, mission_time_s=report.flight_time_s)
+        draw_convergence(axes["conv"], *history, algorithm=algorithm, mission_time_s=report.flight_time_s,
+                         agl_weight_s_per_m=agl_weight_s_per_m)
     draw_findings(axes["text"], findings(mission, report, planned_time_s=planned_time_s),
                   width_chars=axes["text_chars"], height_pt=axes["text_height_pt"])
     draw_profile(axes["profile"], terrain, report, data=data)

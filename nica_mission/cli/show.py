@@ -64,7 +64,8 @@ def plot_plan(path: str, planned) -> None:
         report = validate(mission, result.terrain, Limits.from_spec(result.spec))
         save_mission_figure(path, mission, result.terrain, report, history=(opt["history_best"], opt["history_mean"],
                                                                         opt["history_maxcv"]),
-                            algorithm=result.spec.planner.algorithm, planned_time_s=result.time_s)
+                            algorithm=result.spec.planner.algorithm, planned_time_s=result.time_s,
+                            agl_weight_s_per_m=result.spec.planner.agl_weight_s_per_m)
         return
     from ..infeasible import binding_constraints
 
