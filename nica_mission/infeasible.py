@@ -11,27 +11,29 @@ one that binds most.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 #: weights of the constraints in ``Violations.total`` (planner.py), and their units
 _WEIGHT = {"clearance_m": 1.0, "turn_deg": 10.0, "ceiling_m": 1.0, "outside": 1.0e4, "gradient_deg": 10.0,
-           "airspace_m": 1.0}
+           "airspace_m": 1.0, "max_agl_m": 1.0, "endurance_s": 1.0}
 _NAME = {"clearance_m": "clearance", "turn_deg": "turn", "ceiling_m": "ceiling", "outside": "outside",
-         "gradient_deg": "gradient", "airspace_m": "airspace"}
+         "gradient_deg": "gradient", "airspace_m": "airspace", "max_agl_m": "max_agl", "endurance_s": "endurance"}
 
 
 @dataclass(frozen=True)
 class BindingConstraint:
     """The worst sample of one broken constraint of a curve.
 
-    ``amount`` is how far the sample breaks the limit (metres below the clearance or above the ceiling,
-    degrees beyond the turn or gradient limit; for ``outside`` the share of the samples off the DTM);
+    ``amount`` is how far the sample breaks the limit (metres below the clearance, above the ceiling or above
+    the band's ``max_agl_m``, degrees beyond the turn or gradient limit, seconds of flight time beyond the
+    endurance less its reserve; for ``outside`` the share of the samples off the DTM); for ``endurance`` the
+    sample is where the curve's time runs out, and ``terrain_top_m`` holds, for ``max_agl``, the lowest terrain;
     ``dist_m`` the horizontal distance from the launch along the curve, ``length_m`` the curve's.
     """
 
-    constraint: str          # "clearance", "turn", "ceiling", "outside", "gradient"
+    constraint: str          # "clearance", "turn", "ceiling", "outside", "gradient", "max_agl", "endurance"
     amount: float
     unit: str
     sample: int
@@ -43,6 +45,7 @@ class BindingConstraint:
     limit: float | None
     terrain_top_m: float | None = None
     zone: str | None = None       # airspace: the zone's description (nica_mission.airspace.Zone.describe)
+    lower_bound_s: float | None = None     # endurance: the least time any curve through the stops takes
 
     def short(self) -> str:
         """A few words for a figure label (the numbers of :meth:`describe`)."""
@@ -54,6 +57,8 @@ class BindingConstraint:
             return f"outside: {self.amount:.0%} off the DTM"
         if self.constraint == "airspace":
             return f"airspace: {self.amount:.0f} m into {self.zone.split(' (')[0]}"
+        if self.constraint == "endurance":
+            return f"endurance {self.amount:.0f} s over"
         return f"{self.constraint} {self.amount:.{1 if self.unit == 'deg' else 0}f} {self.unit} over"
 
     def describe(self) -> str:
@@ -74,6 +79,15 @@ class BindingConstraint:
                     f"{self.alt_amsl_m:,.0f} m AMSL) {where}")
         if self.constraint == "gradient":
             return f"gradient: {self.amount:.1f} deg steeper than the vehicle can climb or descend {where}"
+        if self.constraint == "max_agl":
+            return (f"max_agl: {self.amount:.0f} m above the band's max_agl_m {self.limit:g} m (curve at "
+                    f"{self.alt_amsl_m:,.0f} m AMSL, lowest terrain {self.terrain_top_m:,.0f} m) {where}")
+        if self.constraint == "endurance":
+            text = (f"endurance: the curve's time is {self.amount:.0f} s beyond max_flight_time_s less the "
+                    f"reserve ({self.limit:,.0f} s); the time runs out {where}")
+            if self.lower_bound_s is not None and self.lower_bound_s > self.limit:
+                text += f"; no path can do it: the straight lines between the stops alone take {self.lower_bound_s:,.0f} s"
+            return text
         return f"outside: {self.amount:.0%} of the path off the DTM or over nodata, first {where}"
 
 
@@ -114,4 +128,13 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
         lz = problem.airspace.zones[int(s.airspace_zone[0, i])]
         add("airspace_m", s.airspace_depth_m[0, i], "m", i, problem.airspace.airspace.buffer_m,
             zone=("the operating area " if lz.inclusion else "") + lz.zone.describe())
+    agl = s.max_agl_excess_m[0]
+    if agl.max() > 0:
+        i = int(np.argmax(agl))
+        add("max_agl_m", agl[i], "m", i, problem.max_agl_m, s.terrain_floor_m[0, i])
+    if problem.max_time_s is not None and d.violations.endurance_s[0] > 0:
+        late = s.time_at_s[0] > problem.max_time_s
+        add("endurance_s", d.violations.endurance_s[0], "s", int(np.argmax(late)) if late.any() else pts.shape[0] - 1,
+            problem.max_time_s)
+        found[-1] = (found[-1][0], replace(found[-1][1], lower_bound_s=problem.time_lower_bound_s()))
     return [b for _, b in sorted(found, key=lambda t: -t[0])]
