@@ -3,31 +3,55 @@
 from __future__ import annotations
 
 import os
-import tempfile
 
 
 def atomic_write(path, data: str | bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+    """Write ``data`` to ``path`` whole or not at all: :func:`nica_mission.output.write_file`, the one writer
+    (a temporary file in the same folder and a rename; refuses devices, FIFOs, directories and read-only
+    files; a failure is one :class:`~nica_mission.output.OutputError` line and leaves no partial file)."""
+    from ..output import write_file
 
-    A failure at any point leaves either the old file or none: never a partial one.
-    """
+    write_file(path, data)
+
+
+#: the largest input file read (a .plan of 65,535 items is about 25 MB; a GeoJSON or KML line of a million
+#: points about 40 MB): a bigger file, or a KMZ entry expanding past it, is refused before it fills memory
+MAX_INPUT_BYTES = 128 * 1024 * 1024
+
+
+def read_input(path, *, error=None, limit: int = MAX_INPUT_BYTES) -> bytes:
+    """The bytes of an input file, refusing what is not a regular file (a FIFO would block the command, a
+    device never end) and files over ``limit``; raises ``error`` (default
+    :class:`~nica_mission.errors.FormatError`) with one line naming the file."""
+    import stat
+
+    from ..errors import FormatError
+
+    error = error or FormatError
     path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(prefix=".nica-", suffix=".tmp", dir=folder)
     try:
-        with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": "\n"})) as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a mission file is as readable as any other
-        os.replace(tmp, path)
-    except BaseException:
+        # O_NONBLOCK: opening a FIFO with no writer must not wait; the fstat below then refuses it
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            from ..output import _kind
+
+            raise error(f"{path}: is {_kind(st.st_mode)}, not a file to read")
+        if st.st_size > limit:
+            raise error(f"{path}: {st.st_size:,} bytes, more than the {limit:,} an input may have")
+        os.set_blocking(fd, True)
         try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+            data = fh.read(limit + 1)
+        except OSError as exc:
+            raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(data) > limit:
+        raise error(f"{path}: more than the {limit:,} bytes an input may have")
+    return data
 
 
 # Dispatch tables: extension (lower case) -> function. To add a format, add its module and one line here.
@@ -72,9 +96,27 @@ def _pick(table: dict, path, what: str):
     return table[ext]
 
 
+def mission_extensions() -> tuple[str, ...]:
+    """The extensions :func:`write_mission` writes."""
+    return tuple(_writers())
+
+
+def check_mission_target(path, *, flag: str | None = "-o") -> None:
+    """Before the work: ``path`` can take a mission (a known extension, a writable place:
+    :func:`nica_mission.output.check_target`)."""
+    from ..output import check_target
+
+    check_target(path, flag=flag, extensions=mission_extensions())
+
+
 def write_mission(path, mission) -> None:
-    """Write a mission in the format its extension names (atomically)."""
-    _pick(_writers(), path, "write")(path, mission)
+    """Write a mission in the format its extension names (atomically), after checking that every number fits
+    MISSION_ITEM_INT (:func:`nica_mission.wire.check_mission`): what is written can be read back and uploaded."""
+    from ..wire import check_mission
+
+    writer = _pick(_writers(), path, "write")
+    check_mission(mission, f"{os.fspath(path)}: cannot write the mission")
+    writer(path, mission)
 
 
 def read_mission(path, *, autopilot: str | None = None, vehicle: str | None = None):

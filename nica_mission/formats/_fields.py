@@ -58,7 +58,7 @@ def as_float(where: str, name: str, value, *, nan_ok: bool, text: bool = False) 
         fail(where, f"{name} must be a number, not {_show(value)}")
     value = float(value)
     if math.isinf(value):
-        fail(where, f"{name} is infinite")
+        fail(where, f"{name} is infinite (or too large for any float)")
     if math.isnan(value):
         if not nan_ok:
             fail(where, f"{name} is missing (null or NaN)")
@@ -113,7 +113,11 @@ def make_item(where: str, *, frame, command, params, x, y, z, autocontinue, text
         autocontinue = int(autocontinue)
     autocontinue = as_int(where, "autocontinue", autocontinue, 0, 1, text=text)
     x, y = wire_xy(frame, xf, yf)
-    return MissionItem(0, frame, command, 0, autocontinue, p[0], p[1], p[2], p[3], x, y, zf)
+    item = MissionItem(0, frame, command, 0, autocontinue, p[0], p[1], p[2], p[3], x, y, zf)
+    from ..wire import check_item
+
+    check_item(item, where, check_seq=False)   # a number MISSION_ITEM_INT cannot carry is refused on reading
+    return item
 
 
 def wire_xy(frame: int, param5: float, param6: float) -> tuple[int, int]:

@@ -152,14 +152,19 @@ def read_plan(path) -> Mission:
 
 def _read_text(path) -> str:
     from ..errors import FormatError
+    from . import read_input
 
     try:
-        with open(path, encoding="utf-8") as fh:
-            return fh.read()
+        return read_input(path).decode("utf-8")
     except UnicodeDecodeError:
         raise FormatError(f"{path}: not a text file (not UTF-8)") from None
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
+
+
+def json_int(token: str):
+    """A JSON integer: exact up to 30 digits; beyond, a float (infinite past float's range), which the field
+    checks refuse with the field's name. Python's ``int()`` refuses more than 4,300 digits with a ValueError
+    (a traceback), and no mission field needs more than a uint32."""
+    return int(token) if len(token) <= 30 else float(token)
 
 
 def _no_constant(token: str):
@@ -178,7 +183,7 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
     if not text.strip():
         fail(where, "empty file")
     try:
-        doc = json.loads(text, parse_constant=_no_constant)
+        doc = json.loads(text, parse_constant=_no_constant, parse_int=json_int)
     except FormatError as exc:
         fail(where, f"not valid JSON: {exc}")
     except json.JSONDecodeError as exc:
@@ -248,9 +253,13 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
         fail(where, "the mission has no items")   # (a plan of a fence or rally points alone is one)
     items = _resolve_jumps(where, items, jump_ids, home_first=first == 1)
     code = as_int(where, "vehicleType", m["vehicleType"], 0, 255)
-    return Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
-                   fence=fence, rally=rally, mav_type=None if code == VEHICLE_CODES[vehicle] else code, metadata={"above_terrain_m": above} if above else {},
-                   **speeds)
+    mission = Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
+                      fence=fence, rally=rally, mav_type=None if code == VEHICLE_CODES[vehicle] else code,
+                      metadata={"above_terrain_m": above} if above else {}, **speeds)
+    from ..wire import check_mission
+
+    check_mission(mission, where)   # counts and fence/rally values MISSION_ITEM_INT must carry
+    return mission
 
 
 # QGC's ComplexItem types whose generated items are in the file (TransectStyleComplexItem::_save)

@@ -213,36 +213,64 @@ def _read_kml_file(path) -> Route:
 
 
 def _read_kmz(path) -> Route:
+    """The KML of a KMZ archive, read through zipfile with what it may expand to bounded
+    (:data:`~nica_mission.formats.MAX_INPUT_BYTES`: a small archive can inflate to gigabytes), and every way
+    an archive can be damaged (bad headers, a corrupt deflate stream, a CRC mismatch, an encrypted entry, a
+    compression method Python lacks) one line."""
+    import io
     import zipfile
+    import zlib
 
+    from . import MAX_INPUT_BYTES, read_input
+
+    archive = read_input(path)   # a regular file (not a FIFO) of a bounded size
+    name = "?"
     try:
-        with zipfile.ZipFile(path) as zf:
+        with zipfile.ZipFile(io.BytesIO(archive)) as zf:
             names = [n for n in zf.namelist() if n.lower().endswith(".kml")]
             if not names:
                 raise FormatError(f"{path}: the KMZ archive holds no .kml file")
             # Google Earth writes doc.kml at the root; other tools write one .kml under any name.
             name = next((n for n in names if n.lower() == "doc.kml"), names[0])
-            data = zf.read(name)
-    except zipfile.BadZipFile:
-        raise FormatError(f"{path}: not a KMZ (zip) archive") from None
+            info = zf.getinfo(name)
+            if info.file_size > MAX_INPUT_BYTES:
+                raise FormatError(f"{path}:{name}: expands to {info.file_size:,} bytes, more than the "
+                                  f"{MAX_INPUT_BYTES:,} a route may have")
+            with zf.open(info) as fh:   # the header's size may lie: read at most one byte past the bound
+                data = fh.read(MAX_INPUT_BYTES + 1)
+            if len(data) > MAX_INPUT_BYTES:
+                raise FormatError(f"{path}:{name}: expands to more than the {MAX_INPUT_BYTES:,} bytes a route "
+                                  "may have")
+    except zipfile.BadZipFile as exc:
+        raise FormatError(f"{path}: not a readable KMZ (zip) archive ({exc})") from None
+    except zlib.error as exc:
+        raise FormatError(f"{path}:{name}: damaged KMZ entry (corrupt compressed data: {exc})") from None
+    except NotImplementedError as exc:
+        raise FormatError(f"{path}:{name}: unsupported KMZ entry ({exc})") from None
+    except RuntimeError as exc:   # zipfile: "File ... is encrypted, password required for extraction"
+        raise FormatError(f"{path}:{name}: unreadable KMZ entry ({exc})") from None
+    except (EOFError, OSError) as exc:
+        raise FormatError(f"{path}:{name}: damaged KMZ archive ({exc})") from None
     return read_kml_text(data, source=f"{path}:{name}")
 
 
 def _read_bytes(path) -> bytes:
-    try:
-        with open(path, "rb") as fh:
-            return fh.read()
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    from . import read_input
+
+    return read_input(path)
 
 
 # ----- GeoJSON ---------------------------------------------------------------------------------------------
 def read_geojson_text(text: str | bytes, *, source: str = "route.geojson") -> Route:
     """Parse GeoJSON text; see the module docstring for what is read."""
+    from .plan import json_int
+
     try:
-        doc = json.loads(text)
+        doc = json.loads(text, parse_int=json_int)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise FormatError(f"{source}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise FormatError(f"{source}: not valid JSON: nested too deeply") from None
     geoms = []
     _collect(doc, geoms, source)
     lines, points = [], []
@@ -268,7 +296,14 @@ def read_geojson_text(text: str | bytes, *, source: str = "route.geojson") -> Ro
     return make_route(pts, alt_ref="amsl", source=source)
 
 
-def _collect(obj, out, where):
+#: GeometryCollections and Features nested deeper than this are refused (RFC 7946 3.1.8: "SHOULD avoid
+#: nested geometry collections"): the walk below recurses once per level
+MAX_GEOJSON_DEPTH = 32
+
+
+def _collect(obj, out, where, depth: int = 0):
+    if depth > MAX_GEOJSON_DEPTH:
+        raise FormatError(f"{where}: GeoJSON objects nested more than {MAX_GEOJSON_DEPTH} deep")
     if not isinstance(obj, dict):
         raise FormatError(f"{where}: not a GeoJSON object")
     kind = obj.get("type")
@@ -277,13 +312,16 @@ def _collect(obj, out, where):
         if not isinstance(feats, list):
             raise FormatError(f"{where}: FeatureCollection without a features list")
         for k, f in enumerate(feats):
-            _collect(f, out, f"{where}: feature {k + 1}")
+            _collect(f, out, f"{where}: feature {k + 1}", depth + 1)
     elif kind == "Feature":
         if obj.get("geometry") is not None:
-            _collect(obj["geometry"], out, where)
+            _collect(obj["geometry"], out, where, depth + 1)
     elif kind == "GeometryCollection":
-        for k, g in enumerate(obj.get("geometries") or []):
-            _collect(g, out, f"{where}: geometry {k + 1}")
+        geometries = obj.get("geometries")
+        if not isinstance(geometries, list):
+            raise FormatError(f"{where}: GeometryCollection without a geometries list")
+        for k, g in enumerate(geometries):
+            _collect(g, out, f"{where}: geometry {k + 1}", depth + 1)
     elif isinstance(kind, str):
         out.append((kind, obj.get("coordinates"), f"{where}: {kind}"))
     else:

@@ -166,7 +166,16 @@ def read_wpl(path, *, autopilot: str | None = None, vehicle_type: str | None = N
 
 def loads_wpl(text: str, *, where: str = "<waypoints>", autopilot: str | None = None,
               vehicle_type: str | None = None, name: str = "") -> Mission:
-    """Parse QGC WPL 110 text; see :func:`read_wpl`."""
+    """Parse QGC WPL 110 text; see :func:`read_wpl`. Every number is one MISSION_ITEM_INT can carry
+    (:mod:`nica_mission.wire`)."""
+    from ..wire import check_mission
+
+    mission = _loads_wpl(text, where=where, autopilot=autopilot, vehicle_type=vehicle_type, name=name)
+    check_mission(mission, where)
+    return mission
+
+
+def _loads_wpl(text: str, *, where: str, autopilot: str | None, vehicle_type: str | None, name: str) -> Mission:
     from ..fence import FENCE_COMMANDS, MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY, RALLY_COMMANDS
     from ..fence import fence_from_items, rally_from_items
     from ..mavlink import MAV_CMD_NAV_WAYPOINT

@@ -1,0 +1,122 @@
+"""What MISSION_ITEM_INT can carry: the one check of every number that reaches the wire format.
+
+MAVLink's mission protocol (common.xml) fixes the field types: ``MISSION_ITEM_INT`` has ``param1..4`` and
+``z`` as float32, ``x``/``y`` as int32 (degrees * 1e7 in the global frames), ``seq`` and ``command`` as
+uint16, ``frame``, ``current``, ``autocontinue`` and ``mission_type`` as uint8; ``MISSION_COUNT.count`` is a
+uint16, so a mission holds at most 65,535 items (seq 0 .. 65,534) of each mission type. A number outside these
+types cannot be sent: pymavlink's ``struct.pack`` raises in the middle of an upload, after the items before
+it were sent. Every reader, every writer and the link call :func:`check_mission` (or :func:`check_item` /
+:func:`check_count`), so a file we read can be written, a file we write can be read back and uploaded, and
+nothing fails half-way through a transfer.
+
+NaN is a float32 (MAVLink's "unset" in params); infinity is refused (no file format writes it, and no
+autopilot reads a mission item's infinite parameter as anything meant). A float beyond float32's range
+(``|v| > 3.4028235e38``, e.g. an altitude of 1e39 or 1e308) is refused: it would reach the vehicle as
+infinity.
+
+Beyond the wire, autopilots store fewer items: :func:`capacity_notes` says when a mission exceeds what the
+autopilot's usual flight controllers hold (a note, not a refusal: boards differ).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from .errors import FormatError
+
+#: MISSION_COUNT.count is a uint16: the most items of one mission type a transfer can announce
+MAX_ITEMS = 65535
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
+UINT8_MAX, UINT16_MAX = 255, 65535
+
+#: Items the autopilot's common flight controllers store (including ArduPilot's home at seq 0):
+#: * ArduPilot on a Pixhawk with 16 KB of FRAM (fmuv2/fmuv3): 718 -- StorageManager.cpp's copter layout
+#:   ("On Pixhawk this gives 718 waypoints, 46 rally points and 70 fence points"; AP_Mission stores 15-byte
+#:   commands). Boards with more storage, or BRD_SD_MISSION (the mission on the SD card), hold more.
+#: * PX4 on NuttX boards: 2000 -- NUM_MISSIONS_SUPPORTED in src/modules/navigator/navigation.h (UINT16_MAX - 1
+#:   on POSIX, i.e. SITL: 65,534 were measured, README "PX4 rules").
+TYPICAL_CAPACITY = {"ardupilot": (718, "ArduPilot on a Pixhawk with 16 KB of storage (StorageManager.cpp); "
+                                       "more with a bigger board or BRD_SD_MISSION"),
+                    "px4": (2000, "PX4 on a NuttX flight controller (NUM_MISSIONS_SUPPORTED, navigator/navigation.h)")}
+
+
+class WireError(FormatError):
+    """A value MISSION_ITEM_INT (or MISSION_COUNT) cannot carry."""
+
+
+def float32_ok(value: float) -> bool:
+    """NaN or a finite number within float32's range (what ``struct.pack('<f', v)`` takes, as pymavlink)."""
+    v = float(value)
+    if math.isnan(v):
+        return True
+    if math.isinf(v):
+        return False
+    try:
+        struct.pack("<f", v)
+    except OverflowError:
+        return False
+    return True
+
+
+def _fail(where: str, problem: str):
+    raise WireError(f"{where}: {problem}")
+
+
+def check_count(n: int, where: str, *, what: str = "mission items") -> None:
+    """At most :data:`MAX_ITEMS` items of one mission type (MISSION_COUNT.count is a uint16)."""
+    if n > MAX_ITEMS:
+        _fail(where, f"{n:,} {what}: MAVLink's MISSION_COUNT (a uint16) announces at most {MAX_ITEMS:,}")
+
+
+def check_item(item, where: str, *, check_seq: bool = True) -> None:
+    """Every field of one :class:`~nica_mission.mission.MissionItem` within its MISSION_ITEM_INT type;
+    raises :class:`WireError` naming ``where`` and the field. ``check_seq`` False for items not yet numbered."""
+    ints = [("frame", item.frame, 0, UINT8_MAX), ("command", item.command, 0, UINT16_MAX),
+            ("current", item.current, 0, UINT8_MAX), ("autocontinue", item.autocontinue, 0, UINT8_MAX),
+            ("mission_type", item.mission_type, 0, UINT8_MAX),
+            ("x", item.x, INT32_MIN, INT32_MAX), ("y", item.y, INT32_MIN, INT32_MAX)]
+    if check_seq:
+        ints.append(("seq", item.seq, 0, MAX_ITEMS - 1))
+    for name, value, lo, hi in ints:
+        if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
+            _fail(where, f"{name} {value!r} does not fit MISSION_ITEM_INT's {name} ([{lo}, {hi}])")
+    for name, value in (("param1", item.param1), ("param2", item.param2), ("param3", item.param3),
+                        ("param4", item.param4), ("altitude", item.z)):
+        if not float32_ok(value):
+            _fail(where, f"{name} {float(value):g} cannot be sent: MISSION_ITEM_INT's {name if name != 'altitude' else 'z'} "
+                         "is a float32 (finite, |value| <= 3.4e38, or NaN)")
+
+
+def check_items(items, where: str) -> None:
+    """A list of items of one mission type: the count, and every item (named by its seq)."""
+    items = tuple(items)
+    check_count(len(items), where)
+    for it in items:
+        check_item(it, f"{where}: item seq {it.seq}")
+
+
+def check_mission(mission, where: str) -> None:
+    """A whole :class:`~nica_mission.mission.Mission` as it would be uploaded: its items (with ArduPilot's
+    home at seq 0), its fence and its rally points (each its own mission type and count), and its home."""
+    from .fence import fence_items, rally_items
+
+    check_items(mission.items, where)
+    for what, items in (("fence items", fence_items(mission.fence)), ("rally points", rally_items(mission.rally))):
+        check_count(len(items), where, what=what)
+        for k, it in enumerate(items):
+            check_item(it, f"{where}: {what[:-1]} {k}", check_seq=False)
+    for name, value in zip(("latitude", "longitude", "altitude"), mission.home):
+        if not float32_ok(value) or math.isnan(value):
+            _fail(where, f"home {name} {float(value):g} cannot be sent (float32, finite)")
+
+
+def capacity_notes(mission) -> list[str]:
+    """Notes (not refusals) when the mission holds more items than the autopilot's usual flight controllers
+    store (:data:`TYPICAL_CAPACITY`)."""
+    cap = TYPICAL_CAPACITY.get(mission.autopilot)
+    n = len(mission.items)
+    if cap is None or n <= cap[0]:
+        return []
+    return [f"{n:,} items: more than the {cap[0]:,} that {cap[1]} stores; the upload may be refused "
+            "(MAV_MISSION_NO_SPACE)"]
