@@ -33,7 +33,7 @@ def read_input(path, *, error=None, limit: int = MAX_INPUT_BYTES) -> bytes:
         # O_NONBLOCK: opening a FIFO with no writer must not wait; the fstat below then refuses it
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
-        raise error(f"{path}: no such file") from None
+        raise error(f"{path}: cannot read: no such file") from None
     except OSError as exc:
         raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
     with os.fdopen(fd, "rb") as fh:

@@ -242,7 +242,7 @@ def _read_kmz(path) -> Route:
                 raise FormatError(f"{path}:{name}: expands to more than the {MAX_INPUT_BYTES:,} bytes a route "
                                   "may have")
     except zipfile.BadZipFile as exc:
-        raise FormatError(f"{path}: not a readable KMZ (zip) archive ({exc})") from None
+        raise FormatError(f"{path}: not a KMZ (zip) archive ({exc})") from None
     except zlib.error as exc:
         raise FormatError(f"{path}:{name}: damaged KMZ entry (corrupt compressed data: {exc})") from None
     except NotImplementedError as exc:
