@@ -73,6 +73,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import MissionError, SpecError, TerrainError
+from .wire import TYPICAL_CAPACITY
 from .flight import legs as fl
 from .flight.checks import Limits, validate
 from .flight.model import decode_altitude
@@ -90,7 +91,7 @@ _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs 
 _CEILING_SLACK_M = 0.01
 _MERGE_M = 0.1              # route points closer than this are one point
 _CHUNK = 64
-ARDUPILOT_ITEMS = 718       # MAVLINK.md: 15 bytes per item in the default storage
+ARDUPILOT_ITEMS = TYPICAL_CAPACITY["ardupilot"][0]   # Pixhawk-class storage (nica_mission.wire)
 
 
 @dataclass(frozen=True, eq=False)

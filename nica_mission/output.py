@@ -67,8 +67,8 @@ def check_target(path, *, flag: str | None = None, extensions=None) -> str:
     if extensions is not None:
         ext = os.path.splitext(path)[1].lower()
         if ext not in extensions:
-            raise OutputError(f"{label}: cannot write a {ext or 'file without extension'} file here "
-                              f"(known: {', '.join(extensions)})")
+            raise OutputError(f"{label}: cannot write {f'a {ext} file' if ext else 'a file without extension'} "
+                              f"here (known: {', '.join(extensions)})")
     target = os.path.realpath(path) if os.path.islink(path) else os.path.abspath(path)
     try:
         st = os.stat(target)
@@ -129,11 +129,11 @@ def write_file(path, data: str | bytes, *, flag: str | None = None) -> None:
                 pass
 
 
-def plain_file_name(name: str, *, what: str = "mission.name") -> str:
+def plain_file_name(name: str, *, what: str = "mission.name",
+                    why: str = "it names the output file: give -o, or a name without folders") -> str:
     """``name`` if it is a plain file name (no folder part, not ``.``/``..``, no NUL), else an
     :class:`OutputError`: a name read from an input must not choose where a file goes."""
     if (not name or name in (".", "..") or "/" in name or "\\" in name or "\0" in name
             or os.path.basename(name) != name or os.path.isabs(name)):
-        raise OutputError(f"{what} {name!r}: not a plain file name, so it cannot name the output file (give "
-                          "-o, or a name without folders)")
+        raise OutputError(f"{what} {name!r}: not a plain file name ({why})")
     return name

@@ -36,6 +36,16 @@ from typing import Any
 
 from .errors import SpecError
 
+#: Bounds of the optimiser's budget. The shipped specs plan with 200 iterations (about 3 s for the default
+#: mission on one core here); the longest study in the README runs 2,000. 20,000 iterations (100 times the
+#: shipped budget, some minutes) is the most a spec may ask: ``iterations = 1e9`` would run for months and
+#: is refused. Evaluations likewise: 50 million curves at most (20,000 iterations of a population of 2,500).
+MAX_ITERATIONS = 20_000
+MAX_EVALUATIONS = 50_000_000
+#: launch and landing closer than this are one place: a mission between them is a loop the planner does not
+#: make (it would fly a few tens of metres of waypoints around the launch), so the spec is refused
+MIN_ROUTE_M = 1.0
+
 VEHICLE_TYPES = ("multirotor", "fixed_wing")
 FRAMES = ("terrain", "amsl", "relative")
 AUTOPILOTS = ("ardupilot", "px4")
@@ -189,6 +199,7 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
         launch=_latlon("mission.launch", m["launch"]), landing=_latlon("mission.landing", m["landing"]),
         search_margin_m=None if margin is None else _number("mission.search_margin_m", margin, positive=True))
 
+    _distinct_ends(mission)
     v = dict(raw.get("vehicle", {}))
     _check_keys("vehicle", v, [f.name for f in dataclasses.fields(VehicleSection)])
     d = VehicleSection()
@@ -205,7 +216,8 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
     _check_keys("constraints", c, [f.name for f in dataclasses.fields(ConstraintsSection)])
     d = ConstraintsSection()
     constraints = ConstraintsSection(
-        clearance_m=_number("constraints.clearance_m", c.get("clearance_m", d.clearance_m), non_negative=True),
+        clearance_m=_number("constraints.clearance_m", c.get("clearance_m", d.clearance_m), non_negative=True,
+                            high=_max_clearance_m()),
         max_turn_deg=_number("constraints.max_turn_deg", c.get("max_turn_deg", d.max_turn_deg),
                              positive=True, high=180),
         ceiling_amsl_m=_number("constraints.ceiling_amsl_m", c.get("ceiling_amsl_m", d.ceiling_amsl_m),
@@ -226,10 +238,11 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
                                integer=True, low=1, high=40),
         population=_number("planner.population", p.get("population", d.population), integer=True, low=4,
                            high=100000),
-        iterations=_number("planner.iterations", p.get("iterations", d.iterations), integer=True, low=0),
+        iterations=_number("planner.iterations", p.get("iterations", d.iterations), integer=True, low=0,
+                           high=MAX_ITERATIONS),
         seed=_number("planner.seed", p.get("seed", d.seed), integer=True, low=0),
         max_evaluations=None if max_eval is None else _number("planner.max_evaluations", max_eval,
-                                                              integer=True, low=1),
+                                                              integer=True, low=1, high=MAX_EVALUATIONS),
         options=options)
 
     o = dict(raw.get("output", {}))
@@ -251,6 +264,22 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
     if output.frame == "terrain" and not rules_for(output.autopilot).terrain_frame:
         raise SpecError(f"output.frame: {frame_refusal(output.autopilot)}; use frame = \"amsl\" (or --frame amsl)")
     return MissionSpec(mission, vehicle, constraints, planner, output, source=source)
+
+
+def _max_clearance_m() -> float:
+    from .flight.checks import MAX_CLEARANCE_M
+
+    return MAX_CLEARANCE_M
+
+
+def _distinct_ends(mission: MissionSection) -> None:
+    from pyproj import Geod
+
+    _, _, dist_m = Geod(ellps="WGS84").inv(mission.launch[1], mission.launch[0], mission.landing[1],
+                                           mission.landing[0])
+    if dist_m < MIN_ROUTE_M:
+        raise SpecError(f"mission.landing: {list(mission.landing)} is {dist_m:.2f} m from mission.launch: launch "
+                        "and landing must be two places (a loop from one point is not a route nica-mission plans)")
 
 
 def _algorithm_names():

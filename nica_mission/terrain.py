@@ -467,6 +467,33 @@ def _bilinear(grid: np.ndarray, fx, fy, full_shape=None, origin=(0, 0)):
     return (g00 * (1 - tx) + g01 * tx) * (1 - ty) + (g10 * (1 - tx) + g11 * tx) * ty
 
 
+#: The void value of SRTM HGT tiles ("voids ... are flagged with the value -32768", SRTM documentation; the
+#: lowest int16). A int16 DTM that declares no nodata but holds it (an HGT converted without ``-a_nodata``)
+#: means voids there: no terrain lies 32 km below the sea (the deepest is about -11 km), so reading it as a
+#: height would put the vehicle's terrain following 32 km too low and hide real ground.
+SRTM_VOID = -32768
+
+
+def _check_earth_crs(path: str, crs) -> None:
+    """A DTM's CRS must place it on the Earth (geographic or projected, convertible to WGS 84): an
+    engineering / LOCAL_CS frame (a site's own X/Y) has no latitude or longitude."""
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError, ProjError
+
+    try:
+        c = CRS.from_user_input(crs.to_wkt())
+        if not (c.is_geographic or c.is_projected):
+            raise TerrainError(f"{path}: the DTM's coordinate reference system ({c.type_name}, {c.name!r}) is "
+                               "not tied to the Earth: no latitude/longitude can be placed on it (use a DTM in a "
+                               "geographic or projected CRS)")
+        from pyproj import Transformer
+
+        Transformer.from_crs(CRS.from_epsg(4326), c, always_xy=True)
+    except (CRSError, ProjError) as exc:
+        raise TerrainError(f"{path}: the DTM's coordinate reference system cannot be converted from WGS 84 "
+                           f"({str(exc).splitlines()[0]})") from None
+
+
 #: rows read at a time when a whole raster is scanned for its height range (bounded memory on any raster)
 _SCAN_CELLS = 1 << 22
 
@@ -506,6 +533,7 @@ class TerrainSource:
                 raise TerrainError(f"{path}: the DTM has no band")
             if abs(ds.transform.b) > 1e-12 or abs(ds.transform.d) > 1e-12:
                 raise TerrainError(f"{path}: rotated rasters are not supported")
+            _check_earth_crs(path, ds.crs)
         except TerrainError:
             ds.close()
             raise
@@ -513,6 +541,8 @@ class TerrainSource:
         self.crs_wkt = ds.crs.to_wkt()
         self.shape = (ds.height, ds.width)
         self._range = None
+        # SRTM's void (-32768 in int16, the HGT format's "no data") where the file declares no nodata of its own
+        self._void = SRTM_VOID if ds.nodata is None and ds.dtypes[0] == "int16" else None
 
     def close(self) -> None:
         self._ds.close()
@@ -536,8 +566,11 @@ class TerrainSource:
         window = Window(col_off, row_off, cols, rows)
         shape = {} if out_shape is None else {"out_shape": tuple(int(n) for n in out_shape)}
         try:
-            heights = self._ds.read(1, window=window, **shape).astype(np.float64)
+            raw = self._ds.read(1, window=window, **shape)
             valid = self._ds.read_masks(1, window=window, **shape) > 0  # nodata values and any internal mask
+            if self._void is not None:
+                valid &= raw != self._void
+            heights = raw.astype(np.float64)
         except RasterioIOError as exc:
             raise TerrainError(f"{self.path}: not a readable raster ({str(exc).splitlines()[0]})") from None
         heights[~valid] = np.nan
@@ -564,6 +597,8 @@ class TerrainSource:
                     h = ds.read(1, window=Window(0, r, cols, min(step, rows - r)), masked=True)
                     if np.issubdtype(h.dtype, np.floating):
                         h = np.ma.masked_invalid(h)
+                    if self._void is not None:
+                        h = np.ma.masked_equal(h, self._void)
                     if h.count():
                         low, high = min(low, float(h.min())), max(high, float(h.max()))
             except RasterioIOError as exc:

@@ -94,6 +94,16 @@ def _algorithms(args) -> list[str]:
     return algs
 
 
+def _check_outputs(args, plots: list[str], *, plot_flag: str) -> None:
+    """Before the runs: every file the command will write can be written (nica_mission.output)."""
+    from ..output import check_target
+
+    if args.json and args.json != "-":
+        check_target(args.json, flag="--json")
+    for path in plots:
+        check_target(path, flag=plot_flag, extensions=(".png",))
+
+
 def _write_json(path: str, obj) -> None:
     import json
 
@@ -101,9 +111,9 @@ def _write_json(path: str, obj) -> None:
     if path == "-":
         print(text)
         return
-    from ..formats import atomic_write   # the one writer: atomic, and as readable as any other file
+    from ..output import write_file   # the one writer: atomic, and as readable as any other file
 
-    atomic_write(path, text + "\n")
+    write_file(path, text + "\n", flag="--json")
 
 
 def run_functions(args) -> int:
@@ -122,6 +132,8 @@ def run_functions(args) -> int:
         raise SpecError(f"--functions: unknown {bad[0]!r} (known: {', '.join(FUNCTIONS)})")
     if not args.no_plots and not os.path.isdir(args.plots):
         raise SpecError(f"--plots: {args.plots} is not a directory")
+    _check_outputs(args, [] if args.no_plots else [os.path.join(args.plots, f"convergence_{f}.png")
+                                                   for f in functions], plot_flag="--plots")
     algorithms = _algorithms(args)
     iterations = None if args.evaluations is not None else args.iterations
     runs = cmp.function_runs(functions, algorithms, runs=args.runs, iterations=iterations,
@@ -192,6 +204,8 @@ def run_planner(args) -> int:
         runs += cmp.planner_runs(os.path.abspath(path), algorithms, runs=args.runs, evaluations=evaluations,
                                  population=population, seed=args.seed, options=options, label=label)
         meta.append({"label": label, "spec": path, "evaluations": evaluations, "population": population})
+    _check_outputs(args, [] if args.no_plots else [args.plot or f"fig8_{_slug(m['label'])}.png" for m in meta],
+                   plot_flag="--plot")
     results, seconds = _run(runs, args, "benchmark planner")
     summary = cmp.summarize_planner(results, seconds)
     summary["budgets"] = {m["label"]: {"spec": m["spec"], "evaluations": m["evaluations"],

@@ -28,18 +28,16 @@ def run(args) -> int:
 
     if os.path.abspath(args.source) == os.path.abspath(args.target):
         raise FormatError(f"{args.target}: the output would overwrite the input")
+    from ..formats import check_mission_target
+
+    check_mission_target(args.target, flag=None)
     mission = read_mission(args.source, autopilot=args.autopilot, vehicle=args.vehicle)
-    out_dir = os.path.dirname(os.path.abspath(args.target))
-    if not os.path.isdir(out_dir):
-        raise FormatError(f"{args.target}: folder {out_dir} does not exist")
     try:
-        write_mission(args.target, mission)
-    except FormatError:
-        raise
+        write_mission(args.target, mission)   # the one writer: one line and nothing written on failure
     except ValueError as exc:  # a value the target format cannot hold (e.g. Inf)
+        if isinstance(exc, FormatError):
+            raise
         raise FormatError(f"{args.target}: {exc}") from None
-    except OSError as exc:
-        raise FormatError(f"{args.target}: cannot write: {exc.strerror or exc}") from None
     extra = []
     if not mission.fence.empty:
         extra.append(f"fence: {len(mission.fence.polygons)} polygons, {len(mission.fence.circles)} circles")

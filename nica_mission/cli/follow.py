@@ -41,11 +41,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..errors import SpecError
+    from ..formats import check_mission_target
 
-    out_dir = os.path.dirname(os.path.abspath(args.output))
-    if not os.path.isdir(out_dir):
-        raise SpecError(f"-o {args.output}: folder {out_dir} does not exist")
+    check_mission_target(args.output, flag="-o")   # before the route is read and proven
 
     from ..follow import follow_route
     from ..formats import write_mission

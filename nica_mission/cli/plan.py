@@ -76,6 +76,7 @@ def apply_overrides(spec, args):
 def run(args) -> int:
     from ..errors import SpecError
     from ..spec import load_spec
+    from .show import IMAGE_TYPES
     from ._common import Progress, default_spec_path, resolve_spec
 
     spec_path = resolve_spec(args.spec) if args.spec else default_spec_path()
@@ -92,10 +93,14 @@ def run(args) -> int:
             parse_connection(args.upload)
         except LinkError as exc:
             raise LinkError(str(exc).replace("--connect", "--upload", 1)) from None
-    out = args.output or f"{spec.mission.name}.plan"
-    out_dir = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(out_dir):
-        raise SpecError(f"-o {out}: folder {out_dir} does not exist")
+    from ..formats import check_mission_target
+    from ..output import check_target, plain_file_name
+
+    # every output checked before the optimisation: a bad -o or --plot costs a second, not the whole run
+    out = args.output or f"{plain_file_name(spec.mission.name, what=f'{spec_path}: mission.name')}.plan"
+    check_mission_target(out, flag="-o")
+    if getattr(args, "plot", None):
+        check_target(args.plot, flag="--plot", extensions=IMAGE_TYPES)
 
     from ..formats import write_mission
     from ..pipeline import plan_mission

@@ -41,6 +41,7 @@ def collect_routes(inputs, args=None) -> list:
     from dataclasses import replace
 
     from ..errors import SpecError
+    from ..output import plain_file_name
     from ..spec import load_routes
     from .plan import apply_overrides
 
@@ -61,9 +62,8 @@ def collect_routes(inputs, args=None) -> list:
                     route = replace(route, spec=apply_overrides(route.spec, args))
                 except SpecError as exc:
                     raise SpecError(f"{path}: {exc}") from None
-            name = route.name
-            if name in (".", "..") or os.path.basename(name) != name or "/" in name or "\\" in name:
-                raise SpecError(f"{path}: mission.name {name!r}: a route's name must be a plain file name")
+            name = plain_file_name(route.name, what=f"{path}: mission.name",
+                                   why="a route's name must be a plain file name: it names the route's file")
             if name.lower() in seen:
                 raise SpecError(f"{path}: route {name!r} is also in {seen[name.lower()]}; names must differ")
             seen[name.lower()] = path
@@ -81,7 +81,13 @@ def _output_dir(args, routes) -> str:
         raise SpecError(f"-o {out}: folder {parent} does not exist")
     if os.path.exists(out) and not os.path.isdir(out):
         raise SpecError(f"-o {out}: exists and is not a folder")
-    os.makedirs(out, exist_ok=True)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise SpecError(f"-o {out}: cannot create the folder: {exc.strerror or exc}") from None
+    from ..output import check_target
+
+    check_target(os.path.join(out, "summary.json"), flag="-o")   # a writable folder, before any planning
     return out
 
 

@@ -73,18 +73,14 @@ def plot_plan(path: str, planned) -> None:
 
 
 def run(args) -> int:
-    from ..errors import SpecError
     from ..formats import read_mission
     from ..flight import validate
     from .validate import setup
 
-    import argparse
+    from ..output import check_target
 
     out = args.output or os.path.splitext(args.file)[0] + ".png"
-    try:
-        image_path(out)
-    except argparse.ArgumentTypeError as exc:
-        raise SpecError(f"-o {exc}") from None
+    check_target(out, flag="-o", extensions=IMAGE_TYPES)   # before the DTM is read and the mission flown
     limits, terrains = setup(args, "show")
     mission = read_mission(args.file, autopilot=args.autopilot, vehicle=args.vehicle)
     terrain = terrains.for_mission(mission)

@@ -94,6 +94,7 @@ class _Terrains:
 
         self.dtm = dtm
         self._open = {}
+        self._refused = set()
         if isinstance(dtm, tuple):  # a spec's mosaic of tiles
             self.candidates = [dtm]
         elif os.path.isdir(dtm):
@@ -129,9 +130,20 @@ class _Terrains:
         lat, lon = _positions(mission)
         best = None
         for path in self.candidates:
+            if path in self._refused:
+                continue
             try:
                 with rasterio.open(path) as ds:
                     if ds.crs is None:
+                        continue
+                    from ..terrain import _check_earth_crs
+
+                    try:
+                        _check_earth_crs(path, ds.crs)
+                    except TerrainError as exc:
+                        # one DTM of the folder that cannot serve: said once, and the others still answer
+                        self._refused.add(path)
+                        print(f"nica-mission: warning: {exc}; skipped", file=sys.stderr)
                         continue
                     X, Y = Transformer.from_crs("EPSG:4326", ds.crs, always_xy=True).transform(lon, lat)
                     b = ds.bounds
@@ -194,11 +206,12 @@ def run(args) -> int:
     from ..errors import NicaError, SpecError
     from ..formats import read_mission
     from ..flight import validate
+    from ..wire import capacity_notes
 
     if args.json:
-        folder = os.path.dirname(os.path.abspath(args.json))
-        if not os.path.isdir(folder):
-            raise SpecError(f"--json {args.json}: folder {folder} does not exist")
+        from ..output import check_target
+
+        check_target(args.json, flag="--json")
     limits, terrains = setup(args, "validate")
     dtm = terrains.dtm
     reports, worst = [], 0
@@ -219,18 +232,24 @@ def run(args) -> int:
             reports.append(entry)
             worst = 2
             continue
+        capacity = capacity_notes(mission)   # not a violation: boards differ, so said, not refused
         entry.update(status="ok" if report.ok else "violations", dtm=terrain.path, **report.to_dict())
+        if capacity:
+            entry["notes"] = list(entry.get("notes") or []) + capacity
         reports.append(entry)
         if not report.ok:
             worst = max(worst, 1)
         _print(path, report, args.quiet)
+        if not args.quiet:
+            for note in capacity:
+                print(f"  note: {note}")
     if args.json:
         import json
 
-        from ..formats import atomic_write
+        from ..output import write_file
 
-        atomic_write(args.json, json.dumps({"exit_code": worst, "files": reports}, indent=2, allow_nan=False)
-                     + "\n")
+        write_file(args.json, json.dumps({"exit_code": worst, "files": reports}, indent=2, allow_nan=False)
+                   + "\n", flag="--json")
     return worst
 
 

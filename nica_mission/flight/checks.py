@@ -61,6 +61,12 @@ def _positive(name: str, value, *, allow_zero: bool = False) -> None:
                         f"got {value!r}")
 
 
+#: The largest clearance S_d any command takes, metres: no vehicle these missions are for flies 10 km above the
+#: ground (Everest is 8,849 m; a multirotor's ceiling is a few km), and a larger value is a typo (1e9) that
+#: would write waypoints at absurd altitudes.
+MAX_CLEARANCE_M = 10_000.0
+
+
 @dataclass(frozen=True)
 class Limits:
     """What a mission must respect, for every command (from a spec or from flags). ``None`` = not checked."""
@@ -76,6 +82,8 @@ class Limits:
 
     def __post_init__(self):
         _positive("clearance_m", self.clearance_m, allow_zero=True)
+        if self.clearance_m > MAX_CLEARANCE_M:
+            raise SpecError(f"clearance_m: at most {MAX_CLEARANCE_M:,.0f} m above the terrain, got {self.clearance_m:g}")
         for name in ("max_turn_deg", "climb_rate_mps", "descent_rate_mps", "speed_mps"):
             _positive(name, getattr(self, name))
         if self.ceiling_amsl_m is not None and not math.isfinite(self.ceiling_amsl_m):
