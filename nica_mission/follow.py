@@ -73,7 +73,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import MissionError, SpecError, TerrainError
-from .wire import TYPICAL_CAPACITY
+from .wire import MAX_ITEMS, TYPICAL_CAPACITY, WireError
 from .flight import legs as fl
 from .flight.checks import Limits, validate
 from .flight.model import decode_altitude
@@ -169,6 +169,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     idx, ell = _breakpoints(nodes, _Legs(nodes, terrain), lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
                             terrain_frame=frame == "terrain", top=walk_top if frame == "terrain" else None,
                             ceiling=c_eff, where=where, clearance_m=clearance_m)
+    if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
+        raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
+                        "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
 
     amsl = ell + base[idx]
     wps = tuple(Waypoint(float(nodes.lat[i]), float(nodes.lon[i]), float(a), float(a - ground[i]))
