@@ -312,13 +312,15 @@ def known_planner_keys(algorithm: str) -> list[str]:
 
 
 def _read_toml(path: str) -> dict:
+    from .formats import read_input
+
+    if not os.path.lexists(path):
+        raise SpecError(f"{path}: no such spec file")
+    if os.path.isdir(path):
+        raise SpecError(f"{path}: is a directory, not a spec file")
+    data = read_input(path, error=SpecError, limit=1 << 20)   # a regular file (a FIFO would block), <= 1 MiB
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise SpecError(f"{path}: no such spec file") from None
-    except IsADirectoryError:
-        raise SpecError(f"{path}: is a directory, not a spec file") from None
+        return tomllib.loads(data.decode("utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:

@@ -21,7 +21,6 @@ autopilot's usual flight controllers hold (a note, not a refusal: boards differ)
 from __future__ import annotations
 
 import math
-import struct
 
 from .errors import FormatError
 
@@ -45,18 +44,16 @@ class WireError(FormatError):
     """A value MISSION_ITEM_INT (or MISSION_COUNT) cannot carry."""
 
 
+#: The smallest magnitude float32 rounds to infinity: (2 - 2**-24) * 2**127, halfway between float32's largest
+#: value (2 - 2**-23) * 2**127 and 2**128 (round-half-even goes up there). ``struct.pack('<f', v)``, which
+#: pymavlink uses, raises OverflowError from there on; below it a value rounds to a finite float32.
+FLOAT32_OVERFLOW = (2.0 - 2.0**-24) * 2.0**127
+
+
 def float32_ok(value: float) -> bool:
-    """NaN or a finite number within float32's range (what ``struct.pack('<f', v)`` takes, as pymavlink)."""
+    """NaN or a finite number float32 holds (what ``struct.pack('<f', v)`` takes, as pymavlink packs it)."""
     v = float(value)
-    if math.isnan(v):
-        return True
-    if math.isinf(v):
-        return False
-    try:
-        struct.pack("<f", v)
-    except OverflowError:
-        return False
-    return True
+    return v != v or -FLOAT32_OVERFLOW < v < FLOAT32_OVERFLOW
 
 
 def _fail(where: str, problem: str):
@@ -69,23 +66,25 @@ def check_count(n: int, where: str, *, what: str = "mission items") -> None:
         _fail(where, f"{n:,} {what}: MAVLink's MISSION_COUNT (a uint16) announces at most {MAX_ITEMS:,}")
 
 
+_INT_FIELDS = (("frame", 0, UINT8_MAX), ("command", 0, UINT16_MAX), ("current", 0, UINT8_MAX),
+               ("autocontinue", 0, UINT8_MAX), ("mission_type", 0, UINT8_MAX), ("x", INT32_MIN, INT32_MAX),
+               ("y", INT32_MIN, INT32_MAX))
+_FLOAT_FIELDS = (("param1", "param1"), ("param2", "param2"), ("param3", "param3"), ("param4", "param4"),
+                 ("z", "altitude"))
+
+
 def check_item(item, where: str, *, check_seq: bool = True) -> None:
     """Every field of one :class:`~nica_mission.mission.MissionItem` within its MISSION_ITEM_INT type;
     raises :class:`WireError` naming ``where`` and the field. ``check_seq`` False for items not yet numbered."""
-    ints = [("frame", item.frame, 0, UINT8_MAX), ("command", item.command, 0, UINT16_MAX),
-            ("current", item.current, 0, UINT8_MAX), ("autocontinue", item.autocontinue, 0, UINT8_MAX),
-            ("mission_type", item.mission_type, 0, UINT8_MAX),
-            ("x", item.x, INT32_MIN, INT32_MAX), ("y", item.y, INT32_MIN, INT32_MAX)]
-    if check_seq:
-        ints.append(("seq", item.seq, 0, MAX_ITEMS - 1))
-    for name, value, lo, hi in ints:
-        if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
+    for name, lo, hi in _INT_FIELDS + ((("seq", 0, MAX_ITEMS - 1),) if check_seq else ()):
+        value = getattr(item, name)
+        if not (type(value) is int and lo <= value <= hi):
             _fail(where, f"{name} {value!r} does not fit MISSION_ITEM_INT's {name} ([{lo}, {hi}])")
-    for name, value in (("param1", item.param1), ("param2", item.param2), ("param3", item.param3),
-                        ("param4", item.param4), ("altitude", item.z)):
-        if not float32_ok(value):
-            _fail(where, f"{name} {float(value):g} cannot be sent: MISSION_ITEM_INT's {name if name != 'altitude' else 'z'} "
-                         "is a float32 (finite, |value| <= 3.4e38, or NaN)")
+    for field, label in _FLOAT_FIELDS:
+        v = getattr(item, field)
+        if not (v != v or -FLOAT32_OVERFLOW < v < FLOAT32_OVERFLOW):
+            _fail(where, f"{label} {float(v):g} cannot be sent: MISSION_ITEM_INT's {field} is a float32 (finite, "
+                         "|value| < 3.4e38, or NaN)")
 
 
 def check_items(items, where: str) -> None:

@@ -46,7 +46,7 @@ def resolve_spec(text: str) -> str:
     ``missions/damavand.toml`` from outside the clone); otherwise a one-line error naming the shipped ones."""
     from ..errors import SpecError
 
-    if os.path.isfile(text):
+    if os.path.exists(text):   # a file, or something the spec reader refuses by name (a FIFO, a folder)
         return text
     name = os.path.basename(text)
     name = name[:-5] if name.endswith(".toml") else name

@@ -114,10 +114,10 @@ def run(args) -> int:
             _plot(args.plot, planned, summary)
         _report(summary, args.json, error=f"{planned.refused}; no mission written")
         return 1
+    if getattr(args, "plot", None):   # first: a figure that cannot be written leaves no mission behind
+        _plot(args.plot, planned, summary)
     write_mission(out, mission)
     summary["output"] = out
-    if getattr(args, "plot", None):
-        _plot(args.plot, planned, summary)
     _report(summary, args.json)
     if getattr(args, "upload", None):
         from .upload import upload_after_plan

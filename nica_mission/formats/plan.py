@@ -224,6 +224,9 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "") -> Mission:
     raw_items = m["items"]
     if not isinstance(raw_items, list):
         fail(where, "mission.items must be a list")
+    from ..wire import check_count
+
+    check_count(len(raw_items) + rules_for(autopilot).home_item, where)   # before parsing them (the end checks again)
     items = [home_item(home)] if rules_for(autopilot).home_item else []
     first = len(items)
     jump_ids, above = [], {}

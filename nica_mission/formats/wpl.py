@@ -189,6 +189,9 @@ def _loads_wpl(text: str, *, where: str, autopilot: str | None, vehicle_type: st
     if not lines or lines[0].strip() != HEADER:
         first = lines[0].strip()[:40] if lines else ""
         fail(where, f"not a QGC WPL 110 file: the first line is {first!r}, expected {HEADER!r}")
+    from ..wire import check_count
+
+    check_count(sum(1 for ln in lines[1:] if ln.strip() and not ln.startswith("#")), where, what="item lines")
     items, home_text = [], None
     for lineno, line in enumerate(lines[1:], start=2):
         if line.startswith("#") or not line.strip():
