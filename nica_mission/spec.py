@@ -120,6 +120,8 @@ class MissionSpec:
 def _number(path: str, value: Any, *, positive=False, non_negative=False, integer=False, low=None, high=None):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise SpecError(f"{path}: expected a number, got {value!r}")
+    if isinstance(value, int) and abs(value) >= 2**64:   # no key takes one; float() of it would overflow
+        raise SpecError(f"{path}: a whole number of {len(str(abs(value)))} digits is out of range")
     if integer and (isinstance(value, float) and not value.is_integer()):
         raise SpecError(f"{path}: expected a whole number, got {value!r}")
     if not math.isfinite(value):
@@ -321,10 +323,12 @@ def _read_toml(path: str) -> dict:
     data = read_input(path, error=SpecError, limit=1 << 20)   # a regular file (a FIFO would block), <= 1 MiB
     try:
         return tomllib.loads(data.decode("utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise SpecError(f"{path}: not valid TOML (not UTF-8 text)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    except ValueError as exc:   # tomllib refuses an integer of more than 4,300 digits with a plain ValueError
+        raise SpecError(f"{path}: not valid TOML (a number too large: {str(exc).split(';')[0]})") from None
 
 
 def load_spec(path) -> MissionSpec:

@@ -103,4 +103,6 @@ def parse_option(text: str):
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value
+    except ValueError:   # an integer of more than 4,300 digits
+        raise SpecError(f"--option {text[:40]}...: the number is too large") from None
     return key.strip(), parsed

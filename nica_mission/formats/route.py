@@ -218,6 +218,7 @@ def _read_kmz(path) -> Route:
     an archive can be damaged (bad headers, a corrupt deflate stream, a CRC mismatch, an encrypted entry, a
     compression method Python lacks) one line."""
     import io
+    import lzma
     import zipfile
     import zlib
 
@@ -243,7 +244,7 @@ def _read_kmz(path) -> Route:
                                   "may have")
     except zipfile.BadZipFile as exc:
         raise FormatError(f"{path}: not a KMZ (zip) archive ({exc})") from None
-    except zlib.error as exc:
+    except (zlib.error, lzma.LZMAError) as exc:   # (bzip2's damage is an OSError, below)
         raise FormatError(f"{path}:{name}: damaged KMZ entry (corrupt compressed data: {exc})") from None
     except NotImplementedError as exc:
         raise FormatError(f"{path}:{name}: unsupported KMZ entry ({exc})") from None
