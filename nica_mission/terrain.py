@@ -519,6 +519,8 @@ class TerrainSource:
             path = dataset = os.fspath(path)
             if not os.path.exists(path):
                 raise TerrainError(f"{path}: no such DTM file")
+            if not os.path.isfile(path):   # GDAL would block on a FIFO, and a folder is no raster
+                raise TerrainError(f"{path}: not a DTM file (a directory, FIFO or device)")
         self.path = path
         self._dataset = dataset
         try:
