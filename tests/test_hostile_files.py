@@ -531,3 +531,11 @@ def test_full_disk_is_one_line_and_leaves_nothing_half_written(tmp_path, plan_fi
         assert not (tmp_path / "m.plan").exists()
         if command == "plan-batch":
             assert os.listdir(os.path.join(folder, "batch")) == []
+
+
+def test_plan_upload_with_a_bad_serve_terrain_dtm_is_refused_before_planning(tmp_path):
+    """`plan --upload URL --serve-terrain BAD.tif` used to plan and write the mission, then exit 2."""
+    t0 = time.monotonic()
+    refused(["plan", DEFAULT_SPEC, "-o", tmp_path / "m.plan", "--upload", "udpout:127.0.0.1:14999",
+             "--serve-terrain", tmp_path / "missing.tif"], "--serve-terrain", "missing.tif")
+    assert time.monotonic() - t0 < 30 and _listing(tmp_path) == []

@@ -93,6 +93,14 @@ def run(args) -> int:
             parse_connection(args.upload)
         except LinkError as exc:
             raise LinkError(str(exc).replace("--connect", "--upload", 1)) from None
+        if getattr(args, "serve_terrain", None):   # a DTM to serve that cannot be opened: said before planning
+            from ..errors import TerrainError
+            from ..terrain import open_source
+
+            try:
+                open_source(args.serve_terrain).close()
+            except TerrainError as exc:
+                raise TerrainError(f"--serve-terrain {exc}") from None
     from ..formats import check_mission_target
     from ..output import check_target, plain_file_name
 
