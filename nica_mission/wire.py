@@ -23,6 +23,9 @@ from __future__ import annotations
 import math
 
 from .errors import FormatError
+from .mavlink import FRAME_KIND
+
+_GLOBAL = frozenset(FRAME_KIND)   # frames whose x/y are latitude/longitude * 1e7
 
 #: MISSION_COUNT.count is a uint16: the most items of one mission type a transfer can announce
 MAX_ITEMS = 65535
@@ -80,6 +83,10 @@ def check_item(item, where: str, *, check_seq: bool = True) -> None:
         value = getattr(item, name)
         if not (type(value) is int and lo <= value <= hi):
             _fail(where, f"{name} {value!r} does not fit MISSION_ITEM_INT's {name} ([{lo}, {hi}])")
+    if item.frame in _GLOBAL and not (-900_000_000 <= item.x <= 900_000_000
+                                      and -1_800_000_000 <= item.y <= 1_800_000_000):
+        _fail(where, f"position {item.x / 1e7:g}, {item.y / 1e7:g} is not a latitude in [-90, 90] and a longitude "
+                     f"in [-180, 180] (frame {item.frame} carries degrees * 1e7)")
     for field, label in _FLOAT_FIELDS:
         v = getattr(item, field)
         if not (v != v or -FLOAT32_OVERFLOW < v < FLOAT32_OVERFLOW):

@@ -20,7 +20,7 @@ import zipfile
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, event, given, settings  # noqa: E402
+from hypothesis import HealthCheck, event, example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from conftest import DEFAULT_DTM, synthetic_mission  # noqa: E402
@@ -243,6 +243,8 @@ def test_kml_reader_refuses_in_one_line_or_gives_a_finite_route(text):
 @given(kml=kml_text(), flips=st.lists(st.tuples(st.integers(0, 10_000), st.integers(1, 255)), max_size=3),
        method=st.sampled_from([zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED, zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA]),
        cut=st.one_of(st.none(), st.integers(0, 400)))
+@example(kml="", flips=[(106, 2)], method=zipfile.ZIP_STORED, cut=None)   # found: zipfile's "negative seek value"
+@example(kml="<kml/>", flips=[(46, 1)], method=zipfile.ZIP_LZMA, cut=None)   # found: LZMAError
 def test_kmz_reader_on_damaged_archives(tmp_path, kml, flips, method, cut):
     from nica_mission.formats.route import read_route
 

@@ -115,8 +115,30 @@ def write_mission(path, mission) -> None:
     from ..wire import check_mission
 
     writer = _pick(_writers(), path, "write")
-    check_mission(mission, f"{os.fspath(path)}: cannot write the mission")
+    where = f"{os.fspath(path)}: cannot write the mission"
+    check_mission(mission, where)
+    _check_readable(mission, where)
     writer(path, mission)
+
+
+def _check_readable(mission, where: str) -> None:
+    """What our readers refuse is not written either (a file we write must read back): a frame they do not
+    take, a missing altitude on a global frame (except QGC's calculated-above-terrain items, which a .plan
+    keeps), an empty mission."""
+    import math
+
+    from ..errors import FormatError
+    from ..mavlink import FRAME_KIND, ITEM_FRAMES
+
+    if not mission.mission_items and mission.fence.empty and not mission.rally:
+        raise FormatError(f"{where}: the mission has no items")
+    above = mission.metadata.get("above_terrain_m", {})
+    for it in mission.items:
+        if it.frame not in ITEM_FRAMES:
+            raise FormatError(f"{where}: item seq {it.seq}: frame {it.frame} is not a mission frame "
+                              f"(supported: {', '.join(f'{k} {v}' for k, v in ITEM_FRAMES.items())})")
+        if it.frame in FRAME_KIND and math.isnan(it.z) and it.seq not in above:
+            raise FormatError(f"{where}: item seq {it.seq}: the altitude is missing (NaN) in frame {it.frame}")
 
 
 def read_mission(path, *, autopilot: str | None = None, vehicle: str | None = None):

@@ -242,6 +242,8 @@ def _read_kmz(path) -> Route:
             if len(data) > MAX_INPUT_BYTES:
                 raise FormatError(f"{path}:{name}: expands to more than the {MAX_INPUT_BYTES:,} bytes a route "
                                   "may have")
+    except FormatError:
+        raise
     except zipfile.BadZipFile as exc:
         raise FormatError(f"{path}: not a KMZ (zip) archive ({exc})") from None
     except (zlib.error, lzma.LZMAError) as exc:   # (bzip2's damage is an OSError, below)
@@ -250,7 +252,7 @@ def _read_kmz(path) -> Route:
         raise FormatError(f"{path}:{name}: unsupported KMZ entry ({exc})") from None
     except RuntimeError as exc:   # zipfile: "File ... is encrypted, password required for extraction"
         raise FormatError(f"{path}:{name}: unreadable KMZ entry ({exc})") from None
-    except (EOFError, OSError) as exc:
+    except (EOFError, OSError, ValueError) as exc:   # zipfile: e.g. "negative seek value" from a bad header
         raise FormatError(f"{path}:{name}: damaged KMZ archive ({exc})") from None
     return read_kml_text(data, source=f"{path}:{name}")
 
