@@ -539,3 +539,32 @@ def test_plan_upload_with_a_bad_serve_terrain_dtm_is_refused_before_planning(tmp
     refused(["plan", DEFAULT_SPEC, "-o", tmp_path / "m.plan", "--upload", "udpout:127.0.0.1:14999",
              "--serve-terrain", tmp_path / "missing.tif"], "--serve-terrain", "missing.tif")
     assert time.monotonic() - t0 < 30 and _listing(tmp_path) == []
+
+
+def test_writers_refuse_what_the_readers_refuse(tmp_path, make_mission):
+    """What ``download`` once wrote and ``convert``/``validate`` then refused: lat 1e30, lat 214.748, a null
+    altitude on a global frame, frame 99, an empty PX4 mission. The writer now refuses each, naming it."""
+    from dataclasses import replace
+
+    from nica_mission.errors import FormatError
+    from nica_mission.formats import read_mission, write_mission
+    from nica_mission.mission import Mission
+
+    base = make_mission(3)
+    items = list(base.items)
+
+    def with_item(**changes):
+        return replace(base, items=tuple(items[:2] + [replace(items[2], **changes)] + items[3:]))
+
+    cases = {"lat 1e30": with_item(x=int(1e37)), "lat 214.748": with_item(x=2_147_480_000),
+             "null altitude": with_item(z=float("nan")), "frame 99": with_item(frame=99),
+             "empty": Mission(items=(), home=(35.8, 51.5, 1600.0), autopilot="px4")}
+    for label, mission in cases.items():
+        for ext in (".plan", ".waypoints"):
+            out = tmp_path / f"m{ext}"
+            with pytest.raises(FormatError) as info:
+                write_mission(out, mission)
+            assert "\n" not in str(info.value) and str(out) in str(info.value), label
+            assert not out.exists(), label
+    write_mission(tmp_path / "ok.plan", base)   # and what is written reads back
+    assert len(read_mission(tmp_path / "ok.plan").items) == len(base.items)
