@@ -321,7 +321,7 @@ def test_follow_clearance_1e9_is_refused(tmp_path):
     route.write_text('{"type": "LineString", "coordinates": [[51.47, 35.80], [51.45, 35.95]]}')
     refused(["follow", route, "--dtm", DEFAULT_DTM, "--clearance", "1e9", "-o", tmp_path / "o.plan"],
             "--clearance", "10,000")
-    refused(["validate", route, "--dtm", DEFAULT_DTM, "--clearance", "1e9"], "10,000")
+    refused(["validate", route, "--dtm", DEFAULT_DTM, "--clearance", "1e9"], "--clearance", "10,000")
     assert not (tmp_path / "o.plan").exists()
 
 

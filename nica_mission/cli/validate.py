@@ -55,6 +55,10 @@ def _limits(args):
             raise SpecError(f"{flag}: must be a finite number")
         if name == "clearance" and value < 0:
             raise SpecError(f"{flag}: must be >= 0, got {value:g}")
+        from ..flight.checks import MAX_CLEARANCE_M
+
+        if name == "clearance" and value > MAX_CLEARANCE_M:
+            raise SpecError(f"{flag}: at most {MAX_CLEARANCE_M:,.0f} m above the terrain, got {value:g}")
         if name in ("max_turn", "climb_rate", "descent_rate", "speed") and value <= 0:
             raise SpecError(f"{flag}: must be > 0, got {value:g}")
     flags = dict(clearance_m=args.clearance, max_turn_deg=args.max_turn, ceiling_amsl_m=args.ceiling,
