@@ -76,9 +76,11 @@ def run(args) -> int:
     from ..rehearse import rehearse
     from .upload import Reporter, link_options
 
+    from ..output import check_target
+
     for flag, value, exts in (("-o", args.output, (".csv", ".kml")), ("--plot", args.plot, (".png",))):
-        if value and not value.lower().endswith(exts):
-            raise SpecError(f"{flag} {value}: expected a {' or '.join(exts)} file")
+        if value:   # before the flight: a track that cannot be written must not cost a rehearsal
+            check_target(value, flag=flag, extensions=exts)
     if args.speedup is not None and not args.speedup > 0:
         raise SpecError("--speedup must be positive")
     mission, terrain, clearance, name, rates = _inputs(args)
