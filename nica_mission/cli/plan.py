@@ -76,7 +76,7 @@ def apply_overrides(spec, args):
 def run(args) -> int:
     from ..errors import SpecError
     from ..spec import load_spec
-    from .show import IMAGE_TYPES
+    from .show import check_image
     from ._common import Progress, default_spec_path, resolve_spec
 
     spec_path = resolve_spec(args.spec) if args.spec else default_spec_path()
@@ -102,13 +102,13 @@ def run(args) -> int:
             except TerrainError as exc:
                 raise TerrainError(f"--serve-terrain {exc}") from None
     from ..formats import check_mission_target
-    from ..output import check_target, plain_file_name
+    from ..output import plain_file_name
 
     # every output checked before the optimisation: a bad -o or --plot costs a second, not the whole run
     out = args.output or f"{plain_file_name(spec.mission.name, what=f'{spec_path}: mission.name')}.plan"
     check_mission_target(out, flag="-o")
     if getattr(args, "plot", None):
-        check_target(args.plot, flag="--plot", extensions=IMAGE_TYPES)
+        check_image(args.plot, "--plot")
 
     from ..formats import write_mission
     from ..pipeline import plan_mission

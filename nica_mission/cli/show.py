@@ -40,6 +40,17 @@ def image_path(text: str) -> str:
     return text
 
 
+def check_image(path: str, flag: str) -> None:
+    """Before the work: an image of a known type (:data:`IMAGE_TYPES`) that can be written there
+    (:func:`nica_mission.output.check_target`)."""
+    from ..errors import SpecError
+    from ..output import check_target
+
+    if os.path.splitext(path)[1].lower() not in IMAGE_TYPES:
+        raise SpecError(f"{flag} {path}: the image type must be one of {', '.join(IMAGE_TYPES)}")
+    check_target(path, flag=flag)
+
+
 def plot_plan(path: str, planned) -> None:
     """``plan --plot``: the figure a planned mission needs.
 
@@ -77,10 +88,8 @@ def run(args) -> int:
     from ..flight import validate
     from .validate import setup
 
-    from ..output import check_target
-
     out = args.output or os.path.splitext(args.file)[0] + ".png"
-    check_target(out, flag="-o", extensions=IMAGE_TYPES)   # before the DTM is read and the mission flown
+    check_image(out, "-o")   # before the DTM is read and the mission flown
     limits, terrains = setup(args, "show")
     mission = read_mission(args.file, autopilot=args.autopilot, vehicle=args.vehicle)
     terrain = terrains.for_mission(mission)
