@@ -290,9 +290,10 @@ def test_wire_checks():
 
     assert float32_ok(float("nan")) and float32_ok(3.4e38) and not float32_ok(3.5e38)
     assert not float32_ok(float("inf")) and not float32_ok(1e39)
-    check_item(MissionItem(0, 0, 16, x=2**31 - 1, y=-2**31, z=3.0e38), "ok")
+    check_item(MissionItem(0, 2, 183, x=2**31 - 1, y=-2**31, z=3.0e38), "ok")   # frame 2: x/y plain int32
+    check_item(MissionItem(0, 0, 16, x=900_000_000, y=-1_800_000_000), "ok")     # frame 0: lat 90, lon -180
     for bad in (dict(x=2**31), dict(z=1e39), dict(param3=-1e300), dict(command=65536), dict(frame=256),
-                dict(seq=MAX_ITEMS)):
+                dict(seq=MAX_ITEMS), dict(x=900_000_001), dict(y=1_800_000_001)):
         with pytest.raises(WireError):
             check_item(MissionItem(**{"seq": 0, "frame": 0, "command": 16, **bad}), "bad")
     check_count(MAX_ITEMS, "ok")
