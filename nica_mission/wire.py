@@ -102,6 +102,16 @@ def check_items(items, where: str) -> None:
         check_item(it, f"{where}: item seq {it.seq}")
 
 
+def refusal(items, where: str = "the mission") -> str | None:
+    """Why ``items`` cannot travel as MISSION_COUNT + MISSION_ITEM_INT (one line), or None: the link's
+    question before the first byte of an upload (same rules as :func:`check_items`)."""
+    try:
+        check_items(items, where)
+    except WireError as exc:
+        return str(exc)
+    return None
+
+
 def check_mission(mission, where: str) -> None:
     """A whole :class:`~nica_mission.mission.Mission` as it would be uploaded: its items (with ArduPilot's
     home at seq 0), its fence and its rally points (each its own mission type and count), and its home."""

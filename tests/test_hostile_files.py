@@ -569,3 +569,16 @@ def test_writers_refuse_what_the_readers_refuse(tmp_path, make_mission):
             assert not out.exists(), label
     write_mission(tmp_path / "ok.plan", base)   # and what is written reads back
     assert len(read_mission(tmp_path / "ok.plan").items) == len(base.items)
+
+
+def test_wire_refusal_is_the_links_question(make_mission):
+    from dataclasses import replace
+
+    from nica_mission.wire import refusal
+
+    m = make_mission(3)
+    assert refusal(m.items) is None
+    bad = list(m.items)
+    bad[2] = replace(bad[2], z=1e39)
+    why = refusal(bad, "upload")
+    assert why.startswith("upload: item seq 2: altitude 1e+39 cannot be sent") and "\n" not in why
