@@ -73,6 +73,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import MissionError, SpecError, TerrainError
+from .wire import MAX_ITEMS, TYPICAL_CAPACITY, WireError
 from .flight import legs as fl
 from .flight.checks import Limits, validate
 from .flight.model import decode_altitude
@@ -90,7 +91,7 @@ _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs 
 _CEILING_SLACK_M = 0.01
 _MERGE_M = 0.1              # route points closer than this are one point
 _CHUNK = 64
-ARDUPILOT_ITEMS = 718       # MAVLINK.md: 15 bytes per item in the default storage
+ARDUPILOT_ITEMS = TYPICAL_CAPACITY["ardupilot"][0]   # Pixhawk-class storage (nica_mission.wire)
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,6 +169,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     idx, ell = _breakpoints(nodes, _Legs(nodes, terrain), lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
                             terrain_frame=frame == "terrain", top=walk_top if frame == "terrain" else None,
                             ceiling=c_eff, where=where, clearance_m=clearance_m)
+    if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
+        raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
+                        "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
 
     amsl = ell + base[idx]
     wps = tuple(Waypoint(float(nodes.lat[i]), float(nodes.lon[i]), float(a), float(a - ground[i]))

@@ -46,6 +46,16 @@ from typing import Any
 from .airspace import NO_AIRSPACE, Airspace, Zone
 from .errors import FormatError, SpecError
 
+#: Bounds of the optimiser's budget. The shipped specs plan with 200 iterations (about 3 s for the default
+#: mission on one core here); the longest study in the README runs 2,000. 20,000 iterations (100 times the
+#: shipped budget, some minutes) is the most a spec may ask: ``iterations = 1e9`` would run for months and
+#: is refused. Evaluations likewise: 50 million curves at most (20,000 iterations of a population of 2,500).
+MAX_ITERATIONS = 20_000
+MAX_EVALUATIONS = 50_000_000
+#: launch and landing closer than this are one place: a mission between them is a loop the planner does not
+#: make (it would fly a few tens of metres of waypoints around the launch), so the spec is refused
+MIN_ROUTE_M = 1.0
+
 VEHICLE_TYPES = ("multirotor", "fixed_wing")
 FRAMES = ("terrain", "amsl", "relative")
 AUTOPILOTS = ("ardupilot", "px4")
@@ -137,6 +147,8 @@ class MissionSpec:
 def _number(path: str, value: Any, *, positive=False, non_negative=False, integer=False, low=None, high=None):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise SpecError(f"{path}: expected a number, got {value!r}")
+    if isinstance(value, int) and abs(value) >= 2**64:   # no key takes one; float() of it would overflow
+        raise SpecError(f"{path}: a whole number of {len(str(abs(value)))} digits is out of range")
     if integer and (isinstance(value, float) and not value.is_integer()):
         raise SpecError(f"{path}: expected a whole number, got {value!r}")
     if not math.isfinite(value):
@@ -265,6 +277,7 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
         search_margin_m=None if margin is None else _number("mission.search_margin_m", margin, positive=True),
         via=_via(m.get("via", ())))
 
+    _distinct_ends(mission)
     v = dict(raw.get("vehicle", {}))
     _check_keys("vehicle", v, [f.name for f in dataclasses.fields(VehicleSection)])
     d = VehicleSection()
@@ -281,7 +294,8 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
     _check_keys("constraints", c, [f.name for f in dataclasses.fields(ConstraintsSection)])
     d = ConstraintsSection()
     constraints = ConstraintsSection(
-        clearance_m=_number("constraints.clearance_m", c.get("clearance_m", d.clearance_m), non_negative=True),
+        clearance_m=_number("constraints.clearance_m", c.get("clearance_m", d.clearance_m), non_negative=True,
+                            high=_max_clearance_m()),
         max_turn_deg=_number("constraints.max_turn_deg", c.get("max_turn_deg", d.max_turn_deg),
                              positive=True, high=180),
         ceiling_amsl_m=_number("constraints.ceiling_amsl_m", c.get("ceiling_amsl_m", d.ceiling_amsl_m),
@@ -307,10 +321,11 @@ def _build(raw: dict, *, base_dir: str | None, source: str) -> MissionSpec:
                                integer=True, low=1, high=40),
         population=_number("planner.population", p.get("population", d.population), integer=True, low=4,
                            high=100000),
-        iterations=_number("planner.iterations", p.get("iterations", d.iterations), integer=True, low=0),
+        iterations=_number("planner.iterations", p.get("iterations", d.iterations), integer=True, low=0,
+                           high=MAX_ITERATIONS),
         seed=_number("planner.seed", p.get("seed", d.seed), integer=True, low=0),
         max_evaluations=None if max_eval is None else _number("planner.max_evaluations", max_eval,
-                                                              integer=True, low=1),
+                                                              integer=True, low=1, high=MAX_EVALUATIONS),
         agl_weight_s_per_m=_number("planner.agl_weight_s_per_m", p.get("agl_weight_s_per_m",
                                                                         d.agl_weight_s_per_m), non_negative=True),
         options=options)
@@ -423,6 +438,22 @@ def _check_band(c: ConstraintsSection) -> None:
                         f"{c.max_flight_time_s:g} s to fly")
 
 
+def _max_clearance_m() -> float:
+    from .flight.checks import MAX_CLEARANCE_M
+
+    return MAX_CLEARANCE_M
+
+
+def _distinct_ends(mission: MissionSection) -> None:
+    from pyproj import Geod
+
+    _, _, dist_m = Geod(ellps="WGS84").inv(mission.launch[1], mission.launch[0], mission.landing[1],
+                                           mission.landing[0])
+    if dist_m < MIN_ROUTE_M:
+        raise SpecError(f"mission.landing: {list(mission.landing)} is {dist_m:.2f} m from mission.launch: launch "
+                        "and landing must be two places (a loop from one point is not a route nica-mission plans)")
+
+
 def _algorithm_names():
     from .optimizers import ALGORITHMS
 
@@ -453,17 +484,21 @@ def known_planner_keys(algorithm: str) -> list[str]:
 
 
 def _read_toml(path: str) -> dict:
+    from .formats import read_input
+
+    if not os.path.lexists(path):
+        raise SpecError(f"{path}: no such spec file")
+    if os.path.isdir(path):
+        raise SpecError(f"{path}: is a directory, not a spec file")
+    data = read_input(path, error=SpecError, limit=1 << 20)   # a regular file (a FIFO would block), <= 1 MiB
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise SpecError(f"{path}: no such spec file") from None
-    except IsADirectoryError:
-        raise SpecError(f"{path}: is a directory, not a spec file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+        return tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError:
         raise SpecError(f"{path}: not valid TOML (not UTF-8 text)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    except ValueError as exc:   # tomllib refuses an integer of more than 4,300 digits with a plain ValueError
+        raise SpecError(f"{path}: not valid TOML (a number too large: {str(exc).split(';')[0]})") from None
 
 
 def load_spec(path) -> MissionSpec:

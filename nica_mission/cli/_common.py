@@ -46,7 +46,7 @@ def resolve_spec(text: str) -> str:
     ``missions/damavand.toml`` from outside the clone); otherwise a one-line error naming the shipped ones."""
     from ..errors import SpecError
 
-    if os.path.isfile(text):
+    if os.path.exists(text):   # a file, or something the spec reader refuses by name (a FIFO, a folder)
         return text
     name = os.path.basename(text)
     name = name[:-5] if name.endswith(".toml") else name
@@ -103,6 +103,8 @@ def parse_option(text: str):
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value
+    except ValueError:   # an integer of more than 4,300 digits
+        raise SpecError(f"--option {text[:40]}...: the number is too large") from None
     return key.strip(), parsed
 
 

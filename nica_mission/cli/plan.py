@@ -76,6 +76,7 @@ def apply_overrides(spec, args):
 def run(args) -> int:
     from ..errors import SpecError
     from ..spec import load_spec
+    from .show import check_image
     from ._common import Progress, default_spec_path, resolve_spec
 
     spec_path = resolve_spec(args.spec) if args.spec else default_spec_path()
@@ -92,10 +93,22 @@ def run(args) -> int:
             parse_connection(args.upload)
         except LinkError as exc:
             raise LinkError(str(exc).replace("--connect", "--upload", 1)) from None
-    out = args.output or f"{spec.mission.name}.plan"
-    out_dir = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(out_dir):
-        raise SpecError(f"-o {out}: folder {out_dir} does not exist")
+        if getattr(args, "serve_terrain", None):   # a DTM to serve that cannot be opened: said before planning
+            from ..errors import TerrainError
+            from ..terrain import open_source
+
+            try:
+                open_source(args.serve_terrain).close()
+            except TerrainError as exc:
+                raise TerrainError(f"--serve-terrain {exc}") from None
+    from ..formats import check_mission_target
+    from ..output import plain_file_name
+
+    # every output checked before the optimisation: a bad -o or --plot costs a second, not the whole run
+    out = args.output or f"{plain_file_name(spec.mission.name, what=f'{spec_path}: mission.name')}.plan"
+    check_mission_target(out, flag="-o")
+    if getattr(args, "plot", None):
+        check_image(args.plot, "--plot")
 
     from ..formats import write_mission
     from ..pipeline import plan_mission
@@ -109,13 +122,13 @@ def run(args) -> int:
             _plot(args.plot, planned, summary)
         _report(summary, args.json, error=f"{planned.refused}; no mission written")
         return 1
+    if getattr(args, "plot", None):   # first: a figure that cannot be written leaves no mission behind
+        _plot(args.plot, planned, summary)
     from dataclasses import replace
 
     # the file remembers its DTM (formats/plan.py's nicaMission record): validate/show need no --dtm
     write_mission(out, replace(mission, metadata={**mission.metadata, "dtm": spec.mission.dtm}))
     summary["output"] = out
-    if getattr(args, "plot", None):
-        _plot(args.plot, planned, summary)
     _report(summary, args.json)
     if getattr(args, "upload", None):
         from .upload import upload_after_plan

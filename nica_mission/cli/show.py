@@ -40,6 +40,17 @@ def image_path(text: str) -> str:
     return text
 
 
+def check_image(path: str, flag: str) -> None:
+    """Before the work: an image of a known type (:data:`IMAGE_TYPES`) that can be written there
+    (:func:`nica_mission.output.check_target`)."""
+    from ..errors import SpecError
+    from ..output import check_target
+
+    if os.path.splitext(path)[1].lower() not in IMAGE_TYPES:
+        raise SpecError(f"{flag} {path}: the image type must be one of {', '.join(IMAGE_TYPES)}")
+    check_target(path, flag=flag)
+
+
 def plot_plan(path: str, planned) -> None:
     """``plan --plot``: the figure a planned mission needs.
 
@@ -74,18 +85,12 @@ def plot_plan(path: str, planned) -> None:
 
 
 def run(args) -> int:
-    from ..errors import SpecError
     from ..formats import read_mission
     from ..flight import validate
     from .validate import setup
 
-    import argparse
-
     out = args.output or os.path.splitext(args.file)[0] + ".png"
-    try:
-        image_path(out)
-    except argparse.ArgumentTypeError as exc:
-        raise SpecError(f"-o {exc}") from None
+    check_image(out, "-o")   # before the DTM is read and the mission flown
     if sys.stderr.isatty():   # reading, the DTM window and the check take seconds before the drawing does
         print(f"reading and validating {args.file} ...", file=sys.stderr, flush=True)
     limits, terrains = setup(args, "show")

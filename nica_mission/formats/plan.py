@@ -279,14 +279,19 @@ def read_plan(path) -> Mission:
 
 def _read_text(path) -> str:
     from ..errors import FormatError
+    from . import read_input
 
     try:
-        with open(path, encoding="utf-8") as fh:
-            return fh.read()
+        return read_input(path).decode("utf-8")
     except UnicodeDecodeError:
         raise FormatError(f"{path}: not a text file (not UTF-8)") from None
-    except OSError as exc:
-        raise FormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
+
+
+def json_int(token: str):
+    """A JSON integer: exact up to 30 digits; beyond, a float (infinite past float's range), which the field
+    checks refuse with the field's name. Python's ``int()`` refuses more than 4,300 digits with a ValueError
+    (a traceback), and no mission field needs more than a uint32."""
+    return int(token) if len(token) <= 30 else float(token)
 
 
 def _no_constant(token: str):
@@ -306,7 +311,7 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "", path: str | 
     if not text.strip():
         fail(where, "empty file")
     try:
-        doc = json.loads(text, parse_constant=_no_constant)
+        doc = json.loads(text, parse_constant=_no_constant, parse_int=json_int)
     except FormatError as exc:
         fail(where, f"not valid JSON: {exc}")
     except json.JSONDecodeError as exc:
@@ -347,6 +352,9 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "", path: str | 
     raw_items = m["items"]
     if not isinstance(raw_items, list):
         fail(where, "mission.items must be a list")
+    from ..wire import check_count
+
+    check_count(len(raw_items) + rules_for(autopilot).home_item, where)   # before parsing them (the end checks again)
     items = [home_item(home)] if rules_for(autopilot).home_item else []
     first = len(items)
     jump_ids, above = [], {}
@@ -380,9 +388,13 @@ def loads_plan(text: str, *, where: str = "<plan>", name: str = "", path: str | 
     record = read_dtm_record(doc, where, path)
     if record is not None:
         metadata["dtm"] = record
-    return Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
-                   fence=fence, rally=rally, mav_type=None if code == VEHICLE_CODES[vehicle] else code,
-                   metadata=metadata, **speeds)
+    mission = Mission(items=renumber(items), home=home, autopilot=autopilot, vehicle_type=vehicle, name=name,
+                      fence=fence, rally=rally, mav_type=None if code == VEHICLE_CODES[vehicle] else code,
+                      metadata=metadata, **speeds)
+    from ..wire import check_mission
+
+    check_mission(mission, where)   # counts and fence/rally values MISSION_ITEM_INT must carry
+    return mission
 
 
 # QGC's ComplexItem types whose generated items are in the file (TransectStyleComplexItem::_save)

@@ -166,7 +166,16 @@ def read_wpl(path, *, autopilot: str | None = None, vehicle_type: str | None = N
 
 def loads_wpl(text: str, *, where: str = "<waypoints>", autopilot: str | None = None,
               vehicle_type: str | None = None, name: str = "") -> Mission:
-    """Parse QGC WPL 110 text; see :func:`read_wpl`."""
+    """Parse QGC WPL 110 text; see :func:`read_wpl`. Every number is one MISSION_ITEM_INT can carry
+    (:mod:`nica_mission.wire`)."""
+    from ..wire import check_mission
+
+    mission = _loads_wpl(text, where=where, autopilot=autopilot, vehicle_type=vehicle_type, name=name)
+    check_mission(mission, where)
+    return mission
+
+
+def _loads_wpl(text: str, *, where: str, autopilot: str | None, vehicle_type: str | None, name: str) -> Mission:
     from ..fence import FENCE_COMMANDS, MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY, RALLY_COMMANDS
     from ..fence import fence_from_items, rally_from_items
     from ..mavlink import MAV_CMD_NAV_WAYPOINT
@@ -180,6 +189,9 @@ def loads_wpl(text: str, *, where: str = "<waypoints>", autopilot: str | None = 
     if not lines or lines[0].strip() != HEADER:
         first = lines[0].strip()[:40] if lines else ""
         fail(where, f"not a QGC WPL 110 file: the first line is {first!r}, expected {HEADER!r}")
+    from ..wire import check_count
+
+    check_count(sum(1 for ln in lines[1:] if ln.strip() and not ln.startswith("#")), where, what="item lines")
     items, home_text = [], None
     for lineno, line in enumerate(lines[1:], start=2):
         if line.startswith("#") or not line.strip():
