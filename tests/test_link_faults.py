@@ -264,7 +264,7 @@ def test_upload_of_more_than_65535_items_sends_nothing():
     m = Mission(items=tuple(renumber([wp] * 65536)), home=(35.8, 51.5, 1600.0), autopilot="px4")
     with MisbehavingVehicle(autopilot=12) as v:
         t0 = time.monotonic()
-        with pytest.raises(MissionError, match="65536 items: MISSION_COUNT carries at most 65535"):
+        with pytest.raises(MissionError, match="65,536 mission items: MAVLink.s MISSION_COUNT .a uint16. announces at most 65,535"):
             upload(v.url, m, FAST)
         assert time.monotonic() - t0 < 10 and v.mission_in == 0
 
@@ -274,9 +274,9 @@ def test_wire_refusal_cases():
     ok = list(m.items)
     assert wire_refusal(ok) is None
     assert wire_refusal([replace(ok[0], param2=math.nan)]) is None      # NaN: "use the default"
-    for change, text in ((dict(param3=math.inf), "param3 inf"), (dict(z=-3.5e38), "z -3.5e+38"),
-                         (dict(x=91 * 10**7), "latitude 91"), (dict(y=2**31), "int32"), (dict(command=70000), "0..65535"),
-                         (dict(frame=256), "frame 256")):
+    for change, text in ((dict(param3=math.inf), "param3 inf"), (dict(z=-3.5e38), "altitude -3.5e+38"),
+                         (dict(x=91 * 10**7), "not a latitude in [-90, 90]"), (dict(y=2**31), "MISSION_ITEM_INT's y"),
+                         (dict(command=70000), "command 70000 does not fit"), (dict(frame=256), "frame 256")):
         why = wire_refusal([replace(ok[1], **change)])
         assert why is not None and text in why, (change, why)
 
@@ -548,7 +548,7 @@ def test_wire_refusal_none_means_it_packs(seq, frame, command, current, autocont
         mav.mission_item_int_encode(1, 1, seq, frame, command, current, autocontinue, *params[:4], x, y,
                                     params[4], 0).pack(mav)
     else:
-        assert why.startswith("the mission, item")
+        assert why.startswith("the mission: item")
 
 
 @settings(max_examples=300, deadline=None)
