@@ -293,6 +293,12 @@ def _route_nodes(route, terrain: Terrain, max_leg_m) -> _Nodes:
 
         raise FormatError(f"{getattr(route, 'source', 'route')}: the route has fewer than 2 distinct points")
     keep = np.array(keep)
+    # Every kept vertex is a waypoint (module doc), with the takeoff and the landing: past what MISSION_COUNT
+    # announces no placement can help, so say it before the nodes and the proof (minutes on a 1e6-point line).
+    if len(keep) + 2 > MAX_ITEMS:
+        raise WireError(f"{getattr(route, 'source', 'route')}: the route has {len(keep):,} distinct points, each a "
+                        f"waypoint: more than the {MAX_ITEMS:,} items MAVLink's MISSION_COUNT (a uint16) announces: "
+                        "simplify the route or split it")
     vlat, vlon = lat[keep], lon[keep]
     vu, vv = (np.asarray(a, float) for a in terrain.pixel_from_latlon(vlat, vlon))
     _, _, seg_len = geod.inv(vlon[:-1], vlat[:-1], vlon[1:], vlat[1:])

@@ -272,15 +272,15 @@ def test_convert_of_70000_items_is_refused_and_65535_reads_back(tmp_path, plan_f
 
 
 def test_follow_of_a_line_needing_more_items_than_mavlink_counts_is_refused(tmp_path):
-    """The issue's 1e6-point line wrote 80,002 items; 66,000 zig-zag points (each a waypoint) show the refusal
-    (the measured 1e6 case: README). Nothing is written."""
+    """The issue's 1e6-point line wrote 80,002 items; 66,000 zig-zag points (each a waypoint) are refused
+    before the nodes and the proof (a 1e6-point line: 3 s). Nothing is written."""
     n = 66_000
     lat = np.linspace(35.80, 35.95, n)
     lon = np.linspace(51.40, 51.60, n) + 0.0005 * np.sin(np.arange(n) * 0.7)
     route = tmp_path / "line.geojson"
     route.write_text(json.dumps({"type": "LineString", "coordinates": np.c_[lon, lat].round(7).tolist()}))
     refused(["follow", route, "--dtm", DEFAULT_DTM, "--clearance", 100, "-o", tmp_path / "o.plan"],
-            "line.geojson", "65,535", timeout=300)
+            "line.geojson", "65,535", timeout=60)
     assert not (tmp_path / "o.plan").exists()
 
 
