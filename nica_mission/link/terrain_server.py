@@ -28,7 +28,9 @@ up to tens of metres in longitude far from the degree corner. A request whose co
 block lattice (another autopilot) is answered with offsets from its own corner in the same geometry. The geometry
 is :mod:`nica_mission.ap_terrain`'s, which the flight model reads the vehicle's ground from.
 
-Heights are the DTM's bilinear heights (:meth:`Terrain.height_at_latlon`), rounded to the metre. A sub-block
+Heights are the DTM's bilinear heights (:meth:`Terrain.height_at_latlon`), rounded to the metre
+(:func:`nica_mission.ap_terrain.served_heights_m`, the function the flight model reads the vehicle's ground
+from). A sub-block
 with a point outside the DTM is not answered (the vehicle then keeps asking and reports it pending).
 """
 
@@ -41,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..ap_terrain import LOCATION_SCALING_FACTOR, longitude_scale as _longitude_scale, offset as _offset
-from ..ap_terrain import degree_corner as _degree_corner
+from ..ap_terrain import degree_corner as _degree_corner, served_heights_m
 from .commands import MAV_RESULT_ACCEPTED, set_message_interval
 
 BLOCK_SPACING_X = 24   # grid steps between block corners, north (TERRAIN_GRID_BLOCK_SPACING_X)
@@ -52,6 +54,11 @@ ALL_BITS = (1 << 56) - 1
 
 def block_points(lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
     """Latitudes and longitudes (degrees, 16 each, in TERRAIN_DATA order) of one requested sub-block."""
+    lat, lon = _block_points_e7(lat_e7, lon_e7, spacing_m, bit)
+    return lat * 1e-7, lon * 1e-7
+
+
+def _block_points_e7(lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
     i = np.repeat(np.arange(4), 4) + 4 * (bit // MUL_Y)   # north steps from the block corner
     j = np.tile(np.arange(4), 4) + 4 * (bit % MUL_Y)      # east steps
     ref_lat, ref_lon = _degree_corner(lat_e7), _degree_corner(lon_e7)
@@ -65,7 +72,7 @@ def block_points(lat_e7: int, lon_e7: int, spacing_m: int, bit: int):
                            (gy * BLOCK_SPACING_Y + j) * spacing_m)
     else:
         lat, lon = _offset(lat_e7, lon_e7, i * spacing_m, j * spacing_m)
-    return lat * 1e-7, lon * 1e-7
+    return lat, lon
 
 
 def block_heights(terrain, lat_e7: int, lon_e7: int, spacing_m: int, bit: int, *, fill_outside: bool = False):
@@ -76,14 +83,13 @@ def block_heights(terrain, lat_e7: int, lon_e7: int, spacing_m: int, bit: int, *
     around the mission and the vehicle and never loads the rest while one is missing (seen on ArduCopter 4.7
     SITL with the Damavand DTM); a higher ground than the real one only makes terrain following climb.
     """
-    lat, lon = block_points(lat_e7, lon_e7, spacing_m, bit)
-    h = np.asarray(terrain.height_at_latlon(lat, lon), float)
+    h = served_heights_m(terrain, *_block_points_e7(lat_e7, lon_e7, spacing_m, bit))
     inside = np.isfinite(h)
     if not inside.all():
         if not fill_outside:
             return None
-        h = np.where(inside, h, h[inside].max() if inside.any() else terrain.max_height_m)
-    return [int(v) for v in np.clip(np.round(h), -32768, 32767)]
+        h = np.where(inside, h, h[inside].max() if inside.any() else np.ceil(terrain.max_height_m))
+    return [int(v) for v in np.clip(h, -32768, 32767)]
 
 
 def request_refusal(lat_e7: int, lon_e7: int, spacing_m: int) -> str | None:
