@@ -35,7 +35,8 @@ import numpy as np
 from .errors import MissionError
 from .fence import NO_FENCE, Geofence, RallyPoint
 from .flight.checks import turn_angles
-from .flight.legs import Legs, evaluate
+from .flight.legs import Legs, evaluate, followed_ground_m
+from .flight.model import ground_grid_m as _ground_grid_m
 from .mavlink import (FRAME_CODES, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, SPEED_TYPE_AIRSPEED,
                       SPEED_TYPE_CLIMB, SPEED_TYPE_DESCENT, SPEED_TYPE_GROUNDSPEED, check_frame, rules_for)
@@ -191,11 +192,13 @@ class Waypoint:
 
 
 def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: float, max_turn_deg: float,
-                    ceiling_amsl_m: float, tolerance_m: float) -> tuple[list[Waypoint], dict]:
+                    ceiling_amsl_m: float, tolerance_m: float,
+                    ground_grid_m: float | None = None) -> tuple[list[Waypoint], dict]:
     """Dense curve -> safe waypoints (steps 1-3 of the module docstring). Returns waypoints and notes.
 
     Every candidate leg is judged by :func:`nica_mission.flight.legs.evaluate`, the flight model ``validate``
-    uses: its exact clearance over the conservative terrain, as the leg is flown in ``frame``.
+    uses: its exact clearance over the conservative terrain, as the leg is flown in ``frame``, terrain
+    following over the ground ``ground_grid_m`` names (:func:`nica_mission.flight.model.ground_grid_m`).
     """
     dense = bezier_points(trajectory.control_points, DENSE_SAMPLES)
     lat, lon = terrain.latlon_from_local(dense[:, 0], dense[:, 1])
@@ -208,16 +211,22 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
     follow = frame == "terrain"
     alt = dense[:, 2].copy()
     adjusted = 0
+    # What a terrain-following vehicle holds under each curve point (ArduPilot: its own grid, which can lie
+    # below the DTM): the flown altitude at a waypoint is that plus the AGL target, alt - ground.
+    held = ground
     if follow:
-        # A terrain-following vehicle is at ground + AGL over each waypoint: that must clear the quad there.
+        held = followed_ground_m(terrain, ground_grid_m, lat, lon)
+        if not np.all(np.isfinite(held)):
+            raise MissionError("the trajectory passes where the vehicle's terrain grid leaves the DTM")
+        # A terrain-following vehicle is at held ground + AGL over each waypoint: that must clear the quad there.
         top = terrain.quad_max_at_pixel(u, v)
-        low = alt - top < clearance_m
+        low = held + alt - ground - top < clearance_m
         adjusted += int(low.sum())
-        alt = np.where(low, top + clearance_m, alt)
+        alt = np.where(low, top + clearance_m + ground - held, alt)
     idx = list(rdp_indices(np.column_stack([dense[:, :2], alt]), tolerance_m))
     spacing_m = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).mean())
     for _ in range(200):
-        legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow)
+        legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow, ground_grid_m)
         fig = evaluate(terrain, legs)
         turn = turn_angles(terrain, lat[idx], lon[idx], alt[idx], legs.follow)
         bad_turn = [k + 1 for k in np.flatnonzero(turn > max_turn_deg)]
@@ -233,7 +242,7 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
                 # the higher AGL target so the flown altitude stays under the ceiling, if that end keeps S_d.
                 end = a if alt[a] - ground[a] >= alt[b] - ground[b] else b
                 lowered = alt[end] - (fig.max_alt_m[leg] - ceiling_amsl_m + 0.01)
-                if lowered - float(terrain.quad_max_at_pixel(u[end], v[end])) >= clearance_m:
+                if held[end] + lowered - ground[end] - float(terrain.quad_max_at_pixel(u[end], v[end])) >= clearance_m:
                     alt[end] = lowered
                     adjusted += 1
                     continue
@@ -263,7 +272,7 @@ def build_mission(plan_result) -> Mission:
     check_frame(o.autopilot, o.frame)
     wps, notes = build_waypoints(plan_result.trajectory, terrain, frame=o.frame, clearance_m=c.clearance_m,
                                  max_turn_deg=c.max_turn_deg, ceiling_amsl_m=c.ceiling_amsl_m,
-                                 tolerance_m=o.waypoint_tolerance_m)
+                                 tolerance_m=o.waypoint_tolerance_m, ground_grid_m=_ground_grid_m(o.autopilot))
     home_lat, home_lon = spec.mission.launch
     home_alt = round(float(terrain.height_at_latlon(home_lat, home_lon)), 3)
     land_lat, land_lon = spec.mission.landing

@@ -3,8 +3,10 @@
 Nothing here imports nica_mission. The mission is flown from first principles (MAVLINK.md, ArduCopter's
 mode_auto): a vertical climb at home to NAV_TAKEOFF's altitude (PX4 then flies level to the takeoff point),
 every leg under its destination's frame -- straight between AMSL (or home-relative) altitudes, or, in the
-terrain frame, the bilinear DTM under the vehicle plus the AGL interpolated along the leg -- then NAV_LAND's
-level transit at the current altitude and a vertical descent. Along every flown leg, resampled from the raw
+terrain frame, the ground the vehicle holds plus the AGL interpolated along the leg -- then NAV_LAND's
+level transit at the current altitude and a vertical descent. The ground an ArduPilot vehicle (firmwareType
+3) holds is its own terrain grid, filled from the DTM by the ground station (:class:`ApGrid`, from
+AP_Terrain.cpp and AP_Common/Location.cpp); any other autopilot's is the bilinear DTM. Along every flown leg, resampled from the raw
 raster, the altitude must clear the *conservative terrain* (the highest of the four cell centres around the
 point, which bounds both the bilinear and the nearest-cell reading) by S_d, and stay under the ceiling. It is
 the referee the planner's own proof must satisfy.
@@ -20,6 +22,46 @@ import rasterio
 from pyproj import Geod
 
 _GEOD = Geod(ellps="WGS84")
+FIRMWARE_ARDUPILOT = 3   # MAV_AUTOPILOT_ARDUPILOTMEGA, QGC's firmwareType
+
+
+class ApGrid:
+    """ArduPilot's terrain database as the vehicle uses it (TERRAIN_SPACING ``spacing_m``).
+
+    AP_Terrain.cpp ``calculate_grid_info``: the reference is the whole degree at or below the location
+    (``(lat - (lat < 0 ? 9999999 : 0)) / 10000000`` in 1e-7 degree), the offset from it is
+    ``Location::get_distance_NE`` (north: 1e-7 degree * LOCATION_SCALING_FACTOR; east: the same times
+    ``longitude_scale`` of the mean of both latitudes, cos(lat) at least 0.01), the cell is offset / spacing
+    truncated and ``frac`` the rest; ``height_amsl`` interpolates the cell's four points bilinearly. Grid
+    point (i, j) lies at ``Location::offset(i * spacing, j * spacing)`` of the reference (north: / scaling
+    factor; east: also / longitude_scale at the latitude halfway). Its height is what the ground station
+    sends, the contract of our terrain server: the DTM's bilinear height there rounded to the metre."""
+
+    SCALING = 0.011131884502145034   # AP_Common/Location.h LOCATION_SCALING_FACTOR, m per 1e-7 degree
+
+    def __init__(self, raster: "Raster", spacing_m: float = 100.0):
+        self.raster, self.spacing = raster, spacing_m
+
+    @staticmethod
+    def _lon_scale(lat_e7):
+        return np.maximum(np.cos(np.radians(lat_e7 * 1e-7)), 0.01)
+
+    def _point(self, ref_lat, ref_lon, i, j):
+        dlat = i * self.spacing / self.SCALING
+        dlon = j * self.spacing / self.SCALING / self._lon_scale(ref_lat + dlat / 2)
+        return np.round(self.raster.read((ref_lat + dlat) * 1e-7, (ref_lon + dlon) * 1e-7)[0])
+
+    def ground(self, lat, lon):
+        lat_e7, lon_e7 = np.asarray(lat, float) * 1e7, np.asarray(lon, float) * 1e7
+        ref_lat, ref_lon = np.floor(lat_e7 / 1e7) * 1e7, np.floor(lon_e7 / 1e7) * 1e7
+        north = (lat_e7 - ref_lat) * self.SCALING / self.spacing
+        east = (lon_e7 - ref_lon) * self.SCALING * self._lon_scale((lat_e7 + ref_lat) / 2) / self.spacing
+        i, j = np.floor(north), np.floor(east)
+        fx, fy = north - i, east - j
+        return (self._point(ref_lat, ref_lon, i, j) * (1 - fx) * (1 - fy)
+                + self._point(ref_lat, ref_lon, i + 1, j) * fx * (1 - fy)
+                + self._point(ref_lat, ref_lon, i, j + 1) * (1 - fx) * fy
+                + self._point(ref_lat, ref_lon, i + 1, j + 1) * fx * fy)
 
 
 class Raster:
@@ -113,6 +155,7 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
     problems = []
     assert pts[0][4] == 22 and pts[-1][4] == 21, "takeoff first, land last"
     cell_deg = 1.0 / 3600.0  # finer than any shipped DTM's cell
+    grid = ApGrid(raster) if firmware == FIRMWARE_ARDUPILOT else None
     prev_end = None  # flown altitude AMSL where the previous leg ended
     for k, (lat0, lon0, lat1, lon1, z0, z1, kind) in enumerate(flown_legs(pts, home, firmware)):
         dist = max(abs(lat1 - lat0), abs(lon1 - lon0))
@@ -128,9 +171,13 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
         if kind == "level":
             amsl = np.full(n, prev_end)
         elif kind == "terrain":
+            held = bilinear if grid is None else grid.ground(la, lo)
+            if np.isnan(held).any():
+                problems.append(f"leg {k}: the vehicle's terrain grid leaves the DTM")
+                continue
             if z0 is None:   # from a straight leg into terrain following: the AGL it arrives with
-                z0 = prev_end - float(raster.read(lat0, lon0)[0])
-            amsl = bilinear + z0 + (z1 - z0) * t
+                z0 = prev_end - float(held[0])
+            amsl = held + z0 + (z1 - z0) * t
         else:
             z0 = prev_end if z0 is None else z0
             amsl = z0 + (z1 - z0) * t

@@ -260,7 +260,7 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
             if not math.isfinite(p.alt_agl_m):
                 viol.append(_violation("outside", p.seq, p, None, "", "the position is outside the DTM (or over "
                                                                     "nodata)"))
-        res = _check_path(path, terrain, limits, flown.vehicle_type, viol)
+        res = _check_path(path, terrain, limits, flown.vehicle_type, viol, ground_grid_m=flown.ground_grid_m)
         clear_all.append(res["clearance"])
         min_clear = min(min_clear, res["min_clearance"])
         max_amsl = max(max_amsl, res["max_amsl"])
@@ -271,11 +271,12 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
             viol.append(_violation("unsupported", jseq, src, None, "",
                                    f"DO_JUMP to seq {target}, which is not a positioned item of the mission"))
             continue
-        res = _check_path((src, dst), terrain, limits, flown.vehicle_type, viol, turns=False)
+        res = _check_path((src, dst), terrain, limits, flown.vehicle_type, viol, turns=False,
+                          ground_grid_m=flown.ground_grid_m)
         min_clear = min(min_clear, res["min_clearance"])
         max_amsl = max(max_amsl, res["max_amsl"])
     for loiter in flown.loiters:
-        c = _check_loiter(loiter, terrain, limits, viol)
+        c = _check_loiter(loiter, terrain, limits, viol, flown.ground_grid_m)
         min_clear = min(min_clear, c)
     for p in flown.touchdowns:
         if not math.isfinite(p.alt_amsl_m):
@@ -368,7 +369,8 @@ def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
     speed, climb, descent = (np.array(r) for r in zip(*rates[:len(pairs)]))
     follower = lg.ARDUCOPTER_TERRAIN if flown.autopilot == "ardupilot" and flown.vehicle_type == "multirotor" \
         else None
-    total = float(lg.flight_times_s(terrain, legs_of(pairs), speed, climb, descent, follower=follower).sum())
+    total = float(lg.flight_times_s(terrain, legs_of(pairs, flown.ground_grid_m), speed, climb, descent,
+                                    follower=follower).sum())
     for ground, path in zip(flown.takeoffs, flown.paths):
         total += takeoff_time_s(path[0].alt_amsl_m - ground.alt_amsl_m, ground.climb_rate_mps)
     lasts = [path[-1] for path in flown.paths]
@@ -435,7 +437,8 @@ def turn_angles(terrain: Terrain, lat, lon, amsl, follow) -> np.ndarray:
     return np.where(both, horiz, full)
 
 
-def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list, *, turns: bool = True) -> dict:
+def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list, *, turns: bool = True,
+                ground_grid_m: float | None = None) -> dict:
     pts = _drop_repeats(list(path))
     out = {"clearance": np.zeros(0), "min_clearance": math.inf, "max_amsl": -math.inf, "max_turn": 0.0,
            "length": 0.0}
@@ -445,7 +448,7 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
         # Everything flown at one spot (take off, hover, land): a zero-length leg checks the spot itself.
         pts = [pts[0], pts[0]]
     pairs = list(zip(pts[:-1], pts[1:]))
-    legs = legs_of(pairs)
+    legs = legs_of(pairs, ground_grid_m)
     fig = lg.evaluate(terrain, legs)
     horiz = lg.horizontal_lengths_m(terrain, legs)
     amsl = np.array([p.alt_amsl_m for p in pts])
@@ -494,7 +497,7 @@ def _at(terrain: Terrain, legs, k, a: FlownPoint, b: FlownPoint, t: float, kind,
     lat = a.lat_deg + (b.lat_deg - a.lat_deg) * t
     lon = a.lon_deg + (b.lon_deg - a.lon_deg) * t
     z = legs.z0[k] + (legs.z1[k] - legs.z0[k]) * t
-    alt = float(terrain.height_at_latlon(lat, lon)) + z if legs.follow[k] else z
+    alt = float(lg.followed_ground_m(terrain, legs.ground_grid_m, lat, lon)) + z if legs.follow[k] else z
     seq = a.seq if t < 0.5 else b.seq
     return Violation(kind, seq, float(lat), float(lon), float(alt) if math.isfinite(alt) else None, float(margin),
                      unit, message, leg)
@@ -525,20 +528,27 @@ def _check_gradients(pairs, legs, horiz, terrain: Terrain, limits: Limits, vehic
                                 f"{speed:g} m/s and {rate:g} m/s the vehicle manages {can:.1f} m", (a.seq, b.seq)))
 
 
-def _check_loiter(loiter, terrain: Terrain, limits: Limits, viol: list) -> float:
+def _check_loiter(loiter, terrain: Terrain, limits: Limits, viol: list, ground_grid_m: float | None = None) -> float:
     """The conservative terrain anywhere within the loiter radius, against the loiter's lowest altitude.
 
-    Terrain frame: the vehicle circles at its AGL over the bilinear terrain, which within the disc is no lower
-    than the disc's lowest quad corner: that bound plus the AGL against the disc's highest quad corner."""
+    Terrain frame: the vehicle circles at its AGL over the ground it holds -- the bilinear terrain, no lower
+    than the disc's lowest quad corner, or ArduPilot's grid, no lower than the lowest grid point of the cells
+    the disc touches (:func:`nica_mission.ap_terrain.grid_range_m`): that bound plus the AGL against the disc's
+    highest quad corner; the highest such point (plus the AGL) against the ceiling."""
     p, radius = loiter.point, loiter.radius_m
     top, low = disc_terrain_bounds(terrain, p.lat_deg, p.lon_deg, radius)
-    if not (math.isfinite(top) and math.isfinite(low)):
+    high = top
+    if p.follows_terrain and ground_grid_m:
+        from ..ap_terrain import grid_range_m
+
+        low, high = grid_range_m(terrain, p.lat_deg, p.lon_deg, radius, ground_grid_m)
+    if not (math.isfinite(top) and math.isfinite(low) and math.isfinite(high)):
         viol.append(_violation("outside", p.seq, p, None, "",
                                f"the loiter circle (radius {radius:g} m) leaves the DTM"))
         return -math.inf
     if p.follows_terrain:
         clearance = low + p.alt_agl_m - top
-        highest = top + p.alt_agl_m
+        highest = high + p.alt_agl_m
     else:
         clearance = loiter.low_amsl_m - top
         highest = p.alt_amsl_m

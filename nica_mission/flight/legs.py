@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import ap_terrain as ap
 from ..terrain import Terrain
 from ..trajectory import segment_times_s
 
@@ -48,22 +49,39 @@ class Legs:
     lon1: np.ndarray
     z1: np.ndarray
     follow: np.ndarray
+    #: the ground terrain-following legs hold: None, the DTM; a spacing in metres, ArduPilot's AP_Terrain grid
+    #: of that TERRAIN_SPACING (:mod:`nica_mission.ap_terrain`)
+    ground_grid_m: float | None = None
 
     @classmethod
-    def chain(cls, lat, lon, amsl, agl, follow) -> "Legs":
+    def chain(cls, lat, lon, amsl, agl, follow, ground_grid_m: float | None = None) -> "Legs":
         """The legs of a polyline; ``follow`` (one bool per leg, or one for all) picks AGL or AMSL ends."""
         lat, lon = np.asarray(lat, float), np.asarray(lon, float)
         amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
         f = np.broadcast_to(np.asarray(follow, bool), (max(len(lat) - 1, 0),))
         z0 = np.where(f, agl[:-1], amsl[:-1])
         z1 = np.where(f, agl[1:], amsl[1:])
-        return cls(lat[:-1], lon[:-1], z0, lat[1:], lon[1:], z1, f.copy())
+        return cls(lat[:-1], lon[:-1], z0, lat[1:], lon[1:], z1, f.copy(), ground_grid_m)
 
     def __len__(self) -> int:
         return int(self.lat0.size)
 
     def take(self, k) -> "Legs":
-        return Legs(*(getattr(self, f)[k] for f in ("lat0", "lon0", "z0", "lat1", "lon1", "z1", "follow")))
+        return Legs(*(getattr(self, f)[k] for f in ("lat0", "lon0", "z0", "lat1", "lon1", "z1", "follow")),
+                    self.ground_grid_m)
+
+    def at(self, leg, t):
+        """(lat, lon) at fraction ``t`` of legs ``leg``: the straight latitude/longitude line, which ArduPilot
+        flies (AC_WPNav tracks a line in its flat-earth frame, linear in latitude and longitude)."""
+        return (self.lat0[leg] + (self.lat1 - self.lat0)[leg] * t, self.lon0[leg] + (self.lon1 - self.lon0)[leg] * t)
+
+
+def followed_ground_m(terrain: Terrain, ground_grid_m: float | None, lat_deg, lon_deg) -> np.ndarray:
+    """The ground a terrain-following vehicle holds at (lat, lon): the bilinear DTM, or ArduPilot's grid of
+    spacing ``ground_grid_m`` (:func:`nica_mission.ap_terrain.grid_height_m`; :attr:`Legs.ground_grid_m`)."""
+    if ground_grid_m:
+        return ap.grid_height_m(terrain, lat_deg, lon_deg, ground_grid_m)
+    return np.asarray(terrain.height_at_latlon(lat_deg, lon_deg), float)
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,8 +100,9 @@ class LegFigures:
         return float(self.clearance_m.min()) if self.clearance_m.size else math.inf
 
 
-def _crossings(a0, a1):
-    """(leg, t) of every integer value strictly between a0 and a1 (grid lines crossed), vectorised."""
+def _crossings(a0, a1, *, values: bool = False):
+    """(leg, t) of every integer value strictly between a0 and a1 (grid lines crossed), vectorised; with
+    ``values`` also the integer crossed."""
     lo, hi = np.minimum(a0, a1), np.maximum(a0, a1)
     n = np.maximum(0, np.ceil(hi) - 1 - np.floor(lo))
     n = np.where(np.isfinite(n), n, 0).astype(np.int64)
@@ -92,18 +111,63 @@ def _crossings(a0, a1):
     value = np.floor(lo)[leg] + 1 + k
     with np.errstate(invalid="ignore", divide="ignore"):
         t = (value - a0[leg]) / (a1 - a0)[leg]
-    return leg, t
+    return (leg, t, value) if values else (leg, t)
+
+
+def _grid_cuts(legs: Legs, k: np.ndarray, spacing_m: float):
+    """(leg, t) where legs ``k`` cross a degree line or a line of ArduPilot's terrain grid, vectorised.
+
+    North is linear along a leg (the latitude is); east is not quite (``Location::get_distance_NE`` scales it
+    by the cosine of the mean latitude, which changes along the leg): its crossings are refined by secant
+    steps to well below a micrometre."""
+    lat0, lat1, lon0, lon1 = legs.lat0[k], legs.lat1[k], legs.lon0[k], legs.lon1[k]
+    n = k.size
+    la, ta = _crossings(lat0, lat1)   # degree lines: the grid's corner changes
+    lo, to = _crossings(lon0, lon1)
+    sub = np.concatenate([np.arange(n), np.arange(n), la, lo])
+    t = np.concatenate([np.zeros(n), np.ones(n), ta, to])
+    order = np.lexsort((t, sub))
+    sub, t = sub[order], t[order]
+    same = sub[1:] == sub[:-1]
+    sl, sa, sb = sub[:-1][same], t[:-1][same], t[1:][same]
+    sm = 0.5 * (sa + sb)
+    ref_lat = ap.degree_corner((lat0[sl] + (lat1 - lat0)[sl] * sm) * 1e7)
+    ref_lon = ap.degree_corner((lon0[sl] + (lon1 - lon0)[sl] * sm) * 1e7)
+
+    def north_east(i, tt):
+        lat_e7 = (lat0[sl[i]] + (lat1 - lat0)[sl[i]] * tt) * 1e7
+        lon_e7 = (lon0[sl[i]] + (lon1 - lon0)[sl[i]] * tt) * 1e7
+        return ap.north_east_m(lat_e7, lon_e7, ref_lat[i], ref_lon[i])
+
+    all_i = np.arange(sl.size)
+    na, ea = north_east(all_i, sa)
+    nb, eb = north_east(all_i, sb)
+    i_n, tn = _crossings(na / spacing_m, nb / spacing_m)
+    i_e, te, ve = _crossings(ea / spacing_m, eb / spacing_m, values=True)
+    t_n = sa[i_n] + (sb - sa)[i_n] * tn
+    t_e = sa[i_e] + (sb - sa)[i_e] * te
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = ((eb - ea) / spacing_m / (sb - sa))[i_e]
+        for _ in range(3):
+            t_e = np.clip(t_e - (north_east(i_e, t_e)[1] / spacing_m - ve) / slope, sa[i_e], sb[i_e])
+    return (np.concatenate([k[la], k[lo], k[sl[i_n]], k[sl[i_e]]]), np.concatenate([ta, to, t_n, t_e]))
 
 
 def _pieces(terrain: Terrain, legs: Legs):
-    """Cut every leg at the grid lines it crosses: (leg, t_start, t_end, u0, v0, du, dv) per piece."""
+    """Cut every leg at the grid lines it crosses (the DTM's, and on terrain-following legs over ArduPilot's
+    grid that grid's and the degree lines): (leg, t_start, t_end, u0, v0, du, dv) per piece."""
     u0, v0 = (np.asarray(a, float) for a in terrain.pixel_from_latlon(legs.lat0, legs.lon0))
     u1, v1 = (np.asarray(a, float) for a in terrain.pixel_from_latlon(legs.lat1, legs.lon1))
     n = len(legs)
     lu, tu = _crossings(u0, u1)
     lv, tv = _crossings(v0, v1)
-    leg = np.concatenate([np.arange(n), np.arange(n), lu, lv])
-    t = np.concatenate([np.zeros(n), np.ones(n), tu, tv])
+    lg_, tg = (np.zeros(0, np.int64), np.zeros(0))
+    if legs.ground_grid_m and legs.follow.any():
+        lg_, tg = _grid_cuts(legs, np.flatnonzero(legs.follow), legs.ground_grid_m)
+        ok = np.isfinite(tg)
+        lg_, tg = lg_[ok], tg[ok]
+    leg = np.concatenate([np.arange(n), np.arange(n), lu, lv, lg_])
+    t = np.concatenate([np.zeros(n), np.ones(n), tu, tv, tg])
     order = np.lexsort((t, leg))
     leg, t = leg[order], t[order]
     same = leg[1:] == leg[:-1]
@@ -137,7 +201,11 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     if follow.any():
         k = np.flatnonzero(follow)
         lk = leg[k]
-        h = [terrain.height_at_pixel(u0[lk] + du[lk] * s, v0[lk] + dv[lk] * s) for s in (ta[k], tm[k], tb[k])]
+        if legs.ground_grid_m:
+            h, slack = _grid_piece_ground(terrain, legs, lk, ta[k], tb[k], legs.ground_grid_m)
+        else:
+            h = [terrain.height_at_pixel(u0[lk] + du[lk] * s, v0[lk] + dv[lk] * s) for s in (ta[k], tm[k], tb[k])]
+            slack = 0.0
         ga, gm, gb = h[0] + fa[k], h[1] + z0[k] + dz[k] * tm[k], h[2] + fb[k]
         # f(s) = ga + B s + A s^2 on s in [0, 1]: through the piece's ends and midpoint.
         A = 2.0 * (ga - 2.0 * gm + gb)
@@ -150,8 +218,8 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
         s_lo = np.where(lo_k == ga, 0.0, np.where(lo_k == gb, 1.0, sv))
         s_hi = np.where(hi_k == ga, 0.0, np.where(hi_k == gb, 1.0, sv))
         bad = ~np.isfinite(ga + gm + gb)
-        low[k] = np.where(bad, -np.inf, lo_k)
-        high[k] = np.where(bad, np.nan, hi_k)
+        low[k] = np.where(bad, -np.inf, lo_k - slack)
+        high[k] = np.where(bad, np.nan, hi_k + slack)
         s_low[k], s_high[k] = s_lo, s_hi
     margin = np.where(np.isfinite(top) & np.isfinite(low), low - top, -np.inf)
     i = _first_per_leg(margin, leg, n)
@@ -161,6 +229,30 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     top_leg = np.full(n, -np.inf)
     np.maximum.at(top_leg, leg, top)
     return LegFigures(margin[i], t_clear, high[j], t_max, top_leg)
+
+
+def _grid_piece_ground(terrain: Terrain, legs: Legs, lk, ta, tb, spacing_m: float):
+    """The ground held over ArduPilot's grid on pieces inside one grid cell each (module doc): at the start,
+    middle and end of each piece, the cell's bilinear patch along the chord of the piece's (fx, fy), and
+    ``slack``, the most the held ground departs from that parabola on the piece.
+
+    fx (north) is linear along a leg; fy (east) is quadratic to well within a micrometre per 100 m (the
+    cosine of the mean latitude changes with the latitude), so ``fy = chord + e(s)`` with ``|e| <= |c| / 4``,
+    ``c = 2 (fy0 - 2 fy_mid + fy1)``; the patch is linear in fy, so the ground departs by ``e`` times its fy
+    slope, at most ``max(|h01 - h00|, |h11 - h10|)``. On the shipped missions ``slack`` is below 1e-4 m."""
+    tm = 0.5 * (ta + tb)
+    ref_lat, ref_lon, ix, iy, _, _ = ap.locate(*legs.at(lk, tm), spacing_m)
+
+    def fractions(t):
+        lat, lon = legs.at(lk, t)
+        north, east = ap.north_east_m(lat * 1e7, lon * 1e7, ref_lat, ref_lon)
+        return north / spacing_m - ix, east / spacing_m - iy
+
+    (xa, ya), (_, ym), (xb, yb) = fractions(ta), fractions(tm), fractions(tb)
+    h = ap.cell_heights_m(terrain, ref_lat, ref_lon, ix, iy, spacing_m)
+    ground = [ap.bilinear(h, xa, ya), ap.bilinear(h, 0.5 * (xa + xb), 0.5 * (ya + yb)), ap.bilinear(h, xb, yb)]
+    slope_y = np.maximum(np.abs(h[2] - h[0]), np.abs(h[3] - h[1]))
+    return ground, 0.5 * np.abs(ya - 2.0 * ym + yb) * slope_y
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,6 +268,7 @@ class Samples:
     top_m: np.ndarray        # conservative terrain (quad maximum); NaN off the DTM
     alt_m: np.ndarray        # flown altitude AMSL
     leg_length_m: np.ndarray
+    followed_m: np.ndarray   # the ground terrain following holds (followed_ground_m); NaN on straight legs
 
 
 def horizontal_lengths_m(terrain: Terrain, legs: Legs) -> np.ndarray:
@@ -199,10 +292,14 @@ def sample(terrain: Terrain, legs: Legs, *, step_cells: float = 0.25, min_points
     ground = terrain.height_at_pixel(u, v)
     top = terrain.quad_max_at_pixel(u, v)
     z = legs.z0[leg] + (legs.z1 - legs.z0)[leg] * t
-    alt = np.where(legs.follow[leg], ground + z, z)
+    followed = np.full(leg.size, np.nan)
+    f = legs.follow[leg]
+    if f.any():
+        followed[f] = ground[f] if not legs.ground_grid_m else followed_ground_m(terrain, legs.ground_grid_m, lat[f], lon[f])
+    alt = np.where(f, followed + z, z)
     start = np.concatenate(([0.0], np.cumsum(length)[:-1]))
     return Samples(leg, t, start[leg] + length[leg] * t, lat, lon, ground, np.where(np.isfinite(top), top, np.nan),
-                   alt, length)
+                   alt, length, followed)
 
 
 def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | None = None):
@@ -312,10 +409,9 @@ def _followed_times_s(terrain: Terrain, legs: Legs, length, straight_s, climb, d
                       follower: TerrainFollower) -> np.ndarray:
     """Terrain-following legs as ArduCopter flies them (:class:`TerrainFollower`); ``straight_s`` is each
     leg's S-curve time for its change of height above the terrain alone."""
-    from ..ap_terrain import grid_height_m
-
     s = sample(terrain, legs, step_cells=follower.step_m / terrain.cell_size_m)
-    ground = grid_height_m(terrain, s.lat_deg, s.lon_deg, follower.grid_spacing_m)
+    ground = s.followed_m if legs.ground_grid_m == follower.grid_spacing_m else \
+        ap.grid_height_m(terrain, s.lat_deg, s.lon_deg, follower.grid_spacing_m)
     ground = np.where(np.isfinite(ground), ground, s.ground_m)   # a grid point off the DTM: the DTM
     same = s.leg[1:] == s.leg[:-1]
     per = s.leg[:-1]

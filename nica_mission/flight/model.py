@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .. import ap_terrain as ap
 from .. import mavlink as mv
 from ..errors import FormatError
 from ..terrain import Terrain
@@ -45,7 +46,8 @@ PLANE_LOITER_RADIUS_M = 60.0
 
 @dataclass(frozen=True)
 class FlownPoint:
-    """A point of the flown path: the vehicle is here at ``alt_amsl_m`` (``alt_agl_m`` above the bilinear DTM).
+    """A point of the flown path: the vehicle is here at ``alt_amsl_m`` (``alt_agl_m`` above the bilinear DTM;
+    in the terrain frame above the ground the vehicle holds, :func:`ground_grid_m`).
 
     ``frame`` says how the leg *into* this point is flown ("terrain" follows the terrain, "amsl" and "relative"
     are straight); ``speed_mps`` is the horizontal speed in force on that leg.
@@ -102,19 +104,28 @@ class FlownPath:
     autopilot: str
     vehicle_type: str
     home: tuple[float, float, float]
+    ground_grid_m: float | None = None          # what terrain following holds (:func:`ground_grid_m`)
     extra: dict = field(default_factory=dict, compare=False)
 
     def legs(self) -> tuple[Legs, list[tuple[FlownPoint, FlownPoint]]]:
         """Every flown leg of every polyline, as :class:`Legs`, and the (from, to) points of each."""
         pairs = [(a, b) for path in self.paths for a, b in zip(path[:-1], path[1:])]
-        return legs_of(pairs), pairs
+        return legs_of(pairs, self.ground_grid_m), pairs
 
 
-def legs_of(pairs) -> Legs:
-    """Legs for (from, to) point pairs: each flown as its destination's frame says."""
+def ground_grid_m(autopilot: str) -> float | None:
+    """The ground a terrain-frame leg holds: ArduPilot's own terrain grid (AP_Terrain at TERRAIN_SPACING 100 m,
+    its default, which ``rehearse`` sets; filled with the heights the terrain server sends:
+    :mod:`nica_mission.ap_terrain`), None (the DTM) for every other autopilot."""
+    return ap.DEFAULT_SPACING_M if autopilot == "ardupilot" else None
+
+
+def legs_of(pairs, ground_grid_m: float | None = None) -> Legs:
+    """Legs for (from, to) point pairs: each flown as its destination's frame says, terrain following over
+    the ground ``ground_grid_m`` names (:class:`Legs`)."""
     if not pairs:
         e = np.zeros(0)
-        return Legs(e, e, e, e, e, e, np.zeros(0, bool))
+        return Legs(e, e, e, e, e, e, np.zeros(0, bool), ground_grid_m)
     a = [p for p, _ in pairs]
     b = [q for _, q in pairs]
     follow = np.array([q.follows_terrain for q in b])
@@ -122,7 +133,7 @@ def legs_of(pairs) -> Legs:
     z1 = np.array([q.alt_agl_m if f else q.alt_amsl_m for q, f in zip(b, follow)], float)
     return Legs(np.array([p.lat_deg for p in a]), np.array([p.lon_deg for p in a]), np.nan_to_num(z0, nan=-1e9),
                 np.array([q.lat_deg for q in b]), np.array([q.lon_deg for q in b]), np.nan_to_num(z1, nan=-1e9),
-                follow)
+                follow, ground_grid_m)
 
 
 def changed_speeds(speeds: tuple, item, rules: mv.AutopilotRules) -> tuple:
@@ -191,7 +202,7 @@ def fly(mission, terrain: Terrain, *, vehicle_type: str | None = None, speed_mps
                      takeoffs=tuple(walk.takeoffs), jumps=tuple(walk.resolve_jumps()), loiters=tuple(walk.loiters),
                      problems=tuple(walk.problems), notes=tuple(walk.notes), n_items=len(mission.mission_items),
                      n_skipped=walk.skipped, autopilot=mission.autopilot, vehicle_type=walk.vehicle,
-                     home=tuple(mission.home))
+                     home=tuple(mission.home), ground_grid_m=walk.grid_m)
 
 
 class _Walk:
@@ -215,9 +226,16 @@ class _Walk:
         self.cur: FlownPoint | None = None   # None: on the ground
         self.in_flight = False
         self.calc_noted = False
+        self.grid_m = ground_grid_m(mission.autopilot)
 
     def ground(self, lat, lon) -> float:
         return float(self.t.height_at_latlon(lat, lon))
+
+    def followed_ground(self, lat, lon) -> float:
+        """The ground a terrain-frame altitude is above, where the vehicle holds it (:func:`ground_grid_m`)."""
+        if self.grid_m:
+            return float(ap.grid_height_m(self.t, lat, lon, self.grid_m))
+        return self.ground(lat, lon)
 
     def add(self, p: FlownPoint) -> None:
         if self.cur is None:
@@ -227,7 +245,8 @@ class _Walk:
         self.cur = p
 
     def point(self, seq, lat, lon, kind, z, role) -> FlownPoint:
-        amsl, agl = decode_altitude(kind, z, self.ground(lat, lon), self.m.home[2])
+        ground = self.followed_ground(lat, lon) if kind == "terrain" else self.ground(lat, lon)
+        amsl, agl = decode_altitude(kind, z, ground, self.m.home[2])
         return FlownPoint(seq, lat, lon, float(amsl), float(agl), kind, role, self.speed, self.climb, self.descent)
 
     def problem(self, kind, seq, p, message, margin=None, unit="") -> None:
