@@ -75,7 +75,7 @@ import numpy as np
 from .errors import MissionError, SpecError, TerrainError
 from .flight import legs as fl
 from .flight.checks import Limits, validate
-from .flight.model import decode_altitude
+from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m
 from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, LANDINGS, LOITERS, MAV_CMD_DO_CHANGE_SPEED,
                       MAV_CMD_DO_JUMP, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, STILL, TAKEOFFS, UNSUPPORTED, check_frame, command_name)
@@ -85,6 +85,10 @@ from .terrain import Terrain
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
 EXCESS_SAMPLE_CELLS = 1 / 32  # sampling of the excess figures: fine enough that floor and result compare
 _SAFETY_M = 0.001           # added to every requirement: float round-off never eats clearance
+#: the lowest (highest) held ground over ArduPilot's grid on a node interval is lowered (raised) by this: nodes
+#: sit on the 1e-7 degree grid, up to ~1 cm off the line a leg through them flies, where the held ground (slopes
+#: below 5 between 100 m grid points) differs
+_GRID_SLACK_M = 0.05
 _CLIMB_ROUNDING_M = 0.001   # item altitudes are rounded up to the mm: a leg may climb that much more
 _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs the chords legs are checked on
 _CEILING_SLACK_M = 0.01
@@ -147,7 +151,18 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     if bad.any():
         raise TerrainError(f"{source}: the route leaves the DTM {terrain.path or '(in memory)'} "
                            f"{where.at(int(np.argmax(bad)))}")
-    if frame == "terrain":
+    grid_m = _ground_grid_m(autopilot) if frame == "terrain" else None
+    if grid_m:
+        # ArduPilot holds its own terrain grid, not the DTM: the AGL each node needs over what it holds
+        held = fl.followed_ground_m(terrain, grid_m, nodes.lat, nodes.lon)
+        need, held_top = _terrain_frame_agl(terrain, nodes, held, clearance_m, grid_m=grid_m)
+        bad = ~(np.isfinite(held) & np.isfinite(need))
+        if bad.any():
+            raise TerrainError(f"{source}: the vehicle's terrain grid ({grid_m:g} m) around the route leaves the "
+                               f"DTM {terrain.path or '(in memory)'} {where.at(int(np.argmax(bad)))}")
+        required, base = held + need, held
+        walk_top = np.maximum(walk_top, held_top)
+    elif frame == "terrain":
         required = ground + _terrain_frame_agl(terrain, nodes, ground, clearance_m)
         base = ground
     else:
@@ -165,7 +180,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
                            f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
     lo = lower - base
     hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
-    idx, ell = _breakpoints(nodes, _Legs(nodes, terrain), lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
+    idx, ell = _breakpoints(nodes, _Legs(nodes, terrain, grid_m), lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
                             terrain_frame=frame == "terrain", top=walk_top if frame == "terrain" else None,
                             ceiling=c_eff, where=where, clearance_m=clearance_m)
 
@@ -186,7 +201,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
                     vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source)
-    flown = _flown_at_nodes(idx, amsl, ell, ground, frame)
+    flown = _flown_at_nodes(idx, amsl, ell, base if grid_m else ground, frame)
     floor_excess = excess_along(terrain, nodes.lat, nodes.lon, lower, lower - ground, "amsl",
                                 clearance_m)["mean_excess_m"]
     figures.update(floor_mean_excess_m=round(floor_excess, 2), route_points=len(nodes.vertex_index),
@@ -363,8 +378,13 @@ def _interval_envelope(terrain: Terrain, n: _Nodes) -> np.ndarray:
     return out
 
 
-def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearance_m: float) -> np.ndarray:
-    """Per node: AGL target keeping terrain + interpolated AGL >= conservative terrain + S_d on both sides."""
+def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearance_m: float, *,
+                       grid_m: float | None = None):
+    """Per node: AGL target keeping terrain + interpolated AGL >= conservative terrain + S_d on both sides.
+
+    ``grid_m``: over the ground an ArduPilot vehicle holds (its terrain grid, ``ground`` at the nodes), whose
+    lowest point on each interval is exact (:func:`fl.evaluate` of the interval flown at AGL 0, less
+    :data:`_GRID_SLACK_M`); returns the AGL and the highest held ground beside each node (for the ceiling)."""
     qmin = _quad_min_grid(terrain)
     interval = n.seg_k < n.seg_n  # the interval from this segment node to the next
     k = np.flatnonzero(interval)
@@ -375,14 +395,26 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
     tops = np.maximum.reduce(highs)
     q_low = np.minimum.reduce(lows)
     relief = np.maximum.reduce([h - lo for h, lo in zip(highs, lows)])
-    g0, g1 = ground[n.seg_global[k]], ground[n.seg_global[k] + 1]
-    # Bilinear terrain changes by at most the quad relief per cell in each axis along the interval.
-    t_low = np.maximum(np.minimum(g0, g1) - relief * (sub.seg_h + 2 * n.eps), q_low)
+    a, b = n.seg_global[k], n.seg_global[k] + 1
+    if grid_m:
+        zero = np.zeros(k.size)
+        fig = fl.evaluate(terrain, fl.Legs(n.lat[a], n.lon[a], zero, n.lat[b], n.lon[b], zero,
+                                           np.ones(k.size, bool), grid_m))
+        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M, np.nan)
+    else:
+        g0, g1 = ground[a], ground[b]
+        # Bilinear terrain changes by at most the quad relief per cell in each axis along the interval.
+        t_low = np.maximum(np.minimum(g0, g1) - relief * (sub.seg_h + 2 * n.eps), q_low)
     need = clearance_m + _SAFETY_M + tops - t_low
     agl = np.full(len(n.s), -np.inf)
-    np.maximum.at(agl, n.seg_global[k], need)
-    np.maximum.at(agl, n.seg_global[k] + 1, need)
-    return agl
+    np.maximum.at(agl, a, need)
+    np.maximum.at(agl, b, need)
+    if not grid_m:
+        return agl
+    top = np.full(len(n.s), -np.inf)
+    np.maximum.at(top, a, fig.max_alt_m + _GRID_SLACK_M)
+    np.maximum.at(top, b, fig.max_alt_m + _GRID_SLACK_M)
+    return agl, top
 
 
 def _subset(n: _Nodes, k) -> _Nodes:
@@ -450,8 +482,9 @@ def _ceil_mm(x):
 class _Legs:
     """Chord figures of candidate legs from one node: the distances the gradient checks use."""
 
-    def __init__(self, n: _Nodes, terrain: Terrain):
+    def __init__(self, n: _Nodes, terrain: Terrain, ground_grid_m: float | None = None):
         self.n, self.terrain, self.geod = n, terrain, _geod()
+        self.ground_grid_m = ground_grid_m
         self.half_cell_m = 0.5 * terrain.cell_size_m
 
     def chord_m(self, a: int, js) -> np.ndarray:
@@ -464,7 +497,8 @@ class _Legs:
         """Slopes of the bilinear terrain along a leg as the flight model differences them (every half cell,
         :func:`nica_mission.flight.legs.steepest_rise_fall_m`): ``(min, max, horizontal length)``."""
         n = self.n
-        legs = fl.Legs(*(np.array([x]) for x in (n.lat[a], n.lon[a], 0.0, n.lat[b], n.lon[b], 0.0, True)))
+        legs = fl.Legs(*(np.array([x]) for x in (n.lat[a], n.lon[a], 0.0, n.lat[b], n.lon[b], 0.0, True)),
+                       self.ground_grid_m)
         h = fl.horizontal_lengths_m(self.terrain, legs)
         rise, fall = fl.steepest_rise_fall_m(self.terrain, legs, h)
         return float(-fall[0] / h[0]), float(rise[0] / h[0]), float(h[0])
@@ -754,20 +788,22 @@ def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float,
     lat, lon, amsl, agl, decoded = mission_waypoints(mission, terrain)
     if decoded != frame:
         raise MissionError(f"the mission flies in the {decoded} frame, not {frame}")
-    fig = leg_figures(terrain, lat, lon, amsl, agl, frame, clearance_m)
+    fig = leg_figures(terrain, lat, lon, amsl, agl, frame, clearance_m,
+                      ground_grid_m=_ground_grid_m(mission.autopilot) if frame == "terrain" else None)
     fig["min_clearance_m"] = float(report.min_clearance_m)
     fig["flight_time_s"] = None if report.flight_time_s is None else round(report.flight_time_s, 1)
     return fig
 
 
 def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
-                sample_cells: float = EXCESS_SAMPLE_CELLS) -> dict:
+                sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None) -> dict:
     """Figures of any waypoint sequence flown in ``frame`` over ``terrain`` (also used for baselines), all from
     the flight model: the exact clearance of each leg (:func:`nica_mission.flight.legs.evaluate`), the mean
     and extreme excess over S_d of the sampled flown path, and each leg's steepest climb and descent."""
-    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain")
+    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m)
     fig = fl.evaluate(terrain, legs)
-    ex = excess_along(terrain, lat, lon, amsl, agl, frame, clearance_m, sample_cells=sample_cells)
+    ex = excess_along(terrain, lat, lon, amsl, agl, frame, clearance_m, sample_cells=sample_cells,
+                      ground_grid_m=ground_grid_m)
     dist = ex.pop("dist")
     h = fl.horizontal_lengths_m(terrain, legs)
     rise, fall = fl.steepest_rise_fall_m(terrain, legs, h)
@@ -789,10 +825,10 @@ def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: 
 
 
 def excess_along(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
-                 sample_cells: float = EXCESS_SAMPLE_CELLS) -> dict:
+                 sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None) -> dict:
     """Flown altitude minus the conservative terrain (quad maximum) minus S_d, sampled every ``sample_cells``
     cells along the legs as flown (:func:`nica_mission.flight.legs.sample`) and averaged over distance."""
-    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain")
+    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m)
     s = fl.sample(terrain, legs, step_cells=sample_cells)
     excess = s.alt_m - s.top_m - clearance_m
     same = s.leg[1:] == s.leg[:-1]

@@ -3,8 +3,8 @@
 Each emitted .plan is checked by a resampler written here from first principles: it reads the .plan JSON and
 the DTM with rasterio (not nica_mission's Terrain), samples every flown leg every 1/16 cell, reads the terrain
 both bilinearly between cell centres and as the nearest cell, applies the frame's meaning (AMSL; relative to
-the planned home; terrain frame: the vehicle flies the bilinear terrain plus the AGL target interpolated along
-the leg) and requires the altitude to clear the higher reading by S_d everywhere, the climb and descent
+the planned home; terrain frame: the vehicle flies the ground it holds -- for ArduPilot its terrain grid,
+independent.ApGrid, else the bilinear terrain -- plus the AGL target interpolated along the leg) and requires the altitude to clear the higher reading by S_d everywhere, the climb and descent
 gradients (over WGS84 ellipsoid distance) to stay within the limits, and the ceiling to hold. The lead's
 referee (tests/independent.py) and ``validate`` must pass too.
 """
@@ -21,7 +21,7 @@ from pyproj import Geod
 
 from conftest import REPO
 from nica_mission.cli import main
-from independent import Raster as RawDTM  # the one referee reading of the raw DTM
+from independent import FIRMWARE_ARDUPILOT, ApGrid, Raster as RawDTM  # the one referee reading of the raw DTM
 
 ROUTES = os.path.join(REPO, "tests", "data", "routes")
 DTM = os.path.join(REPO, "dtm")
@@ -50,6 +50,7 @@ def resample_check(plan_path, dtm_path, *, clearance_m, climb_gradient, descent_
     lon = np.array([it["params"][5] for it in nav], float)
     z = np.array([it["params"][6] for it in nav], float)
     raw = RawDTM(dtm_path)
+    grid = ApGrid(raw) if m["firmwareType"] == FIRMWARE_ARDUPILOT else None
     problems, worst = [], math.inf
     amsl_ends = []
     for k in range(len(nav) - 1):
@@ -62,7 +63,7 @@ def resample_check(plan_path, dtm_path, *, clearance_m, climb_gradient, descent_
             continue
         zz = z[k] + (z[k + 1] - z[k]) * t
         if frame == 10:
-            alt = bil + zz
+            alt = (bil if grid is None else grid.ground(la, lo)) + zz
         elif frame == 3:
             alt = zz + home_alt
         else:

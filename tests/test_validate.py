@@ -84,11 +84,16 @@ def test_qgc_mixed_frames_pass_and_do_commands_are_skipped(terrain):
 
 
 def test_frames_are_read_by_their_meaning(terrain):
-    """The same 3-D point written in each frame gives the same clearance."""
+    """The same 3-D point written in each frame gives the same clearance. ArduPilot's terrain frame is above
+    the ground the vehicle holds, its AP_Terrain grid (ap_terrain.py), not above the DTM."""
+    from nica_mission.ap_terrain import grid_height_m
+
     lat, lon = 35.79, 51.47
     g = float(terrain.height_at_latlon(lat, lon))
+    held = float(grid_height_m(terrain, lat, lon))
+    assert abs(held - g) > 0.01   # the two grounds differ here: the test tells them apart
     results = []
-    for frame, z in ((0, g + 400), (3, g + 400 - HOME[2]), (10, 400)):
+    for frame, z in ((0, g + 400), (3, g + 400 - HOME[2]), (10, 400 + g - held)):
         m = mission([item(22, 3, *HOME[:2], 400), item(16, frame, lat, lon, z), item(21, 3, lat, lon, 0)])
         rep = validate(m, terrain, Limits(clearance_m=100))
         assert rep.ok

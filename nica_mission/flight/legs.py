@@ -4,11 +4,13 @@ A leg runs straight in the DTM's pixel space (for the shipped geographic DTMs: t
 line) from its first end to its second. Its altitude is, as the autopilot flies it,
 
 * **straight** (MAV_FRAME_GLOBAL / _RELATIVE_ALT): linear between the end altitudes AMSL;
-* **terrain-following** (MAV_FRAME_GLOBAL_TERRAIN_ALT): the terrain under the vehicle (the DTM, bilinear
-  between cell centres: what the terrain server hands the vehicle) plus the AGL target interpolated linearly
-  between the ends (ArduPilot's AP_Mission / AC_WPNav with terrain altitudes). Its *time* is ArduCopter's
-  (:class:`TerrainFollower`): over the ground the vehicle holds, AP_Terrain's grid, at the pace its terrain
-  offset allows.
+* **terrain-following** (MAV_FRAME_GLOBAL_TERRAIN_ALT): the ground the vehicle holds under it plus the AGL
+  target interpolated linearly between the ends (ArduPilot's AP_Mission / AC_WPNav with terrain altitudes).
+  That ground is ArduPilot's own, when :attr:`Legs.ground_grid_m` says so: AP_Terrain's grid (TERRAIN_SPACING
+  metres), filled with the heights the terrain server sends and interpolated bilinearly within each grid cell
+  (:mod:`nica_mission.ap_terrain`), which lies metres below or above the DTM between its points; otherwise the
+  DTM, bilinear between cell centres. Its *time* is ArduCopter's (:class:`TerrainFollower`): over the ground
+  the vehicle holds, at the pace its terrain offset allows.
 
 The *conservative terrain* at a point is the highest corner of the DTM quad (square between four cell centres)
 holding it: it bounds both the bilinear and the nearest-cell reading of the DTM there. The quads are exactly the
@@ -16,6 +18,18 @@ patches of the bilinear interpolant, so a leg cut at every grid line it crosses 
 quad each; on a piece the conservative terrain is one number and the flown altitude is linear (straight) or a
 quadratic (terrain-following: a bilinear patch along a line), so the smallest clearance and the highest
 altitude of every piece, and of the leg, are found exactly (ends and the parabola's vertex), not sampled.
+
+Over ArduPilot's grid a terrain-following leg is also cut where it crosses a line of that grid or a whole
+degree of latitude or longitude (the grid's corner), so each piece lies in one DTM quad *and* one grid
+cell. Along the straight latitude/longitude line ArduPilot flies, the cell's north fraction is linear; the
+east fraction is not quite (``Location::get_distance_NE`` scales east by the cosine of the mean latitude,
+which changes along the leg): it departs from its chord by at most ``dE * tan(lat) * dlat / 8`` (dE: the
+piece's east extent, dlat its latitude change in radians): 0.14 mm for a piece across a whole 100 m cell at
+36 N. The proof takes the chord's parabola and widens it by that departure times the cell's east slope
+(:func:`_grid_piece_ground`; at most 8e-5 m on the shipped missions), so it stays a bound. Not modelled:
+ArduPilot's float32 offsets and 1e-7 degree positions move where the vehicle reads its grid by a few
+millimetres, as the DTM model ignores the same; the lag of AC_WPNav's terrain offset (:class:`TerrainFollower`)
+is a timing, not a clearance, figure here.
 """
 
 from __future__ import annotations
@@ -87,13 +101,15 @@ def followed_ground_m(terrain: Terrain, ground_grid_m: float | None, lat_deg, lo
 @dataclass(frozen=True, eq=False)
 class LegFigures:
     """Per leg: smallest height above the conservative terrain (``-inf``: off the DTM or over nodata), the leg
-    fraction where it occurs, the highest flown altitude AMSL and where, and the highest conservative terrain."""
+    fraction where it occurs, the highest flown altitude AMSL and where, the highest conservative terrain and
+    the lowest flown altitude AMSL (``-inf`` off the DTM)."""
 
     clearance_m: np.ndarray
     t_clearance: np.ndarray
     max_alt_m: np.ndarray
     t_max_alt: np.ndarray
     top_m: np.ndarray
+    min_alt_m: np.ndarray
 
     @property
     def min_clearance_m(self) -> float:
@@ -188,7 +204,7 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
-        return LegFigures(e, e, e, e, e)
+        return LegFigures(e, e, e, e, e, e)
     leg, ta, tb, u0, v0, du, dv = _pieces(terrain, legs)
     tm = 0.5 * (ta + tb)
     top = terrain.quad_max_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
@@ -228,7 +244,9 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     t_max = ta[j] + (tb[j] - ta[j]) * s_high[j]
     top_leg = np.full(n, -np.inf)
     np.maximum.at(top_leg, leg, top)
-    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg)
+    low_leg = np.full(n, np.inf)
+    np.minimum.at(low_leg, leg, low)
+    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, low_leg)
 
 
 def _grid_piece_ground(terrain: Terrain, legs: Legs, lk, ta, tb, spacing_m: float):
