@@ -103,15 +103,17 @@ def test_frames_are_read_by_their_meaning(terrain):
 
 def test_terrain_frame_follows_terrain_where_a_straight_leg_hits_it(terrain):
     """Across the ridge: a terrain-following leg clears the conservative terrain by its AGL less the largest
-    gap between the quad maximum and the bilinear terrain it follows (up to ~490 m on 30" GLOBE cells); the
-    same ends as a straight AMSL leg cut the ridge."""
+    gap between the quad maximum and the ground it follows (ArduPilot's terrain grid, ap_terrain.py; up to
+    ~490 m on 30" GLOBE cells); the same ends as a straight AMSL leg cut the ridge."""
+    from nica_mission.ap_terrain import grid_height_m
+
     a, b = (35.80, 51.42), (35.94, 51.42)
     items = lambda f, za, zb: [item(22, 3, *HOME[:2], 300), item(16, f, *a, za), item(16, f, *b, zb),
                                item(21, 3, *b, 0)]
     t = np.linspace(0.0, 1.0, 20001)
     lat, lon = a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t
     u, v = terrain.pixel_from_latlon(lat, lon)
-    gap = float(np.max(terrain.quad_max_at_pixel(u, v) - terrain.height_at_pixel(u, v)))
+    gap = float(np.max(terrain.quad_max_at_pixel(u, v) - grid_height_m(terrain, lat, lon)))
     assert gap > 100
     short = validate(mission(items(10, 300, 300)), terrain, Limits(clearance_m=200))
     bad = [v for v in short.violations if v.kind == "clearance"]

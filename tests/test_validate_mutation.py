@@ -40,9 +40,14 @@ def planned():
 
 
 def _z_for_agl(mission, terrain, item, lat, lon, agl):
-    """The item altitude, in the item's frame, that puts it ``agl`` metres above the DTM at (lat, lon)."""
+    """The item altitude, in the item's frame, that puts it ``agl`` metres above the DTM at (lat, lon); an
+    ArduPilot terrain-frame altitude is above the vehicle's own terrain grid (ap_terrain.py)."""
     ground = float(terrain.height_at_latlon(lat, lon))
     if item.frame in (10, 11):
+        if mission.autopilot == "ardupilot":
+            from nica_mission.ap_terrain import grid_height_m
+
+            return agl + ground - float(grid_height_m(terrain, lat, lon))
         return agl
     if item.frame in (3, 6):
         return ground + agl - mission.home[2]
