@@ -367,7 +367,7 @@ class TerrainFollower:
 
     accel_z_mps2: float = 1.0       # WPNAV_ACCEL_Z (100 cm/s/s)
     margin_m: float = 10.0          # WPNAV_TER_MARGIN
-    grid_spacing_m: float = 100.0   # TERRAIN_SPACING: the grid the vehicle follows
+    grid_spacing_m: float = ap.DEFAULT_SPACING_M   # TERRAIN_SPACING: the grid the vehicle follows
     step_m: float = 10.0            # the followed profile is differenced at this step
 
     def speeds_mps(self, track_mps, slope, climb_mps, descent_mps) -> np.ndarray:
