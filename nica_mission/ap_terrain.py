@@ -9,8 +9,10 @@ The grid is indexed from the integer-degree corner south-west of a location with
 ``Location::get_distance_NE`` (1e-7 degree = :data:`LOCATION_SCALING_FACTOR` m north; east scaled by the
 cosine of the mean latitude), ``TERRAIN_SPACING`` metres between points (100 by default); a point's
 location is ``Location::offset`` from that corner (AP_Terrain.cpp ``calculate_grid_info``,
-AP_Common/Location.cpp). The geometry is shared with the terrain server, so the heights the flight model
-reads here are the ones the vehicle was sent.
+AP_Common/Location.cpp). The geometry and the heights (:func:`served_heights_m`) are shared with the terrain
+server, so the ground the flight model flies and proves ArduPilot's terrain-frame legs over
+(:mod:`nica_mission.flight.legs`, cut at this grid's lines) is the one the vehicle was sent. On the shipped
+missions it lies up to 12 m below and 13 m above the DTM along the flown legs.
 """
 
 from __future__ import annotations
