@@ -122,3 +122,43 @@ def test_the_server_sends_what_the_flight_model_reads():
     for bit in (0, 9, 55):
         sent = np.array(block_heights(terrain, lat_e7, lon_e7, 100, bit), float)
         assert np.array_equal(sent, ap.served_heights_m(terrain, *_block_points_e7(lat_e7, lon_e7, 100, bit)))
+
+
+def test_a_leg_safe_over_the_dtm_but_not_over_the_held_ground_is_refused_by_both_referees(tmp_path):
+    """Where AP_Terrain's ground lies below the DTM, a terrain-frame leg proven over the DTM is not safe: the
+    gate and the independent referee (tests/independent.py, AP's grid from first principles) both say so."""
+    from dataclasses import replace as dc_replace
+
+    from independent import check_plan
+    from nica_mission.flight import Limits, validate
+    from nica_mission.flight.model import fly
+    from nica_mission.formats import write_mission
+    from nica_mission.mission import Waypoint, items_from_waypoints
+
+    terrain = open_terrain(DAMAVAND)
+    legs = _random_legs(np.random.default_rng(11), 200, 35.916, 52.115, 0.025)
+    zero = np.zeros(len(legs))
+    legs = lg.Legs(legs.lat0, legs.lon0, zero, legs.lat1, legs.lon1, zero, legs.follow, 100.0)
+    held, dtm = lg.evaluate(terrain, legs), lg.evaluate(terrain, replace(legs, ground_grid_m=None))
+    ok = np.isfinite(held.clearance_m) & np.isfinite(dtm.clearance_m)
+    worse = np.where(ok, held.clearance_m - dtm.clearance_m, np.inf)
+    i = int(np.argmin(worse))
+    assert worse[i] < -4.0, worse[i]
+    agl = 60.0 - float(dtm.clearance_m[i])   # 60 m above the conservative terrain over the DTM, at the least
+    a, b = (legs.lat0[i], legs.lon0[i]), (legs.lat1[i], legs.lon1[i])
+    g = float(terrain.height_at_latlon(*a))
+    wps = [Waypoint(*a, 0.0, agl), Waypoint(*a, 0.0, agl), Waypoint(*b, 0.0, agl)]
+    mission = items_from_waypoints(wps, frame="terrain", autopilot="ardupilot", vehicle_type="multirotor",
+                                   home=(*a, g), landing=(*b, float(terrain.height_at_latlon(*b))),
+                                   cruise_speed_mps=10.0, climb_rate_mps=2.0, descent_rate_mps=1.5, name="gap")
+    flown_legs, _ = fly(mission, terrain).legs()
+    over_dtm = lg.evaluate(terrain, dc_replace(flown_legs, ground_grid_m=None))
+    limit = 59.0
+    assert over_dtm.clearance_m[flown_legs.follow].min() >= limit + 0.9   # the terrain legs clear it over the DTM
+    rep = validate(mission, terrain, Limits(clearance_m=limit))
+    assert [v for v in rep.violations if v.kind == "clearance" and "terrain-following" in v.message], \
+        "the gate must fly ArduPilot over its grid"
+    path = tmp_path / "gap.plan"
+    write_mission(path, mission)
+    problems = check_plan(path, DAMAVAND, clearance_m=limit, max_turn_deg=180.0, ceiling_amsl_m=1e4)
+    assert any("clearance" in p for p in problems), problems
