@@ -7,8 +7,10 @@ pass through it alike, and the figures ``plan``, ``validate`` and ``follow`` pri
 Checks (``Violation.kind``)
 ---------------------------
 ``clearance`` (height above the conservative terrain -- the highest corner of the DTM quad under the vehicle
--- below the limit, along the whole flown path, in every frame; below 0 = into the terrain), ``outside`` (an
-item or a leg off the DTM or over nodata), ``ceiling`` (the highest flown altitude), ``turn`` (degrees, at
+-- below the limit, along the whole flown path, in every frame; below 0 = into the terrain; an ArduPilot
+terrain-frame leg flies over the ground the vehicle holds, its AP_Terrain grid: :func:`.model.ground_grid_m`),
+``outside`` (an item or a leg off the DTM or over nodata, or, over ArduPilot's grid, a leg whose grid cell
+reaches off it), ``ceiling`` (the highest flown altitude), ``turn`` (degrees, at
 interior points: horizontal between terrain-following legs, 3-D otherwise, as the planner measures it),
 ``climb`` / ``descent`` (the steepest altitude change of a leg against ``rate / speed`` times its horizontal
 length: the margin is the metres the vehicle falls short), ``takeoff``, ``unsupported`` (a command or frame
