@@ -146,14 +146,12 @@ def _grid_cuts(legs: Legs, k: np.ndarray, spacing_m: float):
     sub, t = sub[order], t[order]
     same = sub[1:] == sub[:-1]
     sl, sa, sb = sub[:-1][same], t[:-1][same], t[1:][same]
-    sm = 0.5 * (sa + sb)
-    ref_lat = ap.degree_corner((lat0[sl] + (lat1 - lat0)[sl] * sm) * 1e7)
-    ref_lon = ap.degree_corner((lon0[sl] + (lon1 - lon0)[sl] * sm) * 1e7)
+    mid_lat, mid_lon = legs.at(k[sl], 0.5 * (sa + sb))
+    ref_lat, ref_lon = ap.degree_corner(mid_lat * 1e7), ap.degree_corner(mid_lon * 1e7)
 
     def north_east(i, tt):
-        lat_e7 = (lat0[sl[i]] + (lat1 - lat0)[sl[i]] * tt) * 1e7
-        lon_e7 = (lon0[sl[i]] + (lon1 - lon0)[sl[i]] * tt) * 1e7
-        return ap.north_east_m(lat_e7, lon_e7, ref_lat[i], ref_lon[i])
+        lat, lon = legs.at(k[sl[i]], tt)
+        return ap.north_east_m(lat * 1e7, lon * 1e7, ref_lat[i], ref_lon[i])
 
     all_i = np.arange(sl.size)
     na, ea = north_east(all_i, sa)
@@ -254,8 +252,8 @@ def _grid_piece_ground(terrain: Terrain, legs: Legs, lk, ta, tb, spacing_m: floa
     middle and end of each piece, the cell's bilinear patch along the chord of the piece's (fx, fy), and
     ``slack``, the most the held ground departs from that parabola on the piece.
 
-    fx (north) is linear along a leg; fy (east) is quadratic to well within a micrometre per 100 m (the
-    cosine of the mean latitude changes with the latitude), so ``fy = chord + e(s)`` with ``|e| <= |c| / 4``,
+    fx (north) is linear along a leg; fy (east) is quadratic along a piece (the cosine of the mean latitude
+    changes with the latitude; the cubic term is a few nanometres per 100 m), so ``fy = chord + e(s)`` with ``|e| <= |c| / 4``,
     ``c = 2 (fy0 - 2 fy_mid + fy1)``; the patch is linear in fy, so the ground departs by ``e`` times its fy
     slope, at most ``max(|h01 - h00|, |h11 - h10|)``. On the shipped missions ``slack`` is below 1e-4 m."""
     tm = 0.5 * (ta + tb)
