@@ -253,9 +253,10 @@ def _grid_piece_ground(terrain: Terrain, legs: Legs, lk, ta, tb, spacing_m: floa
     ``slack``, the most the held ground departs from that parabola on the piece.
 
     fx (north) is linear along a leg; fy (east) is quadratic along a piece (the cosine of the mean latitude
-    changes with the latitude; the cubic term is a few nanometres per 100 m), so ``fy = chord + e(s)`` with ``|e| <= |c| / 4``,
-    ``c = 2 (fy0 - 2 fy_mid + fy1)``; the patch is linear in fy, so the ground departs by ``e`` times its fy
-    slope, at most ``max(|h01 - h00|, |h11 - h10|)``. On the shipped missions ``slack`` is below 1e-4 m."""
+    changes with the latitude; the cubic term is a few nanometres per 100 m), so ``fy = chord + e(s)`` with
+    ``|e| <= |c| / 4``, ``c = 2 (fy0 - 2 fy_mid + fy1)``; the patch is linear in fy, so the ground departs by
+    ``e`` times its fy slope, at most ``max(|h01 - h00|, |h11 - h10|)``. On the shipped missions ``slack`` is
+    below 1e-4 m."""
     tm = 0.5 * (ta + tb)
     ref_lat, ref_lon, ix, iy, _, _ = ap.locate(*legs.at(lk, tm), spacing_m)
 
