@@ -4,11 +4,13 @@ A leg runs straight in the DTM's pixel space (for the shipped geographic DTMs: t
 line) from its first end to its second. Its altitude is, as the autopilot flies it,
 
 * **straight** (MAV_FRAME_GLOBAL / _RELATIVE_ALT): linear between the end altitudes AMSL;
-* **terrain-following** (MAV_FRAME_GLOBAL_TERRAIN_ALT): the terrain under the vehicle (the DTM, bilinear
-  between cell centres: what the terrain server hands the vehicle) plus the AGL target interpolated linearly
-  between the ends (ArduPilot's AP_Mission / AC_WPNav with terrain altitudes). Its *time* is ArduCopter's
-  (:class:`TerrainFollower`): over the ground the vehicle holds, AP_Terrain's grid, at the pace its terrain
-  offset allows.
+* **terrain-following** (MAV_FRAME_GLOBAL_TERRAIN_ALT): the ground the vehicle holds under it plus the AGL
+  target interpolated linearly between the ends (ArduPilot's AP_Mission / AC_WPNav with terrain altitudes).
+  That ground is ArduPilot's own, when :attr:`Legs.ground_grid_m` says so: AP_Terrain's grid (TERRAIN_SPACING
+  metres), filled with the heights the terrain server sends and interpolated bilinearly within each grid cell
+  (:mod:`nica_mission.ap_terrain`), which lies metres below or above the DTM between its points; otherwise the
+  DTM, bilinear between cell centres. Its *time* is ArduCopter's (:class:`TerrainFollower`): over the ground
+  the vehicle holds, at the pace its terrain offset allows.
 
 The *conservative terrain* at a point is the highest corner of the DTM quad (square between four cell centres)
 holding it: it bounds both the bilinear and the nearest-cell reading of the DTM there. The quads are exactly the
@@ -18,6 +20,18 @@ quadratic (terrain-following: a bilinear patch along a line), so the smallest cl
 altitude of every piece, and of the leg, are found exactly (ends and the parabola's vertex), not sampled.
 The same pieces give the greatest height above the *lowest* corner of each quad, exactly: the upper edge of an
 altitude band (``max_agl_m``) is proven over the lowest plausible terrain, as clearance is over the highest.
+
+Over ArduPilot's grid a terrain-following leg is also cut where it crosses a line of that grid or a whole
+degree of latitude or longitude (the grid's corner), so each piece lies in one DTM quad *and* one grid
+cell. Along the straight latitude/longitude line ArduPilot flies, the cell's north fraction is linear; the
+east fraction is not quite (``Location::get_distance_NE`` scales east by the cosine of the mean latitude,
+which changes along the leg): it departs from its chord by at most ``dE * tan(lat) * dlat / 8`` (dE: the
+piece's east extent, dlat its latitude change in radians): 0.14 mm for a piece across a whole 100 m cell at
+36 N. The proof takes the chord's parabola and widens it by that departure times the cell's east slope
+(:func:`_grid_piece_ground`; at most 8e-5 m on the shipped missions), so it stays a bound. Not modelled:
+ArduPilot's float32 offsets and 1e-7 degree positions move where the vehicle reads its grid by a few
+millimetres, as the DTM model ignores the same; the lag of AC_WPNav's terrain offset (:class:`TerrainFollower`)
+is a timing, not a clearance, figure here.
 """
 
 from __future__ import annotations
@@ -27,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import ap_terrain as ap
 from ..terrain import Terrain
 from ..trajectory import segment_times_s
 
@@ -50,22 +65,39 @@ class Legs:
     lon1: np.ndarray
     z1: np.ndarray
     follow: np.ndarray
+    #: the ground terrain-following legs hold: None, the DTM; a spacing in metres, ArduPilot's AP_Terrain grid
+    #: of that TERRAIN_SPACING (:mod:`nica_mission.ap_terrain`)
+    ground_grid_m: float | None = None
 
     @classmethod
-    def chain(cls, lat, lon, amsl, agl, follow) -> "Legs":
+    def chain(cls, lat, lon, amsl, agl, follow, ground_grid_m: float | None = None) -> "Legs":
         """The legs of a polyline; ``follow`` (one bool per leg, or one for all) picks AGL or AMSL ends."""
         lat, lon = np.asarray(lat, float), np.asarray(lon, float)
         amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
         f = np.broadcast_to(np.asarray(follow, bool), (max(len(lat) - 1, 0),))
         z0 = np.where(f, agl[:-1], amsl[:-1])
         z1 = np.where(f, agl[1:], amsl[1:])
-        return cls(lat[:-1], lon[:-1], z0, lat[1:], lon[1:], z1, f.copy())
+        return cls(lat[:-1], lon[:-1], z0, lat[1:], lon[1:], z1, f.copy(), ground_grid_m)
 
     def __len__(self) -> int:
         return int(self.lat0.size)
 
     def take(self, k) -> "Legs":
-        return Legs(*(getattr(self, f)[k] for f in ("lat0", "lon0", "z0", "lat1", "lon1", "z1", "follow")))
+        return Legs(*(getattr(self, f)[k] for f in ("lat0", "lon0", "z0", "lat1", "lon1", "z1", "follow")),
+                    self.ground_grid_m)
+
+    def at(self, leg, t):
+        """(lat, lon) at fraction ``t`` of legs ``leg``: the straight latitude/longitude line, which ArduPilot
+        flies (AC_WPNav tracks a line in its flat-earth frame, linear in latitude and longitude)."""
+        return (self.lat0[leg] + (self.lat1 - self.lat0)[leg] * t, self.lon0[leg] + (self.lon1 - self.lon0)[leg] * t)
+
+
+def followed_ground_m(terrain: Terrain, ground_grid_m: float | None, lat_deg, lon_deg) -> np.ndarray:
+    """The ground a terrain-following vehicle holds at (lat, lon): the bilinear DTM, or ArduPilot's grid of
+    spacing ``ground_grid_m`` (:func:`nica_mission.ap_terrain.grid_height_m`; :attr:`Legs.ground_grid_m`)."""
+    if ground_grid_m:
+        return ap.grid_height_m(terrain, lat_deg, lon_deg, ground_grid_m)
+    return np.asarray(terrain.height_at_latlon(lat_deg, lon_deg), float)
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,7 +105,8 @@ class LegFigures:
     """Per leg: smallest height above the conservative terrain (``-inf``: off the DTM or over nodata), the leg
     fraction where it occurs, the highest flown altitude AMSL and where, the highest conservative terrain, and
     the greatest height above the *lowest* terrain (the lowest corner of each quad: what an altitude band's
-    upper edge, ``max_agl_m``, is proven against; ``+inf`` off the DTM) and where."""
+    upper edge, ``max_agl_m``, is proven against; ``+inf`` off the DTM) and where, and the lowest flown
+    altitude AMSL (``-inf`` off the DTM)."""
 
     clearance_m: np.ndarray
     t_clearance: np.ndarray
@@ -82,16 +115,17 @@ class LegFigures:
     top_m: np.ndarray
     max_agl_m: np.ndarray
     t_max_agl: np.ndarray
-    #: the lowest flown altitude AMSL of each leg (the airspace proof: over a no-fly volume's ceiling)
-    min_alt_m: np.ndarray | None = None
+    #: the lowest flown altitude AMSL of each leg (the airspace proof over a no-fly volume's ceiling; follow)
+    min_alt_m: np.ndarray
 
     @property
     def min_clearance_m(self) -> float:
         return float(self.clearance_m.min()) if self.clearance_m.size else math.inf
 
 
-def _crossings(a0, a1):
-    """(leg, t) of every integer value strictly between a0 and a1 (grid lines crossed), vectorised."""
+def _crossings(a0, a1, *, values: bool = False):
+    """(leg, t) of every integer value strictly between a0 and a1 (grid lines crossed), vectorised; with
+    ``values`` also the integer crossed."""
     lo, hi = np.minimum(a0, a1), np.maximum(a0, a1)
     n = np.maximum(0, np.ceil(hi) - 1 - np.floor(lo))
     n = np.where(np.isfinite(n), n, 0).astype(np.int64)
@@ -100,18 +134,61 @@ def _crossings(a0, a1):
     value = np.floor(lo)[leg] + 1 + k
     with np.errstate(invalid="ignore", divide="ignore"):
         t = (value - a0[leg]) / (a1 - a0)[leg]
-    return leg, t
+    return (leg, t, value) if values else (leg, t)
+
+
+def _grid_cuts(legs: Legs, k: np.ndarray, spacing_m: float):
+    """(leg, t) where legs ``k`` cross a degree line or a line of ArduPilot's terrain grid, vectorised.
+
+    North is linear along a leg (the latitude is); east is not quite (``Location::get_distance_NE`` scales it
+    by the cosine of the mean latitude, which changes along the leg): its crossings are refined by secant
+    steps to well below a micrometre."""
+    lat0, lat1, lon0, lon1 = legs.lat0[k], legs.lat1[k], legs.lon0[k], legs.lon1[k]
+    n = k.size
+    la, ta = _crossings(lat0, lat1)   # degree lines: the grid's corner changes
+    lo, to = _crossings(lon0, lon1)
+    sub = np.concatenate([np.arange(n), np.arange(n), la, lo])
+    t = np.concatenate([np.zeros(n), np.ones(n), ta, to])
+    order = np.lexsort((t, sub))
+    sub, t = sub[order], t[order]
+    same = sub[1:] == sub[:-1]
+    sl, sa, sb = sub[:-1][same], t[:-1][same], t[1:][same]
+    mid_lat, mid_lon = legs.at(k[sl], 0.5 * (sa + sb))
+    ref_lat, ref_lon = ap.degree_corner(mid_lat * 1e7), ap.degree_corner(mid_lon * 1e7)
+
+    def north_east(i, tt):
+        lat, lon = legs.at(k[sl[i]], tt)
+        return ap.north_east_m(lat * 1e7, lon * 1e7, ref_lat[i], ref_lon[i])
+
+    all_i = np.arange(sl.size)
+    na, ea = north_east(all_i, sa)
+    nb, eb = north_east(all_i, sb)
+    i_n, tn = _crossings(na / spacing_m, nb / spacing_m)
+    i_e, te, ve = _crossings(ea / spacing_m, eb / spacing_m, values=True)
+    t_n = sa[i_n] + (sb - sa)[i_n] * tn
+    t_e = sa[i_e] + (sb - sa)[i_e] * te
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = ((eb - ea) / spacing_m / (sb - sa))[i_e]
+        for _ in range(3):
+            t_e = np.clip(t_e - (north_east(i_e, t_e)[1] / spacing_m - ve) / slope, sa[i_e], sb[i_e])
+    return (np.concatenate([k[la], k[lo], k[sl[i_n]], k[sl[i_e]]]), np.concatenate([ta, to, t_n, t_e]))
 
 
 def _pieces(terrain: Terrain, legs: Legs):
-    """Cut every leg at the grid lines it crosses: (leg, t_start, t_end, u0, v0, du, dv) per piece."""
+    """Cut every leg at the grid lines it crosses (the DTM's, and on terrain-following legs over ArduPilot's
+    grid that grid's and the degree lines): (leg, t_start, t_end, u0, v0, du, dv) per piece."""
     u0, v0 = (np.asarray(a, float) for a in terrain.pixel_from_latlon(legs.lat0, legs.lon0))
     u1, v1 = (np.asarray(a, float) for a in terrain.pixel_from_latlon(legs.lat1, legs.lon1))
     n = len(legs)
     lu, tu = _crossings(u0, u1)
     lv, tv = _crossings(v0, v1)
-    leg = np.concatenate([np.arange(n), np.arange(n), lu, lv])
-    t = np.concatenate([np.zeros(n), np.ones(n), tu, tv])
+    lg_, tg = (np.zeros(0, np.int64), np.zeros(0))
+    if legs.ground_grid_m and legs.follow.any():
+        lg_, tg = _grid_cuts(legs, np.flatnonzero(legs.follow), legs.ground_grid_m)
+        ok = np.isfinite(tg)
+        lg_, tg = lg_[ok], tg[ok]
+    leg = np.concatenate([np.arange(n), np.arange(n), lu, lv, lg_])
+    t = np.concatenate([np.zeros(n), np.ones(n), tu, tv, tg])
     order = np.lexsort((t, leg))
     leg, t = leg[order], t[order]
     same = leg[1:] == leg[:-1]
@@ -132,7 +209,7 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
-        return LegFigures(e, e, e, e, e, e, e)
+        return LegFigures(e, e, e, e, e, e, e, e)
     leg, ta, tb, u0, v0, du, dv = _pieces(terrain, legs)
     tm = 0.5 * (ta + tb)
     top = terrain.quad_max_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
@@ -146,7 +223,11 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     if follow.any():
         k = np.flatnonzero(follow)
         lk = leg[k]
-        h = [terrain.height_at_pixel(u0[lk] + du[lk] * s, v0[lk] + dv[lk] * s) for s in (ta[k], tm[k], tb[k])]
+        if legs.ground_grid_m:
+            h, slack = _grid_piece_ground(terrain, legs, lk, ta[k], tb[k], legs.ground_grid_m)
+        else:
+            h = [terrain.height_at_pixel(u0[lk] + du[lk] * s, v0[lk] + dv[lk] * s) for s in (ta[k], tm[k], tb[k])]
+            slack = 0.0
         ga, gm, gb = h[0] + fa[k], h[1] + z0[k] + dz[k] * tm[k], h[2] + fb[k]
         # f(s) = ga + B s + A s^2 on s in [0, 1]: through the piece's ends and midpoint.
         A = 2.0 * (ga - 2.0 * gm + gb)
@@ -159,8 +240,8 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
         s_lo = np.where(lo_k == ga, 0.0, np.where(lo_k == gb, 1.0, sv))
         s_hi = np.where(hi_k == ga, 0.0, np.where(hi_k == gb, 1.0, sv))
         bad = ~np.isfinite(ga + gm + gb)
-        low[k] = np.where(bad, -np.inf, lo_k)
-        high[k] = np.where(bad, np.nan, hi_k)
+        low[k] = np.where(bad, -np.inf, lo_k - slack)
+        high[k] = np.where(bad, np.nan, hi_k + slack)
         s_low[k], s_high[k] = s_lo, s_hi
     margin = np.where(np.isfinite(top) & np.isfinite(low), low - top, -np.inf)
     i = _first_per_leg(margin, leg, n)
@@ -179,6 +260,31 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, above_low[m], t_agl, low_leg)
 
 
+def _grid_piece_ground(terrain: Terrain, legs: Legs, lk, ta, tb, spacing_m: float):
+    """The ground held over ArduPilot's grid on pieces inside one grid cell each (module doc): at the start,
+    middle and end of each piece, the cell's bilinear patch along the chord of the piece's (fx, fy), and
+    ``slack``, the most the held ground departs from that parabola on the piece.
+
+    fx (north) is linear along a leg; fy (east) is quadratic along a piece (the cosine of the mean latitude
+    changes with the latitude; the cubic term is a few nanometres per 100 m), so ``fy = chord + e(s)`` with
+    ``|e| <= |c| / 4``, ``c = 2 (fy0 - 2 fy_mid + fy1)``; the patch is linear in fy, so the ground departs by
+    ``e`` times its fy slope, at most ``max(|h01 - h00|, |h11 - h10|)``. On the shipped missions ``slack`` is
+    below 1e-4 m."""
+    tm = 0.5 * (ta + tb)
+    ref_lat, ref_lon, ix, iy, _, _ = ap.locate(*legs.at(lk, tm), spacing_m)
+
+    def fractions(t):
+        lat, lon = legs.at(lk, t)
+        north, east = ap.north_east_m(lat * 1e7, lon * 1e7, ref_lat, ref_lon)
+        return north / spacing_m - ix, east / spacing_m - iy
+
+    (xa, ya), (_, ym), (xb, yb) = fractions(ta), fractions(tm), fractions(tb)
+    h = ap.cell_heights_m(terrain, ref_lat, ref_lon, ix, iy, spacing_m)
+    ground = [ap.bilinear(h, xa, ya), ap.bilinear(h, 0.5 * (xa + xb), 0.5 * (ya + yb)), ap.bilinear(h, xb, yb)]
+    slope_y = np.maximum(np.abs(h[2] - h[0]), np.abs(h[3] - h[1]))
+    return ground, 0.5 * np.abs(ya - 2.0 * ym + yb) * slope_y
+
+
 @dataclass(frozen=True, eq=False)
 class Samples:
     """The flown path sampled along its legs (for figures, profiles and mean excesses, never for proofs)."""
@@ -192,6 +298,7 @@ class Samples:
     top_m: np.ndarray        # conservative terrain (quad maximum); NaN off the DTM
     alt_m: np.ndarray        # flown altitude AMSL
     leg_length_m: np.ndarray
+    followed_m: np.ndarray   # the ground terrain following holds (followed_ground_m); NaN on straight legs
 
 
 def horizontal_lengths_m(terrain: Terrain, legs: Legs) -> np.ndarray:
@@ -215,10 +322,14 @@ def sample(terrain: Terrain, legs: Legs, *, step_cells: float = 0.25, min_points
     ground = terrain.height_at_pixel(u, v)
     top = terrain.quad_max_at_pixel(u, v)
     z = legs.z0[leg] + (legs.z1 - legs.z0)[leg] * t
-    alt = np.where(legs.follow[leg], ground + z, z)
+    followed = np.full(leg.size, np.nan)
+    f = legs.follow[leg]
+    if f.any():
+        followed[f] = ground[f] if not legs.ground_grid_m else followed_ground_m(terrain, legs.ground_grid_m, lat[f], lon[f])
+    alt = np.where(f, followed + z, z)
     start = np.concatenate(([0.0], np.cumsum(length)[:-1]))
     return Samples(leg, t, start[leg] + length[leg] * t, lat, lon, ground, np.where(np.isfinite(top), top, np.nan),
-                   alt, length)
+                   alt, length, followed)
 
 
 def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | None = None):
@@ -268,7 +379,7 @@ class TerrainFollower:
 
     accel_z_mps2: float = 1.0       # WPNAV_ACCEL_Z (100 cm/s/s)
     margin_m: float = 10.0          # WPNAV_TER_MARGIN
-    grid_spacing_m: float = 100.0   # TERRAIN_SPACING: the grid the vehicle follows
+    grid_spacing_m: float = ap.DEFAULT_SPACING_M   # TERRAIN_SPACING: the grid the vehicle follows
     step_m: float = 10.0            # the followed profile is differenced at this step
 
     def speeds_mps(self, track_mps, slope, climb_mps, descent_mps) -> np.ndarray:
@@ -328,10 +439,9 @@ def _followed_times_s(terrain: Terrain, legs: Legs, length, straight_s, climb, d
                       follower: TerrainFollower) -> np.ndarray:
     """Terrain-following legs as ArduCopter flies them (:class:`TerrainFollower`); ``straight_s`` is each
     leg's S-curve time for its change of height above the terrain alone."""
-    from ..ap_terrain import grid_height_m
-
     s = sample(terrain, legs, step_cells=follower.step_m / terrain.cell_size_m)
-    ground = grid_height_m(terrain, s.lat_deg, s.lon_deg, follower.grid_spacing_m)
+    ground = s.followed_m if legs.ground_grid_m == follower.grid_spacing_m else \
+        ap.grid_height_m(terrain, s.lat_deg, s.lon_deg, follower.grid_spacing_m)
     ground = np.where(np.isfinite(ground), ground, s.ground_m)   # a grid point off the DTM: the DTM
     same = s.leg[1:] == s.leg[:-1]
     per = s.leg[:-1]
