@@ -39,18 +39,8 @@ class FreeJoins(PlanningProblem):
         self.upper = np.ones(self.lower.size)
 
     def control_points(self, U):
-        U = np.asarray(U, dtype=np.float64).reshape(-1, self.lower.size)
-        b = self.box
-        inner = U[:, :3 * self._n_inner].reshape(-1, self._n_inner, 3).copy()
-        inner[..., 0] = b.x_min_m + inner[..., 0] * (b.x_max_m - b.x_min_m)
-        inner[..., 1] = b.y_min_m + inner[..., 1] * (b.y_max_m - b.y_min_m)
-        inner[..., 2] = self.z_low_m + inner[..., 2] * (self.ceiling_amsl_m - self.z_low_m)
+        inner, via = self.decode(U)
         n = inner.shape[0]
-        via = np.broadcast_to(self.via_local, (n, *self.via_local.shape)).copy()
-        free = np.flatnonzero(self._via_free)
-        if free.size:
-            lo, hi = self._via_z_range[free, 0], self._via_z_range[free, 1]
-            via[:, free, 2] = lo + U[:, 3 * self._n_inner:] * (hi - lo)
         stops = [np.broadcast_to(self.launch_local, (n, 1, 3))] + [via[:, j:j + 1] for j in range(self.pieces - 1)]
         parts = []
         for j in range(self.pieces):

@@ -411,25 +411,33 @@ class PlanningProblem:
         return u.ravel()
 
     # ----- decoding ------------------------------------------------------------------------------------
-    def control_points(self, U: np.ndarray) -> np.ndarray:
-        """Decision vectors (pop, dim) -> the control polygon (pop, pieces (k + 1) + 1, 3), local metres, z AMSL:
-        piece j's control points at j (k + 1) .. (j + 1)(k + 1) (module docstring; k + 2 points for one piece)."""
+    def decode(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Decision vectors (pop, dim) -> the free control points (pop, n_inner, 3) in local metres (z AMSL),
+        scaled from the unit box to the search box and altitude range, and the via points (pop, m, 3) with
+        their free altitudes scaled into their ranges (the vector's tail)."""
         U = np.asarray(U, dtype=np.float64).reshape(-1, self.lower.size)
         b = self.box
         inner = U[:, :3 * self._n_inner].reshape(-1, self._n_inner, 3).copy()
         inner[..., 0] = b.x_min_m + inner[..., 0] * (b.x_max_m - b.x_min_m)
         inner[..., 1] = b.y_min_m + inner[..., 1] * (b.y_max_m - b.y_min_m)
         inner[..., 2] = self.z_low_m + inner[..., 2] * (self.ceiling_amsl_m - self.z_low_m)
+        via = np.broadcast_to(self.via_local, (inner.shape[0], *self.via_local.shape)).copy()
+        free = np.flatnonzero(self._via_free)
+        if free.size:
+            lo, hi = self._via_z_range[free, 0], self._via_z_range[free, 1]
+            via[:, free, 2] = lo + U[:, 3 * self._n_inner:] * (hi - lo)
+        return inner, via
+
+    def control_points(self, U: np.ndarray) -> np.ndarray:
+        """Decision vectors (pop, dim) -> the control polygon (pop, pieces (k + 1) + 1, 3), local metres, z AMSL:
+        piece j's control points at j (k + 1) .. (j + 1)(k + 1) (module docstring; k + 2 points for one piece)."""
+        inner, via = self.decode(U)
         n = inner.shape[0]
         start = np.broadcast_to(self.launch_local, (n, 1, 3))
         end = np.broadcast_to(self.landing_local, (n, 1, 3))
         if self.pieces == 1:
             return np.concatenate([start, inner, end], axis=1)
-        via = np.broadcast_to(self.via_local, (n, *self.via_local.shape)).copy()
-        free = np.flatnonzero(self._via_free)
-        if free.size:
-            lo, hi = self._via_z_range[free, 0], self._via_z_range[free, 1]
-            via[:, free, 2] = lo + U[:, 3 * self._n_inner:] * (hi - lo)
+        b = self.box
         parts, used = [start, inner[:, :self.k]], self.k
         low = np.array([b.x_min_m, b.y_min_m, self.z_low_m])
         high = np.array([b.x_max_m, b.y_max_m, self.ceiling_amsl_m])

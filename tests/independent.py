@@ -113,27 +113,27 @@ class Raster:
         """max(bilinear, nearest-cell) height at each point; NaN off the raster."""
         return np.maximum(*self.read(lat, lon))
 
-    def conservative(self, lat, lon):
-        """The highest of the four cell centres around each point (edge cells repeated over the rim)."""
+    def _corners(self, lat, lon):
+        """The four cell centres around each point (edge cells repeated over the rim), stacked, and whether
+        each point is on the raster."""
         col, row = self.inv @ (np.asarray(lon, float), np.asarray(lat, float))
         fu, fv = np.asarray(col) - 0.5, np.asarray(row) - 0.5
         j0 = np.clip(np.floor(fu).astype(int), -1, self.cols - 1)
         i0 = np.clip(np.floor(fv).astype(int), -1, self.rows - 1)
-        tops = [self.h[np.clip(i0 + di, 0, self.rows - 1), np.clip(j0 + dj, 0, self.cols - 1)]
-                for di in (0, 1) for dj in (0, 1)]
+        corners = np.stack([self.h[np.clip(i0 + di, 0, self.rows - 1), np.clip(j0 + dj, 0, self.cols - 1)]
+                            for di in (0, 1) for dj in (0, 1)])
         inside = (col >= 0) & (col <= self.cols) & (row >= 0) & (row <= self.rows)
-        return np.where(inside, np.max(tops, axis=0), np.nan)
+        return corners, inside
+
+    def conservative(self, lat, lon):
+        """The highest of the four cell centres around each point; NaN off the raster."""
+        corners, inside = self._corners(lat, lon)
+        return np.where(inside, corners.max(axis=0), np.nan)
 
     def lowest(self, lat, lon):
         """The lowest of the four cell centres around each point (what an upper AGL limit is judged over)."""
-        col, row = self.inv @ (np.asarray(lon, float), np.asarray(lat, float))
-        fu, fv = np.asarray(col) - 0.5, np.asarray(row) - 0.5
-        j0 = np.clip(np.floor(fu).astype(int), -1, self.cols - 1)
-        i0 = np.clip(np.floor(fv).astype(int), -1, self.rows - 1)
-        lows = [self.h[np.clip(i0 + di, 0, self.rows - 1), np.clip(j0 + dj, 0, self.cols - 1)]
-                for di in (0, 1) for dj in (0, 1)]
-        inside = (col >= 0) & (col <= self.cols) & (row >= 0) & (row <= self.rows)
-        return np.where(inside, np.min(lows, axis=0), np.nan)
+        corners, inside = self._corners(lat, lon)
+        return np.where(inside, corners.min(axis=0), np.nan)
 
 
 def nav_points(plan_path):
