@@ -220,38 +220,46 @@ def test_arducopter_honours_do_change_speed_ground_climb_and_descent(arducopter_
 
 
 @pytest.fixture(scope="module")
-def default_flight(tmp_path_factory):
-    """``nica-mission rehearse`` of the default mission (terrain frame) at speed-up 20, flown once: about 4-6
-    minutes of wall time (4,458 s planned, about 4,540 s flown)."""
+def terrain_frame_flight(tmp_path_factory):
+    """``nica-mission rehearse missions/damavand.toml`` (terrain frame) at speed-up 20, flown once: about 1 minute
+    of wall time (695 s planned, about 720 s flown).
+
+    Damavand proves what the default mission's flight (about 4 minutes) would: it is a shipped terrain-frame
+    ArduCopter mission, and the one where ArduCopter's terrain-following pace (flight/legs.py TerrainFollower)
+    matters most: before the flight model had it, damavand flew +30 % over the plan and the default mission
+    +17 % (issue 10's closing note). The default mission is flown, with every other shipped multirotor mission
+    in both frames, by benchmarks/rehearse.py (the README's table)."""
     from nica_mission.mission import build_mission
     from nica_mission.planner import plan
     from nica_mission.spec import load_spec
 
-    spec_path = os.path.join(REPO, "missions", "north_tehran.toml")
-    home = build_mission(plan(load_spec(spec_path))).home
-    folder = tmp_path_factory.mktemp("default_flight")
+    spec_path = os.path.join(REPO, "missions", "damavand.toml")
+    spec = load_spec(spec_path)
+    assert spec.output.frame == "terrain" and spec.output.autopilot == "ardupilot"
+    home = build_mission(plan(spec)).home
+    folder = tmp_path_factory.mktemp("terrain_frame_flight")
     track, png = folder / "track.csv", folder / "profile.png"
     s = sitl.start_arducopter(home)
     try:
         r = _cli("rehearse", spec_path, "--connect", s.url, "--speedup", "20", "-o", str(track), "--plot", str(png),
-                 "--json", timeout=1200)
+                 "--json", timeout=600)
     finally:
         s.stop()
     assert r.returncode in (0, 1), r.stderr
     return json.loads(r.stdout), r.returncode, track, png
 
 
-def test_rehearse_flies_the_default_mission_clear_of_the_conservative_terrain(default_flight):
+def test_rehearse_flies_a_terrain_frame_mission_clear_of_the_conservative_terrain(terrain_frame_flight):
     """Done-when of issues 9 and 10: 0 segments of the flown track below S_d over the conservative terrain."""
-    out, code, track, png = default_flight
+    out, code, track, png = terrain_frame_flight
     assert track.read_text().startswith("time_s,time_boot_ms,seq,") and png.read_bytes()[:4] == b"\x89PNG"
     assert out["completed"], out
     assert out["segments_below"] == 0 and out["min_flown_clearance_m"] >= out["clearance_limit_m"], out
 
 
-def test_rehearse_flies_the_default_mission_within_10_percent_of_the_planned_time(default_flight):
-    """Done-when of issue 10 for the default mission (terrain frame): the flight model's time, with ArduCopter's
-    terrain-following pace (flight/legs.py TerrainFollower), is what the real autopilot flies."""
-    out, code, _, _ = default_flight
+def test_rehearse_flies_a_terrain_frame_mission_within_10_percent_of_the_planned_time(terrain_frame_flight):
+    """Done-when of issue 10 in the terrain frame: the flight model's time, with ArduCopter's terrain-following
+    pace (flight/legs.py TerrainFollower), is what the real autopilot flies, on the steepest shipped mission."""
+    out, code, _, _ = terrain_frame_flight
     assert abs(out["time_error"]) <= 0.10, out
     assert code == 0
