@@ -13,13 +13,34 @@ DEFAULT_DTM = os.path.join(REPO, "dtm", "north_tehran_globe30s.tif")
 
 
 @pytest.fixture(scope="session")
-def default_mission():
-    """The shipped north Tehran mission, planned once per test session (about 1.5 s)."""
-    from nica_mission.mission import build_mission
+def planned():
+    """``planned(spec_path, **output)`` -> :class:`nica_mission.planner.PlanResult` of the spec with its
+    ``[output]`` replaced by ``output`` (e.g. ``frame="amsl", autopilot="ardupilot"``), planned once per test
+    session: the planner is deterministic for a seed (tests/test_plan_cli.py), a PlanResult is frozen, and the
+    modules that need the same plan (SITL transfers, the mutation test, the PX4 rigs) share it."""
     from nica_mission.planner import plan
     from nica_mission.spec import load_spec
 
-    return build_mission(plan(load_spec(DEFAULT_SPEC)))
+    cache = {}
+
+    def get(spec_path: str, **output):
+        spec = load_spec(spec_path)
+        if output:
+            spec = spec.replace("output", **output)
+        key = (os.path.abspath(spec_path), spec.output.frame, spec.output.autopilot)
+        if key not in cache:
+            cache[key] = plan(spec)
+        return cache[key]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def default_mission(planned):
+    """The shipped north Tehran mission, planned once per test session (about 1.5 s)."""
+    from nica_mission.mission import build_mission
+
+    return build_mission(planned(DEFAULT_SPEC))
 
 
 def synthetic_mission(n_waypoints: int, *, autopilot: str = "ardupilot", frame: str = "terrain",

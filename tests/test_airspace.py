@@ -213,14 +213,13 @@ def test_upload_sends_the_zones_as_the_vehicles_fence(tmp_path, capsys):
     assert len(back.mission_items) == len(mission.mission_items)
 
 
-def test_conversion_refuses_a_curve_through_a_zone_naming_it():
+def test_conversion_refuses_a_curve_through_a_zone_naming_it(planned):
     """The conversion's own proof: the default mission's curve crosses the no-fly circle; splitting its legs
     cannot help (the curve itself is inside), so it refuses, naming the zone and where."""
     from nica_mission.errors import MissionError
     from nica_mission.mission import build_waypoints
-    from nica_mission.planner import plan
 
-    result = plan(load_spec(DEFAULT))
+    result = planned(DEFAULT)
     c, o = result.spec.constraints, result.spec.output
     with pytest.raises(MissionError, match=r"enters restricted circle R1 .* near 35\.\d+, 51\.\d+"):
         build_waypoints(result.trajectory, result.terrain, frame=o.frame, clearance_m=c.clearance_m,

@@ -24,17 +24,15 @@ SPEEDUP = 5.0
 
 
 @pytest.fixture(scope="module")
-def short_px4_mission():
+def short_px4_mission(planned):
     """The first 30 % of the shipped PX4 mission's first leg (a piece of a proven leg), landing below its end.
 
     Returns (mission, spec, terrain, planned_s, landing ground height).
     """
     from nica_mission.mission import build_mission
-    from nica_mission.planner import plan
-    from nica_mission.spec import load_spec
 
-    spec = load_spec(os.path.join(MISSIONS, "white_mountains.toml"))
-    result = plan(spec)
+    result = planned(os.path.join(MISSIONS, "white_mountains.toml"))
+    spec = result.spec
     full = build_mission(result)
     a, b = full.metadata["waypoints"][:2]
     f = 0.3

@@ -26,14 +26,11 @@ OPTIONS = LinkOptions(heartbeat_timeout_s=20.0)
 
 
 @pytest.fixture(scope="module")
-def px4_missions():
-    """{frame: Mission}: the shipped PX4 mission planned once, built in the frames PX4 takes."""
+def px4_missions(planned):
+    """{frame: Mission}: the shipped PX4 mission planned once (conftest.planned), built in the frames PX4 takes."""
     from nica_mission.mission import build_mission
-    from nica_mission.planner import plan
-    from nica_mission.spec import load_spec
 
-    spec = load_spec(WHITE_MOUNTAINS)
-    return {frame: build_mission(plan(spec.replace("output", frame=frame))) for frame in ("amsl", "relative")}
+    return {frame: build_mission(planned(WHITE_MOUNTAINS, frame=frame)) for frame in ("amsl", "relative")}
 
 
 @pytest.fixture(scope="module")

@@ -8,19 +8,21 @@ import json
 import os
 import subprocess
 import sys
+import time
 from dataclasses import replace
 
 import pytest
 
 import sitl
-from conftest import REPO, shipped_specs, synthetic_mission
+from conftest import DEFAULT_DTM, REPO, shipped_specs, synthetic_mission
 from nica_mission.link import LinkOptions, download, upload
-from nica_mission.mission import MissionItem, renumber
+from nica_mission.mission import MissionItem, build_mission, renumber
 
 pytestmark = pytest.mark.skipif(sitl.arducopter_binary() is None, reason=sitl.MISSING)
 
 FRAMES = ("terrain", "amsl", "relative")   # the frames ArduPilot takes (MAVLINK.md)
 DEFAULT_HOME = (35.8, 51.5, 1601.75)
+TERRAIN_FRAME_SPEC = os.path.join(REPO, "missions", "damavand.toml")   # the flight held to 10 % (terrain frame)
 
 
 @pytest.fixture(scope="module")
@@ -36,19 +38,80 @@ def vehicle():
 
 
 @pytest.fixture(scope="module")
-def shipped_missions():
-    """{(spec name, frame): Mission}: every shipped spec planned once, built in each frame for ArduPilot."""
+def shipped_missions(planned):
+    """{(spec name, frame): Mission}: every shipped spec planned once, built in each frame for ArduPilot.
+
+    The relative-frame mission is built from the AMSL plan: the planner's problem differs only between the
+    terrain frame and the others (planner.py ``follows_terrain``), and ``build_mission`` takes the frame from
+    the result's spec; tests/test_feasibility.py checks that this is the file ``plan --frame relative`` writes."""
     from nica_mission.mission import build_mission
-    from nica_mission.planner import plan
     from nica_mission.spec import load_spec
 
     out = {}
     for path in shipped_specs():
-        spec = load_spec(path)
-        for frame in FRAMES:
-            s = spec.replace("output", frame=frame, autopilot="ardupilot")
-            out[(spec.mission.name, frame)] = build_mission(plan(s))
+        name = load_spec(path).mission.name
+        out[(name, "terrain")] = build_mission(planned(path, frame="terrain", autopilot="ardupilot"))
+        amsl = planned(path, frame="amsl", autopilot="ardupilot")
+        out[(name, "amsl")] = build_mission(amsl)
+        out[(name, "relative")] = build_mission(replace(amsl, spec=amsl.spec.replace("output", frame="relative")))
     return out
+
+
+class _Flight:
+    """``nica-mission rehearse ARGS --connect`` run in the background against a SITL booted for it at ``home``
+    (its own instance number, ports and folder: tests/sitl.py), so that the module's other tests run while it
+    flies: the verdict is in the vehicle's simulated seconds, which the wall clock does not change.
+    :meth:`result` waits for it (bounded); :meth:`stop` ends the command and the SITL by PID."""
+
+    def __init__(self, home, args, folder, timeout_s: float):
+        self.folder, self.deadline = folder, time.monotonic() + timeout_s
+        self.sitl = sitl.start_arducopter(home)
+        try:
+            with open(folder / "stdout", "w") as out, open(folder / "stderr", "w") as err:
+                self.process = subprocess.Popen(
+                    [sys.executable, "-m", "nica_mission", "rehearse", *args, "--connect", self.sitl.url],
+                    env={**os.environ, "PYTHONPATH": REPO}, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                    start_new_session=True)
+        except BaseException:
+            self.sitl.stop()
+            raise
+
+    def result(self) -> tuple[int, str, str]:
+        """(exit code, stdout, stderr) once the flight has ended; a failure at its deadline."""
+        try:
+            code = self.process.wait(timeout=max(1.0, self.deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"rehearse did not end within its time: {(self.folder / 'stderr').read_text()[-2000:]}")
+        return code, (self.folder / "stdout").read_text(), (self.folder / "stderr").read_text()
+
+    def stop(self) -> None:
+        sitl.stop_process(self.process, 5.0)
+        self.sitl.stop()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def flights(tmp_path_factory, planned, default_mission):
+    """The module's two flights, started with the module and flown while its transfer tests run, each on its
+    own SITL; the tests at the end of the module judge them. Stopped by PID whatever happens."""
+    started = {}
+    try:
+        folder = tmp_path_factory.mktemp("terrain_frame_flight")
+        started["terrain"] = _Flight(
+            build_mission(planned(TERRAIN_FRAME_SPEC)).home,
+            [TERRAIN_FRAME_SPEC, "--speedup", "20", "-o", str(folder / "track.csv"), "--plot",
+             str(folder / "profile.png"), "--json"], folder, timeout_s=900)
+        folder = tmp_path_factory.mktemp("speed_probe")
+        from nica_mission.formats import write_mission
+
+        probe = _speed_probe(default_mission.home)
+        write_mission(folder / "speed_probe.plan", probe)
+        started["speeds"] = _Flight(
+            probe.home, [str(folder / "speed_probe.plan"), "--dtm", DEFAULT_DTM, "--clearance", "0",
+                         "-o", str(folder / "track.csv"), "--json"], folder, timeout_s=600)
+        yield started
+    finally:
+        for flight in started.values():
+            flight.stop()
 
 
 def _names():
@@ -190,23 +253,19 @@ def _speed_probe(home):
     return Mission(items=renumber(items), home=home, name="speed_probe")
 
 
-def test_arducopter_honours_do_change_speed_ground_climb_and_descent(arducopter_sitl, default_mission, tmp_path):
-    """Through ``rehearse FILE.plan --dtm --clearance``: the track's CSV per mission item."""
+def test_arducopter_honours_do_change_speed_ground_climb_and_descent(flights):
+    """Through ``rehearse FILE.plan --dtm --clearance`` (flown in the background, :func:`flights`): the track's
+    CSV per mission item."""
     import csv
 
     import numpy as np
 
-    from nica_mission.formats import write_mission
-
-    mission = _speed_probe(default_mission.home)
-    plan_path, track = tmp_path / "speed_probe.plan", tmp_path / "track.csv"
-    write_mission(plan_path, mission)
-    s = arducopter_sitl(mission.home)
-    r = _cli("rehearse", str(plan_path), "--connect", s.url, "--dtm",
-             os.path.join(REPO, "dtm", "north_tehran_globe30s.tif"), "--clearance", "0", "-o", str(track), "--json")
-    assert r.returncode in (0, 1), r.stderr
-    out = json.loads(r.stdout)
+    flight = flights["speeds"]
+    code, stdout, stderr = flight.result()
+    assert code in (0, 1), stderr
+    out = json.loads(stdout)
     assert out["completed"], out
+    track = flight.folder / "track.csv"
     rows = list(csv.DictReader(track.open()))
     seq = np.array([int(x["seq"]) for x in rows])
     gs = np.array([float(x["ground_speed_mps"]) for x in rows])
@@ -220,33 +279,19 @@ def test_arducopter_honours_do_change_speed_ground_climb_and_descent(arducopter_
 
 
 @pytest.fixture(scope="module")
-def terrain_frame_flight(tmp_path_factory):
-    """``nica-mission rehearse missions/damavand.toml`` (terrain frame) at speed-up 20, flown once: about 1 minute
-    of wall time (695 s planned, about 720 s flown).
+def terrain_frame_flight(flights):
+    """``nica-mission rehearse missions/damavand.toml`` (terrain frame) at speed-up 20, flown once in the
+    background (:func:`flights`): about 45 s of wall time (695 s planned, about 720 s flown).
 
     Damavand proves what the default mission's flight (about 4 minutes) would: it is a shipped terrain-frame
     ArduCopter mission, and the one where ArduCopter's terrain-following pace (flight/legs.py TerrainFollower)
     matters most: before the flight model had it, damavand flew +30 % over the plan and the default mission
     +17 % (issue 10's closing note). The default mission is flown, with every other shipped multirotor mission
     in both frames, by benchmarks/rehearse.py (the README's table)."""
-    from nica_mission.mission import build_mission
-    from nica_mission.planner import plan
-    from nica_mission.spec import load_spec
-
-    spec_path = os.path.join(REPO, "missions", "damavand.toml")
-    spec = load_spec(spec_path)
-    assert spec.output.frame == "terrain" and spec.output.autopilot == "ardupilot"
-    home = build_mission(plan(spec)).home
-    folder = tmp_path_factory.mktemp("terrain_frame_flight")
-    track, png = folder / "track.csv", folder / "profile.png"
-    s = sitl.start_arducopter(home)
-    try:
-        r = _cli("rehearse", spec_path, "--connect", s.url, "--speedup", "20", "-o", str(track), "--plot", str(png),
-                 "--json", timeout=600)
-    finally:
-        s.stop()
-    assert r.returncode in (0, 1), r.stderr
-    return json.loads(r.stdout), r.returncode, track, png
+    flight = flights["terrain"]
+    code, stdout, stderr = flight.result()
+    assert code in (0, 1), stderr
+    return json.loads(stdout), code, flight.folder / "track.csv", flight.folder / "profile.png"
 
 
 def test_rehearse_flies_a_terrain_frame_mission_clear_of_the_conservative_terrain(terrain_frame_flight):

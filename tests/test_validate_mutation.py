@@ -24,18 +24,15 @@ _COUNTS: dict = {}
 
 
 @pytest.fixture(scope="session")
-def planned():
-    """{spec name: (spec, mission, terrain)} for every shipped spec, planned once."""
+def shipped_plans(planned):
+    """{spec name: (spec, mission, terrain)} for every shipped spec, planned once (conftest.planned)."""
     from nica_mission.mission import build_mission
-    from nica_mission.planner import plan
-    from nica_mission.spec import load_spec
 
     out = {}
     for path in shipped_specs():
-        spec = load_spec(path)
-        result = plan(spec)
+        result = planned(path)
         assert result.feasible, f"{path}: the planner found no feasible mission"
-        out[os.path.basename(path)[:-5]] = (spec, build_mission(result), result.terrain)
+        out[os.path.basename(path)[:-5]] = (result.spec, build_mission(result), result.terrain)
     return out
 
 
@@ -83,17 +80,17 @@ def _inserted(mission, terrain, index, agl):
     return replace(mission, items=items), items[index].seq
 
 
-def test_planner_missions_pass(planned):
-    for name, (spec, mission, terrain) in planned.items():
+def test_planner_missions_pass(shipped_plans):
+    for name, (spec, mission, terrain) in shipped_plans.items():
         rep = validate(mission, terrain, Limits.from_spec(spec))
         assert rep.ok, f"{name}: {[v.describe() for v in rep.violations]}"
         assert rep.n_legs >= 2 and rep.min_clearance_m >= spec.constraints.clearance_m
 
 
-def test_planner_missions_pass_after_a_file_round_trip(planned, tmp_path):
+def test_planner_missions_pass_after_a_file_round_trip(shipped_plans, tmp_path):
     from nica_mission.formats import read_mission, write_mission
 
-    for name, (spec, mission, terrain) in planned.items():
+    for name, (spec, mission, terrain) in shipped_plans.items():
         for ext in (".plan", ".waypoints"):
             path = tmp_path / f"{name}{ext}"
             write_mission(path, mission)
@@ -104,10 +101,10 @@ def test_planner_missions_pass_after_a_file_round_trip(planned, tmp_path):
 
 @pytest.mark.parametrize("how", ["waypoint", "midpoint"])
 @pytest.mark.parametrize("depth", list(DEPTHS))
-def test_mutants_are_caught_at_the_right_seq(planned, how, depth):
+def test_mutants_are_caught_at_the_right_seq(shipped_plans, how, depth):
     caught = total = 0
     missed = []
-    for name, (spec, mission, terrain) in planned.items():
+    for name, (spec, mission, terrain) in shipped_plans.items():
         limits = Limits.from_spec(spec)
         agl = _target_agl(spec, DEPTHS[depth])
         indices = _waypoint_indices(mission)
