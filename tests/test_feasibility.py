@@ -2,9 +2,16 @@
 independent referee (tests/independent.py: the conservative terrain along the flown path, from the raw
 raster; the altitude band over the lowest cell centres, the via points and the endurance where the spec asks)
 and by ``validate``; a spec with ``[airspace]`` also keeps every flown sample outside every zone with
-its buffer, by the referee's own zone check (independent.check_zones)."""
+its buffer, by the referee's own zone check (independent.check_zones).
+
+Every mission comes from ``plan`` itself. The AMSL and relative frames pose the optimizer the same problem
+(planner.py: only the terrain frame changes it, ``follows_terrain``), so the relative case's ``plan`` reuses the
+AMSL case's optimizer run of the same seed instead of repeating it; everything after the optimizer (the
+conversion into relative-frame items, the gate, the file) runs as usual, and seed 0 checks that the file is
+byte for byte the one a full ``plan --frame relative`` writes."""
 
 import os
+from dataclasses import replace
 
 import pytest
 
@@ -28,13 +35,53 @@ def _frames(spec):
 CASES = [(path, frame) for path in shipped_specs() for frame in _frames(load_spec(path))]
 
 
+@pytest.fixture(scope="module")
+def amsl_runs():
+    """{(spec path, seed): PlanResult} of the AMSL cases' optimizer runs, taken by the relative cases."""
+    return {}
+
+
+def _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch):
+    """``plan argv`` through the CLI; for a spec planned in both AMSL and relative frames, the AMSL run's
+    optimizer result is kept and the relative run takes it (module docstring). Returns the exit code."""
+    from nica_mission import planner
+
+    real = planner.plan
+    if frame == "amsl" and {"amsl", "relative"} <= set(_frames(load_spec(spec_path))):
+        def keep(spec, *args, **kwargs):
+            amsl_runs[(spec_path, seed)] = result = real(spec, *args, **kwargs)
+            return result
+
+        with monkeypatch.context() as m:
+            m.setattr(planner, "plan", keep)
+            return main(argv)
+    if frame == "relative" and (spec_path, seed) in amsl_runs:
+        amsl = amsl_runs.pop((spec_path, seed))
+
+        def reuse(spec, terrain=None, **kwargs):
+            # the same problem: the spec differs from the AMSL run's in the items' frame only
+            assert terrain is None and spec.replace("output", frame="amsl") == amsl.spec
+            return replace(amsl, spec=spec)
+
+        with monkeypatch.context() as m:
+            m.setattr(planner, "plan", reuse)
+            return main(argv)
+    return main(argv)
+
+
 @pytest.mark.parametrize("spec_path,frame", CASES, ids=[f"{os.path.basename(p)}-{f}" for p, f in CASES])
-def test_every_seed_emits_a_safe_mission(spec_path, frame, tmp_path, capsys):
+def test_every_seed_emits_a_safe_mission(spec_path, frame, tmp_path, capsys, monkeypatch, amsl_runs):
     spec = load_spec(spec_path)
     c = spec.constraints
     for seed in SEEDS:
         out = tmp_path / f"{seed}.plan"
-        code = main(["plan", spec_path, "--seed", str(seed), "--frame", frame, "-o", str(out), "--json"])
+        argv = ["plan", spec_path, "--seed", str(seed), "--frame", frame, "-o", str(out), "--json"]
+        reused = frame == "relative" and (spec_path, seed) in amsl_runs
+        code = _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch)
+        if reused and seed == 0:   # the reuse writes what the whole ``plan --frame relative`` writes
+            full = tmp_path / "full.plan"
+            assert main([*argv[:-3], "-o", str(full), "--json"]) == code == 0
+            assert full.read_bytes() == out.read_bytes(), "the AMSL optimizer run is not the relative one"
         captured = capsys.readouterr()
         err = captured.err
         if spec.vehicle.type == "fixed_wing" and frame == "terrain":
