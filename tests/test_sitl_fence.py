@@ -3,6 +3,7 @@ verify against the read-back, download back into the Mission's own types. Skippe
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import replace
 
 import pytest
@@ -73,32 +74,68 @@ def _fenced_plan(exclusion_center):
     return loads_plan(json.dumps(plan_doc(items, fence=fence, rally=rally, home=list(HOME))))
 
 
-@pytest.mark.parametrize("exclusion,breach", [([35.8, 51.503], True), ([35.8015, 51.51], False)],
-                         ids=["circle-on-the-first-row", "circle-beside-the-survey"])
-def test_validate_fence_verdict_is_what_arducopter_flies(arducopter_sitl, exclusion, breach):
+FENCED = {"circle-on-the-first-row": ((35.8, 51.503), True), "circle-beside-the-survey": ((35.8015, 51.51), False)}
+
+
+def _fly_fenced(exclusion, started):
+    """Boot a SITL at HOME (appended to ``started``), turn its fence on (FENCE_TYPE 4: the uploaded polygons
+    and circles; FENCE_ACTION 1: RTL), rehearse the fenced plan: the :class:`Rehearsal`."""
+    from conftest import DEFAULT_DTM
+    from nica_mission.link.commands import set_param
+    from nica_mission.link.pymavlink_backend import PymavlinkSession
+    from nica_mission.rehearse import rehearse
+    from nica_mission.terrain import open_terrain
+
+    s = sitl.start_arducopter(HOME)
+    started.append(s)
+    with PymavlinkSession(s.url, LinkOptions(no_space_retry_s=30.0)) as session:
+        for name, value in (("FENCE_TYPE", 4), ("FENCE_ACTION", 1), ("FENCE_ENABLE", 1)):
+            got = set_param(session.link, session.vehicle, name, value)
+            assert got == value, f"{name}: {got}"
+    return rehearse(s.url, _fenced_plan(list(exclusion)), open_terrain(DEFAULT_DTM), clearance_m=30)
+
+
+@pytest.fixture(scope="module")
+def fenced_flights():
+    """{case id: Future of its Rehearsal}: both fenced flights, started together when the first is judged and
+    flown side by side, each on its own SITL (own instance, ports and folder: tests/sitl.py) in its own
+    thread: the verdicts are ArduCopter's, in its simulated time. Every SITL stopped by PID at the end, once
+    its flight has ended (rehearse bounds each flight's time)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    started = []
+    pool = ThreadPoolExecutor(max_workers=len(FENCED))
+    futures = {case: pool.submit(_fly_fenced, exclusion, started) for case, (exclusion, _) in FENCED.items()}
+    try:
+        yield futures
+    finally:
+        for f in futures.values():
+            with contextlib.suppress(Exception):
+                f.result(timeout=600)
+        pool.shutdown(wait=False, cancel_futures=True)
+        for s in started:
+            s.stop()
+
+
+@pytest.mark.parametrize("case", list(FENCED))
+def test_validate_fence_verdict_is_what_arducopter_flies(fenced_flights, case):
     """validate's verdict on a QGC plan with a survey, a fence and rally points against ArduCopter flying it
     with its fence on (FENCE_ENABLE 1,
     FENCE_TYPE 4 polygons and circles of the uploaded fence, FENCE_ACTION 1): a leg validate says enters the
     exclusion circle makes ArduCopter report the breach and leave the mission; the other completes."""
     from conftest import DEFAULT_DTM
     from nica_mission.flight import Limits, validate
-    from nica_mission.link.commands import set_param
-    from nica_mission.link.pymavlink_backend import PymavlinkSession
-    from nica_mission.rehearse import rehearse
     from nica_mission.terrain import open_terrain
 
+    exclusion, breach = FENCED[case]
     terrain = open_terrain(DEFAULT_DTM)
-    mission = _fenced_plan(exclusion)
+    mission = _fenced_plan(list(exclusion))
     report = validate(mission, terrain, Limits(clearance_m=30))
     fence_hits = [v for v in report.violations if v.kind == "fence"]
     assert [v.kind for v in report.violations] == ["fence"] * len(fence_hits)   # the fence is the only question
     assert bool(fence_hits) == breach
-    s = arducopter_sitl(HOME)
-    with PymavlinkSession(s.url, LinkOptions(no_space_retry_s=30.0)) as session:
-        for name, value in (("FENCE_TYPE", 4), ("FENCE_ACTION", 1), ("FENCE_ENABLE", 1)):
-            assert set_param(session.link, session.vehicle, name, value) == value
     assert 206 in [it.command for it in mission.mission_items] and len(mission.rally) == 2   # survey, rally
-    flight = rehearse(s.url, mission, terrain, clearance_m=30)
+    flight = fenced_flights[case].result(timeout=600)   # flown by fenced_flights
     assert flight.upload.verified
     assert any("geofence" in n for n in flight.upload.notes) and any("rally" in n for n in flight.upload.notes)
     breached = any("fence breach" in text.lower() for text in flight.notes)
