@@ -17,19 +17,29 @@ def planned():
     """``planned(spec_path, **output)`` -> :class:`nica_mission.planner.PlanResult` of the spec with its
     ``[output]`` replaced by ``output`` (e.g. ``frame="amsl", autopilot="ardupilot"``), planned once per test
     session: the planner is deterministic for a seed (tests/test_plan_cli.py), a PlanResult is frozen, and the
-    modules that need the same plan (SITL transfers, the mutation test, the PX4 rigs) share it."""
-    from nica_mission.planner import plan
+    modules that need the same plan (SITL transfers, the mutation test, the PX4 rigs) share it.
+
+    To keep the session's memory small, the plans of one spec share its terrain window (the one ``plan`` loads:
+    planner.load_terrain_for, whatever the output frame), and a feasible result is kept without its
+    ``problem`` (the optimizer's working arrays: 35 MB for n44w072), which only an infeasible one needs."""
+    from dataclasses import replace
+
+    from nica_mission.planner import load_terrain_for, plan
     from nica_mission.spec import load_spec
 
-    cache = {}
+    cache, terrains = {}, {}
 
     def get(spec_path: str, **output):
         spec = load_spec(spec_path)
         if output:
             spec = spec.replace("output", **output)
-        key = (os.path.abspath(spec_path), spec.output.frame, spec.output.autopilot)
+        path = os.path.abspath(spec_path)
+        key = (path, spec.output.frame, spec.output.autopilot)
         if key not in cache:
-            cache[key] = plan(spec)
+            if path not in terrains:
+                terrains[path] = load_terrain_for(spec)
+            result = plan(spec, terrains[path])
+            cache[key] = replace(result, problem=None) if result.feasible else result
         return cache[key]
 
     return get

@@ -49,7 +49,9 @@ def _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch):
     real = planner.plan
     if frame == "amsl" and {"amsl", "relative"} <= set(_frames(load_spec(spec_path))):
         def keep(spec, *args, **kwargs):
-            amsl_runs[(spec_path, seed)] = result = real(spec, *args, **kwargs)
+            result = real(spec, *args, **kwargs)
+            if result.feasible:   # kept small: the relative run loads its own terrain, and needs no problem
+                amsl_runs[(spec_path, seed)] = replace(result, terrain=None, problem=None)
             return result
 
         with monkeypatch.context() as m:
@@ -61,7 +63,7 @@ def _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch):
         def reuse(spec, terrain=None, **kwargs):
             # the same problem: the spec differs from the AMSL run's in the items' frame only
             assert terrain is None and spec.replace("output", frame="amsl") == amsl.spec
-            return replace(amsl, spec=spec)
+            return replace(amsl, spec=spec, terrain=planner.load_terrain_for(spec))
 
         with monkeypatch.context() as m:
             m.setattr(planner, "plan", reuse)
