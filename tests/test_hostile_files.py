@@ -178,8 +178,11 @@ def test_kmz_expanding_to_1_gib_is_refused_in_bounded_memory(tmp_path):
             chunk = b" " * (1 << 24)
             for _ in range(64):
                 fh.write(chunk)
+    # The command's own peak: VmHWM of its process (ru_maxrss after vfork + exec also holds pytest's peak).
     code = ("import resource, sys\nfrom nica_mission.cli import main\nrc = main(sys.argv[1:])\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stdout)\nsys.exit(rc)")
+            "try:\n    hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]\n"
+            "except OSError:\n    hwm = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "print(hwm, file=sys.stdout)\nsys.exit(rc)")
     r = subprocess.run([sys.executable, "-c", code, "follow", str(bomb), "--dtm", DEFAULT_DTM, "--clearance", "100",
                         "-o", str(tmp_path / "o.plan")], capture_output=True, text=True, env=ENV, timeout=120)
     assert r.returncode == 2, r.stderr
