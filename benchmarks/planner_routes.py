@@ -10,7 +10,10 @@ shipped one, both ends where the spec's takeoff altitude clears the terrain. The
 optimizers' parameters are checked on, so that nothing is tuned on the shipped missions alone. Every
 algorithm gets the same evaluation budget (the population times iterations + 1 of the spec, as ``benchmark
 planner``). Per problem it prints each config's median mission time over the runs that ended feasible, its
-feasible runs, and its rank by (feasible runs, median).
+feasible runs, and its rank by (feasible runs, median); then, for the first config against the best of the
+others, whether the difference of the medians is more than the runs' spread (a percentile-bootstrap interval
+and a one-sided Mann-Whitney U test, scipy.stats): a lowest median of 20 runs alone can be luck when the runs
+of two algorithms split between the same two routes.
 """
 
 from __future__ import annotations
@@ -106,7 +109,7 @@ def main(argv=None) -> int:
     by = {}
     for r in results:
         by.setdefault(r.label, []).append(r)
-    print(f"{'problem':22s}" + "".join(f"{c[0]:>18s}" for c in configs))
+    print(f"{'problem':30s}" + "".join(f"{c[0]:>18s}" for c in configs))
     wins = {c[0]: 0 for c in configs}
     for label in problems:
         cells, keys = [], {}
@@ -119,11 +122,37 @@ def main(argv=None) -> int:
         best = min(keys.values())
         for name, key in keys.items():
             wins[name] += key == best
-        print(f"{label:22s}" + "".join(f"{c:>18s}" for c in cells))
+        print(f"{label:30s}" + "".join(f"{c:>18s}" for c in cells))
     print("cells: median mission time (s) over the feasible runs, feasible runs; "
           "first place (most feasible, then lowest median): "
           + ", ".join(f"{k} {v}" for k, v in wins.items()))
+    first = configs[0][0]
+    print(f"\n{first} against the best of the others (the lowest median) on each problem where they differ: "
+          f"{first}'s median less the rival's (s) with its 95 % bootstrap interval, and the one-sided "
+          f"Mann-Whitney p of {first}'s times not being lower (near 0: {first} is faster; near 1: the rival is)")
+    for label in problems:
+        costs = {name: np.array([r.fun for r in by[f"{name}|{label}"] if r.maxcv == 0]) for name, _, _ in configs}
+        if any(c.size < 2 for c in costs.values()):
+            continue
+        rival = min((n for n in costs if n != first), key=lambda n: np.median(costs[n]))
+        diff, low, high, p = compare_medians(costs[first], costs[rival])
+        if abs(high - low) < 1e-9 and abs(diff) < 1e-9:
+            continue                                 # every run of both ends on the same route
+        print(f"{label:30s} vs {rival:6s} {diff:+8.1f} s [{low:+7.1f}, {high:+7.1f}]  p = {p:.3f}")
     return 0
+
+
+def compare_medians(a: np.ndarray, b: np.ndarray, seed: int = 0):
+    """``median(a) - median(b)``, its 95 % percentile-bootstrap interval, and the one-sided Mann-Whitney U
+    p-value of "a is not stochastically lower than b" (scipy.stats)."""
+    from scipy import stats
+
+    diff = float(np.median(a) - np.median(b))
+    boot = stats.bootstrap((a, b), lambda x, y, axis=-1: np.median(x, axis=axis) - np.median(y, axis=axis),
+                           n_resamples=2000, method="percentile", vectorized=True,
+                           random_state=np.random.default_rng(seed))
+    p = float(stats.mannwhitneyu(a, b, alternative="less").pvalue)
+    return diff, float(boot.confidence_interval.low), float(boot.confidence_interval.high), p
 
 
 if __name__ == "__main__":

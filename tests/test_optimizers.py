@@ -85,6 +85,39 @@ def test_nica_greedy_colonies_never_get_worse_unless_revolution_redraws_them():
         assert np.all(after[both] <= before[both])
 
 
+class Ring:
+    """A bowl whose feasible set is a thin ring (|x| within 0.05 of 3): most moves of a feasible colony leave it."""
+
+    lower, upper = np.full(3, -5.0), np.full(3, 5.0)
+
+    def evaluate(self, X):
+        r = np.linalg.norm(X, axis=1)
+        return (X[:, 0] - 3.0) ** 2, np.maximum(np.abs(r - 3.0) - 0.05, 0.0)
+
+
+def _colony_violations(greedy):
+    opt = ALGORITHMS["nica"](population=30, greedy=greedy, revolution_rate=0.0)
+    seen = []
+
+    def watch(iteration, best):
+        seen.append((opt.colony_indices().copy(), opt.cv.copy()))
+
+    minimize(Ring(), opt, rng=3, max_iterations=30, callback=watch)
+    rises = 0
+    for (cols, before), (cols_after, after) in zip(seen, seen[1:]):
+        both = np.intersect1d(cols, cols_after)
+        rises += int(np.count_nonzero(after[both] > before[both]))
+    return rises
+
+
+def test_nica_default_move_never_raises_a_colonys_constraint_violation():
+    """greedy = 'violation' (the default): a move that raises a colony's violation is not taken, so a feasible
+    colony stays feasible (revolution, off here, re-draws regardless); with every move taken they rise often."""
+    assert ALGORITHMS["nica"]().params["greedy"] == "violation"
+    assert _colony_violations("violation") == 0
+    assert _colony_violations("off") > 10
+
+
 def test_nica_partial_revolution_redraws_only_some_coordinates():
     """revolution_share < 1: a revolving colony keeps most coordinates; with revolution_scale it moves by a
     Gaussian step of that share of the box instead of a uniform re-draw."""

@@ -117,6 +117,20 @@ itself solved the same problem::
    hits, ICA 148; on held-out random routes (``benchmarks/planner_routes.py``:
    2 random launch/landing pairs per shipped DTM, 5 runs) they tie within 0.2 % except one long fixed-wing
    route, 1814 s (G = 3) against 1782 s (G = 4), ICA 1798 s; G = 4 had the lowest median on 6 of the 8 routes.
+5. **No move raises a colony's constraint violation** (``greedy = "violation"``): Deb's first rule (a
+   feasible point beats an infeasible one, a smaller violation a larger one) applied to the move itself, so a
+   feasible colony stays feasible and an infeasible one does not drift further out; revolution still re-draws
+   regardless. Why: on a mission the clearance is active along the fastest route and, over a DTM's quads,
+   rugged: of 21 evenly spaced points on the straight line between two feasible White Mountains routes (1440
+   and 1442 s), 17 break S_d, by 0.2-9.2 m, so most moves of a feasible colony land infeasible and its
+   pull is wasted. On an unconstrained problem no move raises a violation, so the benchmark functions run
+   bit-identically (151 of 240, as below). Measured (20 runs, the spec's budget) on the held-out random
+   pairs where the algorithms differ (``python benchmarks/planner_routes.py --runs 20 --config nica:nica
+   --config "off:nica:greedy='off'"``): the no-fly pairs 3665.8 and 2311.0 s against 3666.5 and 2314.4 with
+   every move taken, the inspection pairs 1742.2 and 1775.8 against 1743.2 and 1780.8, the band pair 534.4
+   against 533.8; over the shipped specs at seeds (1, 0-9) the median stands 0.34 % below the best peer's on
+   average against 0.23 %. Deb's full greedy rule (``"on"``: a move is taken only if it improves) does as
+   well on the missions (0.36 %) but costs the functions (144 of 240: colonies stop exploring).
 
 As shipped (``python benchmarks/nica_study.py --suite both --config nica:nica --config ica:ica --config
 ga:ga --config pso:pso --config "paper:nica:variant='paper'"``, 20 runs, population 100, 100 generations):
@@ -132,7 +146,8 @@ the GA's (README, "Where NICA stands"), and were chosen from the gravitational s
 
 * ``greedy``: ``"on"``, a colony moves only where its move improves on it (by Deb's rule; revolution
   re-draws regardless), the greedy one-to-one selection of differential evolution and of memory-keeping GSA
-  variants such as PSOGSA; ``"late"``, only once Kbest is the imperialist alone (the end-game).
+  variants such as PSOGSA; ``"late"``, only once Kbest is the imperialist alone (the end-game); ``"off"``,
+  every move taken (the shipped default before item 5).
 * ``revolution_share`` < 1: a revolving colony re-draws only that share of its coordinates (at least one),
   as mealpy's OriginalICA revolves a share of the variables; ``revolution_scale`` > 0 makes the re-draw a
   Gaussian step of that share of the box (the GA's mutation) instead of uniform.
@@ -163,6 +178,31 @@ both and its crossover combines them. On F1-F4
 and the held-out functions (20 runs, 100 generations, hits of 240) none improves: shipped 151, greedy on 144,
 late 149, kbest_start 0.3 144, 0.5 146. So no default changed; closing the gap would take an elitist pool
 of distinct routes, which is the GA, not the paper's gravitational assimilation inside ICA's empires.
+
+Structural changes tried since, none adopted (the experiments: branch ``nica3``, commit e9bc9e5; seeds (1,
+0-9) on the seven shipped specs at their budgets, "gap" the mean over the specs of NICA's median against the
+best peer's, negative when NICA is faster; the shipped default without item 5 stood at -0.23 %):
+
+* several empires kept to the end (the competition stops at 2 or 3 empires; or no competition before half
+  or 0.8 of the run, empires as islands): White Mountains north of the high ground in 0-1 of 10 runs, as
+  before. More empires from the start (12, 16, 20, 30 instead of 6) do find it more often (3-4 of 10 at
+  seeds (0, 0-9)) but cost the functions: 12 empires 143 of 240 and F3 average -19.595 (the target is
+  -19.6), 20 empires (with a sampled pull and greedy colonies) 123 and F3 0 of 20; at 200 generations 12
+  empires 178 against 184.
+* a sampled pull (each colony pulled toward one member drawn by mass: the Monte-Carlo reading of eq. (5),
+  which keeps the mean force and has no weighted median): +1.57 % (the band mission 697 s against 616) and
+  F3 10 of 20 (average -18.99); with greedy colonies -0.23 %.
+* only stronger members attract ("a global movement of all nations towards the countries with more
+  power", the paper's section 3): F3 11 of 20, average -18.64.
+* ICA's clock on the share of the run (revolution damping, competition and the Kbest cap paced so that a
+  200-generation mission goes through a 100-generation run's phases, identical at Table 3's budget): -0.15 %.
+* a local polish (a (1 + 20)-ES with 1,000 of the 20,100 evaluations on the best point; north_tehran, 6
+  seeds): at most 1.3 s gained. NICA's spread on that mission (3849-3875 s) lies between local optima, not
+  in unconverged runs: its best runs beat the GA's (3849.3 against 3851.4 s), its worst lose.
+* early progress: on north_tehran NICA's best at generation 50 is 4343-4857 s against the GA's 3866-3918
+  (4 seeds), because Kbest first pulls toward every member; NICA catches up once the imperialist alone
+  attracts. Starting Kbest at a fifth of the empire removes the lag (+0.36 %: the band mission 649 s against
+  616, where the slow start is what explores).
 
 Nothing here was tuned on the shipped missions: F1-F4, the held-out functions (Rastrigin, Ackley, Griewank,
 Schwefel in 2 and 10 dimensions, optimizers/functions.py) and the random routes chose every value; the
@@ -195,6 +235,9 @@ def _or_default(check):
 
 
 VARIANTS = ("repaired", "paper")
+#: which moves a colony takes (settle): every one, none that raises its constraint violation, only improving
+#: ones (Deb's rule), or only improving ones once the imperialist alone attracts
+GREEDY = ("violation", "off", "on", "late")
 #: option -> value per variant where the variants differ (an option left at None takes its variant's)
 _VARIANT_DEFAULTS = {
     "paper": {"zeta0": 10.0, "alpha": 0.3, "inertia": 1.0},
@@ -219,7 +262,7 @@ class NICA(ICA):
         "revolution_share": (1.0, checks["fraction"]),
         "revolution_scale": (0.0, checks["non_negative"]),
         "mass": ("fitness", lambda v: None if v in ("fitness", "rank") else "'fitness' or 'rank'"),
-        "greedy": ("off", lambda v: None if v in ("off", "on", "late") else "'off', 'on' or 'late'"),
+        "greedy": ("violation", lambda v: None if v in GREEDY else f"one of {', '.join(map(repr, GREEDY))}"),
         "revolution_rate": (0.3, checks["fraction"]),
         "revolution_damping": (0.99, checks["fraction"]),
     }
@@ -271,13 +314,23 @@ class NICA(ICA):
 
     def greedy_now(self) -> bool:
         g = self.params["greedy"]
-        return g == "on" or (g == "late" and self.iteration - 1 >= self.kbest_generations())
+        return g in ("on", "violation") or (g == "late" and self.iteration - 1 >= self.kbest_generations())
 
     def settle(self, colonies: np.ndarray, moved: np.ndarray, revolved: np.ndarray) -> None:
+        """Put the colonies where they moved, except (``greedy``) moves they do not take: with ``"violation"``
+        (the default) a move that raises the colony's constraint violation; with ``"on"`` (or ``"late"``, once
+        the imperialist alone attracts) a move that does not improve it by Deb's rule. A re-drawn colony
+        always moves."""
         if self.params["variant"] == "paper" or not self.greedy_now():
             return super().settle(colonies, moved, revolved)
         f, cv = self.evaluate(moved)
-        keep = improves(f, cv, self.f[colonies], self.cv[colonies])
+        if self.params["greedy"] == "violation":
+            keep = cv <= self.cv[colonies]
+        else:
+            keep = improves(f, cv, self.f[colonies], self.cv[colonies])
+        if keep.all():                                          # every unconstrained problem: nothing stays
+            self.X[colonies], self.f[colonies], self.cv[colonies] = moved, f, cv
+            return
         keep[np.searchsorted(colonies, revolved)] = True        # revolution re-draws regardless
         idx = colonies[keep]
         self.X[idx], self.f[idx], self.cv[idx] = moved[keep], f[keep], cv[keep]
