@@ -156,6 +156,12 @@ class MissionServer:
             self.clears += 1
             self._cond.notify_all()
 
+    def wait_clears(self, n: int, timeout_s: float = 5.0) -> bool:
+        """Whether ``n`` clears arrived within ``timeout_s``: MAVSDK acknowledges MISSION_CLEAR_ALL on the wire
+        before its callback reaches Python (another thread), so the count can lag the GCS's answer."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self.clears >= n, timeout_s)
+
     def wait_missions(self, n: int, timeout_s: float = 5.0) -> bool:
         with self._cond:
             return self._cond.wait_for(lambda: len(self.missions) >= n, timeout_s)

@@ -72,7 +72,7 @@ def test_clear_then_upload_and_download(mission_server, make_mission, tmp_path, 
     mission = make_mission(30, autopilot="px4", frame="amsl")
     report = upload(mission_server.url, mission, FAST, backend=backend, clear=True)
     assert report.verified
-    assert mission_server.clears == 1
+    assert mission_server.wait_clears(1) and mission_server.clears == 1
     got = download(mission_server.url, LinkOptions(heartbeat_timeout_s=5.0, autopilot="px4"), backend=backend)
     assert got.autopilot == "px4"
     assert not compare_items(mission.items, got.items, "px4")
