@@ -24,6 +24,7 @@ import math
 import os
 import sys
 import time
+import zlib
 
 import numpy as np
 
@@ -52,7 +53,8 @@ def random_pairs(spec_path: str, count: int, seed: int):
     shipped = float(np.hypot(*(b - a)))
     box = terrain.bounds_local
     inset = 0.1 * min(box.x_max_m - box.x_min_m, box.y_max_m - box.y_min_m)
-    rng = np.random.default_rng([seed, len(spec_path)])
+    # Seeded by the spec's file name, not its path: the same pairs from any checkout.
+    rng = np.random.default_rng([seed, zlib.crc32(os.path.basename(spec_path).encode())])
     pairs = []
     for _ in range(2000):
         if len(pairs) == count:
@@ -127,18 +129,22 @@ def main(argv=None) -> int:
           "first place (most feasible, then lowest median): "
           + ", ".join(f"{k} {v}" for k, v in wins.items()))
     first = configs[0][0]
-    print(f"\n{first} against the best of the others (the lowest median) on each problem where they differ: "
+    print(f"\n{first} against the best of the others (most feasible runs, then the lowest median) where they differ: "
           f"{first}'s median less the rival's (s) with its 95 % bootstrap interval, and the one-sided "
           f"Mann-Whitney p of {first}'s times not being lower (near 0: {first} is faster; near 1: the rival is)")
     for label in problems:
         costs = {name: np.array([r.fun for r in by[f"{name}|{label}"] if r.maxcv == 0]) for name, _, _ in configs}
-        if any(c.size < 2 for c in costs.values()):
+        rival = min((n for n in costs if n != first),
+                    key=lambda n: (-costs[n].size, np.median(costs[n]) if costs[n].size else math.inf))
+        if costs[first].size < 2 or costs[rival].size < 2:
+            print(f"{label:30s} vs {rival:6s} feasible runs {costs[first].size} against {costs[rival].size}")
             continue
-        rival = min((n for n in costs if n != first), key=lambda n: np.median(costs[n]))
         diff, low, high, p = compare_medians(costs[first], costs[rival])
         if abs(high - low) < 1e-9 and abs(diff) < 1e-9:
             continue                                 # every run of both ends on the same route
-        print(f"{label:30s} vs {rival:6s} {diff:+8.1f} s [{low:+7.1f}, {high:+7.1f}]  p = {p:.3f}")
+        more = "" if costs[first].size == costs[rival].size else \
+            f"  (feasible runs {costs[first].size} against {costs[rival].size})"
+        print(f"{label:30s} vs {rival:6s} {diff:+8.1f} s [{low:+7.1f}, {high:+7.1f}]  p = {p:.3f}{more}")
     return 0
 
 
