@@ -136,13 +136,15 @@ def test_violations_exit_1_listing_seq_position_margin(capsys, tmp_path, default
     assert lines[0] == f"{bad}: 2 violations"
     assert all(line.startswith(f"  seq {k}") and "margin -" in line for line in lines[1:3])
     v = json.loads(report.read_text())["files"][0]["violations"][0]
-    # Over the waypoint itself the vehicle is 250 m above the bilinear DTM, which lies at or below the
-    # conservative terrain (the quad maximum) there.
+    # Over the waypoint itself an ArduPilot vehicle is 250 m above the ground it holds (AP_Terrain's grid of
+    # the heights our server sends, nica_mission.ap_terrain), judged against the conservative terrain there.
+    from nica_mission import ap_terrain
     from nica_mission.terrain import open_terrain
 
     t = open_terrain(DEFAULT_DTM)
     u, vv = t.pixel_from_latlon(items[k].lat_deg, items[k].lon_deg)
-    at_wp = 250.0 + float(t.height_at_pixel(u, vv)) - float(t.quad_max_at_pixel(u, vv)) - 300.0
+    held = float(ap_terrain.grid_height_m(t, items[k].lat_deg, items[k].lon_deg))
+    at_wp = 250.0 + held - float(t.quad_max_at_pixel(u, vv)) - 300.0
     assert v["seq"] == k and v["kind"] == "clearance" and v["margin"] <= min(-50.0, at_wp) + 1e-3
     assert v["lat_deg"] == pytest.approx(items[k].lat_deg) and v["alt_amsl_m"] > 0
 
