@@ -46,7 +46,7 @@ from .errors import MissionError
 from .fence import NO_FENCE, Geofence, RallyPoint
 from .flight.checks import turn_angles
 from .flight.legs import Legs, evaluate, followed_ground_m
-from .flight.model import ground_grid_m as _ground_grid_m
+from .flight.model import ground_grid_m as _ground_grid_m, terrain_follower
 from .mavlink import (FRAME_CODES, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, SPEED_TYPE_AIRSPEED,
                       SPEED_TYPE_CLIMB, SPEED_TYPE_DESCENT, SPEED_TYPE_GROUNDSPEED, check_frame, rules_for)
@@ -204,14 +204,19 @@ class Waypoint:
 
 def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: float, max_turn_deg: float,
                     ceiling_amsl_m: float, tolerance_m: float, airspace=None, max_agl_m: float | None = None,
-                    holds_s=(), ground_grid_m: float | None = None) -> tuple[list[Waypoint], dict]:
+                    holds_s=(), ground_grid_m: float | None = None, follower=None,
+                    speeds_mps=None) -> tuple[list[Waypoint], dict]:
     """Dense curve -> safe waypoints (steps 1-3 of the module docstring). Returns waypoints and notes.
 
     Every candidate leg is judged by :func:`nica_mission.flight.legs.evaluate`, the flight model ``validate``
     uses: its exact clearance over the conservative terrain, as the leg is flown in ``frame``, terrain
     following over the ground ``ground_grid_m`` names (:func:`nica_mission.flight.model.ground_grid_m`) (and
     its exact height above the lowest terrain, given ``max_agl_m``). ``holds_s``: the hold at each join of the
-    trajectory's pieces (its via points).
+    trajectory's pieces (its via points). ``follower`` (ArduCopter: :func:`nica_mission.flight.model.
+    terrain_follower`) and ``speeds_mps`` (the mission's speed, climb and descent rate): terrain-following legs
+    are judged at the altitude the vehicle holds, below its target by its terrain offset's lag where the
+    terrain rises (:func:`nica_mission.flight.legs.terrain_lag_m`); a leg the lag alone makes short is lifted
+    by the deficit where it is, not split (the lag is the terrain's, not the leg's).
     """
     dense, joins = trajectory.dense(DENSE_SAMPLES)
     lat, lon = terrain.latlon_from_local(dense[:, 0], dense[:, 1])
@@ -223,7 +228,7 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
         raise MissionError("the trajectory leaves the DTM")
     follow = frame == "terrain"
     alt = dense[:, 2].copy()
-    adjusted = 0
+    adjusted = lag_lifted = 0
     # What a terrain-following vehicle holds under each curve point (ArduPilot: its own grid, which can lie
     # below the DTM): the flown altitude at a waypoint is that plus the AGL target, alt - ground.
     held = ground
@@ -250,7 +255,8 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
 
         local = LocalAirspace.build(airspace, terrain)
     for _ in range(200):
-        legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow, ground_grid_m)
+        legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow, ground_grid_m,
+                          follower if follow else None, speeds_mps)
         fig = evaluate(terrain, legs)
         turn = turn_angles(terrain, lat[idx], lon[idx], alt[idx], legs.follow)
         bad_turn = [k + 1 for k in np.flatnonzero(turn > max_turn_deg)]
@@ -281,7 +287,14 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
                     alt[end] = lowered
                     adjusted += 1
                     continue
-            if b - a > 1:
+            if not high and short and fig.lag_m[leg] > 0 and fig.clearance_m[leg] + fig.lag_m[leg] >= clearance_m:
+                # Short only by the terrain offset's lag (rising terrain under a terrain-following leg): lift
+                # the AGL over the leg by the deficit; splitting would not help, the lag is the terrain's.
+                new_idx.extend(_lift(alt, a, b, clearance_m - fig.clearance_m[leg] + 0.01, spacing_m,
+                                     max_turn_deg))
+                adjusted += 1
+                lag_lifted += 1
+            elif b - a > 1:
                 new_idx.append((a + b) // 2)
             elif high and not short and fig.max_agl_m[leg] > band:
                 # Neighbouring curve points above the band: lower the curve over the leg with smooth ramps.
@@ -303,7 +316,7 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
     hold = dict(zip((int(j) for j in joins), holds_s))
     wps = [Waypoint(float(lat[i]), float(lon[i]), float(alt[i]), float(alt[i] - ground[i]), hold.get(i, 0.0))
            for i in idx]
-    return wps, {"adjusted_points": adjusted}
+    return wps, {"adjusted_points": adjusted, "lag_lifts": lag_lifted}
 
 
 def _rdp_pieces(points: np.ndarray, tolerance_m: float, joins) -> list[int]:
@@ -323,7 +336,10 @@ def build_mission(plan_result) -> Mission:
     wps, notes = build_waypoints(plan_result.trajectory, terrain, frame=o.frame, clearance_m=c.clearance_m,
                                  max_turn_deg=c.max_turn_deg, ceiling_amsl_m=c.ceiling_amsl_m,
                                  tolerance_m=o.waypoint_tolerance_m, airspace=spec.airspace, max_agl_m=c.max_agl_m,
-                                 holds_s=[v.loiter_s for v in spec.mission.via], ground_grid_m=_ground_grid_m(o.autopilot))
+                                 holds_s=[v.loiter_s for v in spec.mission.via], ground_grid_m=_ground_grid_m(o.autopilot),
+                                 follower=terrain_follower(o.autopilot, spec.vehicle.type),
+                                 speeds_mps=(spec.vehicle.cruise_speed_mps, spec.vehicle.climb_rate_mps,
+                                             spec.vehicle.descent_rate_mps))
     home_lat, home_lon = spec.mission.launch
     home_alt = round(float(terrain.height_at_latlon(home_lat, home_lon)), 3)
     land_lat, land_lon = spec.mission.landing

@@ -152,7 +152,8 @@ def test_a_leg_safe_over_the_dtm_but_not_over_the_held_ground_is_refused_by_both
                                    home=(*a, g), landing=(*b, float(terrain.height_at_latlon(*b))),
                                    cruise_speed_mps=10.0, climb_rate_mps=2.0, descent_rate_mps=1.5, name="gap")
     flown_legs, _ = fly(mission, terrain).legs()
-    over_dtm = lg.evaluate(terrain, dc_replace(flown_legs, ground_grid_m=None))
+    # (the grid's effect alone: without AC_WPNav's terrain-offset lag, which only lowers the vehicle further)
+    over_dtm = lg.evaluate(terrain, dc_replace(flown_legs, ground_grid_m=None, follower=None))
     limit = 59.0
     assert over_dtm.clearance_m[flown_legs.follow].min() >= limit + 0.9   # the terrain legs clear it over the DTM
     rep = validate(mission, terrain, Limits(clearance_m=limit))

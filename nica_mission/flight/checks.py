@@ -298,7 +298,8 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
             if not math.isfinite(p.alt_agl_m):
                 viol.append(_violation("outside", p.seq, p, None, "", "the position is outside the DTM (or over "
                                                                     "nodata)"))
-        res = _check_path(path, terrain, limits, flown.vehicle_type, viol, ground_grid_m=flown.ground_grid_m)
+        res = _check_path(path, terrain, limits, flown.vehicle_type, viol, ground_grid_m=flown.ground_grid_m,
+                          follower=flown.follower)
         clear_all.append(res["clearance"])
         min_clear = min(min_clear, res["min_clearance"])
         max_amsl = max(max_amsl, res["max_amsl"])
@@ -311,7 +312,7 @@ def validate(mission, terrain: Terrain, limits: Limits | None = None, *,
                                    f"DO_JUMP to seq {target}, which is not a positioned item of the mission"))
             continue
         res = _check_path((src, dst), terrain, limits, flown.vehicle_type, viol, turns=False,
-                          ground_grid_m=flown.ground_grid_m)
+                          ground_grid_m=flown.ground_grid_m, follower=flown.follower)
         min_clear = min(min_clear, res["min_clearance"])
         max_amsl = max(max_amsl, res["max_amsl"])
         max_agl = max(max_agl, res["max_agl"])
@@ -487,8 +488,7 @@ def flight_time_s(flown: FlownPath, terrain: Terrain) -> float | None:
     if not pairs or any(r is None or not r > 0 for rate in rates for r in rate):
         return None
     speed, climb, descent = (np.array(r) for r in zip(*rates[:len(pairs)]))
-    follower = lg.ARDUCOPTER_TERRAIN if flown.autopilot == "ardupilot" and flown.vehicle_type == "multirotor" \
-        else None
+    follower = flown.follower
     total = float(lg.flight_times_s(terrain, legs_of(pairs, flown.ground_grid_m), speed, climb, descent,
                                     follower=follower).sum())
     total += sum(p.hold_s for path in flown.paths for p in path)   # holds at waypoints, NAV_LOITER_TIME
@@ -559,7 +559,7 @@ def turn_angles(terrain: Terrain, lat, lon, amsl, follow) -> np.ndarray:
 
 
 def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list, *, turns: bool = True,
-                ground_grid_m: float | None = None) -> dict:
+                ground_grid_m: float | None = None, follower=None) -> dict:
     pts = _drop_repeats(list(path))
     out = {"clearance": np.zeros(0), "min_clearance": math.inf, "max_amsl": -math.inf, "max_turn": 0.0,
            "length": 0.0, "max_agl": -math.inf}
@@ -569,7 +569,7 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
         # Everything flown at one spot (take off, hover, land): a zero-length leg checks the spot itself.
         pts = [pts[0], pts[0]]
     pairs = list(zip(pts[:-1], pts[1:]))
-    legs = legs_of(pairs, ground_grid_m)
+    legs = legs_of(pairs, ground_grid_m, follower)
     fig = lg.evaluate(terrain, legs)
     horiz = lg.horizontal_lengths_m(terrain, legs)
     amsl = np.array([p.alt_amsl_m for p in pts])
@@ -663,7 +663,8 @@ def _at(terrain: Terrain, legs, k, a: FlownPoint, b: FlownPoint, t: float, kind,
     lat = a.lat_deg + (b.lat_deg - a.lat_deg) * t
     lon = a.lon_deg + (b.lon_deg - a.lon_deg) * t
     z = legs.z0[k] + (legs.z1[k] - legs.z0[k]) * t
-    alt = float(lg.followed_ground_m(terrain, legs.ground_grid_m, lat, lon)) + z if legs.follow[k] else z
+    alt = float(lg.followed_ground_m(terrain, legs.ground_grid_m, lat, lon)) + z - \
+        float(lg.terrain_lag_m(terrain, legs, [k], [t])[0]) if legs.follow[k] else z
     seq = a.seq if t < 0.5 else b.seq
     return Violation(kind, seq, float(lat), float(lon), float(alt) if math.isfinite(alt) else None, float(margin),
                      unit, message, leg)

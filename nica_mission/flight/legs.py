@@ -68,23 +68,33 @@ class Legs:
     #: the ground terrain-following legs hold: None, the DTM; a spacing in metres, ArduPilot's AP_Terrain grid
     #: of that TERRAIN_SPACING (:mod:`nica_mission.ap_terrain`)
     ground_grid_m: float | None = None
+    #: ArduCopter's terrain following, when it flies the terrain-following legs: they are then proven at the
+    #: ground + AGL target - the lag of its terrain offset (:func:`terrain_lag_m`); None: no lag (other autopilots)
+    follower: "TerrainFollower | None" = None
+    #: (n, 3): each leg's horizontal speed, climb and descent rate in force (m/s), which the follower's pace and
+    #: lag depend on; None or NaN: unknown, the lag is then WPNAV_TER_MARGIN all along the leg
+    speeds_mps: np.ndarray | None = None
 
     @classmethod
-    def chain(cls, lat, lon, amsl, agl, follow, ground_grid_m: float | None = None) -> "Legs":
-        """The legs of a polyline; ``follow`` (one bool per leg, or one for all) picks AGL or AMSL ends."""
+    def chain(cls, lat, lon, amsl, agl, follow, ground_grid_m: float | None = None,
+              follower: "TerrainFollower | None" = None, speeds_mps=None) -> "Legs":
+        """The legs of a polyline; ``follow`` (one bool per leg, or one for all) picks AGL or AMSL ends;
+        ``speeds_mps``: (speed, climb, descent) for every leg, or one row per leg."""
         lat, lon = np.asarray(lat, float), np.asarray(lon, float)
         amsl, agl = np.asarray(amsl, float), np.asarray(agl, float)
-        f = np.broadcast_to(np.asarray(follow, bool), (max(len(lat) - 1, 0),))
+        n = max(len(lat) - 1, 0)
+        f = np.broadcast_to(np.asarray(follow, bool), (n,))
         z0 = np.where(f, agl[:-1], amsl[:-1])
         z1 = np.where(f, agl[1:], amsl[1:])
-        return cls(lat[:-1], lon[:-1], z0, lat[1:], lon[1:], z1, f.copy(), ground_grid_m)
+        speeds = None if speeds_mps is None else np.broadcast_to(np.asarray(speeds_mps, float), (n, 3)).copy()
+        return cls(lat[:-1], lon[:-1], z0, lat[1:], lon[1:], z1, f.copy(), ground_grid_m, follower, speeds)
 
     def __len__(self) -> int:
         return int(self.lat0.size)
 
     def take(self, k) -> "Legs":
         return Legs(*(getattr(self, f)[k] for f in ("lat0", "lon0", "z0", "lat1", "lon1", "z1", "follow")),
-                    self.ground_grid_m)
+                    self.ground_grid_m, self.follower, None if self.speeds_mps is None else self.speeds_mps[k])
 
     def at(self, leg, t):
         """(lat, lon) at fraction ``t`` of legs ``leg``: the straight latitude/longitude line, which ArduPilot
@@ -117,6 +127,8 @@ class LegFigures:
     t_max_agl: np.ndarray
     #: the lowest flown altitude AMSL of each leg (the airspace proof over a no-fly volume's ceiling; follow)
     min_alt_m: np.ndarray
+    #: the largest lag of ArduCopter's terrain offset subtracted on each leg (:func:`terrain_lag_m`; 0 elsewhere)
+    lag_m: np.ndarray | None = None
 
     @property
     def min_clearance_m(self) -> float:
@@ -209,8 +221,9 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
-        return LegFigures(e, e, e, e, e, e, e, e)
+        return LegFigures(e, e, e, e, e, e, e, e, e)
     leg, ta, tb, u0, v0, du, dv = _pieces(terrain, legs)
+    lag = np.zeros(leg.size)
     tm = 0.5 * (ta + tb)
     top = terrain.quad_max_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
     bottom = terrain.quad_min_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
@@ -240,7 +253,11 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
         s_lo = np.where(lo_k == ga, 0.0, np.where(lo_k == gb, 1.0, sv))
         s_hi = np.where(hi_k == ga, 0.0, np.where(hi_k == gb, 1.0, sv))
         bad = ~np.isfinite(ga + gm + gb)
-        low[k] = np.where(bad, -np.inf, lo_k - slack)
+        if legs.follower is not None:
+            # ArduCopter holds the ground + AGL target less its terrain offset's lag, the largest over the
+            # stretches the piece overlaps: one number per piece, so the piece's minimum stays exact under it
+            lag[k] = terrain_lag_m(terrain, legs, lk, ta[k], tb[k])
+        low[k] = np.where(bad, -np.inf, lo_k - slack - lag[k])
         high[k] = np.where(bad, np.nan, hi_k + slack)
         s_low[k], s_high[k] = s_lo, s_hi
     margin = np.where(np.isfinite(top) & np.isfinite(low), low - top, -np.inf)
@@ -257,7 +274,9 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     t_agl = ta[m] + (tb[m] - ta[m]) * s_high[m]
     low_leg = np.full(n, np.inf)
     np.minimum.at(low_leg, leg, low)
-    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, above_low[m], t_agl, low_leg)
+    lag_leg = np.zeros(n)
+    np.maximum.at(lag_leg, leg, lag)
+    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, above_low[m], t_agl, low_leg, lag_leg)
 
 
 def _grid_piece_ground(terrain: Terrain, legs: Legs, lk, ta, tb, spacing_m: float):
@@ -299,6 +318,7 @@ class Samples:
     alt_m: np.ndarray        # flown altitude AMSL
     leg_length_m: np.ndarray
     followed_m: np.ndarray   # the ground terrain following holds (followed_ground_m); NaN on straight legs
+    lag_m: np.ndarray        # the terrain offset's lag under the target, subtracted from alt_m (terrain_lag_m)
 
 
 def horizontal_lengths_m(terrain: Terrain, legs: Legs) -> np.ndarray:
@@ -308,8 +328,10 @@ def horizontal_lengths_m(terrain: Terrain, legs: Legs) -> np.ndarray:
     return np.hypot(np.asarray(x1) - x0, np.asarray(y1) - y0)
 
 
-def sample(terrain: Terrain, legs: Legs, *, step_cells: float = 0.25, min_points: int = 2) -> Samples:
-    """Points every ``step_cells`` DTM cells (at least ``min_points`` per leg) along every leg, as flown."""
+def sample(terrain: Terrain, legs: Legs, *, step_cells: float = 0.25, min_points: int = 2,
+           lagged: bool = True) -> Samples:
+    """Points every ``step_cells`` DTM cells (at least ``min_points`` per leg) along every leg, as flown: with
+    ``lagged`` and a follower, at the altitude ArduCopter holds (the AGL target less :func:`terrain_lag_m`)."""
     length = horizontal_lengths_m(terrain, legs)
     step = step_cells * terrain.cell_size_m
     k = np.maximum(min_points, np.ceil(length / step).astype(np.int64) + 1)
@@ -326,10 +348,13 @@ def sample(terrain: Terrain, legs: Legs, *, step_cells: float = 0.25, min_points
     f = legs.follow[leg]
     if f.any():
         followed[f] = ground[f] if not legs.ground_grid_m else followed_ground_m(terrain, legs.ground_grid_m, lat[f], lon[f])
-    alt = np.where(f, followed + z, z)
+    lag = np.zeros(leg.size)
+    if lagged and legs.follower is not None and f.any():
+        lag[f] = terrain_lag_m(terrain, legs, leg[f], t[f])
+    alt = np.where(f, followed + z - lag, z)
     start = np.concatenate(([0.0], np.cumsum(length)[:-1]))
     return Samples(leg, t, start[leg] + length[leg] * t, lat, lon, ground, np.where(np.isfinite(top), top, np.nan),
-                   alt, length, followed)
+                   alt, length, followed, lag)
 
 
 def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | None = None):
@@ -340,7 +365,7 @@ def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | No
     rise, fall = np.maximum(dz, 0.0), np.maximum(-dz, 0.0)
     k = np.flatnonzero(legs.follow & (length > 0))
     if k.size:
-        s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS)
+        s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS, lagged=False)
         same = s.leg[1:] == s.leg[:-1]
         slope = np.diff(s.alt_m) / np.maximum(np.diff(s.dist_m), 1e-12)
         up = np.full(k.size, -np.inf)
@@ -381,6 +406,7 @@ class TerrainFollower:
     margin_m: float = 10.0          # WPNAV_TER_MARGIN
     grid_spacing_m: float = ap.DEFAULT_SPACING_M   # TERRAIN_SPACING: the grid the vehicle follows
     step_m: float = 10.0            # the followed profile is differenced at this step
+    jerk_z_mps3: float = 5.0        # PSC_JERK_Z (AC_PosControl's default): the sqrt controller's linear part
 
     def speeds_mps(self, track_mps, slope, climb_mps, descent_mps) -> np.ndarray:
         """The steady horizontal speed over ground of the given terrain slope (rise per metre flown) when the
@@ -394,6 +420,59 @@ class TerrainFollower:
             v = np.where(v0 * v0 * g2 <= 0.5 * a * m, v0, np.maximum(slowed, 0.01 * v0))
             rate = np.where(np.asarray(slope) > 0, climb_mps, descent_mps)
             return np.minimum(v, np.where(g2 > 0, rate / np.sqrt(g2), np.inf))
+
+    # The clearance side of the same law (:func:`terrain_lag_m`). AP_Math/control.cpp shape_pos_vel_accel
+    # drives the offset with sqrt_controller(error, p, D): D = accel_z / 2 and p = jerk_z / (2 accel_z) while the
+    # terrain rises; linear (rate = p e) up to linear_dist = D / p**2, then rate = sqrt(2 D (e - linear_dist/2)).
+
+    def _sqrt_law(self):
+        d = 0.5 * self.accel_z_mps2
+        p = 0.5 * self.jerk_z_mps3 / self.accel_z_mps2
+        return d, p, d / (p * p)
+
+    def lag_m(self, rate_mps, speed_mps, track_mps) -> np.ndarray:
+        """The steady lag (m) of the shaped offset under the terrain when the terrain under the vehicle rises
+        at ``rate_mps`` while it flies ``speed_mps`` of an S-curve speed ``track_mps`` (0 where the terrain
+        does not rise: a vehicle above its target is not credited).
+
+        Two relations hold at the steady state, and the larger lag is taken: the rate the square-root
+        controller gives the offset at that lag (inv_sqrt_controller: ``r / p`` in the linear region, else
+        ``linear_dist / 2 + r**2 / (2 D)``, i.e. ``r**2 / accel_z + accel_z**3 / jerk_z**2``), and, where the
+        track is slowed, the lag pos_offset_z_scaler slows it by (``speed = track * (2 - 2 e / margin)``, so
+        ``e = margin (1 - speed / (2 track))``, which also holds where the offset's rate is capped at the climb
+        rate). Capped at WPNAV_TER_MARGIN, where the scaler stops the track (its floor, 1 %)."""
+        d, p, linear = self._sqrt_law()
+        r = np.maximum(np.asarray(rate_mps, float), 0.0)
+        v, v0 = np.asarray(speed_mps, float), np.asarray(track_mps, float)
+        by_rate = np.where(r < d / p, r / p, 0.5 * linear + r * r / (2.0 * d))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            by_scaler = np.where(v < v0, self.margin_m * (1.0 - v / (2.0 * v0)), 0.0)
+        return np.where(r > 0, np.minimum(self.margin_m, np.maximum(by_rate, by_scaler)), 0.0)
+
+    def relaxed_m(self, lag_m, rate_mps, time_s, climb_mps) -> np.ndarray:
+        """A bound on the lag ``time_s`` after it was ``lag_m``, the terrain rising at ``rate_mps`` meanwhile
+        (negative: falling), from ``lag' = rate - min(c(lag), climb)``, ``c`` the square-root controller's
+        rate. With ``u = c(lag)`` (above linear_dist): ``u' = D (rate - u) / u``, so while the lag closes
+        (``u > rate``) ``u - rate`` shrinks at least as ``exp(-D t / u0)`` (``u <= u0``), and where the terrain
+        does not rise ``u`` falls at least at ``D`` (the sqrt law's own stop). In the linear region
+        ``lag - rate / p`` decays as ``exp(-p t)``; above the lag whose rate is the climb rate, the lag
+        closes at ``climb - rate``. A lag that would cross into the next region is held at its edge (more
+        than it has). The jerk-limited shaping only closes it faster (it decelerates the offset later than
+        the square-root law asks). Never below 0; the steady lag of the new rate, if higher, is the caller's
+        to take."""
+        d, p, linear = self._sqrt_law()
+        e0 = np.maximum(np.asarray(lag_m, float), 0.0)
+        r = np.asarray(rate_mps, float)
+        t = np.maximum(np.asarray(time_s, float), 0.0)
+        c = np.asarray(climb_mps, float)
+        cap = 0.5 * linear + c * c / (2.0 * d)
+        capped = np.maximum(cap, e0 - np.maximum(c - r, 0.0) * t)
+        u0 = np.sqrt(2.0 * d * (np.clip(e0, linear, cap) - 0.5 * linear))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            u = np.where(r > 0, r + (u0 - r) * np.exp(-d * t / np.maximum(u0, 1e-12)), u0 - d * t)
+        root = np.maximum(0.5 * linear + np.maximum(u, 0.0) ** 2 / (2.0 * d), linear)
+        lin = np.maximum(r / p + (e0 - r / p) * np.exp(-p * t), 0.0)
+        return np.where(e0 > cap, capped, np.where(e0 > linear, np.minimum(root, e0), np.minimum(lin, e0)))
 
 
 #: ArduCopter's defaults (AC_WPNav.cpp, AP_Terrain.cpp)
@@ -424,7 +503,7 @@ def flight_times_s(terrain: Terrain, legs: Legs, speeds_mps, climb_rate_mps, des
     if follower is not None:
         out[k] = _followed_times_s(terrain, legs.take(k), length[k], out[k], climb[k], descent[k], follower)
         return out
-    s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS)
+    s = sample(terrain, legs.take(k), step_cells=SLOPE_STEP_CELLS, lagged=False)
     same = s.leg[1:] == s.leg[:-1]
     pts = np.column_stack([s.dist_m, np.zeros_like(s.dist_m), s.alt_m])
     per = s.leg[:-1]
@@ -439,7 +518,18 @@ def _followed_times_s(terrain: Terrain, legs: Legs, length, straight_s, climb, d
                       follower: TerrainFollower) -> np.ndarray:
     """Terrain-following legs as ArduCopter flies them (:class:`TerrainFollower`); ``straight_s`` is each
     leg's S-curve time for its change of height above the terrain alone."""
-    s = sample(terrain, legs, step_cells=follower.step_m / terrain.cell_size_m)
+    s, per, same, dx, _, v, _ = _followed_stretches(terrain, legs, length, straight_s, climb, descent, follower)
+    total = np.zeros(len(legs))
+    np.add.at(total, per[same], np.nan_to_num(dx[same] / v[same]))
+    return total
+
+
+def _followed_stretches(terrain: Terrain, legs: Legs, length, straight_s, climb, descent,
+                        follower: TerrainFollower):
+    """The stretches (every ``follower.step_m``) of terrain-following legs over the ground the vehicle holds:
+    the samples, each stretch's leg, whether it is one (not the step between two legs), its length, the
+    ground's slope, the steady speed held there and the S-curve's speed of its leg."""
+    s = sample(terrain, legs, step_cells=follower.step_m / terrain.cell_size_m, lagged=False)
     ground = s.followed_m if legs.ground_grid_m == follower.grid_spacing_m else \
         ap.grid_height_m(terrain, s.lat_deg, s.lon_deg, follower.grid_spacing_m)
     ground = np.where(np.isfinite(ground), ground, s.ground_m)   # a grid point off the DTM: the DTM
@@ -448,8 +538,100 @@ def _followed_times_s(terrain: Terrain, legs: Legs, length, straight_s, climb, d
     dx = np.diff(s.dist_m)
     with np.errstate(divide="ignore", invalid="ignore"):
         slope = np.where(dx > 0, np.diff(ground) / dx, 0.0)
-    track = length / straight_s   # the S-curve's horizontal speed (climb/descent-limited on the AGL change)
+        track = np.where(straight_s > 0, length / straight_s, np.inf)   # (climb/descent-limited on the AGL change)
     v = follower.speeds_mps(track[per], slope, climb[per], descent[per])
-    total = np.zeros(len(legs))
-    np.add.at(total, per[same], np.nan_to_num(dx[same] / v[same]))
-    return total
+    return s, per, same, dx, slope, v, track
+
+
+def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.ndarray:
+    """The most ArduCopter's terrain-following vehicle is below its target (the ground it holds + the AGL
+    target) between fractions ``t_start`` and ``t_end`` (default: at ``t_start``) of legs ``leg``: the lag
+    of AC_WPNav's terrain offset, a bound from :class:`TerrainFollower`'s law; 0 without ``legs.follower``
+    and on legs that do not follow the terrain.
+
+    AC_WPNav::advance_wp_target_along_track gives AC_PosControl::update_pos_offset_z the terrain offset under
+    the vehicle; the offset it flies is shaped (shape_pos_vel_accel, no velocity feed-forward), so while the
+    terrain rises it is below the terrain by the lag :meth:`TerrainFollower.lag_m` gives at the steady speed
+    of the stretch (:meth:`TerrainFollower.speeds_mps`), and pos_offset_z_scaler measures the vehicle's own
+    error against the unshaped target, slowing the track to 1 % at WPNAV_TER_MARGIN ("vehicle will stop if
+    distance from target altitude is larger than this margin", AC_WPNav.h). When the rise ends the lag does
+    not vanish: it closes at the square-root law's pace (:meth:`TerrainFollower.recovery_s`), so each stretch's
+    lag is carried forward along the flown time over the following stretches and legs (while they follow the
+    terrain, joined end to end), shrinking as it closes; the bound of a stretch is the larger of its own
+    steady lag and what is carried into it. Falling terrain (the vehicle above its target) is not credited.
+
+    Transients: entering a steeper stretch the lag grows towards the new steady lag from below (the offset's
+    rate is continuous, the S-curve's speed falls with the scaler, which AC_WPNav slews with a time constant
+    of WPNAV_ACCEL / WPNAV_JERK, 0.25 s by default); the bound of the steeper stretch is taken from its start.
+    Not bounded here: the vehicle's own vertical tracking error under the shaped target (PSCD: at most 0.11 m
+    on damavand's SITL flight, where the lag reached 8.0 m), and a lag closing onto a gentler but still rising
+    stretch, which closes slower than :meth:`TerrainFollower.recovery_s` (the carry assumes the rise has
+    stopped). Over the whole of that flight the vehicle's deficit against its unshaped target stayed within
+    this bound (README, "Talk to autopilots"). Unknown speeds (NaN): WPNAV_TER_MARGIN all along the leg."""
+    leg = np.asarray(leg, np.int64)
+    t_start = np.asarray(t_start, float)
+    t_end = t_start if t_end is None else np.asarray(t_end, float)
+    out = np.zeros(leg.shape)
+    if legs.follower is None or not leg.size:
+        return out
+    k, first, count, bound = _lag_profile(terrain, legs)
+    pos = np.clip(np.searchsorted(k, leg), 0, max(k.size - 1, 0))
+    ok = (k.size > 0) & (k[pos] == leg) if k.size else np.zeros(leg.shape, bool)
+    if not ok.any():
+        return out
+    pos, ta, tb = pos[ok], t_start[ok], t_end[ok]
+    n = count[pos]
+    # the stretches [i, i + 1] / (n - 1) overlapping [ta, tb] (a point on a boundary takes both neighbours)
+    i0 = np.clip(np.ceil(ta * (n - 1)) - 1, 0, n - 2).astype(np.int64)
+    i1 = np.maximum(np.clip(np.floor(tb * (n - 1)), 0, n - 2).astype(np.int64), i0)
+    span = i1 - i0
+    got = np.zeros(pos.size)
+    for d in range(int(span.max()) + 1):   # pieces overlap a few stretches each: a loop over that count
+        got = np.maximum(got, np.where(d <= span, bound[first[pos] + np.minimum(i0 + d, i1)], 0.0))
+    out[ok] = got
+    return out
+
+
+def _lag_profile(terrain: Terrain, legs: Legs):
+    """The lag bound of every stretch of the terrain-following legs (:func:`terrain_lag_m`): the legs ``k``
+    that follow, the first sample of each and their counts, and the bound of the stretch starting at each
+    sample (0 at a leg's last sample)."""
+    f = legs.follower
+    k = np.flatnonzero(legs.follow)
+    sub = legs.take(k)
+    length = horizontal_lengths_m(terrain, sub)
+    speeds = np.full((k.size, 3), np.nan) if sub.speeds_mps is None else np.asarray(sub.speeds_mps, float)
+    speed, climb, descent = speeds.T
+    known = np.all(np.isfinite(speeds) & (speeds > 0), axis=1)
+    safe = [np.where(known, x, 1.0) for x in (speed, climb, descent)]
+    ends = np.zeros((k.size, 2, 3))
+    ends[:, 1, 0] = length
+    ends[:, 0, 2], ends[:, 1, 2] = sub.z0, sub.z1
+    straight = segment_times_s(ends, safe[0][:, None], safe[1][:, None], safe[2][:, None])[:, 0]
+    s, per, same, dx, slope, v, track = _followed_stretches(terrain, sub, length, straight, safe[1], safe[2], f)
+    count = np.bincount(s.leg, minlength=k.size)
+    first = np.cumsum(count) - count
+    steady = np.where(same, f.lag_m(v * slope, v, track[per]), 0.0)
+    steady = np.where(same & ~known[per], f.margin_m, steady)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dt = np.where(same & known[per] & (v > 0), dx / v, 0.0)   # unknown speed: no time, the lag is carried
+    # A lag carries into the next leg when it follows the terrain from where this one ends (the same path).
+    start_leg = np.r_[True, ~same]                              # per sample: a leg's first
+    joined = np.r_[False, (np.diff(k) == 1) & (sub.lat0[1:] == sub.lat1[:-1]) & (sub.lon0[1:] == sub.lon1[:-1])]
+    group = np.cumsum(start_leg[:-1] & ~joined[per])
+    # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
+    # largest), carried along the group; solved by iterating the chain (vectorised over every stretch, until
+    # nothing changes: at most one pass per stretch of the longest carry).
+    rate = v * slope
+    climb_s = np.where(known, climb, 0.1)[per]
+    first_of_group = np.r_[True, group[1:] != group[:-1]]
+    end = steady.copy()
+    for _ in range(end.size):
+        entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
+        new = np.maximum(steady, f.relaxed_m(entered, rate, dt, climb_s))
+        if np.all(new <= end + 1e-6):
+            break
+        end = new
+    entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
+    bound = np.r_[np.where(same, np.minimum(np.maximum(steady, entered), f.margin_m), 0.0), 0.0]
+    return k, first, count, bound

@@ -45,7 +45,7 @@ from .. import ap_terrain as ap
 from .. import mavlink as mv
 from ..errors import FormatError
 from ..terrain import Terrain
-from .legs import Legs
+from .legs import ARDUCOPTER_TERRAIN, Legs, TerrainFollower
 
 #: positioned commands whose altitude is flown (a landing flies at the current altitude, whatever z says)
 POSITIONED_NEEDS_ALT = mv.POSITIONED - mv.LANDINGS - {mv.MAV_CMD_NAV_PAYLOAD_PLACE}
@@ -121,7 +121,12 @@ class FlownPath:
     def legs(self) -> tuple[Legs, list[tuple[FlownPoint, FlownPoint]]]:
         """Every flown leg of every polyline, as :class:`Legs`, and the (from, to) points of each."""
         pairs = [(a, b) for path in self.paths for a, b in zip(path[:-1], path[1:])]
-        return legs_of(pairs, self.ground_grid_m), pairs
+        return legs_of(pairs, self.ground_grid_m, self.follower), pairs
+
+    @property
+    def follower(self) -> TerrainFollower | None:
+        """Who flies the terrain-frame legs, when their altitude lags the terrain (:func:`terrain_follower`)."""
+        return terrain_follower(self.autopilot, self.vehicle_type)
 
 
 def ground_grid_m(autopilot: str) -> float | None:
@@ -131,20 +136,30 @@ def ground_grid_m(autopilot: str) -> float | None:
     return ap.DEFAULT_SPACING_M if autopilot == "ardupilot" else None
 
 
-def legs_of(pairs, ground_grid_m: float | None = None) -> Legs:
+def terrain_follower(autopilot: str, vehicle_type: str) -> TerrainFollower | None:
+    """ArduCopter's terrain following (:class:`legs.TerrainFollower`, its defaults: what ``rehearse`` sets) for
+    an ArduPilot multirotor, whose terrain-frame altitude lags the terrain (AC_WPNav's shaped terrain offset);
+    None for every other vehicle (ArduPlane follows the terrain through TECS, PX4 has no terrain frame)."""
+    return ARDUCOPTER_TERRAIN if autopilot == "ardupilot" and vehicle_type == "multirotor" else None
+
+
+def legs_of(pairs, ground_grid_m: float | None = None, follower: TerrainFollower | None = None) -> Legs:
     """Legs for (from, to) point pairs: each flown as its destination's frame says, terrain following over
-    the ground ``ground_grid_m`` names (:class:`Legs`)."""
+    the ground ``ground_grid_m`` names, by ``follower`` (:class:`Legs`; the speeds in force on each leg are
+    its destination's)."""
     if not pairs:
         e = np.zeros(0)
-        return Legs(e, e, e, e, e, e, np.zeros(0, bool), ground_grid_m)
+        return Legs(e, e, e, e, e, e, np.zeros(0, bool), ground_grid_m, follower, np.zeros((0, 3)))
     a = [p for p, _ in pairs]
     b = [q for _, q in pairs]
     follow = np.array([q.follows_terrain for q in b])
     z0 = np.array([p.alt_agl_m if f else p.alt_amsl_m for p, f in zip(a, follow)], float)
     z1 = np.array([q.alt_agl_m if f else q.alt_amsl_m for q, f in zip(b, follow)], float)
+    speeds = np.array([[math.nan if v is None else v for v in (q.speed_mps, q.climb_rate_mps, q.descent_rate_mps)]
+                       for q in b], float)
     return Legs(np.array([p.lat_deg for p in a]), np.array([p.lon_deg for p in a]), np.nan_to_num(z0, nan=-1e9),
                 np.array([q.lat_deg for q in b]), np.array([q.lon_deg for q in b]), np.nan_to_num(z1, nan=-1e9),
-                follow, ground_grid_m)
+                follow, ground_grid_m, follower, speeds)
 
 
 def changed_speeds(speeds: tuple, item, rules: mv.AutopilotRules) -> tuple:
