@@ -18,6 +18,12 @@ autopilot's slow final metres (ArduCopter LAND_ALT_LOW 10 m at LAND_SPEED 0.5 m/
 MPC_LAND_SPEED 0.7 m/s: their parameter defaults).
 It is the referee the planner's own proof must satisfy.
 
+An ArduCopter (ArduPilot, not a fixed wing) does not hold ground + AGL on terrain-frame legs: AC_WPNav adds the
+terrain under it as an offset AC_PosControl shapes (:class:`TerrainOffset`, a time-stepped simulation of
+AC_WPNav::advance_wp_target_along_track, AC_PosControl::update_pos_offset_z / pos_offset_z_scaler and
+AP_Math/control.cpp's shaping at their defaults), so where the terrain rises it flies below that by the
+simulated lag, and its clearance is judged there (a vehicle above its target is not credited).
+
 A fixed wing (vehicleType 1) is flown as ArduPlane flies it (ArduPlane/commands_logic.cpp do_takeoff,
 AP_Landing's glide slope): from the ground at home it climbs straight towards the next positioned item at
 NAV_TAKEOFF's pitch (param1, 4 degrees when 0), no steeper than ``climb_gradient``, to the takeoff altitude;
@@ -148,9 +154,105 @@ def nav_points(plan_path):
     return pts, home, doc["mission"]["firmwareType"], doc["mission"]["vehicleType"] == 1
 
 
-def flown_legs(pts, home, firmware, *, raster=None, fixed_wing=False, climb_gradient=None):
+def nav_speeds(plan_path):
+    """(speed, climb, descent) in force at every positioned item of :func:`nav_points`: ArduCopter's
+    WPNAV_SPEED, _UP, _DN defaults (10, 2.5, 1.5 m/s) until a DO_CHANGE_SPEED (178: param1 0/1 speed, 2
+    climb, 3 descent, param2 the value; 0 or -1 keeps it) changes one."""
+    with open(plan_path) as fh:
+        items = json.load(fh)["mission"]["items"]
+    state, out = [10.0, 2.5, 1.5], []
+    for it in items:
+        if it["command"] == 178 and (it["params"][1] or 0) > 0:
+            slot = {0: 0, 1: 0, 2: 1, 3: 2}.get(int(it["params"][0]))
+            if slot is not None:
+                state[slot] = float(it["params"][1])
+        elif it["command"] in (16, 21, 22):
+            out.append(tuple(state))
+    return out
+
+
+# ----- ArduCopter's terrain offset -----------------------------------------------------------------------------
+def _sqrt_controller(error, p, limit, dt):
+    """AP_Math/control.cpp sqrt_controller."""
+    linear = limit / (p * p)
+    if error > linear:
+        rate = math.sqrt(2.0 * limit * (error - linear / 2.0))
+    elif error < -linear:
+        rate = -math.sqrt(2.0 * limit * (-error - linear / 2.0))
+    else:
+        rate = error * p
+    return max(-abs(error) / dt, min(abs(error) / dt, rate))
+
+
+def _shape_vel_accel(vel_in, vel, accel, accel_min, accel_max, jerk, dt):
+    """control.cpp shape_vel_accel (no input acceleration): the new acceleration."""
+    err = vel_in - vel
+    kpa = jerk / accel_max if err > 0 else jerk / -accel_min
+    target = max(accel_min, min(accel_max, _sqrt_controller(err, kpa, jerk, dt)))
+    return accel + max(-jerk * dt, min(jerk * dt, target - accel))
+
+
+def _shape_pos_vel_accel(pos_in, pos, vel, accel, vel_min, vel_max, accel_min, accel_max, jerk, dt):
+    """control.cpp shape_pos_vel_accel (no input velocity or acceleration): the new acceleration."""
+    err = pos_in - pos
+    if err > 0:
+        limit, kpv = -0.5 * accel_min, 0.5 * jerk / -accel_min
+    else:
+        limit, kpv = 0.5 * accel_max, 0.5 * jerk / accel_max
+    vel_target = max(vel_min, min(vel_max, _sqrt_controller(err, kpv, limit, dt)))
+    return _shape_vel_accel(vel_target, vel, accel, accel_min, accel_max, jerk, dt)
+
+
+class TerrainOffset:
+    """AC_WPNav's terrain offset along consecutive terrain-frame legs, simulated at ArduCopter's defaults
+    (WPNAV_ACCEL_Z 1 m/s/s, PSC_JERK_Z 5 m/s/s/s, WPNAV_TER_MARGIN 10 m, WPNAV_ACCEL 2.5 m/s/s, PSC_JERK_XY
+    5 m/s/s/s): each step, AC_PosControl::pos_offset_z_scaler (the error of the vehicle, here on its target,
+    against the unshaped target, beyond half the margin, scales the speed down to 1 %), update_pos_offset_z
+    (the offset integrated, then shaped towards the terrain under the vehicle, within the climb and descent
+    rates), and AC_WPNav's ``_offset_vel`` shaped towards the desired speed times that scaler, which scales the
+    leg's own S-curve speed. The state carries from one leg to the next while they follow the terrain."""
+
+    ACCEL_Z, JERK_Z, MARGIN, ACCEL_XY, JERK_XY = 1.0, 5.0, 10.0, 2.5, 5.0
+
+    def __init__(self, dt_s: float = 0.05):
+        self.dt = dt_s
+        self.state = None
+
+    def reset(self):
+        self.state = None
+
+    def lags(self, dist_m, ground_m, track_mps, cruise_mps, climb_mps, descent_mps):
+        """The offset's lag under the terrain (m, >= 0) at each ``dist_m`` along a leg whose held ground is
+        ``ground_m`` there, flown at the S-curve speed ``track_mps`` of a desired speed ``cruise_mps``."""
+        dt, m = self.dt, self.MARGIN
+        if self.state is None:
+            self.state = (0.0, float(ground_m[0]), 0.0, 0.0, cruise_mps, 0.0)
+        x, pos, vel, acc, sv, sa = self.state
+        length = float(dist_m[-1])
+        xs, lag = [x], [max(float(ground_m[0]) - pos, 0.0)]
+        while x < length:
+            terr = float(np.interp(x, dist_m, ground_m))
+            scaler = max(0.01, min(1.0, 1.0 - (abs(terr - pos) - 0.5 * m) / (0.5 * m)))
+            pos += vel * dt + acc * dt * dt / 2.0
+            vel += acc * dt
+            acc = _shape_pos_vel_accel(terr, pos, vel, acc, -descent_mps, climb_mps, -self.ACCEL_Z, self.ACCEL_Z,
+                                       self.JERK_Z, dt)
+            sv += sa * dt
+            sa = _shape_vel_accel(cruise_mps * scaler, sv, sa, -self.ACCEL_XY, self.ACCEL_XY, self.JERK_XY, dt)
+            x += track_mps * max(sv, 0.0) / cruise_mps * dt
+            xs.append(x)
+            lag.append(max(float(np.interp(x, dist_m, ground_m)) - pos, 0.0))
+        self.state = (x - length, pos, vel, acc, sv, sa)
+        xs, lag = np.array(xs), np.array(lag)
+        # the most it lags between two steps around each point (steps are a fraction of a metre)
+        i = np.clip(np.searchsorted(xs, dist_m), 1, len(xs) - 1)
+        return np.maximum(lag[i], lag[i - 1])
+
+
+def flown_legs(pts, home, firmware, *, raster=None, fixed_wing=False, climb_gradient=None, with_item=False):
     """The flown legs: (lat0, lon0, lat1, lon1, z0, z1, kind) with kind "terrain" (z is AGL), "amsl", or, for
-    a fixed wing, "ground" (the climb-out and the glide: AMSL ends, the ground end first)."""
+    a fixed wing, "ground" (the climb-out and the glide: AMSL ends, the ground end first); ``with_item``: and
+    the index in ``pts`` of the item each leg flies to."""
     legs = []
     home_lat, home_lon, home_alt = home
     cur = None  # (lat, lon, z, kind)
@@ -168,38 +270,46 @@ def flown_legs(pts, home, firmware, *, raster=None, fixed_wing=False, climb_grad
             grad = min(math.tan(math.radians(pitch)), climb_gradient or math.inf)
             az, _, _ = _GEOD.inv(home_lon, home_lat, nxt[1], nxt[0])
             lon1, lat1, _ = _GEOD.fwd(home_lon, home_lat, az, (top - g) / grad)
-            legs.append((home_lat, home_lon, lat1, lon1, g, top, "ground"))
+            legs.append((home_lat, home_lon, lat1, lon1, g, top, "ground", k))
             cur = (lat1, lon1, top, "amsl")
         elif cmd == 21 and fixed_wing:
             g = float(raster.read(lat, lon)[0])
-            legs.append((lat, lon, cur[0], cur[1], g, None, "ground"))   # the glide, from its ground end
+            legs.append((lat, lon, cur[0], cur[1], g, None, "ground", k))   # the glide, from its ground end
             cur = None
         elif cmd == 22:
             zz, kind = amsl_or_agl(z, frame)
             cur = (home_lat, home_lon, zz, kind)     # the vertical climb at home is not a leg to check
             if firmware == 12 and (lat, lon) != (home_lat, home_lon):
-                legs.append((home_lat, home_lon, lat, lon, zz, zz, kind))
+                legs.append((home_lat, home_lon, lat, lon, zz, zz, kind, k))
                 cur = (lat, lon, zz, kind)
         elif cmd == 16:
             zz, kind = amsl_or_agl(z, frame)
             z0 = cur[2] if cur[3] == kind else None
-            legs.append((cur[0], cur[1], lat, lon, z0, zz, kind))
+            legs.append((cur[0], cur[1], lat, lon, z0, zz, kind, k))
             cur = (lat, lon, zz, kind)
         elif cmd == 21:
-            legs.append((cur[0], cur[1], lat, lon, None, None, "level"))   # at the current altitude
+            legs.append((cur[0], cur[1], lat, lon, None, None, "level", k))   # at the current altitude
             cur = None
-    return legs
+    return legs if with_item else [leg[:7] for leg in legs]
 
 
-def flown_samples(pts, home, firmware, raster, step_cells=0.25, *, fixed_wing=False, climb_gradient=None):
+def flown_samples(pts, home, firmware, raster, step_cells=0.25, *, fixed_wing=False, climb_gradient=None,
+                  speeds=None):
     """Every flown leg resampled every ``step_cells`` arc-seconds: (leg, kind, lat, lon, flown AMSL, conservative
     terrain), or (leg, kind, None, ...) for a leg leaving the DTM. A fixed wing's climb-out and glide are kind
-    "ground", sampled from their ground end."""
+    "ground", sampled from their ground end. ``speeds`` (:func:`nav_speeds`): an ArduCopter's terrain-frame
+    legs are flown below ground + AGL by its terrain offset's lag (:class:`TerrainOffset`)."""
     cell_deg = 1.0 / 3600.0  # finer than any shipped DTM's cell
     grid = ApGrid(raster) if firmware == FIRMWARE_ARDUPILOT else None
+    offset = TerrainOffset() if grid is not None and not fixed_wing and speeds is not None else None
     prev_end = None  # flown altitude AMSL where the previous leg ended
-    for k, (lat0, lon0, lat1, lon1, z0, z1, kind) in enumerate(
-            flown_legs(pts, home, firmware, raster=raster, fixed_wing=fixed_wing, climb_gradient=climb_gradient)):
+    prev_kind = None
+    for k, (lat0, lon0, lat1, lon1, z0, z1, kind, item) in enumerate(
+            flown_legs(pts, home, firmware, raster=raster, fixed_wing=fixed_wing, climb_gradient=climb_gradient,
+                       with_item=True)):
+        if offset is not None and (kind != "terrain" or prev_kind != "terrain"):
+            offset.reset()
+        prev_kind = kind
         dist = max(abs(lat1 - lat0), abs(lon1 - lon0))
         n = max(2, int(math.ceil(dist / (cell_deg * step_cells))) + 1)
         t = np.linspace(0.0, 1.0, n)
@@ -226,11 +336,28 @@ def flown_samples(pts, home, firmware, raster, step_cells=0.25, *, fixed_wing=Fa
             if z0 is None:   # from a straight leg into terrain following: the AGL it arrives with
                 z0 = prev_end - float(held[0])
             amsl = held + z0 + (z1 - z0) * t
+            if offset is not None:
+                amsl = amsl - _leg_lag(offset, grid, lat0, lon0, lat1, lon1, z0, z1, speeds[item], n)
         else:
             z0 = prev_end if z0 is None else z0
             amsl = z0 + (z1 - z0) * t
         prev_end = float(amsl[-1])
         yield k, kind, la, lo, amsl, top
+
+
+def _leg_lag(offset, grid, lat0, lon0, lat1, lon1, z0, z1, speeds, n_samples):
+    """The terrain offset's lag at the referee's samples of a terrain-frame leg (every 2 m of its own held
+    ground for the simulation; the S-curve speed: the cruise speed, or less where the AGL change needs more
+    than the climb or descent rate)."""
+    cruise, climb, descent = speeds
+    _, _, length = _GEOD.inv(lon0, lat0, lon1, lat1)
+    n = max(2, int(math.ceil(length / 2.0)) + 1)
+    t = np.linspace(0.0, 1.0, n)
+    ground = grid.ground(lat0 + (lat1 - lat0) * t, lon0 + (lon1 - lon0) * t)
+    dz = z1 - z0
+    track = cruise if dz == 0 or length == 0 else min(cruise, (climb if dz > 0 else descent) * length / abs(dz))
+    lag = offset.lags(t * length, ground, max(track, 0.01), cruise, climb, descent)
+    return np.interp(np.linspace(0.0, 1.0, n_samples), t, lag)
 
 
 def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25,
@@ -249,7 +376,8 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
             problems.append(f"flight time {t:.1f} s + reserve {reserve_s:g} s > {max_flight_time_s:g} s")
     assert pts[0][4] == 22 and pts[-1][4] == 21, "takeoff first, land last"
     for k, kind, la, lo, amsl, top in flown_samples(pts, home, firmware, raster, step_cells,
-                                                    fixed_wing=fixed_wing, climb_gradient=climb_gradient):
+                                                    fixed_wing=fixed_wing, climb_gradient=climb_gradient,
+                                                    speeds=nav_speeds(plan_path)):
         if la is None:
             problems.append(f"leg {k}: leaves the DTM")
             continue

@@ -407,6 +407,9 @@ class TerrainFollower:
     grid_spacing_m: float = ap.DEFAULT_SPACING_M   # TERRAIN_SPACING: the grid the vehicle follows
     step_m: float = 10.0            # the followed profile is differenced at this step
     jerk_z_mps3: float = 5.0        # PSC_JERK_Z (AC_PosControl's default): the sqrt controller's linear part
+    #: the vehicle's own vertical error under its shaped target, added wherever the offset lags: measured at
+    #: most 0.11 m (PSCD against PSOT) on damavand's SITL flight, where the offset lagged by up to 8.0 m
+    tracking_m: float = 0.25
 
     def speeds_mps(self, track_mps, slope, climb_mps, descent_mps) -> np.ndarray:
         """The steady horizontal speed over ground of the given terrain slope (rise per metre flown) when the
@@ -555,19 +558,21 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     of the stretch (:meth:`TerrainFollower.speeds_mps`), and pos_offset_z_scaler measures the vehicle's own
     error against the unshaped target, slowing the track to 1 % at WPNAV_TER_MARGIN ("vehicle will stop if
     distance from target altitude is larger than this margin", AC_WPNav.h). When the rise ends the lag does
-    not vanish: it closes at the square-root law's pace (:meth:`TerrainFollower.recovery_s`), so each stretch's
+    not vanish: it closes at the square-root law's pace, so each stretch's
     lag is carried forward along the flown time over the following stretches and legs (while they follow the
-    terrain, joined end to end), shrinking as it closes; the bound of a stretch is the larger of its own
-    steady lag and what is carried into it. Falling terrain (the vehicle above its target) is not credited.
+    terrain, joined end to end), relaxing as :meth:`TerrainFollower.relaxed_m` bounds it over each stretch's
+    own terrain rate; the bound of a stretch is the larger of its own steady lag and what is carried into it
+    (the chain is solved by iterating it, vectorised over all stretches). Falling terrain (the vehicle above
+    its target) is not credited.
 
     Transients: entering a steeper stretch the lag grows towards the new steady lag from below (the offset's
     rate is continuous, the S-curve's speed falls with the scaler, which AC_WPNav slews with a time constant
     of WPNAV_ACCEL / WPNAV_JERK, 0.25 s by default); the bound of the steeper stretch is taken from its start.
-    Not bounded here: the vehicle's own vertical tracking error under the shaped target (PSCD: at most 0.11 m
-    on damavand's SITL flight, where the lag reached 8.0 m), and a lag closing onto a gentler but still rising
-    stretch, which closes slower than :meth:`TerrainFollower.recovery_s` (the carry assumes the rise has
-    stopped). Over the whole of that flight the vehicle's deficit against its unshaped target stayed within
-    this bound (README, "Talk to autopilots"). Unknown speeds (NaN): WPNAV_TER_MARGIN all along the leg."""
+    The vehicle's own vertical error under its shaped target is not derived (the Z controller's PIDs and
+    the airframe): :attr:`TerrainFollower.tracking_m` is added wherever the offset lags, from the SITL flight
+    (benchmarks/terrain_lag.py: the vehicle's deficit against its unshaped target, PSCD and PSOT, exceeded the
+    lag bound without it by at most 0.14 m over damavand's 7,161 records, where the bound reached 8.05 m and
+    the flown deficit 8.03 m). Unknown speeds (NaN): WPNAV_TER_MARGIN all along the leg."""
     leg = np.asarray(leg, np.int64)
     t_start = np.asarray(t_start, float)
     t_end = t_start if t_end is None else np.asarray(t_end, float)
@@ -633,5 +638,6 @@ def _lag_profile(terrain: Terrain, legs: Legs):
             break
         end = new
     entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
-    bound = np.r_[np.where(same, np.minimum(np.maximum(steady, entered), f.margin_m), 0.0), 0.0]
+    lag = np.maximum(steady, entered)
+    bound = np.r_[np.where(same & (lag > 0), np.minimum(lag + f.tracking_m, f.margin_m), 0.0), 0.0]
     return k, first, count, bound
