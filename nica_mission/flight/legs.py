@@ -480,6 +480,8 @@ class TerrainFollower:
 
 #: ArduCopter's defaults (AC_WPNav.cpp, AP_Terrain.cpp)
 ARDUCOPTER_TERRAIN = TerrainFollower()
+#: a terrain offset lagging less than this has closed (the square-root law's linear tail decays as exp(-p t))
+LAG_CLOSED_M = 1e-3
 
 
 def flight_times_s(terrain: Terrain, legs: Legs, speeds_mps, climb_rate_mps, descent_rate_mps,
@@ -639,5 +641,6 @@ def _lag_profile(terrain: Terrain, legs: Legs):
         end = new
     entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
     lag = np.maximum(steady, entered)
-    bound = np.r_[np.where(same & (lag > 0), np.minimum(lag + f.tracking_m, f.margin_m), 0.0), 0.0]
+    # (the sqrt law's linear tail never quite closes: below a millimetre the lag has)
+    bound = np.r_[np.where(same & (lag > LAG_CLOSED_M), np.minimum(lag + f.tracking_m, f.margin_m), 0.0), 0.0]
     return k, first, count, bound
