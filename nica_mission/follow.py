@@ -76,7 +76,7 @@ from .errors import MissionError, SpecError, TerrainError
 from .wire import MAX_ITEMS, TYPICAL_CAPACITY, WireError
 from .flight import legs as fl
 from .flight.checks import Limits, validate
-from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m
+from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m, terrain_follower
 from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, LANDINGS, LOITERS, MAV_CMD_DO_CHANGE_SPEED,
                       MAV_CMD_DO_JUMP, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, STILL, TAKEOFFS, UNSUPPORTED, check_frame, command_name)
@@ -156,7 +156,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     if grid_m:
         # ArduPilot holds its own terrain grid, not the DTM: the AGL each node needs over what it holds
         held = fl.followed_ground_m(terrain, grid_m, nodes.lat, nodes.lon)
-        need, held_top = _terrain_frame_agl(terrain, nodes, held, clearance_m, grid_m=grid_m)
+        need, held_top = _terrain_frame_agl(terrain, nodes, held, clearance_m, grid_m=grid_m,
+                                            follower=terrain_follower(autopilot, vehicle_type),
+                                            speeds_mps=(speed_mps, climb_rate_mps, descent_rate_mps))
         bad = ~(np.isfinite(held) & np.isfinite(need))
         if bad.any():
             raise TerrainError(f"{source}: the vehicle's terrain grid ({grid_m:g} m) around the route leaves the "
@@ -389,12 +391,15 @@ def _interval_envelope(terrain: Terrain, n: _Nodes) -> np.ndarray:
 
 
 def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearance_m: float, *,
-                       grid_m: float | None = None):
+                       grid_m: float | None = None, follower=None, speeds_mps=None):
     """Per node: AGL target keeping terrain + interpolated AGL >= conservative terrain + S_d on both sides.
 
     ``grid_m``: over the ground an ArduPilot vehicle holds (its terrain grid, ``ground`` at the nodes), whose
     lowest point on each interval is exact (:func:`fl.evaluate` of the interval flown at AGL 0, less
-    :data:`_GRID_SLACK_M`); returns the AGL and the highest held ground beside each node (for the ceiling)."""
+    :data:`_GRID_SLACK_M`); returns the AGL and the highest held ground beside each node (for the ceiling).
+    With ``follower`` (ArduCopter) and ``speeds_mps`` that lowest point is where the vehicle flies, below the
+    held ground by its terrain offset's lag (:func:`fl.terrain_lag_m`), the route's nodes flown as one chain
+    at the cruise speed (the fastest the S-curve flies: the most the terrain can rise under it per second)."""
     qmin = _quad_min_grid(terrain)
     interval = n.seg_k < n.seg_n  # the interval from this segment node to the next
     k = np.flatnonzero(interval)
@@ -409,7 +414,8 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
     if grid_m:
         zero = np.zeros(k.size)
         fig = fl.evaluate(terrain, fl.Legs(n.lat[a], n.lon[a], zero, n.lat[b], n.lon[b], zero,
-                                           np.ones(k.size, bool), grid_m))
+                                           np.ones(k.size, bool), grid_m, follower,
+                                           None if speeds_mps is None else np.tile(speeds_mps, (k.size, 1))))
         t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M, np.nan)
     else:
         g0, g1 = ground[a], ground[b]
@@ -807,21 +813,25 @@ def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float,
     if decoded != frame:
         raise MissionError(f"the mission flies in the {decoded} frame, not {frame}")
     fig = leg_figures(terrain, lat, lon, amsl, agl, frame, clearance_m,
-                      ground_grid_m=_ground_grid_m(mission.autopilot) if frame == "terrain" else None)
+                      ground_grid_m=_ground_grid_m(mission.autopilot) if frame == "terrain" else None,
+                      follower=terrain_follower(mission.autopilot, vehicle_type) if frame == "terrain" else None,
+                      speeds_mps=(speed_mps, climb_rate_mps, descent_rate_mps))
     fig["min_clearance_m"] = float(report.min_clearance_m)
     fig["flight_time_s"] = None if report.flight_time_s is None else round(report.flight_time_s, 1)
     return fig
 
 
 def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
-                sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None) -> dict:
+                sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None, follower=None,
+                speeds_mps=None) -> dict:
     """Figures of any waypoint sequence flown in ``frame`` over ``terrain`` (also used for baselines), all from
     the flight model: the exact clearance of each leg (:func:`nica_mission.flight.legs.evaluate`), the mean
-    and extreme excess over S_d of the sampled flown path, and each leg's steepest climb and descent."""
-    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m)
+    and extreme excess over S_d of the sampled flown path, and each leg's steepest climb and descent
+    (``follower``, ``speeds_mps``: an ArduCopter's terrain-frame legs at the altitude it holds, :class:`fl.Legs`)."""
+    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m, follower, speeds_mps)
     fig = fl.evaluate(terrain, legs)
     ex = excess_along(terrain, lat, lon, amsl, agl, frame, clearance_m, sample_cells=sample_cells,
-                      ground_grid_m=ground_grid_m)
+                      ground_grid_m=ground_grid_m, follower=follower, speeds_mps=speeds_mps)
     dist = ex.pop("dist")
     h = fl.horizontal_lengths_m(terrain, legs)
     rise, fall = fl.steepest_rise_fall_m(terrain, legs, h)
@@ -843,10 +853,11 @@ def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: 
 
 
 def excess_along(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
-                 sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None) -> dict:
+                 sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None, follower=None,
+                 speeds_mps=None) -> dict:
     """Flown altitude minus the conservative terrain (quad maximum) minus S_d, sampled every ``sample_cells``
     cells along the legs as flown (:func:`nica_mission.flight.legs.sample`) and averaged over distance."""
-    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m)
+    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m, follower, speeds_mps)
     s = fl.sample(terrain, legs, step_cells=sample_cells)
     excess = s.alt_m - s.top_m - clearance_m
     same = s.leg[1:] == s.leg[:-1]

@@ -84,7 +84,8 @@ def sample_profile(report, terrain, *, step_m: float | None = None) -> dict:
                 "lat_deg": empty, "lon_deg": empty, "point_dist_m": empty, "points": [], "path_start_m": [],
                 "path_end_m": []}
     step = step_m or max(5.0, 0.25 * terrain.cell_size_m)
-    s = sample(terrain, legs_of(pairs, report.flown.ground_grid_m), step_cells=step / terrain.cell_size_m)
+    s = sample(terrain, legs_of(pairs, report.flown.ground_grid_m, report.flown.follower),
+               step_cells=step / terrain.cell_size_m)
     ends = np.concatenate(([0.0], np.cumsum(s.leg_length_m)))
     points, dists, starts, stops, k = [], [], [], [], 0
     for path in report.paths:

@@ -80,7 +80,8 @@ def test_falling_terrain_is_not_credited_and_other_autopilots_are_unchanged(tmp_
     terrain = open_terrain(_ramp(tmp_path, 0.3))
     down = _leg(LON0 + 0.09, LON0 + 0.02)   # the same ramp flown downhill: the vehicle is above its target
     assert lg.evaluate(terrain, down).lag_m[0] == 0.0
-    assert lg.evaluate(terrain, down).clearance_m[0] == lg.evaluate(terrain, replace(down, follower=None)).clearance_m[0]
+    same = lg.evaluate(terrain, replace(down, follower=None)).clearance_m[0]
+    assert lg.evaluate(terrain, down).clearance_m[0] == same
     up = _leg(LON0 + 0.02, LON0 + 0.09)
     px4 = replace(up, ground_grid_m=None, follower=None)     # the DTM, no lag
     straight = replace(up, follow=np.array([False]), z0=np.array([3000.0]), z1=np.array([3000.0]))

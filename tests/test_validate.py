@@ -115,10 +115,15 @@ def test_terrain_frame_follows_terrain_where_a_straight_leg_hits_it(terrain):
     u, v = terrain.pixel_from_latlon(lat, lon)
     gap = float(np.max(terrain.quad_max_at_pixel(u, v) - grid_height_m(terrain, lat, lon)))
     assert gap > 100
+    # an ArduCopter flies below ground + AGL by its terrain offset's lag; this mission sets no climb rate, so
+    # the proof takes the most AC_WPNav allows, WPNAV_TER_MARGIN (flight/legs.py terrain_lag_m)
+    from nica_mission.flight.legs import ARDUCOPTER_TERRAIN
+
+    lag = ARDUCOPTER_TERRAIN.margin_m
     short = validate(mission(items(10, 300, 300)), terrain, Limits(clearance_m=200))
     bad = [v for v in short.violations if v.kind == "clearance"]
-    assert bad and bad[0].leg == (2, 3) and abs(bad[0].margin - (300 - gap - 200)) < 1.0
-    high = 200 + gap + 1.0
+    assert bad and bad[0].leg == (2, 3) and abs(bad[0].margin - (300 - gap - lag - 200)) < 1.0
+    high = 200 + gap + lag + 1.0
     safe = validate(mission(items(10, high, high)), terrain, Limits(clearance_m=200))
     assert safe.ok, [v.describe() for v in safe.violations]
     assert 0.0 < safe.min_clearance_m - 200 < 1.1

@@ -26,7 +26,8 @@ def planned_profile(mission, terrain):
     pairs = [(a, b) for path in flown.paths for a, b in zip(path[:-1], path[1:])]
     if not pairs:
         return np.zeros(0), np.zeros(0)
-    s = sample(terrain, legs_of(pairs, flown.ground_grid_m), step_cells=_LEG_STEP_M / terrain.cell_size_m)
+    s = sample(terrain, legs_of(pairs, flown.ground_grid_m, flown.follower),
+               step_cells=_LEG_STEP_M / terrain.cell_size_m)
     dist = np.concatenate(([0.0], s.dist_m, [s.dist_m[-1]] * len(flown.touchdowns)))
     start = flown.takeoffs[0].alt_amsl_m if flown.takeoffs else s.alt_m[0]
     alt = np.concatenate(([start], s.alt_m, [td.alt_amsl_m for td in flown.touchdowns]))
