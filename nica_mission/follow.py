@@ -90,6 +90,10 @@ _SAFETY_M = 0.001           # added to every requirement: float round-off never 
 #: sit on the 1e-7 degree grid, up to ~1 cm off the line a leg through them flies, where the held ground (slopes
 #: below 5 between 100 m grid points) differs
 _GRID_SLACK_M = 0.05
+# The terrain offset's lag is bounded per stretch of the flown legs (flight/legs.py terrain_lag_m): on the
+# route's node chain the stretches fall elsewhere than on the legs the proof flies, and the legs' AGL ramps
+# change the S-curve's speed, so the lag a node needs is taken with this much more (relative, and metres)
+_LAG_SLACK = (0.25, 0.5)
 _CLIMB_ROUNDING_M = 0.001   # item altitudes are rounded up to the mm: a leg may climb that much more
 _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs the chords legs are checked on
 _CEILING_SLACK_M = 0.01
@@ -413,10 +417,18 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
     a, b = n.seg_global[k], n.seg_global[k] + 1
     if grid_m:
         zero = np.zeros(k.size)
-        fig = fl.evaluate(terrain, fl.Legs(n.lat[a], n.lon[a], zero, n.lat[b], n.lon[b], zero,
-                                           np.ones(k.size, bool), grid_m, follower,
-                                           None if speeds_mps is None else np.tile(speeds_mps, (k.size, 1))))
-        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M, np.nan)
+        fig_legs = fl.Legs(n.lat[a], n.lon[a], zero, n.lat[b], n.lon[b], zero, np.ones(k.size, bool), grid_m,
+                           follower, None if speeds_mps is None else np.tile(speeds_mps, (k.size, 1)))
+        fig = fl.evaluate(terrain, fig_legs)
+        # The proof subtracts, on each piece of a leg (one DTM quad and grid cell), the largest lag over it:
+        # an interval takes the largest lag within a cell and a half of it along the route, and the slack.
+        from scipy.ndimage import maximum_filter1d
+
+        step = float(np.median(fl.horizontal_lengths_m(terrain, fig_legs))) if k.size else 1.0
+        width = 2 * int(math.ceil(1.5 * max(terrain.cell_size_m, grid_m) / max(step, 1e-3))) + 1
+        near = maximum_filter1d(fig.lag_m, size=width, mode="nearest")
+        lag_slack = (near - fig.lag_m) + np.where(near > 0, _LAG_SLACK[0] * near + _LAG_SLACK[1], 0.0)
+        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M - lag_slack, np.nan)
     else:
         g0, g1 = ground[a], ground[b]
         # Bilinear terrain changes by at most the quad relief per cell in each axis along the interval.

@@ -453,16 +453,19 @@ class TerrainFollower:
         return np.where(r > 0, np.minimum(self.margin_m, np.maximum(by_rate, by_scaler)), 0.0)
 
     def relaxed_m(self, lag_m, rate_mps, time_s, climb_mps) -> np.ndarray:
-        """A bound on the lag ``time_s`` after it was ``lag_m``, the terrain rising at ``rate_mps`` meanwhile
-        (negative: falling), from ``lag' = rate - min(c(lag), climb)``, ``c`` the square-root controller's
-        rate. With ``u = c(lag)`` (above linear_dist): ``u' = D (rate - u) / u``, so while the lag closes
-        (``u > rate``) ``u - rate`` shrinks at least as ``exp(-D t / u0)`` (``u <= u0``), and where the terrain
-        does not rise ``u`` falls at least at ``D`` (the sqrt law's own stop). In the linear region
-        ``lag - rate / p`` decays as ``exp(-p t)``; above the lag whose rate is the climb rate, the lag
-        closes at ``climb - rate``. A lag that would cross into the next region is held at its edge (more
-        than it has). The jerk-limited shaping only closes it faster (it decelerates the offset later than
-        the square-root law asks). Never below 0; the steady lag of the new rate, if higher, is the caller's
-        to take."""
+        """The lag ``time_s`` after it was ``lag_m``, the terrain rising at ``rate_mps`` meanwhile (negative:
+        falling), from ``lag' = rate - min(c(lag), climb)``, ``c`` the square-root controller's rate. With
+        ``u = c(lag)`` above linear_dist, ``u' = D (rate - u) / u``: solved exactly while the lag closes onto
+        a rise (``y = u - rate``: ``y + rate ln y = y0 + rate ln y0 - D t``, so ``y = rate * omega(ln(y0 /
+        rate) + (y0 - D t) / rate)``, omega Wright's function, scipy.special.wrightomega), and where the
+        terrain does not rise, ``u`` falls at least at ``D`` (exactly at ``D`` on level ground). Exact
+        solutions chain, so the bound does not depend on how the profile is cut into stretches. In the linear
+        region ``lag - rate / p`` decays as ``exp(-p t)``; above the lag whose rate is the climb rate, the lag
+        closes at ``climb - rate``. A lag that would cross into the next region is held at its edge (more than
+        it has). The jerk-limited shaping only closes it faster (it decelerates the offset later than the
+        square-root law asks). A lag below the steady lag of the rate is the caller's to raise."""
+        from scipy.special import wrightomega
+
         d, p, linear = self._sqrt_law()
         e0 = np.maximum(np.asarray(lag_m, float), 0.0)
         r = np.asarray(rate_mps, float)
@@ -471,8 +474,11 @@ class TerrainFollower:
         cap = 0.5 * linear + c * c / (2.0 * d)
         capped = np.maximum(cap, e0 - np.maximum(c - r, 0.0) * t)
         u0 = np.sqrt(2.0 * d * (np.clip(e0, linear, cap) - 0.5 * linear))
+        y0 = u0 - r
+        closing = (r > 0) & (y0 > 0)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            u = np.where(r > 0, r + (u0 - r) * np.exp(-d * t / np.maximum(u0, 1e-12)), u0 - d * t)
+            z = np.where(closing, np.log(np.where(closing, y0 / r, 1.0)) + (y0 - d * t) / np.where(r > 0, r, 1.0), 0.0)
+            u = np.where(closing, r + r * np.real(wrightomega(z)), np.where(r > 0, u0, u0 - d * t))
         root = np.maximum(0.5 * linear + np.maximum(u, 0.0) ** 2 / (2.0 * d), linear)
         lin = np.maximum(r / p + (e0 - r / p) * np.exp(-p * t), 0.0)
         return np.where(e0 > cap, capped, np.where(e0 > linear, np.minimum(root, e0), np.minimum(lin, e0)))
