@@ -30,8 +30,14 @@ piece's east extent, dlat its latitude change in radians): 0.14 mm for a piece a
 36 N. The proof takes the chord's parabola and widens it by that departure times the cell's east slope
 (:func:`_grid_piece_ground`; at most 8e-5 m on the shipped missions), so it stays a bound. Not modelled:
 ArduPilot's float32 offsets and 1e-7 degree positions move where the vehicle reads its grid by a few
-millimetres, as the DTM model ignores the same; the lag of AC_WPNav's terrain offset (:class:`TerrainFollower`)
-is a timing, not a clearance, figure here.
+millimetres, as the DTM model ignores the same.
+
+An ArduCopter (:attr:`Legs.follower`) does not hold the ground + AGL target exactly: AC_WPNav's terrain offset
+lags a rising terrain, so its terrain-following legs are proven at that less the lag
+(:func:`terrain_lag_m`, from :class:`TerrainFollower`'s law: one bound per stretch of the held ground; each
+piece subtracts the largest over the stretches it overlaps, so its minimum stays exact under the bound).
+Falling terrain, where the vehicle is above its target, is not credited; the highest altitude (ceiling,
+altitude band) is still taken at the target.
 """
 
 from __future__ import annotations
