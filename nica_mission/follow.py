@@ -76,7 +76,7 @@ from .errors import MissionError, SpecError, TerrainError
 from .wire import MAX_ITEMS, TYPICAL_CAPACITY, WireError
 from .flight import legs as fl
 from .flight.checks import Limits, validate
-from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m
+from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m, terrain_follower
 from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, LANDINGS, LOITERS, MAV_CMD_DO_CHANGE_SPEED,
                       MAV_CMD_DO_JUMP, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, STILL, TAKEOFFS, UNSUPPORTED, check_frame, command_name)
@@ -90,6 +90,10 @@ _SAFETY_M = 0.001           # added to every requirement: float round-off never 
 #: sit on the 1e-7 degree grid, up to ~1 cm off the line a leg through them flies, where the held ground (slopes
 #: below 5 between 100 m grid points) differs
 _GRID_SLACK_M = 0.05
+# The terrain offset's lag is bounded per stretch of the flown legs (flight/legs.py terrain_lag_m): on the
+# route's node chain the stretches fall elsewhere than on the legs the proof flies, and the legs' AGL ramps
+# change the S-curve's speed, so the lag a node needs is taken with this much more (relative, and metres)
+_LAG_SLACK = (0.25, 0.5)
 _CLIMB_ROUNDING_M = 0.001   # item altitudes are rounded up to the mm: a leg may climb that much more
 _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs the chords legs are checked on
 _CEILING_SLACK_M = 0.01
@@ -156,7 +160,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     if grid_m:
         # ArduPilot holds its own terrain grid, not the DTM: the AGL each node needs over what it holds
         held = fl.followed_ground_m(terrain, grid_m, nodes.lat, nodes.lon)
-        need, held_top = _terrain_frame_agl(terrain, nodes, held, clearance_m, grid_m=grid_m)
+        need, held_top = _terrain_frame_agl(terrain, nodes, held, clearance_m, grid_m=grid_m,
+                                            follower=terrain_follower(autopilot, vehicle_type),
+                                            speeds_mps=(speed_mps, climb_rate_mps, descent_rate_mps))
         bad = ~(np.isfinite(held) & np.isfinite(need))
         if bad.any():
             raise TerrainError(f"{source}: the vehicle's terrain grid ({grid_m:g} m) around the route leaves the "
@@ -389,12 +395,15 @@ def _interval_envelope(terrain: Terrain, n: _Nodes) -> np.ndarray:
 
 
 def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearance_m: float, *,
-                       grid_m: float | None = None):
+                       grid_m: float | None = None, follower=None, speeds_mps=None):
     """Per node: AGL target keeping terrain + interpolated AGL >= conservative terrain + S_d on both sides.
 
     ``grid_m``: over the ground an ArduPilot vehicle holds (its terrain grid, ``ground`` at the nodes), whose
     lowest point on each interval is exact (:func:`fl.evaluate` of the interval flown at AGL 0, less
-    :data:`_GRID_SLACK_M`); returns the AGL and the highest held ground beside each node (for the ceiling)."""
+    :data:`_GRID_SLACK_M`); returns the AGL and the highest held ground beside each node (for the ceiling).
+    With ``follower`` (ArduCopter) and ``speeds_mps`` that lowest point is where the vehicle flies, below the
+    held ground by its terrain offset's lag (:func:`fl.terrain_lag_m`), the route's nodes flown as one chain
+    at the cruise speed (the fastest the S-curve flies: the most the terrain can rise under it per second)."""
     qmin = _quad_min_grid(terrain)
     interval = n.seg_k < n.seg_n  # the interval from this segment node to the next
     k = np.flatnonzero(interval)
@@ -408,9 +417,18 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
     a, b = n.seg_global[k], n.seg_global[k] + 1
     if grid_m:
         zero = np.zeros(k.size)
-        fig = fl.evaluate(terrain, fl.Legs(n.lat[a], n.lon[a], zero, n.lat[b], n.lon[b], zero,
-                                           np.ones(k.size, bool), grid_m))
-        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M, np.nan)
+        fig_legs = fl.Legs(n.lat[a], n.lon[a], zero, n.lat[b], n.lon[b], zero, np.ones(k.size, bool), grid_m,
+                           follower, None if speeds_mps is None else np.tile(speeds_mps, (k.size, 1)))
+        fig = fl.evaluate(terrain, fig_legs)
+        # The proof subtracts, on each piece of a leg (one DTM quad and grid cell), the largest lag over it:
+        # an interval takes the largest lag within a cell and a half of it along the route, and the slack.
+        from scipy.ndimage import maximum_filter1d
+
+        step = float(np.median(fl.horizontal_lengths_m(terrain, fig_legs))) if k.size else 1.0
+        width = 2 * int(math.ceil(1.5 * max(terrain.cell_size_m, grid_m) / max(step, 1e-3))) + 1
+        near = maximum_filter1d(fig.lag_m, size=width, mode="nearest")
+        lag_slack = (near - fig.lag_m) + np.where(near > 0, _LAG_SLACK[0] * near + _LAG_SLACK[1], 0.0)
+        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M - lag_slack, np.nan)
     else:
         g0, g1 = ground[a], ground[b]
         # Bilinear terrain changes by at most the quad relief per cell in each axis along the interval.
@@ -807,21 +825,25 @@ def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float,
     if decoded != frame:
         raise MissionError(f"the mission flies in the {decoded} frame, not {frame}")
     fig = leg_figures(terrain, lat, lon, amsl, agl, frame, clearance_m,
-                      ground_grid_m=_ground_grid_m(mission.autopilot) if frame == "terrain" else None)
+                      ground_grid_m=_ground_grid_m(mission.autopilot) if frame == "terrain" else None,
+                      follower=terrain_follower(mission.autopilot, vehicle_type) if frame == "terrain" else None,
+                      speeds_mps=(speed_mps, climb_rate_mps, descent_rate_mps))
     fig["min_clearance_m"] = float(report.min_clearance_m)
     fig["flight_time_s"] = None if report.flight_time_s is None else round(report.flight_time_s, 1)
     return fig
 
 
 def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
-                sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None) -> dict:
+                sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None, follower=None,
+                speeds_mps=None) -> dict:
     """Figures of any waypoint sequence flown in ``frame`` over ``terrain`` (also used for baselines), all from
     the flight model: the exact clearance of each leg (:func:`nica_mission.flight.legs.evaluate`), the mean
-    and extreme excess over S_d of the sampled flown path, and each leg's steepest climb and descent."""
-    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m)
+    and extreme excess over S_d of the sampled flown path, and each leg's steepest climb and descent
+    (``follower``, ``speeds_mps``: an ArduCopter's terrain-frame legs at the altitude it holds, :class:`fl.Legs`)."""
+    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m, follower, speeds_mps)
     fig = fl.evaluate(terrain, legs)
     ex = excess_along(terrain, lat, lon, amsl, agl, frame, clearance_m, sample_cells=sample_cells,
-                      ground_grid_m=ground_grid_m)
+                      ground_grid_m=ground_grid_m, follower=follower, speeds_mps=speeds_mps)
     dist = ex.pop("dist")
     h = fl.horizontal_lengths_m(terrain, legs)
     rise, fall = fl.steepest_rise_fall_m(terrain, legs, h)
@@ -843,10 +865,11 @@ def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: 
 
 
 def excess_along(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
-                 sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None) -> dict:
+                 sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None, follower=None,
+                 speeds_mps=None) -> dict:
     """Flown altitude minus the conservative terrain (quad maximum) minus S_d, sampled every ``sample_cells``
     cells along the legs as flown (:func:`nica_mission.flight.legs.sample`) and averaged over distance."""
-    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m)
+    legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m, follower, speeds_mps)
     s = fl.sample(terrain, legs, step_cells=sample_cells)
     excess = s.alt_m - s.top_m - clearance_m
     same = s.leg[1:] == s.leg[:-1]
