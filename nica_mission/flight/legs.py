@@ -594,8 +594,10 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     if legs.follower is None or not leg.size:
         return out
     k, first, count, bound = _lag_profile(terrain, legs)
-    pos = np.clip(np.searchsorted(k, leg), 0, max(k.size - 1, 0))
-    ok = (k.size > 0) & (k[pos] == leg) if k.size else np.zeros(leg.shape, bool)
+    if not k.size:
+        return out
+    pos = np.minimum(np.searchsorted(k, leg), k.size - 1)
+    ok = k[pos] == leg
     if not ok.any():
         return out
     pos, ta, tb = pos[ok], t_start[ok], t_end[ok]
