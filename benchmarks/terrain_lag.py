@@ -2,8 +2,10 @@
 ``terrain_lag_m``), per shipped spec planned in the terrain frame for ArduPilot, and against a SITL flight.
 
 Per spec: the largest lag bound on the mission, its proven minimum clearance over the conservative terrain
-with the lag and without it (what the flight model proved before the lag was in the proof), and the legs the
-conversion lifted because of the lag. With ``--log BIN --track CSV``: an ArduCopter SITL dataflash log of
+with the lag and without it (what the flight model proved before the lag was in the proof), the legs the
+conversion lifted because of the lag, and what the proof's closed-form relaxation (flight/legs.py
+``wright_omega_bound``) costs against the exact one (scipy.special.wrightomega): the largest excess of the lag
+bound over any stretch and the smallest clearance with the exact relaxation. With ``--log BIN --track CSV``: an ArduCopter SITL dataflash log of
 that mission's flight (``nica-mission rehearse``, its SITL folder's logs/) read for PSOT (terrain offset
 target and shaped offset) and PSCD (position target and position, down): the vehicle's deficit against its
 unshaped target at each record, placed on the planned legs by its position (POS), against the bound there.
@@ -25,6 +27,22 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 
+def exact_relaxation(follower):
+    """``follower`` with TerrainFollower.relaxed_m solved exactly (scipy.special.wrightomega for omega)."""
+    from dataclasses import asdict, dataclass
+
+    from scipy.special import wrightomega
+
+    from nica_mission.flight import legs as lg
+
+    @dataclass(frozen=True)
+    class Exact(lg.TerrainFollower):
+        def relaxed_m(self, lag_m, rate_mps, time_s, climb_mps, omega=None):
+            return super().relaxed_m(lag_m, rate_mps, time_s, climb_mps, omega=wrightomega)
+
+    return Exact(**asdict(follower))
+
+
 def mission_figures(spec):
     from dataclasses import replace
 
@@ -40,6 +58,16 @@ def mission_figures(spec):
     with_lag = lg.evaluate(result.terrain, legs)
     without = lg.evaluate(result.terrain, replace(legs, follower=None))
     en_route = np.isfinite(without.clearance_m) & legs.follow
+    exact = {}
+    if legs.follower is not None:
+        ex_legs = replace(legs, follower=exact_relaxation(legs.follower))
+        bound, ex_bound = lg._lag_profile(result.terrain, legs)[3], lg._lag_profile(result.terrain, ex_legs)[3]
+        ex = lg.evaluate(result.terrain, ex_legs)
+        exact = {"lag_bound_over_exact_relaxation_max_m": float((bound - ex_bound).max(initial=0.0)),
+                 "lag_bound_under_exact_relaxation_max_m": float((ex_bound - bound).max(initial=0.0)),
+                 "min_terrain_leg_clearance_exact_relaxation_m": round(
+                     float(ex.clearance_m[en_route].min(initial=np.inf)), 4),
+                 "min_terrain_leg_clearance_m_4dp": round(float(with_lag.clearance_m[en_route].min(initial=np.inf)), 4)}
     return mission, result, report, legs, {
         "mission": spec.mission.name, "vehicle": spec.vehicle.type, "feasible": report.ok,
         "max_lag_m": round(float(with_lag.lag_m.max(initial=0.0)), 2),
@@ -47,7 +75,7 @@ def mission_figures(spec):
         "min_terrain_leg_clearance_without_lag_m": round(float(without.clearance_m[en_route].min(initial=np.inf)), 2),
         "min_terrain_leg_clearance_m": round(float(with_lag.clearance_m[en_route].min(initial=np.inf)), 2),
         "lag_lifts": int(mission.metadata.get("lag_lifts", 0)), "waypoints": len(mission.metadata["waypoints"]),
-        "clearance_limit_m": spec.constraints.clearance_m}
+        "clearance_limit_m": spec.constraints.clearance_m, **exact}
 
 
 def log_deficits(path):

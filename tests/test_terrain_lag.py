@@ -12,7 +12,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import rasterio
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rasterio.transform import Affine
+from scipy.special import wrightomega
 
 from nica_mission.flight import legs as lg
 from nica_mission.terrain import open_terrain
@@ -109,6 +112,35 @@ def test_the_lag_outlives_the_crest_and_relaxes_as_the_square_root_law_closes_it
     assert F.relaxed_m(e0, 0.0, 1.0, 5.0) == pytest.approx((math.sqrt(e0 - 0.04) - 0.5) ** 2 + 0.04, abs=1e-6)
     # onto a gentler rise it relaxes towards that rise's lag, never below it
     assert F.relaxed_m(e0, 1.0, 60.0, 5.0) >= 1.0 + 0.04 - 1e-9
+
+
+_Z = st.one_of(st.floats(-1e3, 1e3), st.floats(-1e8, 1e8), st.floats(-1e-6, 1e-6))
+
+
+@settings(max_examples=2000, deadline=None)
+@given(_Z)
+def test_the_closed_form_omega_is_an_upper_bound_of_wrights_omega(z):
+    """The proof's stand-in for scipy.special.wrightomega (not imported by validate) is never below it (to
+    float rounding) and, tightened twice, within 1.4e-3 of it (plus 1e-12 absolute near omega = 0)."""
+    exact = float(np.real(wrightomega(z)))
+    bound = float(lg.wright_omega_bound(z))
+    assert bound >= exact * (1.0 - 1e-12)
+    assert bound <= exact * (1.0 + 1.4e-3) + 1e-12
+
+
+@settings(max_examples=2000, deadline=None)
+@given(st.floats(0.0, 12.0), st.floats(0.0, 12.0), st.floats(-4.0, 4.0), st.floats(0.0, 120.0),
+       st.floats(0.1, 6.0))
+def test_the_relaxation_bounds_the_exact_one_which_grows_with_the_lag_it_starts_from(e0, e1, rate, t, climb):
+    """TerrainFollower.relaxed_m with the closed-form omega is never below the exact relaxation (Wright's omega
+    from scipy.special) and within 0.05 m of it; the exact relaxation grows with the lag it starts from, which
+    is what lets terrain_lag_m chain the bounds stretch after stretch and stay a bound."""
+    exact = float(F.relaxed_m(e0, rate, t, climb, omega=wrightomega))
+    bound = float(F.relaxed_m(e0, rate, t, climb))
+    assert exact - 1e-9 <= bound <= exact + 0.05
+    lo, hi = sorted((e0, e1))
+    assert float(F.relaxed_m(lo, rate, t, climb, omega=wrightomega)) <= \
+        float(F.relaxed_m(hi, rate, t, climb, omega=wrightomega)) + 1e-9
 
 
 def test_a_mission_safe_only_without_the_lag_is_refused_by_the_gate_and_the_referee(tmp_path):

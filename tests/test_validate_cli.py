@@ -189,3 +189,17 @@ def test_cli_process_exit_codes(tmp_path, default_plan, corpus):
     bad = subprocess.run([sys.executable, "-m", "nica_mission", "validate", corpus["unknown_frame.plan"][0],
                           "--dtm", DEFAULT_DTM], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and bad.stdout == ""
+
+
+def test_validate_start_up_imports_neither_scipy_nor_matplotlib(default_plan):
+    """validate's start-up is most of its time (benchmarks/validate_speed.py, target < 0.5 s): the default
+    mission (ArduCopter, terrain frame, so the terrain offset's lag bound runs) is validated in a fresh process
+    without scipy (scipy.special alone took 0.11-0.22 s to import) or matplotlib."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from nica_mission.cli import main; rc = main(['validate', sys.argv[1], '--spec', "
+            "sys.argv[2]]); print(rc, sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'matplotlib'}))")
+    out = subprocess.run([sys.executable, "-c", code, default_plan, DEFAULT_SPEC], capture_output=True, text=True,
+                         timeout=60)
+    assert out.stdout.strip().splitlines()[-1] == "0 []", out.stdout + out.stderr

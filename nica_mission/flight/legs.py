@@ -458,23 +458,28 @@ class TerrainFollower:
             by_scaler = np.where(v < v0, self.margin_m * (1.0 - v / (2.0 * v0)), 0.0)
         return np.where(r > 0, np.minimum(self.margin_m, np.maximum(by_rate, by_scaler)), 0.0)
 
-    def relaxed_m(self, lag_m, rate_mps, time_s, climb_mps) -> np.ndarray:
+    def relaxed_m(self, lag_m, rate_mps, time_s, climb_mps, omega=None) -> np.ndarray:
         """The lag ``time_s`` after it was ``lag_m``, the terrain rising at ``rate_mps`` meanwhile (negative:
-        falling), from ``lag' = rate - min(c(lag), climb)``, ``c`` the square-root controller's rate. With
-        ``u = c(lag)`` above linear_dist, ``u' = D (rate - u) / u``: solved exactly while the lag closes onto
-        a rise (``y = u - rate``: ``y + rate ln y = y0 + rate ln y0 - D t``, so ``y = rate * omega(ln(y0 /
-        rate) + (y0 - D t) / rate)``, omega Wright's function, scipy.special.wrightomega), and where the
-        terrain does not rise, ``u`` falls at least at ``D`` (exactly at ``D`` on level ground). Exact
-        solutions chain, so the bound does not depend on how the profile is cut into stretches. In the linear
-        region ``lag - rate / p`` decays as ``exp(-p t)``; above the lag whose rate is the climb rate, the lag
-        closes at ``climb - rate``. A lag that would cross into the next region is held at its edge (more than
-        it has). The jerk-limited shaping only closes it faster (it decelerates the offset later than the
-        square-root law asks). A lag below the steady lag of the rate is the caller's to raise."""
-        from scipy.special import wrightomega
-
+        falling), from ``lag' = rate - min(c(lag), climb)``, ``c`` the square-root controller's rate; a bound,
+        never less than that lag. With ``u = c(lag)`` above linear_dist, ``u' = D (rate - u) / u``: while the
+        lag closes onto a rise (``y = u - rate``: ``y + rate ln y = y0 + rate ln y0 - D t``, so ``y = rate *
+        omega(ln(y0 / rate) + (y0 - D t) / rate)``, omega Wright's function) the closed-form upper bound
+        :func:`wright_omega_bound` stands for omega (``omega``: another, e.g. scipy.special.wrightomega for the
+        exact solution), and where the terrain does not rise, ``u`` falls at least at ``D`` (exactly at ``D``
+        on level ground). The exact solutions chain, and the exact lag grows with the lag it starts from (two
+        solutions of one equation do not cross), so chaining bounds stays a bound and does not depend on how
+        the profile is cut into stretches. In the linear region ``lag - rate / p`` decays as ``exp(-p t)``;
+        above the lag whose rate is the climb rate, the lag closes at ``climb - rate``. A lag that would cross
+        into the next region is held at its edge (more than it has). The jerk-limited shaping only closes it
+        faster (it decelerates the offset later than the square-root law asks). A lag below the steady lag
+        of the rate is the caller's to raise."""
+        omega = wright_omega_bound if omega is None else omega
         d, p, linear = self._sqrt_law()
         e0 = np.maximum(np.asarray(lag_m, float), 0.0)
         r = np.asarray(rate_mps, float)
+        # a faster rise leaves more lag: a rise too slow for omega's argument in floats (y0 / rate overflows)
+        # is taken at this floor instead, more than it is
+        r = np.where(r > 0, np.maximum(r, _RISE_FLOOR_MPS), r)
         t = np.maximum(np.asarray(time_s, float), 0.0)
         c = np.asarray(climb_mps, float)
         cap = 0.5 * linear + c * c / (2.0 * d)
@@ -484,10 +489,37 @@ class TerrainFollower:
         closing = (r > 0) & (y0 > 0)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             z = np.where(closing, np.log(np.where(closing, y0 / r, 1.0)) + (y0 - d * t) / np.where(r > 0, r, 1.0), 0.0)
-            u = np.where(closing, r + r * np.real(wrightomega(z)), np.where(r > 0, u0, u0 - d * t))
+            u = np.where(closing, r + r * np.real(omega(z)), np.where(r > 0, u0, u0 - d * t))
         root = np.maximum(0.5 * linear + np.maximum(u, 0.0) ** 2 / (2.0 * d), linear)
         lin = np.maximum(r / p + (e0 - r / p) * np.exp(-p * t), 0.0)
         return np.where(e0 > cap, capped, np.where(e0 > linear, np.minimum(root, e0), np.minimum(lin, e0)))
+
+
+#: the slowest rise :meth:`TerrainFollower.relaxed_m` solves for (a slower one is taken at this rate)
+_RISE_FLOOR_MPS = 1e-9
+#: how often :func:`wright_omega_bound` tightens its bound (each time a bound). Against
+#: scipy.special.wrightomega over z in [-1e3, 1e8]: at most 1.4e-3 of omega (8e-3 absolute) above it after 2,
+#: 7e-7 after 3; on the shipped specs' lag bounds 2 cost at most 0.012 m and no clearance (benchmarks/terrain_lag.py)
+WRIGHT_OMEGA_TIGHTENINGS = 2
+
+
+def wright_omega_bound(z) -> np.ndarray:
+    """An upper bound of Wright's omega function (``w + ln w = z``, real ``z``) in closed form, so that
+    the proof does not need scipy.special (its import was a third of ``validate``'s start-up).
+
+    For every ``b > -1``: ``omega(z) <= ln(e**z + e**b) - ln(1 + b)``, equal at ``b = omega(z)`` (Hoorfar &
+    Hassani, "Inequalities on the Lambert W function and hyperpower function", JIPAM 9(2), 2008, Theorem 2.3,
+    with ``omega(z) = W(e**z)``). Proof: ``e**z = w e**w``, so the bound says ``(1 + b) e**w <= w e**w + e**b``,
+    i.e. ``e**(b - w) >= 1 + (b - w)``. Its excess is about ``(b - w)**2 / (2 (1 + w))``, so the bound taken
+    at ``b = 0`` (``ln(1 + e**z)``) and then at each bound in turn (:data:`WRIGHT_OMEGA_TIGHTENINGS` times)
+    closes onto omega from above; whatever the count, each is a bound (tests/test_terrain_lag.py checks it
+    against scipy.special.wrightomega)."""
+    z = np.asarray(z, float)
+    b = np.logaddexp(0.0, z)
+    with np.errstate(invalid="ignore"):
+        for _ in range(WRIGHT_OMEGA_TIGHTENINGS):
+            b = np.logaddexp(z, b) - np.log1p(b)
+    return np.where(z == np.inf, np.inf, b)   # (inf - inf there)
 
 
 #: ArduCopter's defaults (AC_WPNav.cpp, AP_Terrain.cpp)
