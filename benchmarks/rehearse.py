@@ -85,6 +85,7 @@ def main() -> int:
                          "climb_median_mps": round(f.climb_median_mps, 2),
                          "descent_median_mps": round(f.descent_median_mps, 2),
                          "completed": r.completed, "passed": r.passed, "wall_s": round(time.monotonic() - t0),
+                         "configured": r.configured,
                          "figure": stem + ".png"})
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     if args.json:

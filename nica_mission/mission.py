@@ -387,7 +387,14 @@ def speed_items(vehicle_type: str, autopilot: str, cruise_speed_mps: float, clim
 
 PARAMETER_UNITS = {"WPNAV_SPEED": "cm/s", "WPNAV_SPEED_UP": "cm/s", "WPNAV_SPEED_DN": "cm/s",
                    "LAND_SPEED_HIGH": "cm/s", "WPNAV_ACCEL_Z": "cm/s/s", "WPNAV_TER_MARGIN": "m",
-                   "TERRAIN_SPACING": "m"}  # the others m/s
+                   "TERRAIN_SPACING": "m", "PSC_JERK_Z": "m/s/s/s"}  # the others m/s
+
+#: of an ArduCopter's :func:`assumed_parameters`, those no mission item sets, so they must be set on the vehicle
+#: (rehearse sets them): NAV_LAND descends at LAND_SPEED_HIGH whatever DO_CHANGE_SPEED said (mode_land.cpp); the
+#: pace of terrain following is set by WPNAV_ACCEL_Z, WPNAV_TER_MARGIN and TERRAIN_SPACING, the terrain offset's
+#: lag by those and PSC_JERK_Z (flight/legs.py TerrainFollower)
+ARDUPILOT_NOT_SET_BY_MISSIONS = ("LAND_SPEED_HIGH", "WPNAV_ACCEL_Z", "WPNAV_TER_MARGIN", "TERRAIN_SPACING",
+                                 "PSC_JERK_Z")
 
 
 def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: float, climb_rate_mps: float,
@@ -398,7 +405,9 @@ def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: floa
     are what it flies wherever the mission's DO_CHANGE_SPEED does not apply (ArduCopter: WPNAV_* in cm/s,
     AC_WPNav.cpp; ArduPlane: AIRSPEED_CRUISE in m/s; PX4: MPC_XY_CRUISE, MPC_Z_V_AUTO_UP/DN, FW_AIRSPD_TRIM
     in m/s). An ArduCopter mission in the terrain ``frame`` is timed at the pace of its terrain following,
-    which WPNAV_ACCEL_Z, WPNAV_TER_MARGIN and TERRAIN_SPACING set (:class:`flight.legs.TerrainFollower`).
+    which WPNAV_ACCEL_Z, WPNAV_TER_MARGIN and TERRAIN_SPACING set, and proven below its target by the lag of
+    its terrain offset, which those and PSC_JERK_Z (the square-root controller's linear part) set
+    (:class:`flight.legs.TerrainFollower`).
     """
     if vehicle_type == "fixed_wing":
         return {"AIRSPEED_CRUISE": cruise_speed_mps} if autopilot == "ardupilot" else {"FW_AIRSPD_TRIM":
@@ -415,7 +424,7 @@ def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: floa
         from .flight.legs import ARDUCOPTER_TERRAIN as f
 
         params.update({"WPNAV_ACCEL_Z": round(f.accel_z_mps2 * 100.0, 1), "WPNAV_TER_MARGIN": f.margin_m,
-                       "TERRAIN_SPACING": f.grid_spacing_m})
+                       "TERRAIN_SPACING": f.grid_spacing_m, "PSC_JERK_Z": f.jerk_z_mps3})
     return params
 
 

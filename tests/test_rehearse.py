@@ -85,3 +85,29 @@ def test_track_files(tmp_path):
     assert "<altitudeMode>absolute</altitudeMode>" in kml and kml.count(",4500.0") == 5
     with pytest.raises(FormatError, match="written as .csv or .kml"):
         write_track(tmp_path / "t.gpx", tr, terrain, f, 1000, "t")
+
+
+def test_the_terrain_frame_assumes_every_parameter_of_its_pace_and_lag_and_rehearse_sets_them():
+    """An ArduCopter terrain-frame plan is timed and proven with TerrainFollower's parameters (flight/legs.py):
+    the plan lists each as the vehicle's parameter in its own units (PSC_JERK_Z too: the lag bound's
+    square-root controller), the summary says they must be set on the vehicle, and rehearse sets (and reads
+    back) every one, as no mission item can; an AMSL plan assumes none of them."""
+    from nica_mission.cli.summary import format_summary
+    from nica_mission.flight.legs import ARDUCOPTER_TERRAIN as f
+    from nica_mission.mission import PARAMETER_UNITS, assumed_parameters
+    from nica_mission.rehearse.autopilots import ArduPilotSitl
+
+    terrain = assumed_parameters("multirotor", "ardupilot", 12.0, 5.0, 3.0, "terrain")
+    amsl = assumed_parameters("multirotor", "ardupilot", 12.0, 5.0, 3.0, "amsl")
+    follower = {k: v for k, v in terrain.items() if k not in amsl}
+    assert follower == {"WPNAV_ACCEL_Z": f.accel_z_mps2 * 100.0, "WPNAV_TER_MARGIN": f.margin_m,
+                        "TERRAIN_SPACING": f.grid_spacing_m, "PSC_JERK_Z": f.jerk_z_mps3}
+    assert follower["PSC_JERK_Z"] == 5.0   # ArduCopter 4.7's default (AC_PosControl.cpp POSCONTROL_JERK_Z)
+    assert set(ArduPilotSitl.NOT_SET_BY_MISSIONS) == set(follower) | {"LAND_SPEED_HIGH"}
+    assert set(terrain) <= set(PARAMETER_UNITS)
+    text = format_summary({"vehicle_parameters": terrain})
+    assert "PSC_JERK_Z 5 m/s/s/s" in text
+    assert "LAND_SPEED_HIGH, WPNAV_ACCEL_Z, WPNAV_TER_MARGIN, TERRAIN_SPACING, PSC_JERK_Z, which no mission item " \
+           "sets, must be set on the vehicle" in text
+    px4 = format_summary({"vehicle_parameters": assumed_parameters("multirotor", "px4", 12.0, 5.0, 3.0, "amsl")})
+    assert px4.strip().startswith("assumes: MPC_XY_CRUISE 12 m/s")

@@ -302,6 +302,20 @@ def test_rehearse_flies_a_terrain_frame_mission_clear_of_the_conservative_terrai
     assert out["segments_below"] == 0 and out["min_flown_clearance_m"] >= out["clearance_limit_m"], out
 
 
+def test_rehearse_sets_what_the_terrain_frame_plan_assumes_on_the_vehicle(terrain_frame_flight):
+    """The parameters of ArduCopter's terrain-following pace and lag (flight/legs.py TerrainFollower), PSC_JERK_Z
+    among them, and LAND_SPEED_HIGH: set on the SITL and read back (its PARAM_VALUE) at the plan's values."""
+    from nica_mission.mission import assumed_parameters
+    from nica_mission.spec import load_spec
+
+    out, _, _, _ = terrain_frame_flight
+    v = load_spec(TERRAIN_FRAME_SPEC).vehicle
+    want = assumed_parameters("multirotor", "ardupilot", v.cruise_speed_mps, v.climb_rate_mps, v.descent_rate_mps,
+                              "terrain")
+    assert out["configured"] == {k: want[k] for k in ("LAND_SPEED_HIGH", "WPNAV_ACCEL_Z", "WPNAV_TER_MARGIN",
+                                                      "TERRAIN_SPACING", "PSC_JERK_Z")}, out
+
+
 def test_rehearse_flies_a_terrain_frame_mission_within_10_percent_of_the_planned_time(terrain_frame_flight):
     """Done-when of issue 10 in the terrain frame: the flight model's time, with ArduCopter's terrain-following
     pace (flight/legs.py TerrainFollower), is what the real autopilot flies, on the steepest shipped mission."""

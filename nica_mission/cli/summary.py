@@ -73,14 +73,14 @@ def format_summary(summary: dict) -> str:
         lines.append(f"{label:>15}: {text}")
     params = summary.get("vehicle_parameters")
     if params:
-        from ..mission import PARAMETER_UNITS
+        from ..mission import ARDUPILOT_NOT_SET_BY_MISSIONS, PARAMETER_UNITS
 
+        unset = [k for k in params if k in ARDUPILOT_NOT_SET_BY_MISSIONS]
         lines.append(f"{'assumes':>15}: " + ", ".join(f"{k} {v:g} {PARAMETER_UNITS.get(k, 'm/s')}"
                                                        for k, v in params.items())
-                     + " (the mission's DO_CHANGE_SPEED sets the speeds it can; the vehicle must hold them, and"
-                       " LAND_SPEED_HIGH, which no mission item sets, must be set on the vehicle)"
-                     if "LAND_SPEED_HIGH" in params else
-                     " (the mission sets these speeds with DO_CHANGE_SPEED; the vehicle must hold them)")
+                     + (" (the mission's DO_CHANGE_SPEED sets the speeds it can; the vehicle must hold them, and"
+                        f" {', '.join(unset)}, which no mission item sets, must be set on the vehicle)"
+                        if unset else " (the mission sets these speeds with DO_CHANGE_SPEED; the vehicle must hold them)"))
     binding = summary.get("binding")
     if binding:
         for text in binding:

@@ -22,6 +22,7 @@ from typing import Protocol
 
 from ..errors import LinkError
 from ..link.commands import MAV_RESULT_ACCEPTED, command, get_param, result_text, set_param
+from ..mission import ARDUPILOT_NOT_SET_BY_MISSIONS
 from .planned import Speeds
 
 MAV_CMD_DO_SET_MODE = 176
@@ -110,9 +111,7 @@ class ArduPilotSitl:
             values[name] = (v if v else default) / 100.0
         return Speeds(values["WPNAV_SPEED"], values["WPNAV_SPEED_UP"], values["WPNAV_SPEED_DN"])
 
-    # NAV_LAND descends at LAND_SPEED_HIGH whatever DO_CHANGE_SPEED said (mode_land.cpp); the pace of terrain
-    # following is set by WPNAV_ACCEL_Z, WPNAV_TER_MARGIN and TERRAIN_SPACING (flight/legs.py TerrainFollower)
-    NOT_SET_BY_MISSIONS = ("LAND_SPEED_HIGH", "WPNAV_ACCEL_Z", "WPNAV_TER_MARGIN", "TERRAIN_SPACING")
+    NOT_SET_BY_MISSIONS = ARDUPILOT_NOT_SET_BY_MISSIONS
 
     def configure(self, link, vehicle, params: dict) -> dict:
         params = {k: v for k, v in params.items() if k in self.NOT_SET_BY_MISSIONS}
