@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 import math
+from bisect import bisect_right
 
 import numpy as np
 import rasterio
@@ -172,6 +173,23 @@ def nav_speeds(plan_path):
 
 
 # ----- ArduCopter's terrain offset -----------------------------------------------------------------------------
+def _interpolator(xp, fp):
+    """``x -> np.interp(x, xp, fp)`` for one Python float at a time (the same formula, the ends held): the
+    offset's simulation reads the terrain once per step, where a numpy call per scalar costs most of it."""
+    xp, fp = np.asarray(xp, float).tolist(), np.asarray(fp, float).tolist()
+    slope = [(f1 - f0) / (x1 - x0) if x1 > x0 else 0.0 for x0, x1, f0, f1 in zip(xp, xp[1:], fp, fp[1:])]
+    first, last = xp[0], xp[-1]
+
+    def at(x):
+        if x >= last:
+            return fp[-1]
+        if x <= first:
+            return fp[0]
+        j = bisect_right(xp, x) - 1
+        return slope[j] * (x - xp[j]) + fp[j]
+    return at
+
+
 def _sqrt_controller(error, p, limit, dt):
     """AP_Math/control.cpp sqrt_controller."""
     linear = limit / (p * p)
@@ -181,26 +199,8 @@ def _sqrt_controller(error, p, limit, dt):
         rate = -math.sqrt(2.0 * limit * (-error - linear / 2.0))
     else:
         rate = error * p
-    return max(-abs(error) / dt, min(abs(error) / dt, rate))
-
-
-def _shape_vel_accel(vel_in, vel, accel, accel_min, accel_max, jerk, dt):
-    """control.cpp shape_vel_accel (no input acceleration): the new acceleration."""
-    err = vel_in - vel
-    kpa = jerk / accel_max if err > 0 else jerk / -accel_min
-    target = max(accel_min, min(accel_max, _sqrt_controller(err, kpa, jerk, dt)))
-    return accel + max(-jerk * dt, min(jerk * dt, target - accel))
-
-
-def _shape_pos_vel_accel(pos_in, pos, vel, accel, vel_min, vel_max, accel_min, accel_max, jerk, dt):
-    """control.cpp shape_pos_vel_accel (no input velocity or acceleration): the new acceleration."""
-    err = pos_in - pos
-    if err > 0:
-        limit, kpv = -0.5 * accel_min, 0.5 * jerk / -accel_min
-    else:
-        limit, kpv = 0.5 * accel_max, 0.5 * jerk / accel_max
-    vel_target = max(vel_min, min(vel_max, _sqrt_controller(err, kpv, limit, dt)))
-    return _shape_vel_accel(vel_target, vel, accel, accel_min, accel_max, jerk, dt)
+    cap = abs(error) / dt   # (the step must not overshoot the error)
+    return -cap if rate < -cap else cap if rate > cap else rate
 
 
 class TerrainOffset:
@@ -210,7 +210,14 @@ class TerrainOffset:
     against the unshaped target, beyond half the margin, scales the speed down to 1 %), update_pos_offset_z
     (the offset integrated, then shaped towards the terrain under the vehicle, within the climb and descent
     rates), and AC_WPNav's ``_offset_vel`` shaped towards the desired speed times that scaler, which scales the
-    leg's own S-curve speed. The state carries from one leg to the next while they follow the terrain."""
+    leg's own S-curve speed. The state carries from one leg to the next while they follow the terrain.
+
+    The step is 0.05 s; ArduCopter's loop runs at 400 Hz (SCHED_LOOP_RATE), and the coarser step reads the lag
+    after the terrain has risen over it (at most ``rate * dt`` more, about 0.1 m). benchmarks/referee_step.py
+    measured it on the shipped multirotor specs (seeds 0 and 1): within 0.37 m of the 0.0025 s step's lag, the
+    smallest clearance at most 0.07 m below its; against damavand's SITL flight (PSOT), 0.12 m below to 0.61 m
+    above the logged lag. A 0.1 s step saves a third of the check's time at about twice that bias (no verdict
+    changed on the specs), so the referee keeps 0.05 s."""
 
     ACCEL_Z, JERK_Z, MARGIN, ACCEL_XY, JERK_XY = 1.0, 5.0, 10.0, 2.5, 5.0
 
@@ -229,19 +236,36 @@ class TerrainOffset:
             self.state = (0.0, float(ground_m[0]), 0.0, 0.0, cruise_mps, 0.0)
         x, pos, vel, acc, sv, sa = self.state
         length = float(dist_m[-1])
+        terrain_at = _interpolator(dist_m, ground_m)
         xs, lag = [x], [max(float(ground_m[0]) - pos, 0.0)]
+        terr = terrain_at(x)
+        az, jz, axy, jxy = self.ACCEL_Z, self.JERK_Z, self.ACCEL_XY, self.JERK_XY
+        speed_per_sv, half = track_mps / cruise_mps * dt, 0.5 * m
+        pz, vz, vxy, djz, djxy = 0.5 * jz / az, jz / az, jxy / axy, jz * dt, jxy * dt
+        # (conditional expressions, not min/max: the loop runs some 10^5 steps per mission)
         while x < length:
-            terr = float(np.interp(x, dist_m, ground_m))
-            scaler = max(0.01, min(1.0, 1.0 - (abs(terr - pos) - 0.5 * m) / (0.5 * m)))
+            scaler = 1.0 - (abs(terr - pos) - half) / half
+            scaler = 0.01 if scaler < 0.01 else 1.0 if scaler > 1.0 else scaler
             pos += vel * dt + acc * dt * dt / 2.0
             vel += acc * dt
-            acc = _shape_pos_vel_accel(terr, pos, vel, acc, -descent_mps, climb_mps, -self.ACCEL_Z, self.ACCEL_Z,
-                                       self.JERK_Z, dt)
+            # control.cpp shape_pos_vel_accel (no input velocity or acceleration; the accelerations symmetric,
+            # so one gain each way): the velocity sqrt_controller asks of the offset (limit accel_z / 2, gain
+            # jerk_z / (2 accel_z)) within the climb and descent rates, then shape_vel_accel: the acceleration
+            # sqrt_controller asks towards it (limit jerk_z, gain jerk_z / accel_z) within accel_z, reached at
+            # most at jerk_z; AC_WPNav's _offset_vel shaped the same way towards the desired speed x the scaler
+            vt = _sqrt_controller(terr - pos, pz, 0.5 * az, dt)
+            vt = -descent_mps if vt < -descent_mps else climb_mps if vt > climb_mps else vt
+            target = _sqrt_controller(vt - vel, vz, jz, dt)
+            target = (-az if target < -az else az if target > az else target) - acc
+            acc += -djz if target < -djz else djz if target > djz else target
             sv += sa * dt
-            sa = _shape_vel_accel(cruise_mps * scaler, sv, sa, -self.ACCEL_XY, self.ACCEL_XY, self.JERK_XY, dt)
-            x += track_mps * max(sv, 0.0) / cruise_mps * dt
+            target = _sqrt_controller(cruise_mps * scaler - sv, vxy, jxy, dt)
+            target = (-axy if target < -axy else axy if target > axy else target) - sa
+            sa += -djxy if target < -djxy else djxy if target > djxy else target
+            x += (sv if sv > 0.0 else 0.0) * speed_per_sv
+            terr = terrain_at(x)   # where the next step starts
             xs.append(x)
-            lag.append(max(float(np.interp(x, dist_m, ground_m)) - pos, 0.0))
+            lag.append(terr - pos if terr > pos else 0.0)
         self.state = (x - length, pos, vel, acc, sv, sa)
         xs, lag = np.array(xs), np.array(lag)
         # the most it lags between two steps around each point (steps are a fraction of a metre)

@@ -143,6 +143,28 @@ def test_the_relaxation_bounds_the_exact_one_which_grows_with_the_lag_it_starts_
         float(F.relaxed_m(hi, rate, t, climb, omega=wrightomega)) + 1e-9
 
 
+@pytest.mark.parametrize("slope", [0.1, 0.3])
+def test_the_referees_offset_lags_a_steady_rise_by_the_square_root_law(slope):
+    """The referee's time-stepped offset (independent.TerrainOffset, its own constants) settles on a constant
+    rise at the lag of AC_PosControl's square-root law, inv_sqrt_controller of the rate at the speed the
+    scaler leaves (0.3: slowed), plus at most the terrain's rise over one step (it reads the lag after the
+    step): 1.48 m at 1.2 m/s; 6.48 m at 2.54 m/s, the track slowed to 8.46 m/s."""
+    from independent import TerrainOffset
+
+    off = TerrainOffset()
+    a, m, j, track = off.ACCEL_Z, off.MARGIN, off.JERK_Z, 12.0
+    dist = np.linspace(0.0, 4000.0, 2001)
+    lag = off.lags(dist, 1000.0 + slope * dist, track, track, 5.0, 3.0)
+    v = track
+    if (track * slope) ** 2 / a > 0.5 * m:   # v = track (2 - 2 e / m), e = (v slope)^2 / a + a^3 / j^2
+        k = 2.0 * track * slope ** 2 / (a * m)
+        v = (math.sqrt(1.0 + 8.0 * k * (track - a ** 3 / j ** 2 * track / m)) - 1.0) / (2.0 * k)
+    want = (v * slope) ** 2 / a + a ** 3 / j ** 2
+    steady = lag[dist > 2000.0]
+    assert steady.max() - steady.min() < 1e-6
+    assert want - 0.01 <= float(np.median(steady)) <= want + v * slope * off.dt + 0.01
+
+
 def test_a_mission_safe_only_without_the_lag_is_refused_by_the_gate_and_the_referee(tmp_path):
     """A terrain-frame ArduCopter mission up the 30 % ramp whose ground + AGL clears S_d by 3 m is 3.5 m short
     where it flies, below its target by the lag: the gate and the independent referee both refuse it; were
