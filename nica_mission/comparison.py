@@ -270,11 +270,14 @@ def format_table3(summary: dict, runs: int) -> str:
         "Ours first, the paper's Table 3 in brackets. Best-so-far: the best cost of any point evaluated in a run. "
         "Mean fitness: the mean cost of the final population, averaged over the runs.",
         "Why ours differ beyond the notes above:",
-        "* Mean fitness: ICA and NICA re-draw 11-30 % of their colonies at random every generation (revolution), "
+        "* Mean fitness: ICA and NICA re-draw 11-30 % of their colonies every generation (revolution: at random, "
+        "NICA's from its memory of the best points in the second half), "
         "GA mutates 20 % of the genes, so their population means stay far above their best; the paper's "
         "values, close to its best-so-far, must average something else (its definition is not given).",
         "* NICA: the default is the repaired NICA (a pull proportional to the distance, GSA's shrinking Kbest of "
-        "attractors, no velocity memory); the paper's eqs. (3)-(9) as printed (--option nica.variant=paper) pull "
+        "attractors, no velocity memory, no move that raises a colony's constraint violation, revolution from a "
+        "memory of the best points once the imperialist alone attracts); the paper's eqs. (3)-(9) as printed "
+        "(--option nica.variant=paper) pull "
         "each colony toward all members of its empire with a distance-independent force, so colonies gather at "
         "the empire's weighted median, not at the imperialist, and re-drawn colonies do not come back in time: "
         "that reading finds the right basin but not the exact minimum, unlike the paper's claim (its own F4 "

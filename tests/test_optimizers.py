@@ -29,6 +29,15 @@ class Bowl:
         return np.sum((X - self.CENTRE) ** 2 * np.array([1.0, 3.0, 0.5]), axis=1)
 
 
+class Wide:
+    """A 20-dimensional sphere on [-5, 5]^20."""
+
+    lower, upper = np.full(20, -5.0), np.full(20, 5.0)
+
+    def evaluate(self, X):
+        return np.sum(X ** 2, axis=1)
+
+
 PAPER_NICA_IMPRECISE = pytest.mark.xfail(strict=True, reason=(
     "known, measured: the paper's NICA with its default revolution gathers colonies at the empire's weighted "
     "median and re-drawn colonies never return in time; it ends about 1e-2 above the bowl's bottom (nica.py)"))
@@ -121,16 +130,8 @@ def test_nica_default_move_never_raises_a_colonys_constraint_violation():
 def test_nica_partial_revolution_redraws_only_some_coordinates():
     """revolution_share < 1: a revolving colony keeps most coordinates; with revolution_scale it moves by a
     Gaussian step of that share of the box instead of a uniform re-draw."""
-    class Wide(Bowl):
-        lower = np.full(20, -5.0)
-        upper = np.full(20, 5.0)
-        CENTRE = np.zeros(20)
-
-        def evaluate(self, X):
-            return np.sum(X ** 2, axis=1)
-
     for scale, largest in ((0.0, 10.0), (0.01, 0.5)):
-        opt = ALGORITHMS["nica"](population=40, revolution_share=0.1, revolution_scale=scale)
+        opt = ALGORITHMS["nica"](population=40, revolution_share=0.1, revolution_scale=scale, revolution="uniform")
         minimize(Wide(), opt, rng=0, max_iterations=1)
         colonies = opt.colony_indices()
         moved = opt.X[colonies].copy()
@@ -140,6 +141,48 @@ def test_nica_partial_revolution_redraws_only_some_coordinates():
         assert chosen.size == round(opt.revolution_rate * colonies.size) > 0
         assert changed.any(axis=1).all() and changed.sum(axis=1).max() < 20
         assert np.abs(moved[rows] - opt.X[chosen]).max() <= largest
+
+
+class Recorded(Ring):
+    """The ring problem, recording every point it evaluates."""
+
+    def __init__(self):
+        self.X, self.f, self.cv = [], [], []
+
+    def evaluate(self, X):
+        f, cv = super().evaluate(X)
+        self.X.append(X.copy()), self.f.append(f), self.cv.append(cv)
+        return f, cv
+
+
+def test_nica_memory_holds_the_best_countries_ever_evaluated():
+    """The memory revolution draws from: the best ``population`` of every point evaluated, by Deb's rule."""
+    problem, opt = Recorded(), ALGORITHMS["nica"](population=30)
+    minimize(problem, opt, rng=4, max_iterations=25)
+    f, cv = np.concatenate(problem.f), np.concatenate(problem.cv)
+    best = np.lexsort((f, cv))[:30]
+    MX, Mf, Mcv = opt.memory
+    assert np.array_equal(np.sort(Mf), np.sort(f[best])) and np.array_equal(np.sort(Mcv), np.sort(cv[best]))
+    assert Mcv[0] == 0.0 and np.isin(MX[:, 0], np.concatenate(problem.X)[best, 0]).all()
+
+
+def test_nica_revolution_redraws_from_the_memory_once_the_imperialist_alone_attracts():
+    """revolution = 'late-memory' (the default): uniform re-draws while Kbest shrinks, then each revolving colony
+    is a member of the memory with a Gaussian mutation of some (at least one) of its coordinates."""
+    opt = ALGORITHMS["nica"](population=40)
+    assert opt.params["revolution"] == "late-memory"
+    phases = []
+    minimize(Wide(), opt, rng=0, max_iterations=30, callback=lambda i, b: phases.append(opt.from_memory()))
+    assert phases.index(True) == np.ceil(opt.kbest_generations()) and all(phases[phases.index(True):])
+    colonies = opt.colony_indices()
+    moved = opt.X[colonies].copy()
+    rows = np.searchsorted(colonies, opt.revolve(colonies, moved))
+    assert rows.size == round(opt.revolution_rate * colonies.size) > 0
+    same = moved[rows][:, None, :] == opt.memory[0][None, :, :]       # (re-drawn, memory member, coordinate)
+    kept = same.sum(axis=2).max(axis=1)                                 # coordinates shared with its parent
+    assert (kept < 20).all() and (kept >= 10).all()
+    with pytest.raises(OptimizerError, match="revolution"):
+        minimize(Bowl(), "nica", rng=0, variant="paper", revolution="memory")
 
 
 def test_nica_kbest_start_and_rank_masses():

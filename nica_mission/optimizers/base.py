@@ -138,6 +138,29 @@ def merit(f: np.ndarray, cv: np.ndarray) -> np.ndarray:
     return np.where(cv == 0, f, worst + cv)
 
 
+def best_of(X: np.ndarray, f: np.ndarray, cv: np.ndarray, n: int):
+    """The best ``n`` rows of ``(X, f, cv)`` by Deb's rule, best first: (mu + lambda) truncation."""
+    keep = ranking(f, cv)[:n]
+    return X.take(keep, axis=0), f[keep], cv[keep]
+
+
+def tournament(rng: np.random.Generator, m: np.ndarray, k: int, size: int) -> np.ndarray:
+    """``k`` winners of tournaments of ``size`` entrants drawn uniformly with replacement from the points of
+    merit ``m`` (lower wins; the first entrant of equals)."""
+    entrants = rng.integers(0, m.size, size=(k, size))
+    return entrants[np.arange(k), m[entrants].argmin(axis=1)]
+
+
+def gaussian_mutation(rng: np.random.Generator, X: np.ndarray, rate: float, sigma, *,
+                      at_least_one: bool = False) -> np.ndarray:
+    """``X`` with each coordinate, with probability ``rate``, moved by N(0, sigma^2) (``sigma`` a number or a
+    (dim,) row); ``at_least_one``: every row gets at least one coordinate moved, so that none is a copy."""
+    mutate = rng.random(X.shape) < rate
+    if at_least_one:
+        mutate[np.arange(X.shape[0]), rng.integers(0, X.shape[1], X.shape[0])] = True
+    return np.where(mutate, X + rng.standard_normal(X.shape) * sigma, X)
+
+
 def _positive_int(v):
     return None if isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0 else "a whole number > 0"
 

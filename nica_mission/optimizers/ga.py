@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Optimizer, checks, merit, ranking
+from .base import Optimizer, best_of, checks, gaussian_mutation, merit, ranking, tournament
 
 
 def _non_negative_int(v):
@@ -77,26 +77,18 @@ class GA(Optimizer):
             elite = order[:p["elite"]]
             k = int(min(n - elite.size, self.evaluate.remaining))
         pairs = (k + 1) // 2
-        # Tournament selection of 2 * pairs parents.
-        entrants = self.rng.integers(0, n, size=(2 * pairs, p["tournament"]))
-        winners = entrants[np.arange(2 * pairs), merit(self.f, self.cv)[entrants].argmin(axis=1)]
+        winners = tournament(self.rng, merit(self.f, self.cv), 2 * pairs, p["tournament"])
         parents = self.X.take(winners, axis=0).reshape(2, pairs, dim)     # parents[0] = p, parents[1] = q
         # Blend crossover on a share of the pairs: (child_1, child_2) = (p + b_1 (q - p), q + b_2 (p - q)).
         cross = self.rng.random((pairs, 1)) < p["crossover"]
         beta = self.rng.uniform(-p["blend"], 1.0 + p["blend"], size=(2, pairs, dim))
         children = np.where(cross, parents + beta * (parents[::-1] - parents), parents).reshape(2 * pairs, dim)[:k]
-        # Gaussian mutation of a share of the genes.
-        mutate = self.rng.random(children.shape) < p["mutation"]
-        noise = self.rng.standard_normal(children.shape) * (p["mutation_scale"] * self._width)
-        children = np.where(mutate, children + noise, children)
+        children = gaussian_mutation(self.rng, children, p["mutation"], p["mutation_scale"] * self._width)
         self.clip(children, out=children)
         fc, cvc = self.evaluate(children)
         if plus:
-            X = np.concatenate([self.X, children])
-            f = np.concatenate([self.f, fc])
-            cv = np.concatenate([self.cv, cvc])
-            keep = ranking(f, cv)[:n]
-            self.X, self.f, self.cv = X.take(keep, axis=0), f[keep], cv[keep]
+            self.X, self.f, self.cv = best_of(np.concatenate([self.X, children]), np.concatenate([self.f, fc]),
+                                              np.concatenate([self.cv, cvc]), n)
             return
         survivors = order[elite.size:elite.size + (n - elite.size - k)]
         keep = np.concatenate([elite, survivors])

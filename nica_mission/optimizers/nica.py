@@ -215,7 +215,7 @@ import math
 
 import numpy as np
 
-from .base import checks, improves
+from .base import best_of, checks, gaussian_mutation, improves, merit, tournament
 from .ica import ICA
 
 _PAPER_HALF_WIDTH = 10.0
@@ -235,13 +235,16 @@ def _or_default(check):
 
 
 VARIANTS = ("repaired", "paper")
+#: where a revolving colony is re-drawn (revolve): from the memory all run long, uniformly in the box until the
+#: imperialist alone attracts and from the memory after, or uniformly all run long (ICA's revolution)
+REVOLUTION = ("memory", "late-memory", "uniform")
 #: which moves a colony takes (settle): every one, none that raises its constraint violation, only improving
 #: ones (Deb's rule), or only improving ones once the imperialist alone attracts
 GREEDY = ("violation", "off", "on", "late")
 #: option -> value per variant where the variants differ (an option left at None takes its variant's)
 _VARIANT_DEFAULTS = {
-    "paper": {"zeta0": 10.0, "alpha": 0.3, "inertia": 1.0},
-    "repaired": {"zeta0": 4.0, "alpha": 0.0, "inertia": 0.0},
+    "paper": {"zeta0": 10.0, "alpha": 0.3, "inertia": 1.0, "revolution": "uniform"},
+    "repaired": {"zeta0": 4.0, "alpha": 0.0, "inertia": 0.0, "revolution": "late-memory"},
 }
 
 
@@ -265,6 +268,10 @@ class NICA(ICA):
         "greedy": ("violation", lambda v: None if v in GREEDY else f"one of {', '.join(map(repr, GREEDY))}"),
         "revolution_rate": (0.3, checks["fraction"]),
         "revolution_damping": (0.99, checks["fraction"]),
+        "revolution": (None, _or_default(lambda v: None if v in REVOLUTION
+                                         else f"one of {', '.join(map(repr, REVOLUTION))}")),
+        "mutation": (0.2, checks["fraction"]),
+        "mutation_scale": (0.1, checks["positive"]),
     }
 
     def __init__(self, **options):
@@ -272,6 +279,9 @@ class NICA(ICA):
         for key, value in _VARIANT_DEFAULTS[self.params["variant"]].items():
             if self.params[key] is None:
                 self.params[key] = value
+        if self.params["variant"] == "paper" and self.params["revolution"] != "uniform":
+            raise ValueError(f"revolution: the paper's variant keeps ICA's uniform revolution, got "
+                             f"{self.params['revolution']!r}")
         if self.params["variant"] == "paper" and _alpha_below_one(self.params["alpha"]) is not None:
             raise ValueError(f"alpha: expected a number in (0, 1) for the paper's eq. (9), got "
                              f"{self.params['alpha']!r}")
@@ -288,11 +298,33 @@ class NICA(ICA):
         self._centre = ((self.upper + self.lower) / 2.0)[:, None]
         self._to_paper = _PAPER_HALF_WIDTH / half
         self._from_paper = half.T / _PAPER_HALF_WIDTH
+        self.memory = best_of(self.X, self.f, self.cv, self.X.shape[0])
+
+    def remember(self, X: np.ndarray, f: np.ndarray, cv: np.ndarray) -> None:
+        """Keep the best ``population`` countries ever evaluated (the memory revolution draws from)."""
+        MX, Mf, Mcv = self.memory
+        self.memory = best_of(np.concatenate([MX, X]), np.concatenate([Mf, f]), np.concatenate([Mcv, cv]), Mf.size)
+
+    def from_memory(self) -> bool:
+        r = self.params["revolution"]
+        return r == "memory" or (r == "late-memory" and self.iteration - 1 >= self.kbest_generations())
 
     def revolve(self, colonies: np.ndarray, moved: np.ndarray) -> np.ndarray:
-        """ICA's revolution; a re-drawn colony starts at rest."""
+        """ICA's revolution, re-drawn from the memory where :meth:`from_memory`; a re-drawn colony starts at
+        rest."""
         share = self.params["revolution_share"]
-        if share >= 1.0 or self.params["variant"] == "paper":
+        if self.from_memory():
+            k = int(round(self.revolution_rate * colonies.size))
+            if not k:
+                return colonies[:0]
+            rows = self.rng.permutation(colonies.size)[:k]
+            MX, Mf, Mcv = self.memory
+            parents = MX.take(tournament(self.rng, merit(Mf, Mcv), k, 2), axis=0)
+            moved[rows] = self.clip(gaussian_mutation(self.rng, parents, self.params["mutation"],
+                                                      self.params["mutation_scale"] * self._width,
+                                                      at_least_one=True))
+            chosen = colonies[rows]
+        elif share >= 1.0 or self.params["variant"] == "paper":
             chosen = super().revolve(colonies, moved)
         else:
             k = int(round(self.revolution_rate * colonies.size))
@@ -322,8 +354,13 @@ class NICA(ICA):
         the imperialist alone attracts) a move that does not improve it by Deb's rule. A re-drawn colony
         always moves."""
         if self.params["variant"] == "paper" or not self.greedy_now():
-            return super().settle(colonies, moved, revolved)
+            super().settle(colonies, moved, revolved)
+            if self.params["revolution"] != "uniform":
+                self.remember(moved, self.f[colonies], self.cv[colonies])
+            return
         f, cv = self.evaluate(moved)
+        if self.params["revolution"] != "uniform":
+            self.remember(moved, f, cv)
         if self.params["greedy"] == "violation":
             keep = cv <= self.cv[colonies]
         else:
