@@ -79,9 +79,10 @@ The repaired move (``variant = "repaired"``, the default)
 -------------------------------------------------------
 The powers C_i of eqs. (10)-(14), the pull of each colony toward stronger members of its own empire, the
 random weights rand_j of eq. (5), the cancellation of C_i in eqs. (3) and (6) and all of ICA around the move
-stay. Four things change, each borrowed from how the gravitational search algorithm (GSA: Rashedi,
-Nezamabadi-pour & Saryazdi, "GSA: A Gravitational Search Algorithm", Information Sciences 179, 2009) and ICA
-itself solved the same problem::
+stay. Four things in the move change, each borrowed from how the gravitational search algorithm (GSA:
+Rashedi, Nezamabadi-pour & Saryazdi, "GSA: A Gravitational Search Algorithm", Information Sciences 179, 2009)
+and ICA itself solved the same problem; two more (items 5 and 6) are about what a colony keeps and where
+revolution re-draws it::
 
     a_i = G U(0, 1)^dim * sum_{j in Kbest(e_i), j != i} rand_j C'_j (x_j - x_i)      C' = C renormalised on Kbest
     x_i <- x_i + a_i + inertia * rand_i * v_i                                       (inertia = 0 by default)
@@ -131,18 +132,47 @@ itself solved the same problem::
    against 533.8; over the shipped specs at seeds (1, 0-9) the median stands 0.34 % below the best peer's on
    average against 0.23 %. Deb's full greedy rule (``"on"``: a move is taken only if it improves) does as
    well on the missions (0.36 %) but costs the functions (144 of 240: colonies stop exploring).
+6. **Revolution from a memory once the imperialist alone attracts** (``revolution = "late-memory"``): from
+   the generation Kbest reaches the imperialist (item 2), a revolving colony is re-drawn as a member of a
+   memory, the best ``population`` points ever evaluated (Deb's rule; the (mu + lambda) pool of the GA and of
+   memory-keeping GSA variants), picked by a binary tournament and moved by the GA's Gaussian mutation (each
+   coordinate with probability ``mutation`` = 0.2, at least one, by N(0, (``mutation_scale`` = 0.1 of the
+   box)^2)); before that, uniformly in the box, as ICA. Why: with one attractor the colonies contract on it
+   whatever they find (with G = 4 the mean squared offset per coordinate shrinks by E[(1 - G U r)^2] = 1 - G/2
+   + G^2/9 = 0.78 a generation), and a uniform re-draw of 18 or more coordinates lands far from anything
+   good, so the second half of a mission run was nearly wasted: on north_tehran_nofly (seeds (7, 0-3)) NICA's
+   best gained 0.9-4.3 s after generation 125 of 200, the GA's 4.7-7.1 s. The memory keeps the good points
+   of every empire, including the fallen ones, and their mutations keep exploring near them. Measured (20
+   runs, population 100, 100 generations; ``benchmarks/nica_study.py --suite both --config nica:nica
+   --config "uniform:nica:revolution='uniform'" --config "memory:nica:revolution='memory'"``): 160 of 240 hits
+   against 151 with the uniform revolution (F3 19 of 20 and no run in its trap; the 10-D median gaps fall:
+   Rastrigin 2.0 -> 1.0, Ackley 0.05 -> 0.009, Griewank 0.16 -> 0.12, Schwefel 535 -> 475). Why only in the
+   second half: from the first generation (``"memory"``) the functions do as well (158) but on a held-out
+   no-fly pair (``benchmarks/planner_routes.py --specs missions/north_tehran_nofly.toml --runs 20``, pair #0)
+   12 of 20 runs end feasible late against 2 of 20 from the start (uniform 15, ICA 12, GA 3): while no
+   route around the zones is known, refining the least-violating ones stops the search for one, the early
+   uniform re-draws are what find it. On the 14 held-out pairs (10 runs) the late memory came first on 6,
+   from the start 4, uniform 4. Not adopted, measured the same way: the GA's full variation (blend crossover
+   of two members, then the mutation) 165 hits but 615 s on the band mission against 611 and one
+   north_tehran run of 10 at 4485 s; a memory by crowding (a new point replaces the nearest member it beats,
+   to keep distinct routes) no better anywhere; a memory only once it holds a feasible point: the no-fly pair
+   15 of 20, the band pair 8 of 20 against 11; mutation_scale 0.05 or 0.2, mutation 0.1: within the runs'
+   spread. What it does not change: White Mountains' faster line over the high ground ("What was measured"
+   below) is found in 0-2 of 10 runs by every variant here, also with 8, 10 or 12 empires (2, 2, 1 of 10).
 
 As shipped (``python benchmarks/nica_study.py --suite both --config nica:nica --config ica:ica --config
 ga:ga --config pso:pso --config "paper:nica:variant='paper'"``, 20 runs, population 100, 100 generations):
-hits within 1e-3 of the true minimum over the 12 functions, of 240: repaired NICA 151, ICA 148, GA 145,
-PSO 130, the paper's NICA 21. On F1-F4 (Table 3's budget) the repaired NICA hits 20, 20, 17 and 20 of 20
-(F3 average best -19.81: one run in the trap at -16.13; the paper's reading 0, 19, 0, 0); median gaps on the
-10-D functions: Rastrigin 2.0 (ICA 17.4, GA 5.8), Ackley 0.05 (ICA 0.005), Griewank 0.16 (ICA 0.14),
-Schwefel 535 (GA 366, ICA 711).
+hits within 1e-3 of the true minimum over the 12 functions, of 240: repaired NICA 160, ICA 148, GA 145,
+PSO 130, the paper's NICA 21. On F1-F4 (Table 3's budget) the repaired NICA hits 20, 20, 19 and 20 of 20
+(F3 average best -19.9999: no run in the trap at -16.13, one 2.6e-3 above the minimum; the paper's reading
+0, 19, 0, 0); median gaps on the 10-D functions: Rastrigin 1.0 (ICA 17.4, GA 5.8), Ackley 0.009 (ICA 0.005),
+Griewank 0.12 (ICA 0.14), Schwefel 475 (GA 366, ICA 711).
 
 Study options (off by default: the defaults above are bit-identical with and without them; each measured,
-none adopted). They answer why NICA's median on the shipped White Mountains mission stays about 1 % above
-the GA's (README, "Where NICA stands"), and were chosen from the gravitational search and ICA literature:
+none adopted; measured before item 6, with the uniform revolution). They answer why NICA's median on the
+shipped White Mountains mission stays above the GA's and ICA's (README, "Where NICA stands"), and were
+chosen from the gravitational search and ICA literature (``revolution_share`` and ``revolution_scale`` act on
+the uniform revolution only):
 
 * ``greedy``: ``"on"``, a colony moves only where its move improves on it (by Deb's rule; revolution
   re-draws regardless), the greedy one-to-one selection of differential evolution and of memory-keeping GSA
