@@ -331,7 +331,10 @@ class NICA(ICA):
         self.memory = best_of(self.X, self.f, self.cv, self.X.shape[0])
 
     def remember(self, X: np.ndarray, f: np.ndarray, cv: np.ndarray) -> None:
-        """Keep the best ``population`` countries ever evaluated (the memory revolution draws from)."""
+        """Keep the best ``population`` countries ever evaluated (the memory revolution draws from; nothing to
+        keep for the uniform revolution)."""
+        if self.params["revolution"] == "uniform":
+            return
         MX, Mf, Mcv = self.memory
         self.memory = best_of(np.concatenate([MX, X]), np.concatenate([Mf, f]), np.concatenate([Mcv, cv]), Mf.size)
 
@@ -385,12 +388,10 @@ class NICA(ICA):
         always moves."""
         if self.params["variant"] == "paper" or not self.greedy_now():
             super().settle(colonies, moved, revolved)
-            if self.params["revolution"] != "uniform":
-                self.remember(moved, self.f[colonies], self.cv[colonies])
+            self.remember(moved, self.f[colonies], self.cv[colonies])
             return
         f, cv = self.evaluate(moved)
-        if self.params["revolution"] != "uniform":
-            self.remember(moved, f, cv)
+        self.remember(moved, f, cv)
         if self.params["greedy"] == "violation":
             keep = cv <= self.cv[colonies]
         else:
