@@ -159,6 +159,10 @@ revolution re-draws it::
    15 of 20, the band pair 8 of 20 against 11; mutation_scale 0.05 or 0.2, mutation 0.1: within the runs'
    spread. What it does not change: White Mountains' faster line over the high ground ("What was measured"
    below) is found in 0-2 of 10 runs by every variant here, also with 8, 10 or 12 empires (2, 2, 1 of 10).
+   Over seeds (0, 0-29): the shipped NICA 3 of 30, ICA 12; what raises NICA's share costs the functions and
+   still leaves it below half, where the median would change family: Kbest starting at 0.3 of the empire 9
+   (151 of 240 hits), the imperialist alone from the start 10, each colony attracted only by its 5 nearest
+   members (niche GSA's neighbourhood, Yazdani et al. 2014) 8.
 
 As shipped (``python benchmarks/nica_study.py --suite both --config nica:nica --config ica:ica --config
 ga:ga --config pso:pso --config "paper:nica:variant='paper'"``, 20 runs, population 100, 100 generations):
