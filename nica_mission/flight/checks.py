@@ -10,13 +10,15 @@ Checks (``Violation.kind``)
 -- below the limit, along the whole flown path, in every frame; below 0 = into the terrain; an ArduPilot
 terrain-frame leg flies over the ground the vehicle holds, its AP_Terrain grid: :func:`.model.ground_grid_m`),
 ``outside`` (an item or a leg off the DTM or over nodata, or, over ArduPilot's grid, a leg whose grid cell
-reaches off it), ``ceiling`` (the highest flown altitude), ``turn`` (degrees, at
+reaches off it), ``ceiling`` (the highest flown altitude; an ArduCopter's terrain-frame legs at their target
+plus the terrain offset's overshoot over falling terrain: :func:`nica_mission.flight.legs.terrain_offset_bounds_m`,
+as their clearance is at the target less its lag), ``turn`` (degrees, at
 interior points: horizontal between terrain-following legs, 3-D otherwise, as the planner measures it),
 ``climb`` / ``descent`` (the steepest altitude change of a leg against ``rate / speed`` times its horizontal
 length: the margin is the metres the vehicle falls short), ``takeoff``, ``unsupported`` (a command or frame
 the autopilot or this model cannot fly), ``max_agl`` (the flown height above the *lowest* corner of the DTM
 quad under the vehicle, the lowest plausible terrain, above the band's upper edge ``Limits.max_agl_m``: exact per
-quad piece like the clearance), ``endurance`` (the flight time plus ``reserve_s`` beyond ``max_flight_time_s``),
+quad piece like the clearance, with the overshoot as the ceiling), ``endurance`` (the flight time plus ``reserve_s`` beyond ``max_flight_time_s``),
 ``via`` (a via point not passed within ``TOLERANCE.via_m``, in order, or held there shorter than asked),
 ``fence`` (a flown leg or loiter circle leaving an inclusion zone or
 entering an exclusion zone of the mission's geofence, or a rally point outside it: :mod:`.geofence`; and,
@@ -659,12 +661,17 @@ def _grounded_clearance(terrain: Terrain, pairs) -> np.ndarray:
 
 def _at(terrain: Terrain, legs, k, a: FlownPoint, b: FlownPoint, t: float, kind, margin, unit, message,
         leg) -> Violation:
-    """A violation at fraction ``t`` of leg ``k``, at the flown altitude there."""
+    """A violation at fraction ``t`` of leg ``k``, at the flown altitude there: for a limit from above (the
+    ceiling, the band's upper edge) the highest the vehicle may fly there (its target plus the terrain
+    offset's overshoot), else the lowest (less the lag)."""
     lat = a.lat_deg + (b.lat_deg - a.lat_deg) * t
     lon = a.lon_deg + (b.lon_deg - a.lon_deg) * t
     z = legs.z0[k] + (legs.z1[k] - legs.z0[k]) * t
-    alt = float(lg.followed_ground_m(terrain, legs.ground_grid_m, lat, lon)) + z - \
-        float(lg.terrain_lag_m(terrain, legs, [k], [t])[0]) if legs.follow[k] else z
+    alt = z
+    if legs.follow[k]:
+        below, above = lg.terrain_offset_bounds_m(terrain, legs, [k], [t])
+        off = float(above[0]) if kind in ("ceiling", "max_agl") else -float(below[0])
+        alt = float(lg.followed_ground_m(terrain, legs.ground_grid_m, lat, lon)) + z + off
     seq = a.seq if t < 0.5 else b.seq
     return Violation(kind, seq, float(lat), float(lon), float(alt) if math.isfinite(alt) else None, float(margin),
                      unit, message, leg)

@@ -36,8 +36,10 @@ An ArduCopter (:attr:`Legs.follower`) does not hold the ground + AGL target exac
 lags a rising terrain, so its terrain-following legs are proven at that less the lag
 (:func:`terrain_lag_m`, from :class:`TerrainFollower`'s law: one bound per stretch of the held ground; each
 piece subtracts the largest over the stretches it overlaps, so its minimum stays exact under the bound).
-Falling terrain, where the vehicle is above its target, is not credited; the highest altitude (ceiling,
-altitude band) is still taken at the target.
+Over falling terrain the same offset lags the other way, the vehicle above its target: the clearance takes no
+credit for that, and the highest altitude (ceiling, altitude band's upper edge) is proven at the target plus
+that overshoot (:func:`terrain_offset_bounds_m`, the same law over the mirrored terrain, at the descent rate),
+each piece adding the largest over the stretches it overlaps.
 """
 
 from __future__ import annotations
@@ -135,6 +137,9 @@ class LegFigures:
     min_alt_m: np.ndarray
     #: the largest lag of ArduCopter's terrain offset subtracted on each leg (:func:`terrain_lag_m`; 0 elsewhere)
     lag_m: np.ndarray | None = None
+    #: the largest overshoot of that offset (the vehicle above its target over falling terrain) added to each
+    #: leg's highest altitude (:func:`terrain_offset_bounds_m`; 0 elsewhere)
+    overshoot_m: np.ndarray | None = None
 
     @property
     def min_clearance_m(self) -> float:
@@ -227,9 +232,10 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
-        return LegFigures(e, e, e, e, e, e, e, e, e)
+        return LegFigures(e, e, e, e, e, e, e, e, e, e)
     leg, ta, tb, u0, v0, du, dv = _pieces(terrain, legs)
     lag = np.zeros(leg.size)
+    over = np.zeros(leg.size)
     tm = 0.5 * (ta + tb)
     top = terrain.quad_max_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
     bottom = terrain.quad_min_at_pixel(u0[leg] + du[leg] * tm, v0[leg] + dv[leg] * tm)
@@ -260,11 +266,12 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
         s_hi = np.where(hi_k == ga, 0.0, np.where(hi_k == gb, 1.0, sv))
         bad = ~np.isfinite(ga + gm + gb)
         if legs.follower is not None:
-            # ArduCopter holds the ground + AGL target less its terrain offset's lag, the largest over the
-            # stretches the piece overlaps: one number per piece, so the piece's minimum stays exact under it
-            lag[k] = terrain_lag_m(terrain, legs, lk, ta[k], tb[k])
+            # ArduCopter holds the ground + AGL target less its terrain offset's lag (rising terrain) and more
+            # its overshoot (falling), the largest of each over the stretches the piece overlaps: one number
+            # per piece, so the piece's minimum and maximum stay exact under the bounds
+            lag[k], over[k] = terrain_offset_bounds_m(terrain, legs, lk, ta[k], tb[k])
         low[k] = np.where(bad, -np.inf, lo_k - slack - lag[k])
-        high[k] = np.where(bad, np.nan, hi_k + slack)
+        high[k] = np.where(bad, np.nan, hi_k + slack + over[k])
         s_low[k], s_high[k] = s_lo, s_hi
     margin = np.where(np.isfinite(top) & np.isfinite(low), low - top, -np.inf)
     i = _first_per_leg(margin, leg, n)
@@ -280,9 +287,10 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     t_agl = ta[m] + (tb[m] - ta[m]) * s_high[m]
     low_leg = np.full(n, np.inf)
     np.minimum.at(low_leg, leg, low)
-    lag_leg = np.zeros(n)
+    lag_leg, over_leg = np.zeros(n), np.zeros(n)
     np.maximum.at(lag_leg, leg, lag)
-    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, above_low[m], t_agl, low_leg, lag_leg)
+    np.maximum.at(over_leg, leg, over)
+    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, above_low[m], t_agl, low_leg, lag_leg, over_leg)
 
 
 def _grid_piece_ground(terrain: Terrain, legs: Legs, lk, ta, tb, spacing_m: float):
@@ -325,6 +333,9 @@ class Samples:
     leg_length_m: np.ndarray
     followed_m: np.ndarray   # the ground terrain following holds (followed_ground_m); NaN on straight legs
     lag_m: np.ndarray        # the terrain offset's lag under the target, subtracted from alt_m (terrain_lag_m)
+    #: the bound of the vehicle above its target over falling terrain (terrain_offset_bounds_m): the highest it
+    #: flies is ``alt_m + lag_m + overshoot_m`` (not added to alt_m, which is the clearance side)
+    overshoot_m: np.ndarray
 
 
 def horizontal_lengths_m(terrain: Terrain, legs: Legs) -> np.ndarray:
@@ -337,7 +348,8 @@ def horizontal_lengths_m(terrain: Terrain, legs: Legs) -> np.ndarray:
 def sample(terrain: Terrain, legs: Legs, *, step_cells: float = 0.25, min_points: int = 2,
            lagged: bool = True) -> Samples:
     """Points every ``step_cells`` DTM cells (at least ``min_points`` per leg) along every leg, as flown: with
-    ``lagged`` and a follower, at the altitude ArduCopter holds (the AGL target less :func:`terrain_lag_m`)."""
+    ``lagged`` and a follower, at the altitude ArduCopter holds (the AGL target less :func:`terrain_lag_m`),
+    with the bound of its overshoot above the target (:attr:`Samples.overshoot_m`)."""
     length = horizontal_lengths_m(terrain, legs)
     step = step_cells * terrain.cell_size_m
     k = np.maximum(min_points, np.ceil(length / step).astype(np.int64) + 1)
@@ -354,13 +366,13 @@ def sample(terrain: Terrain, legs: Legs, *, step_cells: float = 0.25, min_points
     f = legs.follow[leg]
     if f.any():
         followed[f] = ground[f] if not legs.ground_grid_m else followed_ground_m(terrain, legs.ground_grid_m, lat[f], lon[f])
-    lag = np.zeros(leg.size)
+    lag, over = np.zeros(leg.size), np.zeros(leg.size)
     if lagged and legs.follower is not None and f.any():
-        lag[f] = terrain_lag_m(terrain, legs, leg[f], t[f])
+        lag[f], over[f] = terrain_offset_bounds_m(terrain, legs, leg[f], t[f])
     alt = np.where(f, followed + z - lag, z)
     start = np.concatenate(([0.0], np.cumsum(length)[:-1]))
     return Samples(leg, t, start[leg] + length[leg] * t, lat, lon, ground, np.where(np.isfinite(top), top, np.nan),
-                   alt, length, followed, lag)
+                   alt, length, followed, lag, over)
 
 
 def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | None = None):
@@ -430,9 +442,10 @@ class TerrainFollower:
             rate = np.where(np.asarray(slope) > 0, climb_mps, descent_mps)
             return np.minimum(v, np.where(g2 > 0, rate / np.sqrt(g2), np.inf))
 
-    # The clearance side of the same law (:func:`terrain_lag_m`). AP_Math/control.cpp shape_pos_vel_accel
-    # drives the offset with sqrt_controller(error, p, D): D = accel_z / 2 and p = jerk_z / (2 accel_z) while the
-    # terrain rises; linear (rate = p e) up to linear_dist = D / p**2, then rate = sqrt(2 D (e - linear_dist/2)).
+    # The clearance side of the same law (:func:`terrain_lag_m`; the ceiling side is the same over the mirrored
+    # terrain: :func:`terrain_offset_bounds_m`). AP_Math/control.cpp shape_pos_vel_accel drives the offset with
+    # sqrt_controller(error, p, D): D = accel_z / 2 and p = jerk_z / (2 accel_z) while the terrain rises; linear
+    # (rate = p e) up to linear_dist = D / p**2, then rate = sqrt(2 D (e - linear_dist/2)).
 
     def _sqrt_law(self):
         d = 0.5 * self.accel_z_mps2
@@ -442,7 +455,8 @@ class TerrainFollower:
     def lag_m(self, rate_mps, speed_mps, track_mps) -> np.ndarray:
         """The steady lag (m) of the shaped offset under the terrain when the terrain under the vehicle rises
         at ``rate_mps`` while it flies ``speed_mps`` of an S-curve speed ``track_mps`` (0 where the terrain
-        does not rise: a vehicle above its target is not credited).
+        does not rise: a vehicle above its target is not credited; :func:`terrain_offset_bounds_m` bounds that
+        side by this law at the mirrored rate).
 
         Two relations hold at the steady state, and the larger lag is taken: the rate the square-root
         controller gives the offset at that lag (inv_sqrt_controller: ``r / p`` in the linear region, else
@@ -609,7 +623,7 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     terrain, joined end to end), relaxing as :meth:`TerrainFollower.relaxed_m` bounds it over each stretch's
     own terrain rate; the bound of a stretch is the larger of its own steady lag and what is carried into it
     (the chain is solved by iterating it, vectorised over all stretches). Falling terrain (the vehicle above
-    its target) is not credited.
+    its target) is not credited here; :func:`terrain_offset_bounds_m` gives that side too.
 
     Transients: entering a steeper stretch the lag grows towards the new steady lag from below (the offset's
     rate is continuous, the S-curve's speed falls with the scaler, which AC_WPNav slews with a time constant
@@ -619,36 +633,57 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     (benchmarks/terrain_lag.py: the vehicle's deficit against its unshaped target, PSCD and PSOT, exceeded the
     lag bound without it by at most 0.14 m over damavand's 7,161 records, where the bound reached 8.05 m and
     the flown deficit 8.03 m). Unknown speeds (NaN): WPNAV_TER_MARGIN all along the leg."""
+    return terrain_offset_bounds_m(terrain, legs, leg, t_start, t_end)[0]
+
+
+def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None):
+    """(below, above): the most ArduCopter's terrain-following vehicle is below its target
+    (:func:`terrain_lag_m`) and the most it is *above* it, between fractions ``t_start`` and ``t_end`` of legs
+    ``leg``; zeros without ``legs.follower`` and on legs that do not follow the terrain.
+
+    Above: over falling terrain the shaped offset lags the other way. AC_PosControl::update_pos_offset_z shapes
+    it with symmetric accelerations (``-get_max_accel_z_cmss(), get_max_accel_z_cmss()``) within
+    ``get_max_speed_down_cms()`` (the descent speed AC_WPNav sets: WPNAV_SPEED_DN, or a DO_CHANGE_SPEED's
+    descent rate: :attr:`Legs.speeds_mps`' third column) and pos_offset_z_scaler slows the track on the
+    absolute error (``fabsf``), so the vehicle's height above its target over a terrain ``h`` falling at the
+    descent limit is exactly its lag under the target over ``-h`` rising at that limit as the climb limit: the
+    one law (:func:`_lag_profile`) over the mirrored terrain, descent for climb, carried and relaxed the same
+    way (an offset entering a fall from below its target starts from 0 above, more than it has: the exact
+    solutions grow with the error they start from). Not modelled: with the motors at their lower throttle
+    limit (``MIN(_limit_vector.z, 0)``) the offset stops descending, which an airframe that cannot descend at
+    the descent rate would add to; :attr:`TerrainFollower.tracking_m` is added as on the lag side."""
     leg = np.asarray(leg, np.int64)
     t_start = np.asarray(t_start, float)
     t_end = t_start if t_end is None else np.asarray(t_end, float)
-    out = np.zeros(leg.shape)
+    below, above = np.zeros(leg.shape), np.zeros(leg.shape)
     if legs.follower is None or not leg.size:
-        return out
-    k, first, count, bound = _lag_profile(terrain, legs)
+        return below, above
+    k, first, count, bounds = _lag_profile(terrain, legs)
     if not k.size:
-        return out
+        return below, above
     pos = np.minimum(np.searchsorted(k, leg), k.size - 1)
     ok = k[pos] == leg
     if not ok.any():
-        return out
+        return below, above
     pos, ta, tb = pos[ok], t_start[ok], t_end[ok]
     n = count[pos]
     # the stretches [i, i + 1] / (n - 1) overlapping [ta, tb] (a point on a boundary takes both neighbours)
     i0 = np.clip(np.ceil(ta * (n - 1)) - 1, 0, n - 2).astype(np.int64)
     i1 = np.maximum(np.clip(np.floor(tb * (n - 1)), 0, n - 2).astype(np.int64), i0)
     span = i1 - i0
-    got = np.zeros(pos.size)
-    for d in range(int(span.max()) + 1):   # pieces overlap a few stretches each: a loop over that count
-        got = np.maximum(got, np.where(d <= span, bound[first[pos] + np.minimum(i0 + d, i1)], 0.0))
-    out[ok] = got
-    return out
+    for out, bound in zip((below, above), bounds):
+        got = np.zeros(pos.size)
+        for d in range(int(span.max()) + 1):   # pieces overlap a few stretches each: a loop over that count
+            got = np.maximum(got, np.where(d <= span, bound[first[pos] + np.minimum(i0 + d, i1)], 0.0))
+        out[ok] = got
+    return below, above
 
 
 def _lag_profile(terrain: Terrain, legs: Legs):
-    """The lag bound of every stretch of the terrain-following legs (:func:`terrain_lag_m`): the legs ``k``
-    that follow, the first sample of each and their counts, and the bound of the stretch starting at each
-    sample (0 at a leg's last sample)."""
+    """The bounds of every stretch of the terrain-following legs: the legs ``k`` that follow, the first sample
+    of each and their counts, and (below, above): the lag bound (:func:`terrain_lag_m`) and the overshoot bound
+    (:func:`terrain_offset_bounds_m`: the same law over the mirrored terrain, the descent rate for the climb
+    rate) of the stretch starting at each sample (0 at a leg's last sample)."""
     f = legs.follower
     k = np.flatnonzero(legs.follow)
     sub = legs.take(k)
@@ -661,32 +696,36 @@ def _lag_profile(terrain: Terrain, legs: Legs):
     ends[:, 1, 0] = length
     ends[:, 0, 2], ends[:, 1, 2] = sub.z0, sub.z1
     straight = segment_times_s(ends, safe[0][:, None], safe[1][:, None], safe[2][:, None])[:, 0]
+    # (the steady speed is the same both ways: the scaler takes the absolute error, the rate limit its side's)
     s, per, same, dx, slope, v, track = _followed_stretches(terrain, sub, length, straight, safe[1], safe[2], f)
     count = np.bincount(s.leg, minlength=k.size)
     first = np.cumsum(count) - count
-    steady = np.where(same, f.lag_m(v * slope, v, track[per]), 0.0)
-    steady = np.where(same & ~known[per], f.margin_m, steady)
     with np.errstate(divide="ignore", invalid="ignore"):
         dt = np.where(same & known[per] & (v > 0), dx / v, 0.0)   # unknown speed: no time, the lag is carried
     # A lag carries into the next leg when it follows the terrain from where this one ends (the same path).
     start_leg = np.r_[True, ~same]                              # per sample: a leg's first
     joined = np.r_[False, (np.diff(k) == 1) & (sub.lat0[1:] == sub.lat1[:-1]) & (sub.lon0[1:] == sub.lon1[:-1])]
     group = np.cumsum(start_leg[:-1] & ~joined[per])
-    # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
-    # largest), carried along the group; solved by iterating the chain (vectorised over every stretch, until
-    # nothing changes: at most one pass per stretch of the longest carry).
-    rate = v * slope
-    climb_s = np.where(known, climb, 0.1)[per]
     first_of_group = np.r_[True, group[1:] != group[:-1]]
-    end = steady.copy()
-    for _ in range(end.size):
+    bounds = []
+    for sign, limit in ((1.0, climb), (-1.0, descent)):   # below the target: the terrain as it is; above: mirrored
+        rate = sign * v * slope
+        steady = np.where(same, f.lag_m(rate, v, track[per]), 0.0)
+        steady = np.where(same & ~known[per], f.margin_m, steady)
+        # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
+        # largest), carried along the group; solved by iterating the chain (vectorised over every stretch,
+        # until nothing changes: at most one pass per stretch of the longest carry).
+        limit_s = np.where(known, limit, 0.1)[per]
+        end = steady.copy()
+        for _ in range(end.size):
+            entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
+            new = np.maximum(steady, f.relaxed_m(entered, rate, dt, limit_s))
+            if np.all(new <= end + 1e-6):
+                break
+            end = new
         entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
-        new = np.maximum(steady, f.relaxed_m(entered, rate, dt, climb_s))
-        if np.all(new <= end + 1e-6):
-            break
-        end = new
-    entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
-    lag = np.maximum(steady, entered)
-    # (the sqrt law's linear tail never quite closes: below a millimetre the lag has)
-    bound = np.r_[np.where(same & (lag > LAG_CLOSED_M), np.minimum(lag + f.tracking_m, f.margin_m), 0.0), 0.0]
-    return k, first, count, bound
+        lag = np.maximum(steady, entered)
+        # (the sqrt law's linear tail never quite closes: below a millimetre the lag has)
+        bounds.append(np.r_[np.where(same & (lag > LAG_CLOSED_M), np.minimum(lag + f.tracking_m, f.margin_m), 0.0),
+                            0.0])
+    return k, first, count, tuple(bounds)
