@@ -3,8 +3,9 @@ other steps: ArduCopter's own loop rate (SCHED_LOOP_RATE 400: 0.0025 s) and coar
 flight.
 
 Per shipped spec planned in the terrain frame for ArduPilot (``--seeds``): at each step the referee's verdict
-(its problems), its smallest clearance over the conservative terrain, the largest simulated lag, the largest
-difference of the lag from the 0.05 s step's at the referee's samples, and the seconds the check took. With
+(its problems), its smallest clearance over the conservative terrain, the largest simulated lag and overshoot
+(the vehicle above its target over falling terrain), the largest difference of each from the 0.05 s step's at
+the referee's samples, and the seconds the check took. With
 ``--log BIN``: an ArduCopter SITL dataflash log of a terrain-frame flight (rehearse's SITL folder, logs/), its
 mission rebuilt from the log's CMD records, simulated at each step and compared record by record along the
 track (POS, within 20 m of the planned legs, away from the landing point's stop and descent) with the
@@ -33,29 +34,11 @@ import independent as ind  # noqa: E402
 
 
 def simulated(plan_path, raster, dt_s):
-    """(lat, lon, lag m) of the referee's offset at ``dt_s`` along every terrain-frame leg, at the points it
-    simulates (every 2 m), from its own pass over the mission (flown_samples resets and carries the offset)."""
-    pts, home, firmware, fixed_wing = ind.nav_points(plan_path)
-    got, leg_lag, lags = [], ind._leg_lag, ind.TerrainOffset.lags
+    """(lat, lon, lag m, overshoot m) of the referee's offset at ``dt_s`` along every terrain-frame leg, at the
+    points it simulates (every 2 m), from its own pass over the mission (tests/offset_referee.py)."""
+    from offset_referee import referee_offset
 
-    def keep_leg(offset, grid, lat0, lon0, lat1, lon1, *rest):
-        got.append([lat0, lon0, lat1, lon1])
-        return leg_lag(offset, grid, lat0, lon0, lat1, lon1, *rest)
-
-    def keep_lags(self, dist_m, *rest):
-        lag = lags(self, dist_m, *rest)
-        lat0, lon0, lat1, lon1 = got[-1]
-        t = np.asarray(dist_m) / max(float(dist_m[-1]), 1e-9)
-        got[-1] = (lat0 + (lat1 - lat0) * t, lon0 + (lon1 - lon0) * t, lag)
-        return lag
-
-    ind._leg_lag, ind.TerrainOffset.lags = keep_leg, keep_lags
-    try:
-        with_step(dt_s, lambda: list(ind.flown_samples(pts, home, firmware, raster, fixed_wing=fixed_wing,
-                                                         speeds=ind.nav_speeds(plan_path))))
-    finally:
-        ind._leg_lag, ind.TerrainOffset.lags = leg_lag, lags
-    return tuple(np.concatenate(c) for c in zip(*got))
+    return referee_offset(plan_path, raster, dt_s)
 
 
 def with_step(dt_s, fn, *args, **kwargs):
@@ -70,7 +53,7 @@ def with_step(dt_s, fn, *args, **kwargs):
 
 def min_clearance_m(plan_path, raster):
     pts, home, firmware, fixed_wing = ind.nav_points(plan_path)
-    return min(float((amsl - top).min()) for _, kind, la, _, amsl, top in
+    return min(float((amsl - top).min()) for _, kind, la, _, amsl, top, _ in
                ind.flown_samples(pts, home, firmware, raster, speeds=ind.nav_speeds(plan_path))
                if la is not None and kind != "ground")
 
@@ -99,13 +82,32 @@ def spec_rows(args):
                                          clearance_m=c.clearance_m, max_turn_deg=c.max_turn_deg,
                                          ceiling_amsl_m=c.ceiling_amsl_m, max_agl_m=c.max_agl_m)
                     cpu = time.process_time() - t0
-                    lag = simulated(plan_path, raster, dt)[2]
-                    ref = lag if ref is None else ref
+                    lag, over = simulated(plan_path, raster, dt)[2:]
+                    ref, ref_over = (lag, over) if ref is None else (ref, ref_over)
                     row[f"dt {dt:g} s"] = {"problems": len(problems), "check_cpu_s": round(cpu, 2),
                                            "min_clearance_m": round(with_step(dt, min_clearance_m, plan_path, raster), 3),
                                            "max_lag_m": round(float(lag.max()), 3),
-                                           "max_abs_lag_diff_from_0.05_s_m": round(float(np.abs(lag - ref).max()), 3)}
+                                           "max_abs_lag_diff_from_0.05_s_m": round(float(np.abs(lag - ref).max()), 3),
+                                           "max_overshoot_m": round(float(over.max()), 3),
+                                           "max_abs_overshoot_diff_from_0.05_s_m":
+                                               round(float(np.abs(over - ref_over).max()), 3)}
             yield row
+
+
+def logged_mission(log_path):
+    """The mission a dataflash log flew, rebuilt from its CMD records (the last upload's items)."""
+    from pymavlink import mavutil
+
+    from nica_mission.mission import Mission, MissionItem
+
+    m = mavutil.mavlink_connection(log_path)
+    cmds = {}
+    while (c := m.recv_match(type=["CMD"], blocking=False)) is not None:
+        cmds[c.CNum] = c
+    items = tuple(MissionItem(k, c.Frame, c.CId, param1=c.Prm1, param2=c.Prm2, param3=c.Prm3, param4=c.Prm4,
+                              x=round(c.Lat * 1e7), y=round(c.Lng * 1e7), z=float(c.Alt))
+                  for k, c in sorted(cmds.items()))
+    return Mission(items, home=(items[0].lat_deg, items[0].lon_deg, items[0].z))
 
 
 def log_rows(args):
@@ -113,20 +115,15 @@ def log_rows(args):
     from scipy.spatial import cKDTree
 
     from nica_mission.formats import write_mission
-    from nica_mission.mission import Mission, MissionItem
     from nica_mission.terrain import open_terrain
 
     m = mavutil.mavlink_connection(args.log)
-    rows = {"PSOT": [], "POS": [], "CMD": []}
+    rows = {"PSOT": [], "POS": []}
     while (msg := m.recv_match(type=list(rows), blocking=False)) is not None:
         t = msg.get_type()
-        rows[t].append((msg.TimeUS, msg.TPOT, msg.POT) if t == "PSOT" else (msg.TimeUS, msg.Lat, msg.Lng)
-                       if t == "POS" else msg)
-    cmds = {c.CNum: c for c in rows["CMD"]}   # the last upload's items
-    items = tuple(MissionItem(k, c.Frame, c.CId, param1=c.Prm1, param2=c.Prm2, param3=c.Prm3, param4=c.Prm4,
-                              x=round(c.Lat * 1e7), y=round(c.Lng * 1e7), z=float(c.Alt))
-                  for k, c in sorted(cmds.items()))
-    mission = Mission(items, home=(items[0].lat_deg, items[0].lon_deg, items[0].z))
+        rows[t].append((msg.TimeUS, msg.TPOT, msg.POT) if t == "PSOT" else (msg.TimeUS, msg.Lat, msg.Lng))
+    mission = logged_mission(args.log)
+    items = mission.items
     o, p = np.array(rows["PSOT"]), np.array(rows["POS"])
     lat, lon = (np.interp(o[:, 0], p[:, 0], p[:, i]) for i in (1, 2))
     logged = o[:, 2] - o[:, 1]   # POT - TPOT: the shaped offset below the terrain
@@ -138,7 +135,7 @@ def log_rows(args):
         plan_path = os.path.join(tmp, "logged.plan")
         write_mission(plan_path, mission)
         for dt in args.steps:
-            la, lo, lag = simulated(plan_path, raster, dt)
+            la, lo, lag, _ = simulated(plan_path, raster, dt)
             sx, sy = terrain.local_from_latlon(la, lo)
             dist, i = cKDTree(np.column_stack([sx, sy])).query(np.column_stack([qx, qy]))
             on = (np.abs(o[:, 1]) > 1e-3) & (dist < 20.0) & (np.hypot(qx - lx[0], qy - ly[0]) > 60.0)

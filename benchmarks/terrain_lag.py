@@ -10,7 +10,14 @@ that mission's flight (``nica-mission rehearse``, its SITL folder's logs/) read 
 target and shaped offset) and PSCD (position target and position, down): the vehicle's deficit against its
 unshaped target at each record, placed on the planned legs by its position (POS), against the bound there.
 
-    PYTHONPATH=$PWD python benchmarks/terrain_lag.py [--missions damavand ...] [--log 00000001.BIN --spec S]
+Over falling terrain the same offset leaves the vehicle above its target: per spec also the largest overshoot
+bound, the highest proven height above the lowest terrain and altitude AMSL with it and without it (at the
+target, what the proof took before) against the band's top and the ceiling, and the referee's simulated
+terrain offset (tests/independent.py TerrainOffset) against both bounds; with ``--log BIN --dtm DTM`` the
+mission the log flew (its CMD records) is judged instead of today's plan, the vehicle above its unshaped
+target against the overshoot bound too.
+
+    PYTHONPATH=$PWD python benchmarks/terrain_lag.py [--missions damavand ...] [--log 00000001.BIN [--dtm D]]
 """
 
 from __future__ import annotations
@@ -75,7 +82,24 @@ def mission_figures(spec):
         "min_terrain_leg_clearance_without_lag_m": round(float(without.clearance_m[en_route].min(initial=np.inf)), 2),
         "min_terrain_leg_clearance_m": round(float(with_lag.clearance_m[en_route].min(initial=np.inf)), 2),
         "lag_lifts": int(mission.metadata.get("lag_lifts", 0)), "waypoints": len(mission.metadata["waypoints"]),
-        "clearance_limit_m": spec.constraints.clearance_m, **exact}
+        "clearance_limit_m": spec.constraints.clearance_m, **exact, **upper_figures(spec, report, with_lag, without)}
+
+
+def upper_figures(spec, report, with_over, target):
+    """The checks from above: the largest overshoot bound (the vehicle above its terrain-frame target over
+    falling terrain), and the highest proven height above the lowest terrain and altitude AMSL of the legs
+    with it and at the target (without it: what the proof took before), against the band's top and the
+    ceiling; and validate's own figures (every leg and loiter, with it)."""
+    c = spec.constraints
+    ok = np.isfinite(target.clearance_m)
+    top = lambda a: round(float(np.max(a[ok], initial=-np.inf)), 2)   # noqa: E731
+    out = {"max_overshoot_m": round(float(with_over.overshoot_m.max(initial=0.0)), 2),
+           "max_amsl_legs_m": top(with_over.max_alt_m), "max_amsl_legs_without_overshoot_m": top(target.max_alt_m),
+           "ceiling_amsl_m": c.ceiling_amsl_m, "validate_max_amsl_m": round(report.max_amsl_m, 2)}
+    if c.max_agl_m is not None:
+        out.update(max_agl_legs_m=top(with_over.max_agl_m), max_agl_legs_without_overshoot_m=top(target.max_agl_m),
+                   band_top_m=c.max_agl_m, validate_max_agl_m=round(report.max_agl_m, 2))
+    return out
 
 
 def log_deficits(path):
@@ -98,7 +122,8 @@ def log_deficits(path):
 
 
 def against_log(terrain, legs, log_path):
-    """Each log record's deficit against the bound at the nearest point of the planned terrain legs."""
+    """Each log record's deficit against the bound at the nearest point of the planned terrain legs, and the
+    vehicle above its unshaped target (the deficit's other side) against the overshoot bound there."""
     from scipy.spatial import cKDTree
 
     from nica_mission.flight import legs as lg
@@ -110,23 +135,56 @@ def against_log(terrain, legs, log_path):
     qx, qy = terrain.local_from_latlon(lat, lon)
     dist, i = cKDTree(np.column_stack([x, y])).query(np.column_stack([qx, qy]))
     near = dist < 20.0   # on the planned track (not the takeoff, the landing or a turn's cut)
-    bound = s.lag_m[f][i]
+    bound, over_bound = s.lag_m[f][i], s.overshoot_m[f][i]
     excess = deficit - bound
     worst = int(np.argmax(np.where(near, excess, -np.inf)))
+    above = -deficit
+    over_excess = above - over_bound
+    top = int(np.argmax(np.where(near, over_excess, -np.inf)))
     return {"records": int(near.sum()), "max_deficit_m": round(float(deficit[near].max()), 2),
             "max_offset_lag_m": round(float(lag[near].max()), 2),
             "max_bound_m": round(float(bound[near].max()), 2),
             "max_deficit_over_bound_m": round(float(excess[worst]), 2),
             "records_over_bound_by_0.1_m": int(np.sum(near & (excess > 0.1))),
             "worst_at": [round(float(lat[worst]), 5), round(float(lon[worst]), 5)],
-            "worst_deficit_m": round(float(deficit[worst]), 2), "worst_bound_m": round(float(bound[worst]), 2)}
+            "worst_deficit_m": round(float(deficit[worst]), 2), "worst_bound_m": round(float(bound[worst]), 2),
+            "max_above_target_m": round(float(above[near].max()), 2),
+            "max_offset_overshoot_m": round(float(-lag[near].min()), 2),
+            "max_overshoot_bound_m": round(float(over_bound[near].max()), 2),
+            "max_above_over_overshoot_bound_m": round(float(over_excess[top]), 2),
+            "records_above_overshoot_bound_by_0.1_m": int(np.sum(near & (over_excess > 0.1))),
+            "above_worst_at": [round(float(lat[top]), 5), round(float(lon[top]), 5)],
+            "above_worst_m": round(float(above[top]), 2), "above_worst_bound_m": round(float(over_bound[top]), 2)}
+
+
+def logged_figures(log_path, dtm_path):
+    """The mission a SITL log flew (rebuilt from its CMD records: the plan of another day may differ from
+    today's), its flown legs' bounds against the log (:func:`against_log`) and the referee's simulation."""
+    from offset_referee import against_referee
+    from referee_step import logged_mission
+
+    from nica_mission.flight.model import fly
+    from nica_mission.terrain import open_terrain
+
+    terrain = open_terrain(dtm_path)
+    mission = logged_mission(log_path)
+    legs, _ = fly(mission, terrain, vehicle_type="multirotor").legs()
+    return {"log": log_path, **against_log(terrain, legs, log_path),
+            **against_referee(terrain, legs, mission, dtm_path)}
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--missions", nargs="+", help="spec names (default: every shipped spec)")
     ap.add_argument("--log", help="a SITL dataflash log of the flight of --missions' one spec")
+    ap.add_argument("--dtm", help="with --log: judge the mission the log flew (its CMD records) over this DTM, "
+                                  "not today's plan of --missions")
     args = ap.parse_args()
+    if args.dtm:
+        if not args.log:
+            ap.error("--dtm needs --log")
+        print(json.dumps(logged_figures(args.log, args.dtm)), flush=True)
+        return 0
 
     from conftest import shipped_specs
     from nica_mission.spec import load_spec
@@ -137,7 +195,11 @@ def main() -> int:
         if args.missions and spec.mission.name not in args.missions:
             continue
         spec = spec.replace("output", frame="terrain", autopilot="ardupilot")
-        _, result, _, legs, row = mission_figures(spec)
+        mission, result, _, legs, row = mission_figures(spec)
+        if legs.follower is not None:
+            from offset_referee import against_referee
+
+            row.update(against_referee(result.terrain, legs, mission, spec.mission.dtm))
         if args.log:
             row["log"] = against_log(result.terrain, legs, args.log)
         rows.append(row)

@@ -22,7 +22,9 @@ An ArduCopter (ArduPilot, not a fixed wing) does not hold ground + AGL on terrai
 terrain under it as an offset AC_PosControl shapes (:class:`TerrainOffset`, a time-stepped simulation of
 AC_WPNav::advance_wp_target_along_track, AC_PosControl::update_pos_offset_z / pos_offset_z_scaler and
 AP_Math/control.cpp's shaping at their defaults), so where the terrain rises it flies below that by the
-simulated lag, and its clearance is judged there (a vehicle above its target is not credited).
+simulated lag, and its clearance is judged there (a vehicle above its target is not credited); where it falls
+the same offset leaves the vehicle above that, and the ceiling and the band's upper edge are judged at the
+highest it flies (ground + AGL + the simulated overshoot).
 
 A fixed wing (vehicleType 1) is flown as ArduPlane flies it (ArduPlane/commands_logic.cpp do_takeoff,
 AP_Landing's glide slope): from the ground at home it climbs straight towards the next positioned item at
@@ -231,13 +233,19 @@ class TerrainOffset:
     def lags(self, dist_m, ground_m, track_mps, cruise_mps, climb_mps, descent_mps):
         """The offset's lag under the terrain (m, >= 0) at each ``dist_m`` along a leg whose held ground is
         ``ground_m`` there, flown at the S-curve speed ``track_mps`` of a desired speed ``cruise_mps``."""
+        return self.errors(dist_m, ground_m, track_mps, cruise_mps, climb_mps, descent_mps)[0]
+
+    def errors(self, dist_m, ground_m, track_mps, cruise_mps, climb_mps, descent_mps):
+        """(below, above): the offset under the terrain (its lag, m >= 0) and over it (m >= 0: the vehicle
+        above its target, where the terrain falls faster than the offset follows it down), at each ``dist_m``,
+        as :meth:`lags`."""
         dt, m = self.dt, self.MARGIN
         if self.state is None:
             self.state = (0.0, float(ground_m[0]), 0.0, 0.0, cruise_mps, 0.0)
         x, pos, vel, acc, sv, sa = self.state
         length = float(dist_m[-1])
         terrain_at = _interpolator(dist_m, ground_m)
-        xs, lag = [x], [max(float(ground_m[0]) - pos, 0.0)]
+        xs, lag = [x], [float(ground_m[0]) - pos]   # signed: terrain - offset
         terr = terrain_at(x)
         az, jz, axy, jxy = self.ACCEL_Z, self.JERK_Z, self.ACCEL_XY, self.JERK_XY
         speed_per_sv, half = track_mps / cruise_mps * dt, 0.5 * m
@@ -265,12 +273,13 @@ class TerrainOffset:
             x += (sv if sv > 0.0 else 0.0) * speed_per_sv
             terr = terrain_at(x)   # where the next step starts
             xs.append(x)
-            lag.append(terr - pos if terr > pos else 0.0)
+            lag.append(terr - pos)
         self.state = (x - length, pos, vel, acc, sv, sa)
-        xs, lag = np.array(xs), np.array(lag)
-        # the most it lags between two steps around each point (steps are a fraction of a metre)
+        xs, err = np.array(xs), np.array(lag)
+        # the most it lags (is above) between two steps around each point (steps are a fraction of a metre)
         i = np.clip(np.searchsorted(xs, dist_m), 1, len(xs) - 1)
-        return np.maximum(lag[i], lag[i - 1])
+        below, above = np.maximum(err, 0.0), np.maximum(-err, 0.0)
+        return np.maximum(below[i], below[i - 1]), np.maximum(above[i], above[i - 1])
 
 
 def flown_legs(pts, home, firmware, *, raster=None, fixed_wing=False, climb_gradient=None, with_item=False):
@@ -320,9 +329,11 @@ def flown_legs(pts, home, firmware, *, raster=None, fixed_wing=False, climb_grad
 def flown_samples(pts, home, firmware, raster, step_cells=0.25, *, fixed_wing=False, climb_gradient=None,
                   speeds=None):
     """Every flown leg resampled every ``step_cells`` arc-seconds: (leg, kind, lat, lon, flown AMSL, conservative
-    terrain), or (leg, kind, None, ...) for a leg leaving the DTM. A fixed wing's climb-out and glide are kind
-    "ground", sampled from their ground end. ``speeds`` (:func:`nav_speeds`): an ArduCopter's terrain-frame
-    legs are flown below ground + AGL by its terrain offset's lag (:class:`TerrainOffset`)."""
+    terrain, highest flown AMSL), or (leg, kind, None, ...) for a leg leaving the DTM. A fixed wing's climb-out
+    and glide are kind "ground", sampled from their ground end. ``speeds`` (:func:`nav_speeds`): an
+    ArduCopter's terrain-frame legs are flown below ground + AGL by its terrain offset's lag and, where the
+    terrain falls, above it by its overshoot (:class:`TerrainOffset`): the flown AMSL is the one, the highest
+    the other (elsewhere both are the flown AMSL)."""
     cell_deg = 1.0 / 3600.0  # finer than any shipped DTM's cell
     grid = ApGrid(raster) if firmware == FIRMWARE_ARDUPILOT else None
     offset = TerrainOffset() if grid is not None and not fixed_wing and speeds is not None else None
@@ -341,38 +352,40 @@ def flown_samples(pts, home, firmware, raster, step_cells=0.25, *, fixed_wing=Fa
         bilinear, nearest = raster.read(la, lo)
         top = raster.conservative(la, lo)
         if np.isnan(top).any() or np.isnan(bilinear).any():
-            yield k, kind, None, None, None, None
+            yield k, kind, None, None, None, None, None
             continue
         assert (top >= bilinear - 1e-9).all() and (top >= nearest).all()
         if kind == "ground":
             z1 = prev_end if z1 is None else z1
             amsl = z0 + (z1 - z0) * t
             prev_end = z1
-            yield k, kind, la, lo, amsl, top
+            yield k, kind, la, lo, amsl, top, amsl
             continue
+        high = None
         if kind == "level":
             amsl = np.full(n, prev_end)
         elif kind == "terrain":
             held = bilinear if grid is None else grid.ground(la, lo)
             if np.isnan(held).any():   # the vehicle's terrain grid leaves the DTM
-                yield k, kind, None, None, None, None
+                yield k, kind, None, None, None, None, None
                 continue
             if z0 is None:   # from a straight leg into terrain following: the AGL it arrives with
                 z0 = prev_end - float(held[0])
             amsl = held + z0 + (z1 - z0) * t
             if offset is not None:
-                amsl = amsl - _leg_lag(offset, grid, lat0, lon0, lat1, lon1, z0, z1, speeds[item], n)
+                below, above = _leg_lag(offset, grid, lat0, lon0, lat1, lon1, z0, z1, speeds[item], n)
+                amsl, high = amsl - below, amsl + above
         else:
             z0 = prev_end if z0 is None else z0
             amsl = z0 + (z1 - z0) * t
         prev_end = float(amsl[-1])
-        yield k, kind, la, lo, amsl, top
+        yield k, kind, la, lo, amsl, top, amsl if high is None else high
 
 
 def _leg_lag(offset, grid, lat0, lon0, lat1, lon1, z0, z1, speeds, n_samples):
-    """The terrain offset's lag at the referee's samples of a terrain-frame leg (every 2 m of its own held
-    ground for the simulation; the S-curve speed: the cruise speed, or less where the AGL change needs more
-    than the climb or descent rate)."""
+    """The terrain offset's (lag, overshoot) at the referee's samples of a terrain-frame leg (every 2 m of its
+    own held ground for the simulation; the S-curve speed: the cruise speed, or less where the AGL change needs
+    more than the climb or descent rate)."""
     cruise, climb, descent = speeds
     _, _, length = _GEOD.inv(lon0, lat0, lon1, lat1)
     n = max(2, int(math.ceil(length / 2.0)) + 1)
@@ -380,8 +393,9 @@ def _leg_lag(offset, grid, lat0, lon0, lat1, lon1, z0, z1, speeds, n_samples):
     ground = grid.ground(lat0 + (lat1 - lat0) * t, lon0 + (lon1 - lon0) * t)
     dz = z1 - z0
     track = cruise if dz == 0 or length == 0 else min(cruise, (climb if dz > 0 else descent) * length / abs(dz))
-    lag = offset.lags(t * length, ground, max(track, 0.01), cruise, climb, descent)
-    return np.interp(np.linspace(0.0, 1.0, n_samples), t, lag)
+    below, above = offset.errors(t * length, ground, max(track, 0.01), cruise, climb, descent)
+    at = np.linspace(0.0, 1.0, n_samples)
+    return np.interp(at, t, below), np.interp(at, t, above)
 
 
 def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m, step_cells=0.25,
@@ -399,9 +413,9 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
         if t + reserve_s > max_flight_time_s * 1.002:
             problems.append(f"flight time {t:.1f} s + reserve {reserve_s:g} s > {max_flight_time_s:g} s")
     assert pts[0][4] == 22 and pts[-1][4] == 21, "takeoff first, land last"
-    for k, kind, la, lo, amsl, top in flown_samples(pts, home, firmware, raster, step_cells,
-                                                    fixed_wing=fixed_wing, climb_gradient=climb_gradient,
-                                                    speeds=nav_speeds(plan_path)):
+    for k, kind, la, lo, amsl, top, high in flown_samples(pts, home, firmware, raster, step_cells,
+                                                          fixed_wing=fixed_wing, climb_gradient=climb_gradient,
+                                                          speeds=nav_speeds(plan_path)):
         if la is None:
             problems.append(f"leg {k}: leaves the DTM")
             continue
@@ -412,10 +426,10 @@ def check_plan(plan_path, dtm_path, *, clearance_m, max_turn_deg, ceiling_amsl_m
         if clear.min() < clearance_m - 1e-6:
             problems.append(f"leg {k} ({kind}): clearance {clear.min():.2f} m above the conservative terrain "
                             f"< {clearance_m}")
-        if amsl.max() > ceiling_amsl_m + 1e-3:
-            problems.append(f"leg {k}: altitude {amsl.max():.1f} m > ceiling {ceiling_amsl_m}")
+        if high.max() > ceiling_amsl_m + 1e-3:
+            problems.append(f"leg {k}: altitude {high.max():.1f} m > ceiling {ceiling_amsl_m}")
         if max_agl_m is not None:
-            above = amsl - raster.lowest(la, lo)
+            above = high - raster.lowest(la, lo)
             if above.max() > max_agl_m + 1e-3:
                 problems.append(f"leg {k} ({kind}): {above.max():.2f} m above the lowest cell centre > max AGL "
                                 f"{max_agl_m}")
@@ -516,7 +530,7 @@ def check_zones(plan_path, dtm_path, spec_path, *, step_cells=0.25):
     zones, buffer_m = spec_zones(spec_path)
     pts, home, firmware, fixed_wing = nav_points(plan_path)
     lat, lon, amsl = [], [], []
-    for k, kind, la, lo, alt, top in flown_samples(pts, home, firmware, raster, step_cells, fixed_wing=fixed_wing):
+    for k, kind, la, lo, alt, top, _ in flown_samples(pts, home, firmware, raster, step_cells, fixed_wing=fixed_wing):
         if la is not None:
             lat.append(la), lon.append(lo), amsl.append(alt)
     # the vertical columns: the climb at home from the ground, the descent at the landing to the ground

@@ -614,12 +614,13 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
             viol.append(_at(terrain, legs, k, a, b, float(fig.t_max_alt[k]), "ceiling",
                             limits.ceiling_amsl_m - fig.max_alt_m[k], "m",
                             f"reaches {fig.max_alt_m[k]:.1f} m AMSL on the leg {a.seq}->{b.seq}, above the "
-                            f"ceiling {limits.ceiling_amsl_m:g} m", leg))
+                            f"ceiling {limits.ceiling_amsl_m:g} m", leg, alt_m=float(fig.max_alt_m[k])))
         if limits.max_agl_m is not None and fig.max_agl_m[k] > limits.max_agl_m + TOLERANCE.altitude_m:
             viol.append(_at(terrain, legs, k, a, b, float(fig.t_max_agl[k]), "max_agl",
                             limits.max_agl_m - fig.max_agl_m[k], "m",
                             f"{fig.max_agl_m[k]:.1f} m above the lowest terrain (lowest quad corner) on the leg "
-                            f"{a.seq}->{b.seq} ({how}), above the band's {limits.max_agl_m:g} m", leg))
+                            f"{a.seq}->{b.seq} ({how}), above the band's {limits.max_agl_m:g} m", leg,
+                            alt_m=float(fig.max_agl_alt_m[k])))
     if turns and limits.max_turn_deg is not None:
         for k, ang in enumerate(turn):
             if ang > limits.max_turn_deg + TOLERANCE.turn_deg:
@@ -660,18 +661,14 @@ def _grounded_clearance(terrain: Terrain, pairs) -> np.ndarray:
 
 
 def _at(terrain: Terrain, legs, k, a: FlownPoint, b: FlownPoint, t: float, kind, margin, unit, message,
-        leg) -> Violation:
-    """A violation at fraction ``t`` of leg ``k``, at the flown altitude there: for a limit from above (the
-    ceiling, the band's upper edge) the highest the vehicle may fly there (its target plus the terrain
-    offset's overshoot), else the lowest (less the lag)."""
+        leg, alt_m: float | None = None) -> Violation:
+    """A violation at fraction ``t`` of leg ``k``, at the flown altitude there (the lowest the vehicle may fly
+    there, less the terrain offset's lag), or ``alt_m`` (a limit from above: the highest, from the proof)."""
     lat = a.lat_deg + (b.lat_deg - a.lat_deg) * t
     lon = a.lon_deg + (b.lon_deg - a.lon_deg) * t
     z = legs.z0[k] + (legs.z1[k] - legs.z0[k]) * t
-    alt = z
-    if legs.follow[k]:
-        below, above = lg.terrain_offset_bounds_m(terrain, legs, [k], [t])
-        off = float(above[0]) if kind in ("ceiling", "max_agl") else -float(below[0])
-        alt = float(lg.followed_ground_m(terrain, legs.ground_grid_m, lat, lon)) + z + off
+    alt = alt_m if alt_m is not None else float(lg.followed_ground_m(terrain, legs.ground_grid_m, lat, lon)) + z - \
+        float(lg.terrain_lag_m(terrain, legs, [k], [t])[0]) if legs.follow[k] else z
     seq = a.seq if t < 0.5 else b.seq
     return Violation(kind, seq, float(lat), float(lon), float(alt) if math.isfinite(alt) else None, float(margin),
                      unit, message, leg)

@@ -140,6 +140,8 @@ class LegFigures:
     #: the largest overshoot of that offset (the vehicle above its target over falling terrain) added to each
     #: leg's highest altitude (:func:`terrain_offset_bounds_m`; 0 elsewhere)
     overshoot_m: np.ndarray | None = None
+    #: the flown altitude AMSL (with the overshoot) where the height above the lowest terrain peaks
+    max_agl_alt_m: np.ndarray | None = None
 
     @property
     def min_clearance_m(self) -> float:
@@ -232,7 +234,7 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
-        return LegFigures(e, e, e, e, e, e, e, e, e, e)
+        return LegFigures(e, e, e, e, e, e, e, e, e, e, e)
     leg, ta, tb, u0, v0, du, dv = _pieces(terrain, legs)
     lag = np.zeros(leg.size)
     over = np.zeros(leg.size)
@@ -290,7 +292,8 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
     lag_leg, over_leg = np.zeros(n), np.zeros(n)
     np.maximum.at(lag_leg, leg, lag)
     np.maximum.at(over_leg, leg, over)
-    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, above_low[m], t_agl, low_leg, lag_leg, over_leg)
+    return LegFigures(margin[i], t_clear, high[j], t_max, top_leg, above_low[m], t_agl, low_leg, lag_leg, over_leg,
+                      high[m])
 
 
 def _grid_piece_ground(terrain: Terrain, legs: Legs, lk, ta, tb, spacing_m: float):
@@ -601,7 +604,9 @@ def _followed_stretches(terrain: Terrain, legs: Legs, length, straight_s, climb,
     dx = np.diff(s.dist_m)
     with np.errstate(divide="ignore", invalid="ignore"):
         slope = np.where(dx > 0, np.diff(ground) / dx, 0.0)
-        track = np.where(straight_s > 0, length / straight_s, np.inf)   # (climb/descent-limited on the AGL change)
+        # (climb/descent-limited on the AGL change; a leg of no length is not flown along: an infinite track
+        # there made its speed inf * 0 = NaN, which the lag chain carried on as no lag at all)
+        track = np.where(straight_s > 0, length / straight_s, 0.0)
     v = follower.speeds_mps(track[per], slope, climb[per], descent[per])
     return s, per, same, dx, slope, v, track
 
