@@ -403,7 +403,9 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
     :data:`_GRID_SLACK_M`); returns the AGL and the highest held ground beside each node (for the ceiling).
     With ``follower`` (ArduCopter) and ``speeds_mps`` that lowest point is where the vehicle flies, below the
     held ground by its terrain offset's lag (:func:`fl.terrain_lag_m`), the route's nodes flown as one chain
-    at the cruise speed (the fastest the S-curve flies: the most the terrain can rise under it per second)."""
+    at the cruise speed (the fastest the S-curve flies: the most the terrain can rise under it per second),
+    and the highest held ground is raised by its overshoot over falling terrain
+    (:func:`fl.terrain_offset_bounds_m`), with the same slack."""
     qmin = _quad_min_grid(terrain)
     interval = n.seg_k < n.seg_n  # the interval from this segment node to the next
     k = np.flatnonzero(interval)
@@ -426,9 +428,14 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
 
         step = float(np.median(fl.horizontal_lengths_m(terrain, fig_legs))) if k.size else 1.0
         width = 2 * int(math.ceil(1.5 * max(terrain.cell_size_m, grid_m) / max(step, 1e-3))) + 1
-        near = maximum_filter1d(fig.lag_m, size=width, mode="nearest")
-        lag_slack = (near - fig.lag_m) + np.where(near > 0, _LAG_SLACK[0] * near + _LAG_SLACK[1], 0.0)
-        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M - lag_slack, np.nan)
+
+        def slack(bound):
+            near = maximum_filter1d(bound, size=width, mode="nearest")
+            return (near - bound) + np.where(near > 0, _LAG_SLACK[0] * near + _LAG_SLACK[1], 0.0)
+
+        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M - slack(fig.lag_m), np.nan)
+        # the same for the overshoot over falling terrain, which the ceiling is proven at
+        t_high = fig.max_alt_m + _GRID_SLACK_M + slack(fig.overshoot_m)
     else:
         g0, g1 = ground[a], ground[b]
         # Bilinear terrain changes by at most the quad relief per cell in each axis along the interval.
@@ -440,8 +447,8 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
     if not grid_m:
         return agl
     top = np.full(len(n.s), -np.inf)
-    np.maximum.at(top, a, fig.max_alt_m + _GRID_SLACK_M)
-    np.maximum.at(top, b, fig.max_alt_m + _GRID_SLACK_M)
+    np.maximum.at(top, a, t_high)
+    np.maximum.at(top, b, t_high)
     return agl, top
 
 

@@ -219,7 +219,10 @@ class TerrainOffset:
     measured it on the shipped multirotor specs (seeds 0 and 1): within 0.37 m of the 0.0025 s step's lag, the
     smallest clearance at most 0.07 m below its; against damavand's SITL flight (PSOT), 0.12 m below to 0.61 m
     above the logged lag. A 0.1 s step saves a third of the check's time at about twice that bias (no verdict
-    changed on the specs), so the referee keeps 0.05 s."""
+    changed on the specs), so the referee keeps 0.05 s. Its overshoot (the offset above a falling terrain,
+    :meth:`errors`; seed 0): within 0.25 m of the 0.0025 s step's, but 0.68 m at white_mountains' sharpest crest,
+    where it peaks within a few steps; against north_tehran's SITL flight it matched the vehicle's largest
+    height above its unshaped target (8.64 m) to the centimetre."""
 
     ACCEL_Z, JERK_Z, MARGIN, ACCEL_XY, JERK_XY = 1.0, 5.0, 10.0, 2.5, 5.0
 

@@ -656,7 +656,18 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     way (an offset entering a fall from below its target starts from 0 above, more than it has: the exact
     solutions grow with the error they start from). Not modelled: with the motors at their lower throttle
     limit (``MIN(_limit_vector.z, 0)``) the offset stops descending, which an airframe that cannot descend at
-    the descent rate would add to; :attr:`TerrainFollower.tracking_m` is added as on the lag side."""
+    the descent rate would add to; :attr:`TerrainFollower.tracking_m` is added as on the lag side.
+
+    Known gap, both sides: the law is first order (the offset's rate is the square-root controller's at once,
+    the track at its steady speed at once), so it is not a bound where the terrain rate changes sharply. At a
+    crest the offset is still climbing when the fall begins (it reverses at WPNAV_ACCEL_Z), and entering a
+    steep fall at full speed the track decelerates at WPNAV_ACCEL only once the error passes half of
+    WPNAV_TER_MARGIN: there the overshoot runs past the bound (and past WPNAV_TER_MARGIN) for a few seconds.
+    Measured (tests/test_terrain_overshoot.py, benchmarks/terrain_lag.py, seed 0): the referee's simulated
+    overshoot above the bound by up to 4.32 m on white_mountains and 1.11 m on north_tehran (within 0.37 m on
+    the other shipped multirotor specs; its lag above the lag bound by up to 1.26 m on north_tehran, at
+    valleys), and on an ArduCopter SITL flight of north_tehran (its log's own mission) the vehicle 8.64 m above
+    its unshaped target where the bound was 6.91 m (45 of 44,454 records over it by more than 0.1 m)."""
     leg = np.asarray(leg, np.int64)
     t_start = np.asarray(t_start, float)
     t_end = t_start if t_end is None else np.asarray(t_end, float)
