@@ -68,7 +68,8 @@ def mission_figures(spec):
     exact = {}
     if legs.follower is not None:
         ex_legs = replace(legs, follower=exact_relaxation(legs.follower))
-        bound, ex_bound = lg._lag_profile(result.terrain, legs)[3][0], lg._lag_profile(result.terrain, ex_legs)[3][0]
+        # both sides: the lag and the overshoot bounds of every stretch
+        bound, ex_bound = (np.concatenate(lg._lag_profile(result.terrain, x)[3]) for x in (legs, ex_legs))
         ex = lg.evaluate(result.terrain, ex_legs)
         exact = {"lag_bound_over_exact_relaxation_max_m": float((bound - ex_bound).max(initial=0.0)),
                  "lag_bound_under_exact_relaxation_max_m": float((ex_bound - bound).max(initial=0.0)),

@@ -216,7 +216,9 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
     terrain_follower`) and ``speeds_mps`` (the mission's speed, climb and descent rate): terrain-following legs
     are judged at the altitude the vehicle holds, below its target by its terrain offset's lag where the
     terrain rises (:func:`nica_mission.flight.legs.terrain_lag_m`); a leg the lag alone makes short is lifted
-    by the deficit where it is, not split (the lag is the terrain's, not the leg's).
+    by the deficit where it is, not split (the lag is the terrain's, not the leg's). Their highest altitude
+    (the ceiling, the band's top) is the target's plus the offset's overshoot over falling terrain
+    (:func:`nica_mission.flight.legs.terrain_offset_bounds_m`), which the lowering repairs take like any excess.
     """
     dense, joins = trajectory.dense(DENSE_SAMPLES)
     lat, lon = terrain.latlon_from_local(dense[:, 0], dense[:, 1])

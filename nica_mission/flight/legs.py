@@ -516,7 +516,8 @@ class TerrainFollower:
 _RISE_FLOOR_MPS = 1e-9
 #: how often :func:`wright_omega_bound` tightens its bound (each time a bound). Against
 #: scipy.special.wrightomega over z in [-1e3, 1e8]: at most 1.4e-3 of omega (8e-3 absolute) above it after 2,
-#: 7e-7 after 3; on the shipped specs' lag bounds 2 cost at most 0.012 m and no clearance (benchmarks/terrain_lag.py)
+#: 7e-7 after 3; on the shipped specs' lag bounds 2 cost at most 0.012 m and no clearance, on their overshoot
+#: bounds at most 0.014 m (benchmarks/terrain_lag.py)
 WRIGHT_OMEGA_TIGHTENINGS = 2
 
 
