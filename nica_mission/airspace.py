@@ -268,11 +268,14 @@ def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None 
     """Every breach of the flown ``legs`` (flight.legs.Legs) against ``airspace``: a 2-D zone by
     flight/geofence.fence_hits with each leg widened by the buffer (exact); a volume by the flown altitude
     over the part of the leg within the buffered footprint (flight.legs.evaluate, exact), which must stay
-    under the floor or over the ceiling throughout. ``extra_radius_m`` (per leg) widens legs further (a
-    loiter circle: a zero-length leg of its radius), and such a leg breaches a volume wherever it meets its
-    footprint, whatever its altitude (conservative: its altitude over the circle is not modelled here)."""
+    under the floor or over the ceiling throughout: over the ground the legs hold (``legs.ground_grid_m``) and,
+    where ArduCopter follows the terrain (``legs.follower``), down by its terrain offset's lag and up by its
+    overshoot over that part (flight.legs.terrain_offset_bounds_m), as the clearance, ceiling and band are.
+    ``extra_radius_m`` (per leg) widens legs further (a loiter circle: a zero-length leg of its radius), and
+    such a leg breaches a volume wherever it meets its footprint, whatever its altitude (conservative: its
+    altitude over the circle is not modelled here)."""
     from .flight.geofence import BOUNDARY_TOLERANCE_M, fence_hits
-    from .flight.legs import Legs, evaluate
+    from .flight.legs import Legs, evaluate, terrain_offset_bounds_m
 
     if airspace.empty or not len(legs):
         return []
@@ -302,9 +305,10 @@ def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None 
             if span is None:
                 continue
             t0, t1 = span
-            sub = Legs(*(np.array([v]) for v in _sub_leg(legs, k, t0, t1)))
+            sub = Legs(*(np.array([v]) for v in _sub_leg(legs, k, t0, t1)), ground_grid_m=legs.ground_grid_m)
             fig = evaluate(terrain, sub)
-            lo, hi = float(fig.min_alt_m[0]), float(fig.max_alt_m[0])
+            below, above = terrain_offset_bounds_m(terrain, legs, [k], [t0], [t1])
+            lo, hi = float(fig.min_alt_m[0] - below[0]), float(fig.max_alt_m[0] + above[0])
             under = z.floor_amsl_m is not None and hi < z.floor_amsl_m
             over = z.ceiling_amsl_m is not None and lo > z.ceiling_amsl_m
             if under or over:
@@ -335,7 +339,8 @@ def airspace_violations(flown, airspace: Airspace, terrain) -> list:
         return []
     out = []
     buf = airspace.buffer_m
-    for b in leg_breaches(terrain, legs_of([(p, q) for p, q, _ in legs]), airspace, extra_radius_m=radii):
+    flown_legs = legs_of([(p, q) for p, q, _ in legs], flown.ground_grid_m, flown.follower)
+    for b in leg_breaches(terrain, flown_legs, airspace, extra_radius_m=radii):
         p, q, kind = legs[b.index]
         t = b.t
         lat = p.lat_deg + (q.lat_deg - p.lat_deg) * t

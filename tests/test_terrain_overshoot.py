@@ -216,3 +216,38 @@ def test_other_frames_and_autopilots_are_unchanged():
     # and the follower's own figures carry it
     assert float(lg.evaluate(terrain, follow).overshoot_m[0]) > 5.0
     assert math.isfinite(float(lg.evaluate(terrain, follow).max_agl_alt_m[0]))
+
+
+def test_a_volume_is_proven_where_arducopter_flies_down_a_slope_not_at_its_target():
+    """A no-fly volume over the middle of the leg down Damavand's flank, its floor 3 m above the highest
+    target there: at the target the leg passes under it, but the vehicle flies up to the overshoot above its
+    target (and the lag below it), so the airspace proof (airspace.leg_breaches, as validate and the
+    conversion call it) refuses the leg; without ArduCopter's follower (other autopilots) it still passes."""
+    from nica_mission.airspace import Airspace, Zone, leg_breaches
+    from nica_mission.flight import Limits, validate
+    from nica_mission.flight.model import fly
+
+    terrain = open_terrain(DAMAVAND)
+    mission = _downhill_mission(terrain, 100.0)
+    legs, _ = fly(mission, terrain).legs()
+    k = int(np.flatnonzero(legs.follow)[-1])
+    (lat0, lon0), (lat1, lon1) = DOWN
+    at = [(lat0 + (lat1 - lat0) * t, lon0 + (lon1 - lon0) * t) for t in (0.4, 0.6)]
+    half = 0.002                                          # about 200 m either side of the track
+    box = ((at[0][0], at[0][1] - half), (at[0][0], at[0][1] + half), (at[1][0], at[1][1] + half),
+           (at[1][0], at[1][1] - half))
+    probe = Airspace(exclusions=(Zone("probe", vertices=box, floor_amsl_m=0.0),))     # always inside it
+    target_legs = replace(legs, follower=None)
+    # the highest target over the footprint, from the proof's own message ("flies LO-HI m AMSL inside ...",
+    # rounded to the metre)
+    (hit,) = leg_breaches(terrain, target_legs, probe)
+    high = float(hit.detail.split()[1].split("-")[1])
+    floor = high + 2.0
+    zone = Airspace(exclusions=(Zone("valley", vertices=box, floor_amsl_m=floor),))
+    assert leg_breaches(terrain, target_legs, zone) == []
+    over = float(lg.terrain_offset_bounds_m(terrain, legs, [k], [0.4], [0.6])[1][0])
+    assert over > 4.0
+    breaches = leg_breaches(terrain, legs, zone)
+    assert [b.index for b in breaches] == [k] and "inside the footprint of" in breaches[0].detail
+    kinds = {v.kind for v in validate(mission, terrain, Limits(clearance_m=30.0, airspace=zone)).violations}
+    assert kinds == {"fence"}, kinds
