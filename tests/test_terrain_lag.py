@@ -69,14 +69,17 @@ def test_on_a_ramp_the_proof_subtracts_the_closed_form_lag(tmp_path, slope):
     assert float(np.median(s.lag_m[inner])) == pytest.approx(want, rel=0.02)
     assert np.allclose(s.alt_m, s.followed_m + 80.0 - s.lag_m)
     assert float(held.lag_m[0]) == pytest.approx(float(s.lag_m.max()), rel=1e-9)
-    assert float(held.lag_m[0]) <= min(1.2 * want, F.margin_m)
+    # past the entry (the leg starts on the ramp with the offset at rest and the track at full speed: a
+    # transient, flight/legs.py _entry_transient_m, bounded against the referee in test_terrain_transient.py)
+    assert float(s.lag_m[inner].max()) <= min(1.2 * want, F.margin_m)
     # without the follower nothing is subtracted; with it, exactly the lag of the piece holding the minimum
     assert target.lag_m[0] == 0.0
     t = float(held.t_clearance[0])
     lag_there = float(lg.terrain_lag_m(terrain, legs, [0], [t])[0])
     assert lag_there > 0.8 * want
     assert float(target.clearance_m[0] - held.clearance_m[0]) <= float(held.lag_m[0]) + 1e-9
-    assert float(target.clearance_m[0] - held.clearance_m[0]) >= lag_there - 1e-6 - 0.02 * want
+    # (the entry's transient lag is larger than the steady one, and the target's clearance not the same there)
+    assert float(target.clearance_m[0] - held.clearance_m[0]) >= min(lag_there, want) - 1e-6 - 0.02 * want
 
 
 def test_falling_terrain_is_not_credited_and_other_autopilots_are_unchanged(tmp_path):
@@ -192,7 +195,13 @@ def test_a_mission_safe_only_without_the_lag_is_refused_by_the_gate_and_the_refe
     assert unlagged.clearance_m[legs.follow].min() >= limit + 2.9
     rep = validate(mission, terrain, Limits(clearance_m=limit))
     short = [v for v in rep.violations if v.kind == "clearance" and "terrain-following" in v.message]
-    assert short and rep.min_clearance_m == pytest.approx(limit + 3.0 - _closed_form_lag(0.3), abs=0.15)
+    # short by the lag bound: the steady lag, or more where the leg is entered (the offset at rest, the track
+    # at full speed: flight/legs.py _entry_transient_m)
+    # (validate takes the leg on its own, entered at full speed: the gate's path drops the repeated waypoint)
+    k = int(np.flatnonzero(legs.follow)[-1])
+    lag = float(lg.evaluate(terrain, legs.take([k])).lag_m[0])
+    assert lag >= _closed_form_lag(0.3) - 0.15
+    assert short and limit + 3.0 - lag - 0.15 <= rep.min_clearance_m <= limit + 3.0 - _closed_form_lag(0.3) + 0.15
     path = tmp_path / "ramp.plan"
     write_mission(path, mission)
     problems = check_plan(path, dtm, clearance_m=limit, max_turn_deg=180.0, ceiling_amsl_m=1e4)

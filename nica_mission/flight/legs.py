@@ -431,6 +431,8 @@ class TerrainFollower:
     #: the vehicle's own vertical error under its shaped target, added wherever the offset lags: measured at
     #: most 0.11 m (PSCD against PSOT) on damavand's SITL flight, where the offset lagged by up to 8.0 m
     tracking_m: float = 0.25
+    accel_xy_mps2: float = 2.5      # WPNAV_ACCEL (250 cm/s/s): the track's speed changes at most at this
+    jerk_xy_mps3: float = 5.0       # PSC_JERK_XY: the track's acceleration ramps at this
 
     def speeds_mps(self, track_mps, slope, climb_mps, descent_mps) -> np.ndarray:
         """The steady horizontal speed over ground of the given terrain slope (rise per metre flown) when the
@@ -510,6 +512,18 @@ class TerrainFollower:
         root = np.maximum(0.5 * linear + np.maximum(u, 0.0) ** 2 / (2.0 * d), linear)
         lin = np.maximum(r / p + (e0 - r / p) * np.exp(-p * t), 0.0)
         return np.where(e0 > cap, capped, np.where(e0 > linear, np.minimum(root, e0), np.minimum(lin, e0)))
+
+
+    def excess_m(self, deficit_mps, accel_mps2, jerk_mps3) -> np.ndarray:
+        """The most a shaped velocity ``deficit_mps`` below the one it is driven to adds to a distance before
+        it closes (control.cpp shape_vel_accel: the acceleration sqrt_controller(deficit, jerk / accel, jerk)
+        within ``accel``, slewed at ``jerk``): ``deficit * 2 accel / jerk`` while the acceleration turns round
+        (from -accel to +accel at the jerk, the velocity back where it started), ``deficit**2 / (2 accel)``
+        while it closes at the limit, and ``min(deficit, accel**2 / jerk) * accel / jerk`` for the linear tail
+        (below accel**2 / jerk it closes as exp(-jerk t / accel)). 0 without a deficit."""
+        x = np.maximum(np.asarray(deficit_mps, float), 0.0)
+        a, j = accel_mps2, jerk_mps3
+        return x * 2.0 * a / j + x * x / (2.0 * a) + np.minimum(x, a * a / j) * a / j
 
 
 #: the slowest rise :meth:`TerrainFollower.relaxed_m` solves for (a slower one is taken at this rate)
@@ -724,11 +738,22 @@ def _lag_profile(terrain: Terrain, legs: Legs):
     joined = np.r_[False, (np.diff(k) == 1) & (sub.lat0[1:] == sub.lat1[:-1]) & (sub.lon0[1:] == sub.lon1[:-1])]
     group = np.cumsum(start_leg[:-1] & ~joined[per])
     first_of_group = np.r_[True, group[1:] != group[:-1]]
+    climb_s, descent_s = (np.where(known, x, 0.1)[per] for x in (climb, descent))
+    u_lo, u_hi, v_hi = _entry_states(f, v * slope, v, track[per], np.where(same, dx, 0.0), climb_s, descent_s,
+                                      first_of_group)
+    start_s = _group_clock_s(dt, first_of_group)
     bounds = []
     for sign, limit in ((1.0, climb), (-1.0, descent)):   # below the target: the terrain as it is; above: mirrored
         rate = sign * v * slope
         steady = np.where(same, f.lag_m(rate, v, track[per]), 0.0)
         steady = np.where(same & ~known[per], f.margin_m, steady)
+        # the transient on entering the stretch (:func:`_entry_transient_m`), held while it lasts
+        side_lo = u_lo if sign > 0 else -u_hi
+        peak, lasts = _entry_transient_m(f, rate, np.abs(slope), v_hi, track[per], side_lo,
+                                         np.where(known, limit, 0.1)[per])
+        # (only where it is above the stretch's steady lag: a transient that peaks lower adds nothing)
+        peak = np.where(same & known[per] & (peak > steady), peak, 0.0)
+        steady = np.maximum(steady, _held(peak, lasts, start_s, dt, first_of_group))
         # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
         # largest), carried along the group; solved by iterating the chain (vectorised over every stretch,
         # until nothing changes: at most one pass per stretch of the longest carry).
@@ -743,6 +768,123 @@ def _lag_profile(terrain: Terrain, legs: Legs):
         entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
         lag = np.maximum(steady, entered)
         # (the sqrt law's linear tail never quite closes: below a millimetre the lag has)
-        bounds.append(np.r_[np.where(same & (lag > LAG_CLOSED_M), np.minimum(lag + f.tracking_m, f.margin_m), 0.0),
+        bounds.append(np.r_[np.where(same & (lag > LAG_CLOSED_M), lag + f.tracking_m, 0.0),
                             0.0])
     return k, first, count, tuple(bounds)
+
+
+def _group_clock_s(dt, first_of_group) -> np.ndarray:
+    """The flown time from each group's start (where the terrain offset's state starts afresh) to the start of
+    each stretch."""
+    t = np.cumsum(np.r_[0.0, dt[:-1]])
+    return t - np.maximum.accumulate(np.where(first_of_group, t, 0.0))
+
+
+def _entry_states(f: TerrainFollower, rate, v, track, dx, climb, descent, first_of_group):
+    """Bounds of the state each stretch is entered with: the shaped terrain offset's vertical rate (lowest,
+    highest; m/s, up positive) and the track's speed (highest).
+
+    The track (AC_WPNav's ``_offset_vel``, shaped towards the S-curve's speed times pos_offset_z_scaler within
+    WPNAV_ACCEL) is never above the leg's S-curve speed and gains at most ``2 WPNAV_ACCEL dx`` of squared
+    speed over ``dx``, past a stretch where the scaler slowed it only up to the steady speed (measured, not
+    derived: the error there is past the scaler's start, so the track is asked for no more); entering a stretch above its steady speed it brakes at WPNAV_ACCEL once its
+    acceleration has turned (``accel / jerk``, flown at the entry speed), down to that speed (the scaler asks
+    for it beyond the steady error; below it, the steady law holds). Over the least time the stretch takes at
+    that highest speed, the offset's rate (AC_PosControl::update_pos_offset_z: shaped towards the square-root
+    controller's within the climb and descent rates at WPNAV_ACCEL_Z, slewed at PSC_JERK_Z) closes onto the
+    stretch's steady rate (the terrain's, within those rates) at WPNAV_ACCEL_Z once its acceleration has
+    turned round (``2 accel / jerk``). A group of joined terrain legs starts with the offset at rest and the
+    track at most at its S-curve speed."""
+    a_z, tz = f.accel_z_mps2, 2.0 * f.accel_z_mps2 / f.jerk_z_mps3
+    a_xy, txy = f.accel_xy_mps2, f.accel_xy_mps2 / f.jerk_xy_mps3
+    steady_u = np.clip(rate, -descent, climb)
+    lo, hi, vh = steady_u.copy(), steady_u.copy(), np.maximum(v, track)
+    # past a stretch the scaler slowed, the error is beyond the scaler's start: the track speeds up as far as
+    # the steady speed; past one it did not (or from rest), as far as WPNAV_ACCEL takes it
+    slowed_before = ~first_of_group & np.r_[False, (v < track)[:-1]]
+
+    def entered(lo, hi, vh):
+        return (np.where(first_of_group, 0.0, np.r_[0.0, lo[:-1]]), np.where(first_of_group, 0.0, np.r_[0.0, hi[:-1]]),
+                np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]])))
+
+    for _ in range(rate.size):
+        lo0, hi0, vh0 = entered(lo, hi, vh)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            du = a_z * np.maximum(np.where(vh0 > 0, dx / vh0, np.inf) - tz, 0.0)
+        du = np.where(np.isfinite(du), du, np.where(dx > 0, np.inf, 0.0))
+        faster = np.sqrt(np.minimum(track * track, vh0 * vh0 + 2.0 * a_xy * dx))
+        braked = np.sqrt(np.maximum(vh0 * vh0 - 2.0 * a_xy * np.maximum(dx - vh0 * txy, 0.0), 0.0))
+        new = (np.minimum(steady_u, lo0 + du), np.maximum(steady_u, hi0 - du),
+               np.maximum(v, np.where(vh0 < v, np.where(slowed_before, v, faster), braked)))
+        if all(np.allclose(n, o, atol=1e-6, rtol=0.0) for n, o in zip(new, (lo, hi, vh))):
+            break
+        lo, hi, vh = new
+    return entered(lo, hi, vh)
+
+
+#: time steps of the entry transient's integral (:func:`_entry_transient_m`; a left sum of a falling
+#: integrand, so a bound whatever the count)
+TRANSIENT_STEPS = 48
+
+
+def _entry_transient_m(f: TerrainFollower, rate, grade, v_in, track, u_in, limit):
+    """(peak, duration): the most the error can reach after entering a stretch whose terrain runs away from
+    the offset (``rate`` > 0 on this side, ``grade`` its slope) faster than the offset follows at the error
+    where the track starts braking, entered at speed at most ``v_in`` with the offset's rate (towards the
+    terrain) at least ``u_in``; 0 elsewhere (the steady law holds).
+
+    The error grows at ``grade * speed - offset rate``. pos_offset_z_scaler leaves the track at its speed
+    until the error is half WPNAV_TER_MARGIN and asks for the full braking (the shaped speed's deficit past
+    its linear part, ``WPNAV_ACCEL**2 / PSC_JERK_XY``) from ``e_b = margin / 2 (1 + accel**2 / (jerk
+    track))``; from then the speed is at most ``V(t)`` (braking at WPNAV_ACCEL after its jerk ramp, down to
+    the scaler's floor) and the offset's rate at least ``U(t)`` (closing at WPNAV_ACCEL_Z after turning round,
+    onto the smaller of the descent/climb limit and the square-root controller's rate at ``e_b``, less its
+    linear tail), from what it was when the error reached ``e_b`` (at the earliest ``e_b`` over the fastest
+    growth). So the error peaks at most at ``e_b + integral (grade V - U)+ dt``; the integrand falls, so its
+    left sum over :data:`TRANSIENT_STEPS` is a bound. No credit is taken for the lag or speed the stretch is
+    entered with below these bounds."""
+    a_z, j_z, a_xy, j_xy, m = f.accel_z_mps2, f.jerk_z_mps3, f.accel_xy_mps2, f.jerk_xy_mps3, f.margin_m
+    d, _, linear = f._sqrt_law()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e_b = 0.5 * m * (1.0 + np.minimum(a_xy * a_xy / (j_xy * np.where(track > 0, track, 1.0)), 1.0))
+        top = np.minimum(limit, np.sqrt(2.0 * d * (e_b - 0.5 * linear))) - a_z * a_z / j_z
+        on = (rate > 0) & (grade * v_in > top) & (track > 0)
+        peak, lasts = np.zeros(rate.shape), np.zeros(rate.shape)
+        if not on.any():
+            return peak, lasts
+        g, v0, u0, top, e_b, tr = grade[on], v_in[on], u_in[on], top[on], e_b[on], track[on]
+        # an offset still moving away (a crest or valley) had the error on the other side: crossing zero the
+        # scaler is 1 and the track speeds up to its S-curve speed, however slow it was
+        v0 = np.where(u0 < 0, tr, v0)
+        tz, dip = 2.0 * a_z / j_z, a_z * a_z / (2.0 * j_z)
+        t_b = e_b / np.maximum(g * v0 - u0, 1e-9)          # the soonest the error reaches e_b
+        u_b = np.where(u0 >= top, top, np.minimum(top, u0 + a_z * np.maximum(t_b - tz, 0.0))) - dip
+        floor = 0.01 * tr + a_xy * a_xy / j_xy
+        txy = a_xy / j_xy
+        t_end = np.maximum(txy + np.maximum(v0 - floor, 0.0) / a_xy, tz + np.maximum(top - u_b, 0.0) / a_z)
+        t = t_end[:, None] * np.arange(TRANSIENT_STEPS)[None, :] / TRANSIENT_STEPS
+        v = np.where(t < txy, v0[:, None] - 0.5 * j_xy * t * t,
+                     v0[:, None] - 0.5 * a_xy * txy - a_xy * (t - txy))
+        v = np.maximum(v, floor[:, None])
+        u = np.minimum(top[:, None], u_b[:, None] + a_z * np.maximum(t - tz, 0.0))
+        gap = np.maximum(g[:, None] * v - u, 0.0)
+        peak[on] = e_b + gap.sum(axis=1) * t_end / TRANSIENT_STEPS
+        lasts[on] = t_b + t_end
+    return peak, lasts
+
+
+def _held(peak, lasts_s, start_s, dt, first_of_group) -> np.ndarray:
+    """Each stretch's largest ``peak`` of the stretches of its group that started at most ``lasts_s`` before
+    it (a transient bound holds until its transient is over; after, the chain relaxes it)."""
+    out = peak.copy()
+    j = np.flatnonzero(peak > 0)
+    if not j.size:
+        return out
+    group = np.cumsum(first_of_group)
+    reach = np.searchsorted(start_s + 1e6 * group, start_s[j] + 1e6 * group[j] + lasts_s[j], side="right")
+    span = reach - j
+    for d in range(1, int(span.max())):
+        i = j + d
+        ok = d < span
+        np.maximum.at(out, i[ok], peak[j[ok]])
+    return out
