@@ -125,18 +125,18 @@ def test_on_a_falling_ramp_the_bound_is_above_the_referees_overshoot_once_the_le
         _, simulated = ind._leg_lag(ind.TerrainOffset(), grid, float(legs.lat0[0]), float(legs.lon0[0]),
                                     float(legs.lat1[0]), float(legs.lon1[0]), 80.0, 80.0, speeds, n)
     assert not below.any()
-    inner = t > 0.1
-    assert np.all(above[inner] >= simulated[inner] - STEP_TOLERANCE_M), float((simulated - above)[inner].max())
+    assert np.all(above >= simulated - STEP_TOLERANCE_M), float((simulated - above).max())
     steady = (t > 0.5) & (t < 0.9)
     assert float(np.median(above[steady] - simulated[steady])) <= F.tracking_m + 0.3
 
 
-def test_the_law_misses_the_entry_and_crest_transients(tmp_path):
-    """What the first-order law leaves out, measured (a known gap, see the docstring of
-    flight/legs.py terrain_offset_bounds_m): entering a 50 % fall at 12 m/s the referee's offset runs
-    4-6 m past the bound in the first seconds (the track decelerates at WPNAV_ACCEL only once the error passes
-    half of WPNAV_TER_MARGIN; the offset reverses at WPNAV_ACCEL_Z), and the bound stays above it after."""
+def test_the_entry_onto_a_steep_fall_is_bounded_past_the_margin(tmp_path):
+    """Entering a 50 % fall at 12 m/s the referee's offset runs past WPNAV_TER_MARGIN (the track decelerates
+    at WPNAV_ACCEL only once the error passes half of it; the offset turns at WPNAV_ACCEL_Z), which the steady
+    law alone missed by 4-6 m: the transient term (flight/legs.py _entry_transient_m) bounds it all along,
+    within the referee's step tolerance, and stays above it after."""
     import independent as ind
+    from offset_referee import STEP_TOLERANCE_M
 
     path, legs = _ramp_down(tmp_path, 0.5)
     legs = replace(legs, speeds_mps=np.array([(12.0, 5.0, 3.0)]))
@@ -147,21 +147,15 @@ def test_the_law_misses_the_entry_and_crest_transients(tmp_path):
     _, simulated = ind._leg_lag(ind.TerrainOffset(), ind.ApGrid(ind.Raster(str(path))), float(legs.lat0[0]),
                                 float(legs.lon0[0]), float(legs.lat1[0]), float(legs.lon1[0]), 80.0, 80.0,
                                 (12.0, 5.0, 3.0), n)
+    assert float(simulated.max()) > F.margin_m
     gap = simulated - above
-    assert 3.0 < float(gap[t < 0.05].max()) < 6.0
+    assert float(gap.max()) <= STEP_TOLERANCE_M
     assert float(gap[t > 0.1].max()) < 0.0
 
 
 _MULTIROTOR = ["damavand", "damavand_band", "north_tehran", "north_tehran_nofly", "white_mountains",
                "white_mountains_inspection"]
-#: measured (benchmarks/terrain_lag.py, seed 0): where the referee's overshoot runs past the bound, at sharp
-#: crests (the offset still climbing when the fall begins), by this much
-_CREST_GAP_M = {"north_tehran": 1.11, "white_mountains": 4.32}
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(
-    strict=True, reason=f"a crest the first-order law misses: the referee {_CREST_GAP_M[n]} m above the bound"))
-    if n in _CREST_GAP_M else n for n in _MULTIROTOR])
+@pytest.mark.parametrize("name", _MULTIROTOR)
 def test_on_the_shipped_specs_the_overshoot_bound_is_never_below_the_referees(name, planned):
     """Every shipped multirotor spec (each has a ceiling; damavand_band a band) planned in the terrain frame
     for ArduCopter: at every 2 m the referee simulates, the product's overshoot bound within 3 m is not below

@@ -739,7 +739,7 @@ def _lag_profile(terrain: Terrain, legs: Legs):
     group = np.cumsum(start_leg[:-1] & ~joined[per])
     first_of_group = np.r_[True, group[1:] != group[:-1]]
     climb_s, descent_s = (np.where(known, x, 0.1)[per] for x in (climb, descent))
-    u_lo, u_hi, v_hi = _entry_states(f, v * slope, v, track[per], np.where(same, dx, 0.0), climb_s, descent_s,
+    u_lo, u_hi, v_hi = _entry_states(f, slope, v, track[per], np.where(same, dx, 0.0), climb_s, descent_s,
                                       first_of_group)
     start_s = _group_clock_s(dt, first_of_group)
     bounds = []
@@ -752,7 +752,22 @@ def _lag_profile(terrain: Terrain, legs: Legs):
         peak, lasts = _entry_transient_m(f, rate, np.abs(slope), v_hi, track[per], side_lo,
                                          np.where(known, limit, 0.1)[per])
         # (only where it is above the stretch's steady lag: a transient that peaks lower adds nothing)
+        # and where the offset's rate is short of the stretch's steady rate (a crest, a valley, a steeper
+        # stretch): the square-root law's steady lag plus what the rate's deficit adds while the offset's
+        # acceleration turns round (control.cpp shape_vel_accel: ``excess`` less the part at WPNAV_ACCEL_Z,
+        # which the lag the offset had on the other side pays for, as the sqrt law's stopping distance)
+        a_z, j_z = f.accel_z_mps2, f.jerk_z_mps3
+        deficit = np.where(rate > 0, np.maximum(np.minimum(rate, np.where(known, limit, 0.1)[per]) - side_lo, 0.0), 0.0)
+        turn = deficit * 2.0 * a_z / j_z + np.minimum(deficit, a_z * a_z / j_z) * a_z / j_z
+        reversal = np.where(deficit > 0, f.lag_m(rate, v, track[per]) + turn, 0.0)
+        lasts = np.where(reversal > peak, 2.0 * a_z / j_z + deficit / a_z, lasts)
+        peak = np.maximum(peak, reversal)
         peak = np.where(same & known[per] & (peak > steady), peak, 0.0)
+        # (from the stretch before too: the held ground's slope is a difference over a stretch, so the
+        # steeper terrain may begin anywhere inside the one before)
+        ahead = np.r_[~first_of_group[1:], False]
+        lasts = np.where(ahead & (np.r_[peak[1:], 0.0] > peak), np.r_[lasts[1:], 0.0] + dt, lasts)
+        peak = np.where(ahead, np.maximum(peak, np.r_[peak[1:], 0.0]), peak)
         steady = np.maximum(steady, _held(peak, lasts, start_s, dt, first_of_group))
         # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
         # largest), carried along the group; solved by iterating the chain (vectorised over every stretch,
@@ -780,7 +795,7 @@ def _group_clock_s(dt, first_of_group) -> np.ndarray:
     return t - np.maximum.accumulate(np.where(first_of_group, t, 0.0))
 
 
-def _entry_states(f: TerrainFollower, rate, v, track, dx, climb, descent, first_of_group):
+def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first_of_group):
     """Bounds of the state each stretch is entered with: the shaped terrain offset's vertical rate (lowest,
     highest; m/s, up positive) and the track's speed (highest).
 
@@ -797,11 +812,13 @@ def _entry_states(f: TerrainFollower, rate, v, track, dx, climb, descent, first_
     track at most at its S-curve speed."""
     a_z, tz = f.accel_z_mps2, 2.0 * f.accel_z_mps2 / f.jerk_z_mps3
     a_xy, txy = f.accel_xy_mps2, f.accel_xy_mps2 / f.jerk_xy_mps3
+    rate = v * slope
     steady_u = np.clip(rate, -descent, climb)
     lo, hi, vh = steady_u.copy(), steady_u.copy(), np.maximum(v, track)
     # past a stretch the scaler slowed, the error is beyond the scaler's start: the track speeds up as far as
     # the steady speed; past one it did not (or from rest), as far as WPNAV_ACCEL takes it
     slowed_before = ~first_of_group & np.r_[False, (v < track)[:-1]]
+    e_b, c_b = _braking_error_m(f, track)
 
     def entered(lo, hi, vh):
         return (np.where(first_of_group, 0.0, np.r_[0.0, lo[:-1]]), np.where(first_of_group, 0.0, np.r_[0.0, hi[:-1]]),
@@ -814,12 +831,34 @@ def _entry_states(f: TerrainFollower, rate, v, track, dx, climb, descent, first_
         du = np.where(np.isfinite(du), du, np.where(dx > 0, np.inf, 0.0))
         faster = np.sqrt(np.minimum(track * track, vh0 * vh0 + 2.0 * a_xy * dx))
         braked = np.sqrt(np.maximum(vh0 * vh0 - 2.0 * a_xy * np.maximum(dx - vh0 * txy, 0.0), 0.0))
+        # the track brakes only once the error has passed the scaler's start: at the least it grows by
+        # (grade - the offset's fastest rate / speed) per metre, the speed at its highest and the offset's rate
+        # at most its limit, the square-root controller's at e_b, or what it carries
+        grown = np.zeros(rate.shape, bool)
+        for g, lim, carried in ((slope, climb, hi0), (-slope, descent, -lo0)):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u_max = np.minimum(lim, np.maximum(c_b, carried))
+                growth = np.where(vh0 > 0, np.maximum(g - u_max / vh0, 0.0), 0.0) * dx
+            cs = np.cumsum(growth)
+            run = cs - np.maximum.accumulate(np.where(first_of_group | (growth <= 0), cs - growth, -np.inf))
+            grown |= ~first_of_group & (np.r_[0.0, run[:-1]] >= e_b)
         new = (np.minimum(steady_u, lo0 + du), np.maximum(steady_u, hi0 - du),
-               np.maximum(v, np.where(vh0 < v, np.where(slowed_before, v, faster), braked)))
+               np.maximum(v, np.where(vh0 < v, np.where(slowed_before, v, faster), np.where(grown, braked, vh0))))
         if all(np.allclose(n, o, atol=1e-6, rtol=0.0) for n, o in zip(new, (lo, hi, vh))):
             break
         lo, hi, vh = new
     return entered(lo, hi, vh)
+
+
+def _braking_error_m(f: TerrainFollower, track):
+    """The error from which pos_offset_z_scaler asks the track (S-curve speed ``track``) for its full braking
+    (the shaped speed's deficit past its linear part, ``WPNAV_ACCEL**2 / PSC_JERK_XY``): ``margin / 2 (1 +
+    accel**2 / (jerk track))``, and the square-root controller's rate there."""
+    d, _, linear = f._sqrt_law()
+    a, j = f.accel_xy_mps2, f.jerk_xy_mps3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e_b = 0.5 * f.margin_m * (1.0 + np.minimum(a * a / (j * np.where(track > 0, track, 1.0)), 1.0))
+    return e_b, np.sqrt(2.0 * d * (e_b - 0.5 * linear))
 
 
 #: time steps of the entry transient's integral (:func:`_entry_transient_m`; a left sum of a falling
@@ -843,11 +882,10 @@ def _entry_transient_m(f: TerrainFollower, rate, grade, v_in, track, u_in, limit
     growth). So the error peaks at most at ``e_b + integral (grade V - U)+ dt``; the integrand falls, so its
     left sum over :data:`TRANSIENT_STEPS` is a bound. No credit is taken for the lag or speed the stretch is
     entered with below these bounds."""
-    a_z, j_z, a_xy, j_xy, m = f.accel_z_mps2, f.jerk_z_mps3, f.accel_xy_mps2, f.jerk_xy_mps3, f.margin_m
-    d, _, linear = f._sqrt_law()
+    a_z, j_z, a_xy, j_xy = f.accel_z_mps2, f.jerk_z_mps3, f.accel_xy_mps2, f.jerk_xy_mps3
+    e_b, c_b = _braking_error_m(f, track)
     with np.errstate(divide="ignore", invalid="ignore"):
-        e_b = 0.5 * m * (1.0 + np.minimum(a_xy * a_xy / (j_xy * np.where(track > 0, track, 1.0)), 1.0))
-        top = np.minimum(limit, np.sqrt(2.0 * d * (e_b - 0.5 * linear))) - a_z * a_z / j_z
+        top = np.minimum(limit, c_b) - a_z * a_z / j_z
         on = (rate > 0) & (grade * v_in > top) & (track > 0)
         peak, lasts = np.zeros(rate.shape), np.zeros(rate.shape)
         if not on.any():
