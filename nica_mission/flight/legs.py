@@ -814,6 +814,11 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
     a_xy, txy = f.accel_xy_mps2, f.accel_xy_mps2 / f.jerk_xy_mps3
     rate = v * slope
     steady_u = np.clip(rate, -descent, climb)
+    # a leg of no length (a repeated waypoint) is not a stop: the track's bound passes on to the next leg's, as
+    # validate's path (which drops repeats) flies it
+    n = track.size
+    nxt = np.minimum.accumulate(np.where(track > 0, np.arange(n), n)[::-1])[::-1]
+    track = np.where(track > 0, track, np.r_[track, 0.0][nxt])
     lo, hi, vh = steady_u.copy(), steady_u.copy(), np.maximum(v, track)
     # past a stretch the scaler slowed, the error is beyond the scaler's start: the track speeds up as far as
     # the steady speed; past one it did not (or from rest), as far as WPNAV_ACCEL takes it
@@ -886,6 +891,8 @@ def _entry_transient_m(f: TerrainFollower, rate, grade, v_in, track, u_in, limit
     e_b, c_b = _braking_error_m(f, track)
     with np.errstate(divide="ignore", invalid="ignore"):
         top = np.minimum(limit, c_b) - a_z * a_z / j_z
+        # (the terrain outruns what the offset can follow short of e_b: else the steady law and the rate's
+        # turn-round term hold)
         on = (rate > 0) & (grade * v_in > top) & (track > 0)
         peak, lasts = np.zeros(rate.shape), np.zeros(rate.shape)
         if not on.any():
@@ -907,7 +914,20 @@ def _entry_transient_m(f: TerrainFollower, rate, grade, v_in, track, u_in, limit
         u = np.minimum(top[:, None], u_b[:, None] + a_z * np.maximum(t - tz, 0.0))
         gap = np.maximum(g[:, None] * v - u, 0.0)
         peak[on] = e_b + gap.sum(axis=1) * t_end / TRANSIENT_STEPS
-        lasts[on] = t_b + t_end
+        # Barely faster than the offset follows: the scaler's slowing within the shaped speed's linear part
+        # (``accel**2 / jerk``) is enough, the track settling at the speed it needs (at the scaler's error
+        # for it) within ``2 accel / jerk``, not braking from e_b; plus what the offset's rate, short of its
+        # limit, adds while it closes (:meth:`TerrainFollower.excess_m`)
+        follow = np.minimum(limit, c_b)[on]
+        need = follow / np.maximum(g, 1e-12)
+        dv = v0 - need
+        near = (dv <= a_xy * a_xy / j_xy) & (need < tr) & (u0 >= 0.0)   # (not at a crest or valley)
+        u_short = np.maximum(follow - u0, 0.0)
+        settled = (f.margin_m * (1.0 - need / (2.0 * tr)) + g * dv * 2.0 * a_xy / j_xy
+                   + f.excess_m(u_short, a_z, j_z))
+        use = near & (settled < peak[on])
+        peak[on] = np.where(use, settled, peak[on])
+        lasts[on] = np.where(use, 2.0 * a_xy / j_xy + tz + u_short / a_z, t_b + t_end)
     return peak, lasts
 
 
