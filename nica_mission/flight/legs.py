@@ -645,9 +645,9 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     (the chain is solved by iterating it, vectorised over all stretches). Falling terrain (the vehicle above
     its target) is not credited here; :func:`terrain_offset_bounds_m` gives that side too.
 
-    Transients: entering a steeper stretch the lag grows towards the new steady lag from below (the offset's
-    rate is continuous, the S-curve's speed falls with the scaler, which AC_WPNav slews with a time constant
-    of WPNAV_ACCEL / WPNAV_JERK, 0.25 s by default); the bound of the steeper stretch is taken from its start.
+    Transients (the offset's rate and the track's speed do not change at once): bounded per stretch from the
+    state it is entered with, :func:`terrain_offset_bounds_m` says how; the bound of a steeper stretch is
+    taken from the start of the stretch before it.
     The vehicle's own vertical error under its shaped target is not derived (the Z controller's PIDs and
     the airframe): :attr:`TerrainFollower.tracking_m` is added wherever the offset lags, from the SITL flight
     (benchmarks/terrain_lag.py: the vehicle's deficit against its unshaped target, PSCD and PSOT, exceeded the
@@ -673,16 +673,26 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     limit (``MIN(_limit_vector.z, 0)``) the offset stops descending, which an airframe that cannot descend at
     the descent rate would add to; :attr:`TerrainFollower.tracking_m` is added as on the lag side.
 
-    Known gap, both sides: the law is first order (the offset's rate is the square-root controller's at once,
-    the track at its steady speed at once), so it is not a bound where the terrain rate changes sharply. At a
-    crest the offset is still climbing when the fall begins (it reverses at WPNAV_ACCEL_Z), and entering a
-    steep fall at full speed the track decelerates at WPNAV_ACCEL only once the error passes half of
-    WPNAV_TER_MARGIN: there the overshoot runs past the bound (and past WPNAV_TER_MARGIN) for a few seconds.
-    Measured (tests/test_terrain_overshoot.py, benchmarks/terrain_lag.py, seed 0): the referee's simulated
-    overshoot above the bound by up to 4.32 m on white_mountains and 1.11 m on north_tehran (within 0.37 m on
-    the other shipped multirotor specs; its lag above the lag bound by up to 1.26 m on north_tehran, at
-    valleys), and on an ArduCopter SITL flight of north_tehran (its log's own mission) the vehicle 8.64 m above
-    its unshaped target where the bound was 6.91 m (45 of 44,454 records over it by more than 0.1 m)."""
+    Transients, both sides: the law is first order (the offset's rate the square-root controller's at once,
+    the track at its steady speed at once), which is not a bound where the terrain rate changes sharply: at a
+    crest the offset is still climbing when the fall begins (it turns at WPNAV_ACCEL_Z), and entering a steep
+    fall at full speed the track brakes at WPNAV_ACCEL only once the error passes half of WPNAV_TER_MARGIN,
+    so the error runs past the steady bound and past the margin for a few seconds. Each stretch therefore
+    also takes, held while the transient lasts and then carried like any lag, the larger of
+    :func:`_entry_transient_m` (the error's growth integrated against the braking track and the offset's rate
+    closing at its acceleration, from the state it is entered with: :func:`_entry_states` carries bounds of
+    the offset's rate and the track's speed along the stretches) and the steady lag plus what the offset's
+    rate deficit adds while its acceleration turns round (:meth:`TerrainFollower.excess_m`'s jerk part).
+    Derived from AC_PosControl::update_pos_offset_z / pos_offset_z_scaler, control.cpp shape_vel_accel and
+    AC_WPNav's ``_offset_vel``; assumed, not derived: the track brakes once the error has grown past the
+    scaler's start (by the least growth at its highest speed), and past a stretch the scaler slowed, it
+    speeds up only to the steady speed. Measured (benchmarks/terrain_lag.py, seed 0): the referee's lag and
+    overshoot within 0.13 m of the bounds on every shipped multirotor spec (its step tolerance is 0.37 m;
+    before, 1.26 m and 4.32 m above them), and on the SITL flight of north_tehran the vehicle at most 0.06 m
+    above the overshoot bound and 0.02 m within the lag bound (before: 1.74 m and 0.55 m past them); the
+    bounds are looser for it (largest 11.5-17.3 m against the referee's 7.1-12.1 m on the shipped specs).
+    A group of joined terrain legs is entered with the offset at rest and the track at its S-curve speed.
+    """
     leg = np.asarray(leg, np.int64)
     t_start = np.asarray(t_start, float)
     t_end = t_start if t_end is None else np.asarray(t_end, float)
@@ -893,7 +903,7 @@ def _entry_transient_m(f: TerrainFollower, rate, grade, v_in, track, u_in, limit
         top = np.minimum(limit, c_b) - a_z * a_z / j_z
         # (the terrain outruns what the offset can follow short of e_b: else the steady law and the rate's
         # turn-round term hold)
-        on = (rate > 0) & (grade * v_in > top) & (track > 0)
+        on = (rate > 0) & (grade * v_in > np.minimum(limit, c_b) + 1e-9) & (track > 0)
         peak, lasts = np.zeros(rate.shape), np.zeros(rate.shape)
         if not on.any():
             return peak, lasts
