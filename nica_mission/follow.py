@@ -92,8 +92,12 @@ _SAFETY_M = 0.001           # added to every requirement: float round-off never 
 _GRID_SLACK_M = 0.05
 # The terrain offset's lag is bounded per stretch of the flown legs (flight/legs.py terrain_lag_m): on the
 # route's node chain the stretches fall elsewhere than on the legs the proof flies, and the legs' AGL ramps
-# change the S-curve's speed, so the lag a node needs is taken with this much more (relative, and metres)
-_LAG_SLACK = (0.25, 0.5)
+# change the S-curve's speed, so the lag a node needs is taken with this much more (relative, and metres).
+# With the transient terms (flight/legs.py _entry_transient_m: from the state each stretch is entered with,
+# which the node chain and the emitted legs do not share) (0.25, 0.5) left franconia_to_washington's
+# terrain-frame mission up to 4.1 m short of its own proof; (0.5, 1.0) passes the shipped routes (measured,
+# not derived: tests/test_follow_routes.py)
+_LAG_SLACK = (0.5, 1.0)
 _CLIMB_ROUNDING_M = 0.001   # item altitudes are rounded up to the mm: a leg may climb that much more
 _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs the chords legs are checked on
 _CEILING_SLACK_M = 0.01

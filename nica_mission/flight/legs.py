@@ -690,7 +690,8 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     overshoot within 0.13 m of the bounds on every shipped multirotor spec (its step tolerance is 0.37 m;
     before, 1.26 m and 4.32 m above them), and on the SITL flight of north_tehran the vehicle at most 0.06 m
     above the overshoot bound and 0.02 m within the lag bound (before: 1.74 m and 0.55 m past them); the
-    bounds are looser for it (largest 11.5-17.3 m against the referee's 7.1-12.1 m on the shipped specs).
+    bounds are looser for it (on the shipped specs the largest lag bound 8.3-12.0 m against the referee's
+    7.1-9.0 m, the largest overshoot bound 11.6-17.3 m against its 7.8-12.1 m).
     A group of joined terrain legs is entered with the offset at rest and the track at its S-curve speed.
     """
     leg = np.asarray(leg, np.int64)
