@@ -19,7 +19,8 @@ def infeasible():
     from nica_mission.planner import plan
     from nica_mission.spec import load_spec
 
-    result = plan(load_spec(WHITE_SPEC).replace("planner", iterations=3, population=10))
+    # 2 generations of 10 countries (seed 0) do not clear the Presidential Range; 3 already do
+    result = plan(load_spec(WHITE_SPEC).replace("planner", iterations=2, population=10))
     assert not result.feasible
     return result
 
@@ -64,7 +65,7 @@ def test_per_sample_details_agree_with_the_population_figures(infeasible):
 def test_plan_without_a_feasible_trajectory_says_where(tmp_path, capsys):
     import json
 
-    code = main(["plan", WHITE_SPEC, "--iterations", "3", "--population", "10", "-o", str(tmp_path / "m.plan"),
+    code = main(["plan", WHITE_SPEC, "--iterations", "2", "--population", "10", "-o", str(tmp_path / "m.plan"),
                  "--json"])
     assert code == 1 and not (tmp_path / "m.plan").exists()
     out, err = capsys.readouterr()

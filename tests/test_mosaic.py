@@ -46,7 +46,8 @@ def test_a_mission_across_the_tile_edges_plans_as_on_the_raster(tmp_path):
     from nica_mission.spec import load_spec
 
     tiles = cut(tmp_path)
-    spec = load_spec(f"{REPO}/missions/white_mountains.toml").replace("planner", population=30, iterations=25)
+    # 30 x 40: enough for a feasible plan at every seed 0-9 (30 x 25 left one of 20 infeasible, seed 0)
+    spec = load_spec(f"{REPO}/missions/white_mountains.toml").replace("planner", population=30, iterations=40)
     # from the south-west tile to the north-east one
     spec = spec.replace("mission", launch=(44.18, -71.44), landing=(44.33, -71.22))
     mosaic = spec.replace("mission", dtm=tuple(tiles))

@@ -278,7 +278,7 @@ def test_plan_plot_checks_its_path_before_planning(tmp_path, capsys):
 
 def test_infeasible_plan_plot_draws_the_best_curve(tmp_path, capsys):
     out_plan, out_png = tmp_path / "m.plan", tmp_path / "m.png"
-    code = main(["plan", WHITE_SPEC, "--iterations", "3", "--population", "10", "-o", str(out_plan),
+    code = main(["plan", WHITE_SPEC, "--iterations", "2", "--population", "10", "-o", str(out_plan),
                  "--plot", str(out_png)])
     assert code == 1 and not out_plan.exists()
     assert out_png.read_bytes().startswith(PNG)                       # the picture is there when it is needed
@@ -293,7 +293,7 @@ def test_curve_figure_layout_and_labels():
     from nica_mission.plots import curve_figure
     from nica_mission.spec import load_spec
 
-    spec = load_spec(WHITE_SPEC).replace("planner", iterations=3, population=10)
+    spec = load_spec(WHITE_SPEC).replace("planner", iterations=2, population=10)
     result = plan(spec)
     assert not result.feasible
     binding = binding_constraints(result.problem, result.optimize.x)
