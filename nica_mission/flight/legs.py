@@ -750,27 +750,28 @@ def _lag_profile(terrain: Terrain, legs: Legs):
     group = np.cumsum(start_leg[:-1] & ~joined[per])
     first_of_group = np.r_[True, group[1:] != group[:-1]]
     climb_s, descent_s = (np.where(known, x, 0.1)[per] for x in (climb, descent))
-    u_lo, u_hi, v_hi = _entry_states(f, slope, v, track[per], np.where(same, dx, 0.0), climb_s, descent_s,
+    track_s = track[per]
+    u_lo, u_hi, v_hi = _entry_states(f, slope, v, track_s, np.where(same, dx, 0.0), climb_s, descent_s,
                                       first_of_group)
     start_s = _group_clock_s(dt, first_of_group)
     bounds = []
-    for sign, limit in ((1.0, climb), (-1.0, descent)):   # below the target: the terrain as it is; above: mirrored
+    for sign, limit_s in ((1.0, climb_s), (-1.0, descent_s)):   # below the target: the terrain; above: mirrored
         rate = sign * v * slope
-        steady = np.where(same, f.lag_m(rate, v, track[per]), 0.0)
+        law = f.lag_m(rate, v, track_s)
+        steady = np.where(same, law, 0.0)
         steady = np.where(same & ~known[per], f.margin_m, steady)
         # the transient on entering the stretch (:func:`_entry_transient_m`), held while it lasts
         side_lo = u_lo if sign > 0 else -u_hi
-        peak, lasts = _entry_transient_m(f, rate, np.abs(slope), v_hi, track[per], side_lo,
-                                         np.where(known, limit, 0.1)[per])
+        peak, lasts = _entry_transient_m(f, rate, np.abs(slope), v_hi, track_s, side_lo, limit_s)
         # (only where it is above the stretch's steady lag: a transient that peaks lower adds nothing)
         # and where the offset's rate is short of the stretch's steady rate (a crest, a valley, a steeper
         # stretch): the square-root law's steady lag plus what the rate's deficit adds while the offset's
         # acceleration turns round (control.cpp shape_vel_accel: ``excess`` less the part at WPNAV_ACCEL_Z,
         # which the lag the offset had on the other side pays for, as the sqrt law's stopping distance)
         a_z, j_z = f.accel_z_mps2, f.jerk_z_mps3
-        deficit = np.where(rate > 0, np.maximum(np.minimum(rate, np.where(known, limit, 0.1)[per]) - side_lo, 0.0), 0.0)
+        deficit = np.where(rate > 0, np.maximum(np.minimum(rate, limit_s) - side_lo, 0.0), 0.0)
         turn = deficit * 2.0 * a_z / j_z + np.minimum(deficit, a_z * a_z / j_z) * a_z / j_z
-        reversal = np.where(deficit > 0, f.lag_m(rate, v, track[per]) + turn, 0.0)
+        reversal = np.where(deficit > 0, law + turn, 0.0)
         lasts = np.where(reversal > peak, 2.0 * a_z / j_z + deficit / a_z, lasts)
         peak = np.maximum(peak, reversal)
         peak = np.where(same & known[per] & (peak > steady), peak, 0.0)
@@ -783,7 +784,6 @@ def _lag_profile(terrain: Terrain, legs: Legs):
         # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
         # largest), carried along the group; solved by iterating the chain (vectorised over every stretch,
         # until nothing changes: at most one pass per stretch of the longest carry).
-        limit_s = np.where(known, limit, 0.1)[per]
         end = steady.copy()
         for _ in range(end.size):
             entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])

@@ -350,34 +350,29 @@ class NICA(ICA):
         """ICA's revolution, re-drawn from the memory where :meth:`from_memory`; a re-drawn colony starts at
         rest."""
         share = self.params["revolution_share"]
+        if not self.from_memory() and (share >= 1.0 or self.params["variant"] == "paper"):
+            chosen = super().revolve(colonies, moved)
+            self.velocity[chosen] = 0.0
+            return chosen
+        k = int(round(self.revolution_rate * colonies.size))
+        if not k:
+            return colonies[:0]
+        rows = self.rng.permutation(colonies.size)[:k]
         if self.from_memory():
-            k = int(round(self.revolution_rate * colonies.size))
-            if not k:
-                return colonies[:0]
-            rows = self.rng.permutation(colonies.size)[:k]
             MX, Mf, Mcv = self.memory
             parents = MX.take(tournament(self.rng, merit(Mf, Mcv), k, 2), axis=0)
             moved[rows] = self.clip(gaussian_mutation(self.rng, parents, self.params["mutation"],
                                                       self.params["mutation_scale"] * self._width,
                                                       at_least_one=True))
-            chosen = colonies[rows]
-        elif share >= 1.0 or self.params["variant"] == "paper":
-            chosen = super().revolve(colonies, moved)
-        else:
-            k = int(round(self.revolution_rate * colonies.size))
-            if not k:
-                return colonies[:0]
-            rows = self.rng.permutation(colonies.size)[:k]
+        elif self.params["revolution_scale"] > 0:                  # the colony's own coordinates, mutated
+            moved[rows] = self.clip(gaussian_mutation(self.rng, moved[rows], share,
+                                                      self.params["revolution_scale"] * self._width,
+                                                      at_least_one=True))
+        else:                                                       # a share of them re-drawn uniformly
             redraw = self.rng.random((k, self.dim)) < share
             redraw[np.arange(k), self.rng.integers(0, self.dim, k)] = True     # at least one coordinate
-            sub = moved[rows]
-            if self.params["revolution_scale"] > 0:
-                fresh = sub + self.rng.standard_normal(sub.shape) * (self.params["revolution_scale"] * self._width)
-                fresh = self.clip(fresh)
-            else:
-                fresh = self.random_population(k)
-            moved[rows] = np.where(redraw, fresh, sub)
-            chosen = colonies[rows]
+            moved[rows] = np.where(redraw, self.random_population(k), moved[rows])
+        chosen = colonies[rows]
         self.velocity[chosen] = 0.0
         return chosen
 
