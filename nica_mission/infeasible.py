@@ -46,6 +46,9 @@ class BindingConstraint:
     terrain_top_m: float | None = None
     zone: str | None = None       # airspace: the zone's description (nica_mission.airspace.Zone.describe)
     lower_bound_s: float | None = None     # endurance: the least time any curve through the stops takes
+    #: clearance next to the launch or landing: the takeoff altitude that lifts this very curve clear, and where
+    takeoff_agl_m: float | None = None
+    end: str | None = None
 
     def short(self) -> str:
         """A few words for a figure label (the numbers of :meth:`describe`)."""
@@ -67,8 +70,12 @@ class BindingConstraint:
         if self.constraint == "clearance":
             above = self.alt_amsl_m - self.terrain_top_m
             depth = (f"{-above:.0f} m into the terrain" if above < 0 else f"{above:.0f} m above the terrain")
-            return (f"clearance: {self.amount:.0f} m short of S_d {self.limit:g} m ({depth}: curve at "
+            text = (f"clearance: {self.amount:.0f} m short of S_d {self.limit:g} m ({depth}: curve at "
                     f"{self.alt_amsl_m:,.0f} m AMSL, terrain to clear {self.terrain_top_m:,.0f} m) {where}")
+            if self.takeoff_agl_m is not None:
+                text += (f"; the terrain rises faster next to the {self.end} than the curve can climb away "
+                         f"from it: constraints.takeoff_agl_m {self.takeoff_agl_m:g} m lifts this curve clear")
+            return text
         if self.constraint == "ceiling":
             return (f"ceiling: {self.amount:.0f} m above the ceiling {self.limit:,.0f} m AMSL "
                     f"(curve at {self.alt_amsl_m:,.0f} m) {where}")
@@ -110,6 +117,10 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
     if deficit.max() > 0:
         i = int(np.argmax(deficit))
         add("clearance_m", deficit[i], "m", i, problem.clearance_m, s.terrain_top_m[0, i])
+        takeoff = _takeoff_that_clears(problem, s, deficit)
+        if takeoff is not None:
+            found[-1] = (found[-1][0], replace(found[-1][1], takeoff_agl_m=takeoff,
+                                               end="launch" if 2 * i < pts.shape[0] else "landing"))
     turn = s.turn_excess_deg[0]
     if turn.size and turn.max() > 0:
         add("turn_deg", turn.max(), "deg", int(np.argmax(turn)) + 1, problem.max_turn_deg)
@@ -138,3 +149,25 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
             problem.max_time_s)
         found[-1] = (found[-1][0], replace(found[-1][1], lower_bound_s=problem.time_lower_bound_s()))
     return [b for _, b in sorted(found, key=lambda t: -t[0])]
+
+
+def _takeoff_that_clears(problem, s, deficit) -> float | None:
+    """The whole metres of ``takeoff_agl_m`` that lift this curve clear of the terrain, when every sample short
+    of S_d hangs mostly on the launch or landing point (Bernstein weight at least one half,
+    ``PlanningProblem.end_weights``): there the terrain rises faster than a curve of the spec's control points
+    can climb away from its end (the inner points' pull grows from zero), and a higher takeoff is the remedy.
+    None elsewhere, or when the raised curve would break the ceiling or the band's top."""
+    w = problem.end_weights()
+    short = deficit > 0
+    if not short.any() or w[short].min() < 0.5:
+        return None
+    c = problem.spec.constraints
+    need = math.ceil(c.takeoff_agl_m + float((deficit[short] / w[short]).max()) + 1e-6)
+    z = s.points[0, :, 2] + w * (need - c.takeoff_agl_m)
+    if z.max() > problem.ceiling_amsl_m:
+        return None
+    if problem.max_agl_m is not None:
+        floor = s.terrain_floor_m[0]
+        if np.any(np.isfinite(floor) & (z - floor > problem.max_agl_m)):
+            return None
+    return float(need)

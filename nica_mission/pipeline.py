@@ -65,6 +65,9 @@ def plan_mission(spec, terrain=None, *, callback=None) -> PlannedMission:
                        binding=[b.describe() for b in binding], seconds=seconds)
         where = (f": the best curve breaks the {binding[0].constraint} most {binding[0].dist_m / 1000:.1f} km "
                  f"along the path" if binding else "")
+        if binding and binding[0].takeoff_agl_m is not None:
+            where += (f", next to the {binding[0].end}: constraints.takeoff_agl_m {binding[0].takeoff_agl_m:g} m "
+                      "lifts it clear")
         return PlannedMission(summary, None, f"no feasible trajectory found{where}", result)
     try:
         mission = build_mission(result)

@@ -449,6 +449,17 @@ class PlanningProblem:
             used += self.k - 1
         return np.concatenate(parts + [end], axis=1)
 
+    def end_weights(self) -> np.ndarray:
+        """Each sample's Bernstein weight (eq. 15) on the launch and the landing point: the share of a raise of
+        both (a higher ``takeoff_agl_m``) by which the sample rises, the rest of the curve held. Only the first
+        piece hangs on the launch and only the last on the landing (a via piece's mirrored point is the
+        previous piece's, not the launch)."""
+        if self.pieces == 1:
+            return self._basis[:, 0] + self._basis[:, -1]
+        last = self.pieces - 1
+        w = [B[:, 0] * (j == 0) + B[:, -1] * (j == last) for j, B in enumerate(self._bases)]
+        return np.concatenate([w[0]] + [x[1:] for x in w[1:]])
+
     def time_lower_bound_s(self) -> float:
         """No curve through the stops is faster: each piece's straight horizontal run at the cruise speed, or
         its net rise (fall) at the climb (descent) rate if slower, plus the fixed takeoff, landing and holds
