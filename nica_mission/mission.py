@@ -397,6 +397,9 @@ PARAMETER_UNITS = {"WPNAV_SPEED": "cm/s", "WPNAV_SPEED_UP": "cm/s", "WPNAV_SPEED
 #: lag by those and PSC_JERK_Z (flight/legs.py TerrainFollower)
 ARDUPILOT_NOT_SET_BY_MISSIONS = ("LAND_SPEED_HIGH", "WPNAV_ACCEL_Z", "WPNAV_TER_MARGIN", "TERRAIN_SPACING",
                                  "PSC_JERK_Z")
+#: of a PX4 multirotor's: its vertical rates (PX4 1.15 takes DO_CHANGE_SPEED's ground and air speed only:
+#: AutopilotRules.vertical_speed_types; the PX4 rehearsal sets them, rehearse/px4.py)
+PX4_NOT_SET_BY_MISSIONS = ("MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN")
 
 
 def assumed_parameters(vehicle_type: str, autopilot: str, cruise_speed_mps: float, climb_rate_mps: float,

@@ -73,9 +73,9 @@ def format_summary(summary: dict) -> str:
         lines.append(f"{label:>15}: {text}")
     params = summary.get("vehicle_parameters")
     if params:
-        from ..mission import ARDUPILOT_NOT_SET_BY_MISSIONS, PARAMETER_UNITS
+        from ..mission import ARDUPILOT_NOT_SET_BY_MISSIONS, PARAMETER_UNITS, PX4_NOT_SET_BY_MISSIONS
 
-        unset = [k for k in params if k in ARDUPILOT_NOT_SET_BY_MISSIONS]
+        unset = [k for k in params if k in ARDUPILOT_NOT_SET_BY_MISSIONS + PX4_NOT_SET_BY_MISSIONS]
         lines.append(f"{'assumes':>15}: " + ", ".join(f"{k} {v:g} {PARAMETER_UNITS.get(k, 'm/s')}"
                                                        for k, v in params.items())
                      + (" (the mission's DO_CHANGE_SPEED sets the speeds it can; the vehicle must hold them, and"
