@@ -5,7 +5,10 @@ for the clearance, max + mean deficit over the samples); a pilot needs the place
 reads the per-sample excesses of the same evaluation (``PlanningProblem.details(U, per_sample=True)``) and
 returns, for every constraint the curve breaks, its worst sample: position, distance along the curve, amount.
 They are ordered by their weight in the planner's total violation (``Violations.total``), the first being the
-one that binds most.
+one that binds most. Where the only samples short of S_d (or above the band's top) hang mostly on the launch or
+landing point, the terrain rises (falls) there faster than a Bezier curve can leave (reach) its fixed end, and
+the clearance (band) entry names the ``takeoff_agl_m`` that mends that very curve (its inner control points do
+not depend on the takeoff altitude), checked against the ceiling, the band and the clearance.
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ class BindingConstraint:
     terrain_top_m: float | None = None
     zone: str | None = None       # airspace: the zone's description (nica_mission.airspace.Zone.describe)
     lower_bound_s: float | None = None     # endurance: the least time any curve through the stops takes
-    #: clearance next to the launch or landing: the takeoff altitude that lifts this very curve clear, and where
+    #: clearance or band broken next to the launch or landing: the takeoff altitude that mends this very curve, and where
     takeoff_agl_m: float | None = None
     end: str | None = None
 
@@ -87,8 +90,12 @@ class BindingConstraint:
         if self.constraint == "gradient":
             return f"gradient: {self.amount:.1f} deg steeper than the vehicle can climb or descend {where}"
         if self.constraint == "max_agl":
-            return (f"max_agl: {self.amount:.0f} m above the band's max_agl_m {self.limit:g} m (curve at "
+            text = (f"max_agl: {self.amount:.0f} m above the band's max_agl_m {self.limit:g} m (curve at "
                     f"{self.alt_amsl_m:,.0f} m AMSL, lowest terrain {self.terrain_top_m:,.0f} m) {where}")
+            if self.takeoff_agl_m is not None:
+                text += (f"; the terrain falls faster next to the {self.end} than the curve can descend to it: "
+                         f"constraints.takeoff_agl_m {self.takeoff_agl_m:g} m brings this curve into the band")
+            return text
         if self.constraint == "endurance":
             text = (f"endurance: the curve's time is {self.amount:.0f} s beyond max_flight_time_s less the "
                     f"reserve ({self.limit:,.0f} s); the time runs out {where}")
@@ -117,10 +124,6 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
     if deficit.max() > 0:
         i = int(np.argmax(deficit))
         add("clearance_m", deficit[i], "m", i, problem.clearance_m, s.terrain_top_m[0, i])
-        takeoff = _takeoff_that_clears(problem, s, deficit)
-        if takeoff is not None:
-            found[-1] = (found[-1][0], replace(found[-1][1], takeoff_agl_m=takeoff,
-                                               end="launch" if 2 * i < pts.shape[0] else "landing"))
     turn = s.turn_excess_deg[0]
     if turn.size and turn.max() > 0:
         add("turn_deg", turn.max(), "deg", int(np.argmax(turn)) + 1, problem.max_turn_deg)
@@ -143,6 +146,12 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
     if agl.max() > 0:
         i = int(np.argmax(agl))
         add("max_agl_m", agl[i], "m", i, problem.max_agl_m, s.terrain_floor_m[0, i])
+    takeoff = _takeoff_remedy(problem, s)
+    if takeoff is not None:   # for the one constraint broken next to an end
+        k = next(j for j, (_, b) in enumerate(found) if b.constraint in ("clearance", "max_agl"))
+        b = found[k][1]
+        found[k] = (found[k][0], replace(b, takeoff_agl_m=takeoff,
+                                         end="launch" if 2 * b.sample < pts.shape[0] else "landing"))
     if problem.max_time_s is not None and d.violations.endurance_s[0] > 0:
         late = s.time_at_s[0] > problem.max_time_s
         add("endurance_s", d.violations.endurance_s[0], "s", int(np.argmax(late)) if late.any() else pts.shape[0] - 1,
@@ -151,23 +160,29 @@ def binding_constraints(problem, u) -> list[BindingConstraint]:
     return [b for _, b in sorted(found, key=lambda t: -t[0])]
 
 
-def _takeoff_that_clears(problem, s, deficit) -> float | None:
-    """The whole metres of ``takeoff_agl_m`` that lift this curve clear of the terrain, when every sample short
-    of S_d hangs mostly on the launch or landing point (Bernstein weight at least one half,
-    ``PlanningProblem.end_weights``): there the terrain rises faster than a curve of the spec's control points
-    can climb away from its end (the inner points' pull grows from zero), and a higher takeoff is the remedy.
-    None elsewhere, or when the raised curve would break the ceiling or the band's top."""
+def _takeoff_remedy(problem, s) -> float | None:
+    """The whole metres of ``takeoff_agl_m`` that bring this very curve within the clearance and the band, when
+    every sample that breaks either hangs mostly on the launch or landing point (Bernstein weight at least one
+    half, ``PlanningProblem.end_weights``): there the terrain rises (falls) faster than a curve of the spec's
+    control points can climb away from (descend to) its fixed end, since the inner points' pull grows from
+    zero, and a higher (lower) takeoff is the remedy. A raise (short of S_d) or a lowering (above the band), not
+    both; None elsewhere, or when the moved curve would break the ceiling, the band or the clearance instead."""
     w = problem.end_weights()
-    short = deficit > 0
-    if not short.any() or w[short].min() < 0.5:
+    short, high = s.clearance_deficit_m[0] > 0, s.max_agl_excess_m[0] > 0
+    broken = short | high
+    if short.any() == high.any() or w[broken].min() < 0.5:
         return None
     c = problem.spec.constraints
-    need = math.ceil(c.takeoff_agl_m + float((deficit[short] / w[short]).max()) + 1e-6)
-    z = s.points[0, :, 2] + w * (need - c.takeoff_agl_m)
-    if z.max() > problem.ceiling_amsl_m:
-        return None
-    if problem.max_agl_m is not None:
-        floor = s.terrain_floor_m[0]
-        if np.any(np.isfinite(floor) & (z - floor > problem.max_agl_m)):
+    if short.any():
+        takeoff = math.ceil(c.takeoff_agl_m + float((s.clearance_deficit_m[0][short] / w[short]).max()) + 1e-6)
+    else:
+        takeoff = math.floor(c.takeoff_agl_m - float((s.max_agl_excess_m[0][high] / w[high]).max()) - 1e-6)
+        if takeoff <= 0:
             return None
-    return float(need)
+    z = s.points[0, :, 2] + w * (takeoff - c.takeoff_agl_m)
+    top, floor = s.terrain_top_m[0], s.terrain_floor_m[0]
+    if (z.max() > problem.ceiling_amsl_m
+            or np.any(np.isfinite(top) & (z - top < problem.clearance_m - 1e-9))
+            or (problem.max_agl_m is not None and np.any(np.isfinite(floor) & (z - floor > problem.max_agl_m)))):
+        return None
+    return float(takeoff)

@@ -67,7 +67,7 @@ def plan_mission(spec, terrain=None, *, callback=None) -> PlannedMission:
                  f"along the path" if binding else "")
         if binding and binding[0].takeoff_agl_m is not None:
             where += (f", next to the {binding[0].end}: constraints.takeoff_agl_m {binding[0].takeoff_agl_m:g} m "
-                      "lifts it clear")
+                      "mends it")
         return PlannedMission(summary, None, f"no feasible trajectory found{where}", result)
     try:
         mission = build_mission(result)

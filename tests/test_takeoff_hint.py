@@ -63,3 +63,22 @@ def test_end_weights_are_the_end_points_share_of_every_sample(steep_launch):
         rise = (up.details(u[None], per_sample=True).samples.points[0, :, 2]
                 - problem.details(u[None], per_sample=True).samples.points[0, :, 2])
         np.testing.assert_allclose(rise, 10.0 * problem.end_weights(), atol=1e-9)
+
+
+def test_a_curve_above_the_band_next_to_its_landing_is_told_the_lower_takeoff_that_mends_it(planned):
+    """The dual: the shipped band plan with its takeoff raised pokes above max_agl_m next to the landing, where
+    Damavand's flank falls away; the takeoff named brings that curve back into the band, one metre more does
+    not, and the clearance holds."""
+    result = planned(f"{REPO}/missions/damavand_band.toml")
+    spec, terrain, u = result.spec, result.terrain, result.optimize.x
+    takeoff = spec.constraints.takeoff_agl_m
+    for up in (20.0, 30.0):
+        raised = PlanningProblem(spec.replace("constraints", takeoff_agl_m=takeoff + up), terrain)
+        band = [b for b in binding_constraints(raised, u) if b.constraint == "max_agl"]
+        assert band and band[0].end == "landing" and band[0].takeoff_agl_m is not None
+        named = band[0].takeoff_agl_m
+        assert named < takeoff + up and "brings this curve into the band" in band[0].describe()
+        at = PlanningProblem(spec.replace("constraints", takeoff_agl_m=named), terrain).details(u[None]).violations
+        assert at.max_agl_m[0] == 0.0 and at.clearance_m[0] == 0.0
+        over = PlanningProblem(spec.replace("constraints", takeoff_agl_m=named + 1), terrain)
+        assert over.details(u[None]).violations.max_agl_m[0] > 0.0
