@@ -29,6 +29,9 @@ Conversion (:func:`build_mission`)
    gets the curve point in its middle, and where a leg between neighbouring curve points still breaches the
    mission is refused naming the zone (the optimiser's curve itself is too close: its samples are kept clear
    by the buffer plus half their spacing, so this is rare).
+   Once every leg passes, waypoints that end legs shorter than :data:`MIN_LEG_M` are dropped, shortest leg
+   first, wherever the whole proof still passes without them (:func:`_merge_short_legs`): the lifts leave
+   waypoints a few metres apart, and ArduCopter nearly stops at each (measured, see :data:`MIN_LEG_M`).
 
 4. Items: for ArduPilot a home item at seq 0 (replaced by the vehicle's own home, MAVLINK.md), then
    NAV_TAKEOFF at the launch, the NAV_WAYPOINTs (the last one above the landing station) and NAV_LAND.
@@ -183,6 +186,37 @@ def _lift(alt: np.ndarray, a: int, b: int, lift_m: float, spacing_m: float, max_
     return [i for i in (a, b, max(lo, 0), min(hi, n - 1)) if 0 <= i < n]
 
 
+#: Legs shorter than this are merged away where the proof allows (:func:`_merge_short_legs`): ArduCopter 4.7
+#: flies every leg as its own S-curve from and to rest, blended into the next, and a leg too short to blend
+#: nearly stops the vehicle. Measured on ArduCopter 4.7 SITL (damavand_band, terrain frame): legs of 2-9 m
+#: took 1.8-3.7 s against 0.3-1.6 s in the flight model, and the legs on either side of them 2.7-3.5 s more;
+#: with the merge its shortest leg is 164 m and every leg between takeoff and landing flies within 1 s of the
+#: model but the first and the last (from and to rest, +4 s each). 60 m is about 5 s at the shipped missions'
+#: 11 m/s; legs between 10 and 60 m were not measured.
+MIN_LEG_M = 60.0
+
+
+def _merge_short_legs(idx: list[int], along_m: np.ndarray, keep: set[int], passes) -> list[int]:
+    """Drop waypoints that end legs shorter than :data:`MIN_LEG_M`, shortest leg first, wherever the mission
+    without them still ``passes`` (the conversion's whole proof, re-run on the waypoints left); the first and
+    last waypoints and those at ``keep`` (the via points) stay. ``along_m``: each dense curve point's distance
+    along the curve."""
+    idx, tried = list(idx), set()
+    while True:
+        gaps = [(along_m[b] - along_m[a], k) for k, (a, b) in enumerate(zip(idx[:-1], idx[1:]))
+                if along_m[b] - along_m[a] < MIN_LEG_M and (a, b) not in tried]
+        if not gaps:
+            return idx
+        _, k = min(gaps)
+        tried.add((idx[k], idx[k + 1]))
+        for drop in (k + 1, k) if k + 1 < len(idx) - 1 else (k,):
+            if 0 < drop < len(idx) - 1 and idx[drop] not in keep:
+                trial = idx[:drop] + idx[drop + 1:]
+                if passes(trial):
+                    idx = trial
+                    break
+
+
 def _split(idx: list[int], positions) -> list[int]:
     """Add the curve point midway between each given waypoint and its neighbours."""
     new = set(idx)
@@ -256,7 +290,9 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
         from .airspace import LocalAirspace, leg_breaches
 
         local = LocalAirspace.build(airspace, terrain)
-    for _ in range(200):
+    def judge(idx):
+        """The flight model's verdict on waypoints at ``idx``: the legs' figures, the waypoints turning too
+        sharply, the legs short of S_d or over the ceiling or band, the airspace breaches."""
         legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow, ground_grid_m,
                           follower if follow else None, speeds_mps)
         fig = evaluate(terrain, legs)
@@ -265,7 +301,13 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
         bad_leg = np.flatnonzero((fig.clearance_m < clearance_m) | (fig.max_alt_m > ceiling_amsl_m)
                                  | (fig.max_agl_m > band))
         breaches = [] if local is None else leg_breaches(terrain, legs, airspace, local)
+        return fig, bad_turn, bad_leg, breaches
+
+    for _ in range(200):
+        fig, bad_turn, bad_leg, breaches = judge(idx)
         if not bad_turn and bad_leg.size == 0 and not breaches:
+            idx = _merge_short_legs(idx, np.cumsum(np.r_[0.0, np.hypot(*np.diff(dense[:, :2], axis=0).T)]),
+                                    set(int(j) for j in joins), lambda k: not any(map(len, judge(k)[1:])))
             break
         new_idx = _split(idx, bad_turn) if bad_turn else list(idx)
         for br in breaches:
