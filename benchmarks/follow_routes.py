@@ -5,7 +5,8 @@ terrain height + S_d, flown in the AMSL frame: what a tool that "samples the ter
 Both are measured the same way: waypoints, mean excess altitude over S_d above the conservative terrain
 (quad maxima, sampled every 1/32 cell along the legs), the conservative minimum clearance of the flown legs
 (:func:`nica_mission.flight.legs.evaluate`, the check ``validate`` runs) and how many legs fall below S_d,
-the steepest climb gradient, and the seconds taken (route reading + planning + proof; DTM loading apart).
+the steepest climb gradient, and the seconds taken (route reading + planning + proof; DTM loading apart); for
+follow also the mission's items and its flight time (``validate``'s).
 
 Run from the repository root::
 
@@ -98,33 +99,34 @@ def run(frame: str, tolerances, repeat: int = 3):
 
 
 def _pick(f):
+    # (items and flight time: follow's own figures, from validate; the naive baseline has no mission items)
     return {k: (round(f[k], 3) if isinstance(f[k], float) else f[k])
-            for k in ("waypoints", "mean_excess_m", "min_clearance_m", "legs_below_clearance",
-                      "max_climb_gradient", "max_descent_gradient")}
+            for k in ("waypoints", "items", "flight_time_s", "mean_excess_m", "min_clearance_m",
+                      "legs_below_clearance", "max_climb_gradient", "max_descent_gradient") if k in f}
 
 
 def table(rows, frame) -> str:
     out = [f"frame {frame}; vehicle {SPEED:g} m/s, climb {CLIMB:g} m/s, descent {DESCENT:g} m/s "
            f"(gradient limits {CLIMB / SPEED:.3f} up, {DESCENT / SPEED:.3f} down)", "",
-           "| route (DTM, S_d) | method | waypoints | mean excess over S_d (m) | min clearance (m) | legs < S_d "
-           "| max climb grad. | seconds |",
-           "|---|---|---:|---:|---:|---:|---:|---:|"]
+           "| route (DTM, S_d) | method | waypoints | items | flight time (s) | mean excess over S_d (m) "
+           "| min clearance (m) | legs < S_d | max climb grad. | seconds |",
+           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         label = f"{r['route']} ({r['dtm'].split('.')[0]}, {r['clearance_m']:g} m, {r['length_km']} km)"
         n = r["naive"]
-        out.append(f"| {label} | naive (every cell at terrain + S_d) | {n['waypoints']} | {n['mean_excess_m']:.1f} "
+        out.append(f"| {label} | naive (every cell at terrain + S_d) | {n['waypoints']} | | | {n['mean_excess_m']:.1f} "
                    f"| {n['min_clearance_m']:.1f} | {n['legs_below_clearance']} | {n['max_climb_gradient']:.2f} "
                    f"| {n['seconds']:.3f} |")
         c = r["naive_conservative"]
-        out.append(f"| | naive, at the cell's quad max + S_d | {c['waypoints']} | {c['mean_excess_m']:.1f} "
+        out.append(f"| | naive, at the cell's quad max + S_d | {c['waypoints']} | | | {c['mean_excess_m']:.1f} "
                    f"| {c['min_clearance_m']:.1f} | {c['legs_below_clearance']} | {c['max_climb_gradient']:.2f} | |")
         f = r["ours_no_gradient_limit"]
         out.append(f"| | follow, no gradient limits, tolerance {f['tolerance_m']:g} m | {f['waypoints']} "
-                   f"| {f['mean_excess_m']:.1f} | {f['min_clearance_m']:.1f} | {f['legs_below_clearance']} "
-                   f"| {f['max_climb_gradient']:.2f} | {f['seconds']:.3f} |")
+                   f"| {f['items']} | {f['flight_time_s']:.1f} | {f['mean_excess_m']:.1f} | {f['min_clearance_m']:.1f} "
+                   f"| {f['legs_below_clearance']} | {f['max_climb_gradient']:.2f} | {f['seconds']:.3f} |")
         for tol, o in r["ours"].items():
             out.append(f"| | follow, tolerance {tol:g} m (floor {o['floor_mean_excess_m']:.1f}) | {o['waypoints']} "
-                       f"| {o['mean_excess_m']:.1f} | {o['min_clearance_m']:.1f} | {o['legs_below_clearance']} "
+                       f"| {o['items']} | {o['flight_time_s']:.1f} | {o['mean_excess_m']:.1f} | {o['min_clearance_m']:.1f} | {o['legs_below_clearance']} "
                        f"| {o['max_climb_gradient']:.3f} | {o['seconds']:.3f} |")
     return "\n".join(out)
 
