@@ -76,26 +76,40 @@ def run(frame: str, tolerances, repeat: int = 3):
         base = naive(route, terrain, clearance)
         naive_s = time.perf_counter() - t0
         cons = naive(route, terrain, clearance, conservative=True)
-        free = follow_route(read_route(route_path), terrain, clearance_m=clearance, frame=frame, speed_mps=SPEED,
-                            climb_rate_mps=1e3 * SPEED, descent_rate_mps=1e3 * SPEED, tolerance_m=tolerances[0])
+        free = _follow(follow_route, read_route(route_path), terrain, clearance_m=clearance, frame=frame,
+                       speed_mps=SPEED, climb_rate_mps=1e3 * SPEED, descent_rate_mps=1e3 * SPEED,
+                       tolerance_m=tolerances[0])
         row = {"route": name, "dtm": dtm, "clearance_m": clearance, "cell_m": round(terrain.cell_size_m, 1),
                "length_km": round(base["length_m"] / 1000, 2), "route_points": len(route),
                "naive": {**_pick(base), "seconds": round(naive_s, 3)}, "naive_conservative": _pick(cons),
-               "ours_no_gradient_limit": {**_pick(free.figures), "tolerance_m": tolerances[0],
-                                          "seconds": round(free.seconds, 3)}, "ours": {}}
+               "ours_no_gradient_limit": ({"fails": free} if isinstance(free, str) else
+                                          {**_pick(free.figures), "tolerance_m": tolerances[0],
+                                           "seconds": round(free.seconds, 3)}), "ours": {}}
         for tol in tolerances:
             best = None
             for _ in range(repeat):
                 t0 = time.perf_counter()
-                res = follow_route(read_route(route_path), terrain, clearance_m=clearance, frame=frame,
-                                   speed_mps=SPEED, climb_rate_mps=CLIMB, descent_rate_mps=DESCENT,
-                                   tolerance_m=tol)
+                res = _follow(follow_route, read_route(route_path), terrain, clearance_m=clearance, frame=frame,
+                              speed_mps=SPEED, climb_rate_mps=CLIMB, descent_rate_mps=DESCENT, tolerance_m=tol)
                 dt = time.perf_counter() - t0
                 best = dt if best is None else min(best, dt)
+            if isinstance(res, str):
+                row["ours"][tol] = {"fails": res}
+                continue
             row["ours"][tol] = {**_pick(res.figures), "floor_mean_excess_m": res.figures["floor_mean_excess_m"],
                                 "seconds": round(best, 3)}
         rows.append(row)
     return rows
+
+
+def _follow(follow_route, *args, **kw):
+    """follow's result, or the one line it refused the route with (a failure is a figure too)."""
+    from nica_mission.errors import NicaError
+
+    try:
+        return follow_route(*args, **kw)
+    except NicaError as exc:
+        return str(exc)
 
 
 def _pick(f):
@@ -121,10 +135,17 @@ def table(rows, frame) -> str:
         out.append(f"| | naive, at the cell's quad max + S_d | {c['waypoints']} | | | {c['mean_excess_m']:.1f} "
                    f"| {c['min_clearance_m']:.1f} | {c['legs_below_clearance']} | {c['max_climb_gradient']:.2f} | |")
         f = r["ours_no_gradient_limit"]
-        out.append(f"| | follow, no gradient limits, tolerance {f['tolerance_m']:g} m | {f['waypoints']} "
-                   f"| {f['items']} | {f['flight_time_s']:.1f} | {f['mean_excess_m']:.1f} | {f['min_clearance_m']:.1f} "
-                   f"| {f['legs_below_clearance']} | {f['max_climb_gradient']:.2f} | {f['seconds']:.3f} |")
+        if "fails" in f:
+            out.append(f"| | follow, no gradient limits: fails: {f['fails'][:300]} | | | | | | | | |")
+        else:
+            out.append(f"| | follow, no gradient limits, tolerance {f['tolerance_m']:g} m | {f['waypoints']} "
+                       f"| {f['items']} | {f['flight_time_s']:.1f} | {f['mean_excess_m']:.1f} "
+                       f"| {f['min_clearance_m']:.1f} | {f['legs_below_clearance']} | {f['max_climb_gradient']:.2f} "
+                       f"| {f['seconds']:.3f} |")
         for tol, o in r["ours"].items():
+            if "fails" in o:
+                out.append(f"| | follow, tolerance {tol:g} m: fails: {o['fails'][:300]} | | | | | | | | |")
+                continue
             out.append(f"| | follow, tolerance {tol:g} m (floor {o['floor_mean_excess_m']:.1f}) | {o['waypoints']} "
                        f"| {o['items']} | {o['flight_time_s']:.1f} | {o['mean_excess_m']:.1f} | {o['min_clearance_m']:.1f} | {o['legs_below_clearance']} "
                        f"| {o['max_climb_gradient']:.3f} | {o['seconds']:.3f} |")
