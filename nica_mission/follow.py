@@ -53,10 +53,23 @@ Method
    over the candidate ends). The end value is the lowest the slope interval allows (least excess), rounded
    up to the millimetre the item stores. The tolerance is the knob between the two objectives: the mean
    excess stays within the floor + tolerance, and the greedy takes the fewest waypoints it finds within it.
-5. **Proof.** The emitted mission goes through :func:`nica_mission.flight.validate` with the route's limits
-   and gradients checked: the items flown by the flight model, every leg's exact clearance over the
-   conservative terrain, the ceiling and the flown gradients. Any failure raises
-   :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
+5. **Lift and proof.** The emitted legs are judged by the flight model as ``validate`` and the planner's
+   conversion judge them (:func:`nica_mission.flight.legs.evaluate` of :meth:`~nica_mission.flight.legs.Legs.
+   chain`): each leg's exact clearance over the conservative terrain and its highest altitude, flown in the
+   frame (terrain frame: over the ground the vehicle holds, an ArduCopter below its target by its terrain
+   offset's lag and above it by the overshoot, bounded per stretch of the emitted legs from the state each is
+   entered with and at the pace their AGL ramps set). The requirements of step 2 are exact for straight legs;
+   for ArduCopter's terrain following they take the lag of the route's nodes flown as one chain, which the
+   emitted legs do not share (their stretches, entry states and speeds differ), so a leg may still fall
+   short. Such a leg is *lifted*: R over the nodes it spans is raised to the altitude it flew there plus its
+   deficit (and 1 cm), and steps 3-4 run again (P ramps the lift in and out within the gradients, as
+   ``build_waypoints``' ``_lift`` ramps a lifted curve within the turn limit); a terrain-following leg over
+   the ceiling (the overshoot) has the terrain the walk sees under it raised by its excess instead. Lifting
+   only raises R, so the emitted legs rise where they fell short, round after round, until none does
+   (measured: at most 2 rounds on the shipped routes). Then the emitted mission goes through
+   :func:`nica_mission.flight.validate` with the route's limits and gradients checked: the items flown by
+   the flight model, every leg's exact clearance over the conservative terrain, the ceiling and the flown
+   gradients. Any failure raises :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
 
 Terrain frame caveats: its clearance holds over the terrain model the vehicle flies (assumed to be this DTM,
 bilinear); ArduPilot's terrain database (100 m grid by default) smooths a finer DTM. Keeping the flown slopes
@@ -90,14 +103,12 @@ _SAFETY_M = 0.001           # added to every requirement: float round-off never 
 #: sit on the 1e-7 degree grid, up to ~1 cm off the line a leg through them flies, where the held ground (slopes
 #: below 5 between 100 m grid points) differs
 _GRID_SLACK_M = 0.05
-# The terrain offset's lag is bounded per stretch of the flown legs (flight/legs.py terrain_lag_m): on the
-# route's node chain the stretches fall elsewhere than on the legs the proof flies, and the legs' AGL ramps
-# change the S-curve's speed, so the lag a node needs is taken with this much more (relative, and metres).
-# With the transient terms (flight/legs.py _entry_transient_m: from the state each stretch is entered with,
-# which the node chain and the emitted legs do not share) (0.25, 0.5) left franconia_to_washington's
-# terrain-frame mission up to 4.1 m short of its own proof; (0.5, 1.0) passes the shipped routes (measured,
-# not derived: tests/test_follow_routes.py)
-_LAG_SLACK = (0.5, 1.0)
+#: a leg of the emitted mission short of S_d (over the ceiling) is lifted (lowered) by its shortfall and this,
+#: as the planner's conversion does (mission.py build_waypoints): float round-off never leaves it just short
+_LIFT_MARGIN_M = 0.01
+#: rounds of step 5 before giving up (each lifts by the whole shortfall it measures, so few are needed:
+#: measured, the shipped routes and the tests' need at most 2)
+_MAX_LIFTS = 12
 _CLIMB_ROUNDING_M = 0.001   # item altitudes are rounded up to the mm: a leg may climb that much more
 _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs the chords legs are checked on
 _CEILING_SLACK_M = 0.01
@@ -183,42 +194,78 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         required = np.maximum(required, _route_floor(route, nodes, ground) + _SAFETY_M)
 
     g_up_plan, g_down_plan = g_up * (1 - _GRADIENT_MARGIN), g_down * (1 - _GRADIENT_MARGIN)
-    lower = slope_limited_lower(nodes.s, required, g_up_plan, g_down_plan, climb_slack_m=_CLIMB_ROUNDING_M)
     c_eff = ceiling - _CEILING_SLACK_M
-    if frame != "terrain" and lower.max() > c_eff:
-        k = int(np.argmax(lower))
-        raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
-                           f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
-    lo = lower - base
-    hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
-    idx, ell = _breakpoints(nodes, _Legs(nodes, terrain, grid_m), lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
-                            terrain_frame=frame == "terrain", top=walk_top if frame == "terrain" else None,
-                            ceiling=c_eff, where=where, clearance_m=clearance_m)
-    if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
-        raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
-                        "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
-
-    amsl = ell + base[idx]
-    wps = tuple(Waypoint(float(nodes.lat[i]), float(nodes.lon[i]), float(a), float(a - ground[i]))
-                for i, a in zip(idx, amsl))
-    if frame == "terrain":
-        wps = tuple(replace(w, alt_agl_m=float(e)) for w, e in zip(wps, ell))
-    home = (float(nodes.lat[0]), float(nodes.lon[0]), round(float(ground[0]), 3))
-    landing = (float(nodes.lat[-1]), float(nodes.lon[-1]), float(ground[-1]))
-    mission = items_from_waypoints(list(wps), frame=frame, autopilot=autopilot, vehicle_type=vehicle_type,
-                                   home=home, landing=landing, cruise_speed_mps=speed_mps, name=name)
-    mission = _takeoff_and_land(mission, takeoff=takeoff, land=land)
-    if getattr(route, "mission", None) is not None:
-        mission = carry_commands(mission, route, nodes, idx, speed_mps=speed_mps, climb_rate_mps=climb_rate_mps,
-                                 descent_rate_mps=descent_rate_mps, takeoff=takeoff)
+    chords = _Legs(nodes, terrain, grid_m)
+    follower = terrain_follower(autopilot, vehicle_type) if frame == "terrain" else None
+    # Step 5: what the emitted legs fell short of, lifted (AMSL floor over the nodes of a short leg; the
+    # terrain under a leg over the ceiling raised by its excess), and the rounds it took.
+    lifted = np.full(len(nodes.s), -np.inf)
+    top_raise = np.zeros(len(nodes.s))
+    for lifts in range(_MAX_LIFTS + 1):
+        need = np.maximum(required, lifted)
+        lower = slope_limited_lower(nodes.s, need, g_up_plan, g_down_plan, climb_slack_m=_CLIMB_ROUNDING_M)
+        if frame != "terrain" and lower.max() > c_eff:
+            k = int(np.argmax(lower))
+            raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
+                               f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
+        lo = lower - base
+        hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
+        idx, ell = _breakpoints(nodes, chords, lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
+                                terrain_frame=frame == "terrain",
+                                top=walk_top + top_raise if frame == "terrain" else None,
+                                ceiling=c_eff, where=where, clearance_m=clearance_m)
+        if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
+            raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
+                            "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
+        amsl = ell + base[idx]
+        wps = tuple(Waypoint(float(nodes.lat[i]), float(nodes.lon[i]), float(a), float(a - ground[i]))
+                    for i, a in zip(idx, amsl))
+        if frame == "terrain":
+            wps = tuple(replace(w, alt_agl_m=float(e)) for w, e in zip(wps, ell))
+        home = (float(nodes.lat[0]), float(nodes.lon[0]), round(float(ground[0]), 3))
+        landing = (float(nodes.lat[-1]), float(nodes.lon[-1]), float(ground[-1]))
+        mission = items_from_waypoints(list(wps), frame=frame, autopilot=autopilot, vehicle_type=vehicle_type,
+                                       home=home, landing=landing, cruise_speed_mps=speed_mps, name=name)
+        mission = _takeoff_and_land(mission, takeoff=takeoff, land=land)
+        if getattr(route, "mission", None) is not None:
+            mission = carry_commands(mission, route, nodes, idx, speed_mps=speed_mps,
+                                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
+                                     takeoff=takeoff)
+        # The emitted legs judged by the flight model, as validate and the planner's conversion judge them
+        # (validate fixes the speeds at the limits': carried DO_CHANGE_SPEEDs do not change them); a leg short
+        # of S_d is lifted by its deficit and one over the ceiling (terrain frame: the offset's overshoot)
+        # lowered by its excess, over the nodes it spans, and the walk placed again, until none is.
+        fig = fl.evaluate(terrain, fl.Legs.chain(nodes.lat[idx], nodes.lon[idx], amsl, ell if frame == "terrain"
+                                                 else amsl - ground[idx], frame == "terrain", grid_m, follower,
+                                                 (speed_mps, climb_rate_mps, descent_rate_mps)))
+        short = np.flatnonzero(fig.clearance_m < clearance_m)
+        over = np.flatnonzero(fig.max_alt_m > c_eff) if frame == "terrain" else np.zeros(0, np.int64)
+        if not short.size and not over.size or not np.all(np.isfinite(fig.clearance_m[short])):
+            break   # (a leg off the DTM: the proof names it)
+        if lifts == _MAX_LIFTS:
+            k = int(short[0] if short.size else over[0])
+            raise MissionError(
+                f"{source}: the leg {where.at(int(idx[k]))} is still {clearance_m - fig.clearance_m[k]:.2f} m "
+                f"short of the clearance {clearance_m:g} m after {lifts} lifts" if short.size else
+                f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling {ceiling:g} m AMSL "
+                f"{where.at(int(idx[k]))}: the terrain offset's overshoot takes the leg there "
+                f"{fig.max_alt_m[k] - ceiling:.1f} m over it")
+        flown_now = _flown_at_nodes(idx, amsl, ell, base if grid_m else ground, frame)
+        for k in short:
+            a, b = idx[k], idx[k + 1]
+            lifted[a:b + 1] = np.maximum(lifted[a:b + 1],
+                                         flown_now[a:b + 1] + clearance_m - fig.clearance_m[k] + _LIFT_MARGIN_M)
+        for k in over:
+            top_raise[idx[k]:idx[k + 1] + 1] += fig.max_alt_m[k] - c_eff + _LIFT_MARGIN_M
 
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
                     vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source)
+    required = need
     flown = _flown_at_nodes(idx, amsl, ell, base if grid_m else ground, frame)
     floor_excess = excess_along(terrain, nodes.lat, nodes.lon, lower, lower - ground, "amsl",
                                 clearance_m)["mean_excess_m"]
-    figures.update(floor_mean_excess_m=round(floor_excess, 2), route_points=len(nodes.vertex_index),
+    figures.update(floor_mean_excess_m=round(floor_excess, 2), lifts=lifts, route_points=len(nodes.vertex_index),
                    nodes=len(nodes.s), tolerance_m=tolerance_m, climb_gradient_limit=round(g_up, 4),
                    descent_gradient_limit=round(g_down, 4), frame=frame, autopilot=autopilot,
                    items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m)
@@ -409,7 +456,9 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
     held ground by its terrain offset's lag (:func:`fl.terrain_lag_m`), the route's nodes flown as one chain
     at the cruise speed (the fastest the S-curve flies: the most the terrain can rise under it per second),
     and the highest held ground is raised by its overshoot over falling terrain
-    (:func:`fl.terrain_offset_bounds_m`), with the same slack."""
+    (:func:`fl.terrain_offset_bounds_m`). That is a first estimate, not a bound for the emitted legs: their
+    lag is bounded per stretch of *their* held ground, entered in *their* state and paced by their AGL ramps;
+    step 5 (:func:`follow_route`) lifts what those add."""
     qmin = _quad_min_grid(terrain)
     interval = n.seg_k < n.seg_n  # the interval from this segment node to the next
     k = np.flatnonzero(interval)
@@ -426,20 +475,9 @@ def _terrain_frame_agl(terrain: Terrain, n: _Nodes, ground: np.ndarray, clearanc
         fig_legs = fl.Legs(n.lat[a], n.lon[a], zero, n.lat[b], n.lon[b], zero, np.ones(k.size, bool), grid_m,
                            follower, None if speeds_mps is None else np.tile(speeds_mps, (k.size, 1)))
         fig = fl.evaluate(terrain, fig_legs)
-        # The proof subtracts, on each piece of a leg (one DTM quad and grid cell), the largest lag over it:
-        # an interval takes the largest lag within a cell and a half of it along the route, and the slack.
-        from scipy.ndimage import maximum_filter1d
-
-        step = float(np.median(fl.horizontal_lengths_m(terrain, fig_legs))) if k.size else 1.0
-        width = 2 * int(math.ceil(1.5 * max(terrain.cell_size_m, grid_m) / max(step, 1e-3))) + 1
-
-        def slack(bound):
-            near = maximum_filter1d(bound, size=width, mode="nearest")
-            return (near - bound) + np.where(near > 0, _LAG_SLACK[0] * near + _LAG_SLACK[1], 0.0)
-
-        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M - slack(fig.lag_m), np.nan)
+        t_low = np.where(np.isfinite(fig.min_alt_m), fig.min_alt_m - _GRID_SLACK_M, np.nan)
         # the same for the overshoot over falling terrain, which the ceiling is proven at
-        t_high = fig.max_alt_m + _GRID_SLACK_M + slack(fig.overshoot_m)
+        t_high = fig.max_alt_m + _GRID_SLACK_M
     else:
         g0, g1 = ground[a], ground[b]
         # Bilinear terrain changes by at most the quad relief per cell in each axis along the interval.
@@ -525,6 +563,7 @@ class _Legs:
         self.n, self.terrain, self.geod = n, terrain, _geod()
         self.ground_grid_m = ground_grid_m
         self.half_cell_m = 0.5 * terrain.cell_size_m
+        self._slopes: dict[tuple[int, int], tuple[float, float, float]] = {}   # step 5 places the walk again
 
     def chord_m(self, a: int, js) -> np.ndarray:
         """The shorter of the ellipsoid and local-frame (UTM) distances: ``validate`` measures the latter."""
@@ -535,12 +574,16 @@ class _Legs:
     def terrain_slopes(self, a: int, b: int):
         """Slopes of the bilinear terrain along a leg as the flight model differences them (every half cell,
         :func:`nica_mission.flight.legs.steepest_rise_fall_m`): ``(min, max, horizontal length)``."""
+        got = self._slopes.get((a, b))
+        if got is not None:   # the terrain's alone: the same for every placement of the walk
+            return got
         n = self.n
         legs = fl.Legs(*(np.array([x]) for x in (n.lat[a], n.lon[a], 0.0, n.lat[b], n.lon[b], 0.0, True)),
                        self.ground_grid_m)
         h = fl.horizontal_lengths_m(self.terrain, legs)
         rise, fall = fl.steepest_rise_fall_m(self.terrain, legs, h)
-        return float(-fall[0] / h[0]), float(rise[0] / h[0]), float(h[0])
+        got = self._slopes[(a, b)] = float(-fall[0] / h[0]), float(rise[0] / h[0]), float(h[0])
+        return got
 
 
 def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, *, terrain_frame, top, ceiling,
