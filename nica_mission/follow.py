@@ -224,8 +224,14 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
             wps = tuple(replace(w, alt_agl_m=float(e)) for w, e in zip(wps, ell))
         home = (float(nodes.lat[0]), float(nodes.lon[0]), round(float(ground[0]), 3))
         landing = (float(nodes.lat[-1]), float(nodes.lon[-1]), float(ground[-1]))
+        # (with the speeds the proof assumed, as the planner's missions: DO_CHANGE_SPEED before the takeoff;
+        # without them the vehicle flies its parameters' defaults, and an ArduCopter's terrain offset lags
+        # at another pace than the one proven)
         mission = items_from_waypoints(list(wps), frame=frame, autopilot=autopilot, vehicle_type=vehicle_type,
-                                       home=home, landing=landing, cruise_speed_mps=speed_mps, name=name)
+                                       home=home, landing=landing, cruise_speed_mps=speed_mps,
+                                       climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
+                                       hover_speed_mps=speed_mps if vehicle_type == "multirotor" else 5.0,
+                                       name=name)
         mission = _takeoff_and_land(mission, takeoff=takeoff, land=land)
         if getattr(route, "mission", None) is not None:
             mission = carry_commands(mission, route, nodes, idx, speed_mps=speed_mps,
@@ -765,7 +771,9 @@ def carry_commands(mission: Mission, route, nodes: _Nodes, idx, *, speed_mps: fl
         after.setdefault(cur, []).append(it)
 
     items = list(mission.items)
-    first = 1 if mission.has_home_item else 0
+    # the first positioned item (after the home item and the speed items): the takeoff, or the first waypoint
+    first = next(k for k, it in enumerate(items) if it.command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT)
+                 and (k > 0 or not mission.has_home_item))
     wp_items = items[first:first + len(idx)]
     tail = items[first + len(idx):]
     out = items[:first]

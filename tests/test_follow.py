@@ -220,6 +220,11 @@ def test_cli_json_items_and_flags(tmp_path, capsys):
         assert key in s
     doc = json.loads(out.read_text())
     items = doc["mission"]["items"]
+    # the speeds the proof assumed (the defaults, 15 m/s, climb 5, descent 3), set before the takeoff as the
+    # planner's missions set them: the vehicle flies what was proven, not its parameters' defaults
+    speeds = [(it["params"][0], it["params"][1]) for it in items if it["command"] == 178]
+    assert speeds == [(1, 15.0), (2, 5.0), (3, 3.0)] and [it["command"] for it in items[:4]] == [178] * 3 + [22]
+    items = [it for it in items if it["command"] != 178]
     assert items[0]["command"] == 22 and items[-1]["command"] == 21 and {it["frame"] for it in items} == {3}
     assert len(items) == s["waypoints"] + 1
     # relative altitudes are above the planned home (the route's start on the ground)
@@ -227,7 +232,7 @@ def test_cli_json_items_and_flags(tmp_path, capsys):
 
     code, stdout, _ = _run(capsys, wash, "--dtm", WM, "--clearance", 100, "-o", out, "--json", "--no-takeoff",
                            "--no-land")
-    items = json.loads(out.read_text())["mission"]["items"]
+    items = [it for it in json.loads(out.read_text())["mission"]["items"] if it["command"] != 178]
     assert code == 0 and {it["command"] for it in items} == {16} and len(items) == json.loads(stdout)["waypoints"]
 
     code, stdout, _ = _run(capsys, wash, "--dtm", WM, "--clearance", 100, "-o", out)
