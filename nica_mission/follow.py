@@ -183,7 +183,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
             raise TerrainError(f"{source}: the vehicle's terrain grid ({grid_m:g} m) around the route leaves the "
                                f"DTM {terrain.path or '(in memory)'} {where.at(int(np.argmax(bad)))}")
         required, base = held + need, held
-        walk_top = np.maximum(walk_top, held_top)
+        # (the ceiling is over what the vehicle flies, the held ground + AGL + the overshoot, not the DTM's
+        # quads: the highest held ground beside each node is the walk's estimate; step 5 proves the legs)
+        walk_top = held_top
     elif frame == "terrain":
         required = ground + _terrain_frame_agl(terrain, nodes, ground, clearance_m)
         base = ground
@@ -197,6 +199,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     c_eff = ceiling - _CEILING_SLACK_M
     chords = _Legs(nodes, terrain, grid_m)
     follower = terrain_follower(autopilot, vehicle_type) if frame == "terrain" else None
+    speeds = (speed_mps, climb_rate_mps, descent_rate_mps)
     # Step 5: what the emitted legs fell short of, lifted (AMSL floor over the nodes of a short leg; the
     # terrain under a leg over the ceiling raised by its excess), and the rounds it took.
     lifted = np.full(len(nodes.s), -np.inf)
@@ -237,13 +240,16 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
             mission = carry_commands(mission, route, nodes, idx, speed_mps=speed_mps,
                                      climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
                                      takeoff=takeoff)
-        # The emitted legs judged by the flight model, as validate and the planner's conversion judge them
-        # (validate fixes the speeds at the limits': carried DO_CHANGE_SPEEDs do not change them); a leg short
-        # of S_d is lifted by its deficit and one over the ceiling (terrain frame: the offset's overshoot)
-        # lowered by its excess, over the nodes it spans, and the walk placed again, until none is.
-        fig = fl.evaluate(terrain, fl.Legs.chain(nodes.lat[idx], nodes.lon[idx], amsl, ell if frame == "terrain"
-                                                 else amsl - ground[idx], frame == "terrain", grid_m, follower,
-                                                 (speed_mps, climb_rate_mps, descent_rate_mps)))
+        # The emitted legs (decoded from the items) judged by the flight model, as validate and the planner's
+        # conversion judge them (validate fixes the speeds at the limits': carried DO_CHANGE_SPEEDs do not
+        # change them); a leg short of S_d is lifted by its deficit and one over the ceiling (terrain frame:
+        # the offset's overshoot) lowered by its excess, over the nodes it spans, and the walk placed again,
+        # until none is.
+        emitted = mission_waypoints(mission, terrain)
+        if len(emitted[0]) != len(idx):   # (one positioned item per waypoint, always: else the proof says why)
+            fig = None
+            break
+        fig = fl.evaluate(terrain, fl.Legs.chain(*emitted[:4], frame == "terrain", grid_m, follower, speeds))
         short = np.flatnonzero(fig.clearance_m < clearance_m)
         over = np.flatnonzero(fig.max_alt_m > c_eff) if frame == "terrain" else np.zeros(0, np.int64)
         if not short.size and not over.size or not np.all(np.isfinite(fig.clearance_m[short])):
@@ -266,7 +272,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
 
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
-                    vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source)
+                    vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source, emitted=(emitted, fig))
     required = need
     flown = _flown_at_nodes(idx, amsl, ell, base if grid_m else ground, frame)
     floor_excess = excess_along(terrain, nodes.lat, nodes.lon, lower, lower - ground, "amsl",
@@ -850,9 +856,10 @@ def _source_seq(mission: Mission, seq: int) -> int:
 
 def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float, speed_mps: float,
           climb_rate_mps: float, descent_rate_mps: float, ceiling_amsl_m: float | None, vehicle_type: str,
-          starts_in_flight: bool = False, source: str = "the route") -> dict:
+          starts_in_flight: bool = False, source: str = "the route", emitted=None) -> dict:
     """The emitted mission through the one gate (:func:`nica_mission.flight.validate`, gradients checked at
-    the route's rates); its figures, or :class:`MissionError` naming the failure."""
+    the route's rates); its figures, or :class:`MissionError` naming the failure. ``emitted``: its
+    :func:`mission_waypoints` and their :func:`~nica_mission.flight.legs.evaluate`, when already at hand."""
     limits = Limits(clearance_m=clearance_m, ceiling_amsl_m=ceiling_amsl_m, climb_rate_mps=climb_rate_mps,
                     descent_rate_mps=descent_rate_mps, speed_mps=speed_mps, vehicle_type=vehicle_type,
                     check_gradients=True)
@@ -883,13 +890,13 @@ def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float,
         raise MissionError("the built mission fails its own proof (" + "; ".join(v.describe() for v in
                                                                                 report.violations[:3])
                            + "): nothing written; please report this as a bug")
-    lat, lon, amsl, agl, decoded = mission_waypoints(mission, terrain)
+    (lat, lon, amsl, agl, decoded), evaluated = emitted or (mission_waypoints(mission, terrain), None)
     if decoded != frame:
         raise MissionError(f"the mission flies in the {decoded} frame, not {frame}")
     fig = leg_figures(terrain, lat, lon, amsl, agl, frame, clearance_m,
                       ground_grid_m=_ground_grid_m(mission.autopilot) if frame == "terrain" else None,
                       follower=terrain_follower(mission.autopilot, vehicle_type) if frame == "terrain" else None,
-                      speeds_mps=(speed_mps, climb_rate_mps, descent_rate_mps))
+                      speeds_mps=(speed_mps, climb_rate_mps, descent_rate_mps), evaluated=evaluated)
     fig["min_clearance_m"] = float(report.min_clearance_m)
     fig["flight_time_s"] = None if report.flight_time_s is None else round(report.flight_time_s, 1)
     return fig
@@ -897,13 +904,14 @@ def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float,
 
 def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: float, *,
                 sample_cells: float = EXCESS_SAMPLE_CELLS, ground_grid_m: float | None = None, follower=None,
-                speeds_mps=None) -> dict:
+                speeds_mps=None, evaluated=None) -> dict:
     """Figures of any waypoint sequence flown in ``frame`` over ``terrain`` (also used for baselines), all from
-    the flight model: the exact clearance of each leg (:func:`nica_mission.flight.legs.evaluate`), the mean
-    and extreme excess over S_d of the sampled flown path, and each leg's steepest climb and descent
-    (``follower``, ``speeds_mps``: an ArduCopter's terrain-frame legs at the altitude it holds, :class:`fl.Legs`)."""
+    the flight model: the exact clearance of each leg (:func:`nica_mission.flight.legs.evaluate`; ``evaluated``:
+    its result for these legs, when at hand), the mean and extreme excess over S_d of the sampled flown path,
+    and each leg's steepest climb and descent (``follower``, ``speeds_mps``: an ArduCopter's terrain-frame legs
+    at the altitude it holds, :class:`fl.Legs`)."""
     legs = fl.Legs.chain(lat, lon, amsl, agl, frame == "terrain", ground_grid_m, follower, speeds_mps)
-    fig = fl.evaluate(terrain, legs)
+    fig = fl.evaluate(terrain, legs) if evaluated is None else evaluated
     ex = excess_along(terrain, lat, lon, amsl, agl, frame, clearance_m, sample_cells=sample_cells,
                       ground_grid_m=ground_grid_m, follower=follower, speeds_mps=speeds_mps)
     dist = ex.pop("dist")
