@@ -261,3 +261,21 @@ def test_naive_method_fails_the_resampler(tmp_path):
     write_mission(out, mission)
     problems, fig = resample_check(out, dtm, clearance_m=100.0, climb_gradient=10.0, descent_gradient=10.0)
     assert fig["min_margin_m"] < 100.0 and any("above the terrain" in p for p in problems)
+
+
+def test_terrain_frame_ceiling_is_over_the_ground_flown(tmp_path):
+    """tochal_ridge in the terrain frame under a 4,350 m ceiling: the mission flies at most ~4,250 m (the held
+    grid + AGL + the offset's overshoot), which the DTM's 30-arc-second quads overstated by ~330 m (follow
+    refused ceilings below 4,580 m); every referee passes, the offset referee's overshoot within its step
+    tolerance of the bound the ceiling is proven at."""
+    from nica_mission.formats.route import read_route
+    from nica_mission.terrain import open_terrain
+
+    dtm = os.path.join(DTM, "north_tehran_globe30s.tif")
+    route = read_route(os.path.join(ROUTES, "tochal_ridge.kml"))
+    terrain = open_terrain(dtm, center_latlon=(float(route.lat_deg[0]), float(route.lon_deg[0])))
+    res = follow_route(route, terrain, clearance_m=300.0, frame="terrain", speed_mps=SPEED, climb_rate_mps=CLIMB,
+                       descent_rate_mps=DESCENT, ceiling_amsl_m=4350.0)
+    assert res.figures["max_alt_amsl_m"] <= 4350.0 and res.figures["min_clearance_m"] >= 300.0
+    row = _all_referees(tmp_path, res, terrain, dtm, 300.0, (SPEED, CLIMB, DESCENT), ceiling=4350.0)
+    assert row["referee_max_overshoot_m"] > 1.0   # the overshoot is there, and bounded
