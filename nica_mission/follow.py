@@ -64,9 +64,12 @@ Method
    short. Such a leg is *lifted*: R over the nodes it spans is raised to the altitude it flew there plus its
    deficit (and 1 cm), and steps 3-4 run again (P ramps the lift in and out within the gradients, as
    ``build_waypoints``' ``_lift`` ramps a lifted curve within the turn limit); a terrain-following leg over
-   the ceiling (the overshoot) has the terrain the walk sees under it raised by its excess instead. Lifting
-   only raises R, so the emitted legs rise where they fell short, round after round, until none does
-   (measured: at most 2 rounds on the shipped routes). Then the emitted mission goes through
+   the ceiling (the overshoot) has the terrain the walk sees under it raised by its excess instead. R only
+   rises, and where a leg fell short the next profile is at least what it flew plus its deficit; rounds
+   repeat until no emitted leg falls short (measured: at most 2 rounds on the shipped routes, 4 over 40
+   random ones; :data:`_MAX_LIFTS` bounds them). The mission sets the speeds all this assumed
+   (DO_CHANGE_SPEED before the takeoff, as the planner's missions do), so the vehicle flies the pace the
+   lag was proven at, not its parameters' defaults. Then the emitted mission goes through
    :func:`nica_mission.flight.validate` with the route's limits and gradients checked: the items flown by
    the flight model, every leg's exact clearance over the conservative terrain, the ceiling and the flown
    gradients. Any failure raises :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
@@ -107,7 +110,7 @@ _GRID_SLACK_M = 0.05
 #: as the planner's conversion does (mission.py build_waypoints): float round-off never leaves it just short
 _LIFT_MARGIN_M = 0.01
 #: rounds of step 5 before giving up (each lifts by the whole shortfall it measures, so few are needed:
-#: measured, the shipped routes and the tests' need at most 2)
+#: measured, at most 2 on the shipped routes and 4 over 40 random short ones)
 _MAX_LIFTS = 12
 _CLIMB_ROUNDING_M = 0.001   # item altitudes are rounded up to the mm: a leg may climb that much more
 _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs the chords legs are checked on
