@@ -66,8 +66,9 @@ Method
    ``build_waypoints``' ``_lift`` ramps a lifted curve within the turn limit); a terrain-following leg over
    the ceiling (the overshoot) has the terrain the walk sees under it raised by its excess instead. R only
    rises, and where a leg fell short the next profile is at least what it flew plus its deficit; rounds
-   repeat until no emitted leg falls short (measured: at most 2 rounds on the shipped routes, 4 over 40
-   random ones; :data:`_MAX_LIFTS` bounds them). The mission sets the speeds all this assumed
+   repeat until no emitted leg falls short (measured: at most 2 rounds on the shipped routes at 15 m/s,
+   climb 5, descent 3; 5 on franconia_to_washington without gradient limits; 4 over 40 random short
+   routes; :data:`_MAX_LIFTS` bounds them). The mission sets the speeds all this assumed
    (DO_CHANGE_SPEED before the takeoff, as the planner's missions do), so the vehicle flies the pace the
    lag was proven at, not its parameters' defaults. Then the emitted mission goes through
    :func:`nica_mission.flight.validate` with the route's limits and gradients checked: the items flown by
@@ -110,7 +111,7 @@ _GRID_SLACK_M = 0.05
 #: as the planner's conversion does (mission.py build_waypoints): float round-off never leaves it just short
 _LIFT_MARGIN_M = 0.01
 #: rounds of step 5 before giving up (each lifts by the whole shortfall it measures, so few are needed:
-#: measured, at most 2 on the shipped routes and 4 over 40 random short ones)
+#: measured, at most 2 on the shipped routes, 5 on franconia_to_washington without gradient limits)
 _MAX_LIFTS = 12
 _CLIMB_ROUNDING_M = 0.001   # item altitudes are rounded up to the mm: a leg may climb that much more
 _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs the chords legs are checked on
