@@ -188,6 +188,21 @@ def test_terrain_following_lag_is_lifted_on_the_emitted_legs(tmp_path):
     assert row["referee_samples"] > 500 and row["referee_max_lag_m"] > 5.0   # the lag is there to be lifted for
 
 
+def test_a_leg_still_short_after_the_lifts_allowed_is_refused_in_one_line(monkeypatch):
+    """With no lifting round allowed, the cut's short leg is named (where, by how much), not emitted."""
+    import nica_mission.follow as follow_module
+    from nica_mission.errors import MissionError
+    from nica_mission.formats.route import make_route
+    from nica_mission.terrain import open_terrain
+
+    monkeypatch.setattr(follow_module, "_MAX_LIFTS", 0)
+    with pytest.raises(MissionError, match=r"^cut: the leg at [0-9.]+ km along the route \(44\.1[0-9]+, -71\.[0-9]+\) "
+                                           r"is still [0-9.]+ m short of the clearance 100 m after 0 lifts$"):
+        follow_route(make_route(CUT, alt_ref=None, source="cut"), open_terrain(os.path.join(DTM, "n44w072_srtm3.tif")),
+                     clearance_m=100.0, frame="terrain", speed_mps=SPEED, climb_rate_mps=1e3 * SPEED,
+                     descent_rate_mps=1e3 * SPEED)
+
+
 def _open_terrain(name, _cache={}):
     from nica_mission.terrain import open_terrain
 
