@@ -782,21 +782,50 @@ def _lag_profile(terrain: Terrain, legs: Legs):
         peak = np.where(ahead, np.maximum(peak, np.r_[peak[1:], 0.0]), peak)
         steady = np.maximum(steady, _held(peak, lasts, start_s, dt, first_of_group))
         # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
-        # largest), carried along the group; solved by iterating the chain (vectorised over every stretch,
-        # until nothing changes: at most one pass per stretch of the longest carry).
-        end = steady.copy()
-        for _ in range(end.size):
-            entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
-            new = np.maximum(steady, f.relaxed_m(entered, rate, dt, limit_s))
-            if np.all(new <= end + 1e-6):
-                break
-            end = new
+        # largest), carried along the group (:func:`_carried_m`)
+        end = _carried_m(f, steady, rate, dt, limit_s, first_of_group)
         entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
         lag = np.maximum(steady, entered)
         # (the sqrt law's linear tail never quite closes: below a millimetre the lag has)
         bounds.append(np.r_[np.where(same & (lag > LAG_CLOSED_M), lag + f.tracking_m, 0.0),
                             0.0])
     return k, first, count, tuple(bounds)
+
+
+def _changed(new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """Where ``new`` differs from ``old`` in any bit (NaN equal to the same NaN, 0.0 not to -0.0)."""
+    return new.view(np.int64) != old.view(np.int64)
+
+
+def _carried_m(f: TerrainFollower, steady, rate, dt, limit_s, first_of_group) -> np.ndarray:
+    """The lag at each stretch's end: the larger of its ``steady`` lag and what the lag it was entered with (0
+    at a group's first stretch, else the end of the stretch before) relaxes to over it
+    (:meth:`TerrainFollower.relaxed_m`), carried along each group.
+
+    Solved by iterating the chain, vectorised over the stretches (Jacobi: each pass takes every stretch's
+    entered lag from the previous pass, from the steady lags), until no end grows by more than 1e-6 m: at
+    most one pass per stretch of the longest carry. A pass recomputes only the stretches whose entered lag
+    changed (in any bit) in the pass before: the others would give what they gave (each stretch's end is an
+    elementwise function of its own entered lag), so the result is the full iteration's, bit for bit, and a
+    pass costs what changed, not the whole mission."""
+    n = steady.size
+    end = steady.copy()
+    idx = np.arange(n)                       # the stretches computed in this pass: all, in the first
+    nan = int(np.isnan(end).sum())           # (a NaN end fails the full iteration's test on every pass)
+    for _ in range(n):
+        old = end[idx]
+        entered = np.where(first_of_group[idx], 0.0, end[idx - 1])
+        new = np.maximum(steady[idx], f.relaxed_m(entered, rate[idx], dt[idx], limit_s[idx]))
+        if np.all(new <= old + 1e-6) and nan == int(np.isnan(old).sum()):
+            break
+        nan += int(np.isnan(new).sum()) - int(np.isnan(old).sum())
+        end[idx] = new
+        idx = idx[_changed(new, old)] + 1
+        idx = idx[idx < n]
+        idx = idx[~first_of_group[idx]]
+        if not idx.size:                     # a fixed point: every further pass gives the same
+            break
+    return end
 
 
 def _group_clock_s(dt, first_of_group) -> np.ndarray:
@@ -840,29 +869,61 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
         return (np.where(first_of_group, 0.0, np.r_[0.0, lo[:-1]]), np.where(first_of_group, 0.0, np.r_[0.0, hi[:-1]]),
                 np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]])))
 
-    for _ in range(rate.size):
-        lo0, hi0, vh0 = entered(lo, hi, vh)
+    # Solved by iterating (as :func:`_carried_m`, which says why a pass recomputes only the stretches whose
+    # entered state changed and still gives the full iteration's result bit for bit); the growth of the
+    # error is a running sum along the stretches, so it is kept for every stretch and summed whole each pass
+    # (a few cheap passes over the arrays), and a stretch is recomputed where it changed whether the track
+    # brakes, too.
+    n = rate.size
+    lo0, hi0, vh0 = entered(lo, hi, vh)
+    du, faster, braked = np.zeros(n), np.zeros(n), np.zeros(n)
+    growth = (np.zeros(n), np.zeros(n))
+    grown = np.zeros(n, bool)
+    sides = ((slope, climb, lambda i: hi0[i]), (-slope, descent, lambda i: -lo0[i]))
+    nans = [int(np.isnan(x).sum()) for x in (lo, hi, vh)]   # (a NaN state fails the test on every pass)
+    idx = np.arange(n)            # the stretches whose entered state is computed in this pass: all, in the first
+    for _ in range(n):
+        prev = idx - 1
+        first = first_of_group[idx]
+        lo0[idx] = np.where(first, 0.0, lo[prev])
+        hi0[idx] = np.where(first, 0.0, hi[prev])
+        vh0[idx] = np.where(first, track[idx], np.minimum(track[idx], vh[prev]))
+        w, x = vh0[idx], dx[idx]
         with np.errstate(divide="ignore", invalid="ignore"):
-            du = a_z * np.maximum(np.where(vh0 > 0, dx / vh0, np.inf) - tz, 0.0)
-        du = np.where(np.isfinite(du), du, np.where(dx > 0, np.inf, 0.0))
-        faster = np.sqrt(np.minimum(track * track, vh0 * vh0 + 2.0 * a_xy * dx))
-        braked = np.sqrt(np.maximum(vh0 * vh0 - 2.0 * a_xy * np.maximum(dx - vh0 * txy, 0.0), 0.0))
+            d = a_z * np.maximum(np.where(w > 0, x / w, np.inf) - tz, 0.0)
+        du[idx] = np.where(np.isfinite(d), d, np.where(x > 0, np.inf, 0.0))
+        faster[idx] = np.sqrt(np.minimum(track[idx] * track[idx], w * w + 2.0 * a_xy * x))
+        braked[idx] = np.sqrt(np.maximum(w * w - 2.0 * a_xy * np.maximum(x - w * txy, 0.0), 0.0))
         # the track brakes only once the error has passed the scaler's start: at the least it grows by
         # (grade - the offset's fastest rate / speed) per metre, the speed at its highest and the offset's rate
         # at most its limit, the square-root controller's at e_b, or what it carries
-        grown = np.zeros(rate.shape, bool)
-        for g, lim, carried in ((slope, climb, hi0), (-slope, descent, -lo0)):
+        was = grown
+        grown = np.zeros(n, bool)
+        for (g, lim, carried), grow in zip(sides, growth):
             with np.errstate(divide="ignore", invalid="ignore"):
-                u_max = np.minimum(lim, np.maximum(c_b, carried))
-                growth = np.where(vh0 > 0, np.maximum(g - u_max / vh0, 0.0), 0.0) * dx
-            cs = np.cumsum(growth)
-            run = cs - np.maximum.accumulate(np.where(first_of_group | (growth <= 0), cs - growth, -np.inf))
+                u_max = np.minimum(lim[idx], np.maximum(c_b[idx], carried(idx)))
+                grow[idx] = np.where(w > 0, np.maximum(g[idx] - u_max / w, 0.0), 0.0) * x
+            cs = np.cumsum(grow)
+            run = cs - np.maximum.accumulate(np.where(first_of_group | (grow <= 0), cs - grow, -np.inf))
             grown |= ~first_of_group & (np.r_[0.0, run[:-1]] >= e_b)
-        new = (np.minimum(steady_u, lo0 + du), np.maximum(steady_u, hi0 - du),
-               np.maximum(v, np.where(vh0 < v, np.where(slowed_before, v, faster), np.where(grown, braked, vh0))))
-        if all(np.allclose(n, o, atol=1e-6, rtol=0.0) for n, o in zip(new, (lo, hi, vh))):
+        r = np.union1d(idx, np.flatnonzero(grown != was))   # (the stretches to recompute)
+        new = (np.minimum(steady_u[r], lo0[r] + du[r]), np.maximum(steady_u[r], hi0[r] - du[r]),
+               np.maximum(v[r], np.where(vh0[r] < v[r], np.where(slowed_before[r], v[r], faster[r]),
+                                         np.where(grown[r], braked[r], vh0[r]))))
+        olds = (lo[r], hi[r], vh[r])
+        if all(np.allclose(a, o, atol=1e-6, rtol=0.0) and m == int(np.isnan(o).sum())
+               for a, o, m in zip(new, olds, nans)):
             break
-        lo, hi, vh = new
+        moved = np.zeros(r.size, bool)
+        for k, (state, a, o) in enumerate(zip((lo, hi, vh), new, olds)):
+            nans[k] += int(np.isnan(a).sum()) - int(np.isnan(o).sum())
+            moved |= _changed(a, o)
+            state[r] = a
+        idx = r[moved] + 1
+        idx = idx[idx < n]
+        idx = idx[~first_of_group[idx]]
+        if not idx.size:                     # a fixed point: every further pass gives the same
+            break
     return entered(lo, hi, vh)
 
 
@@ -951,9 +1012,25 @@ def _held(peak, lasts_s, start_s, dt, first_of_group) -> np.ndarray:
         return out
     group = np.cumsum(first_of_group)
     reach = np.searchsorted(start_s + 1e6 * group, start_s[j] + 1e6 * group[j] + lasts_s[j], side="right")
-    span = reach - j
-    for d in range(1, int(span.max())):
-        i = j + d
-        ok = d < span
-        np.maximum.at(out, i[ok], peak[j[ok]])
-    return out
+    # stretch j's peak over the stretches j + 1 .. reach - 1: each run of them is covered by two blocks of a
+    # power-of-two length, painted at that length's level and pushed down level by level (a block is two of
+    # the level below), so the cost is the levels', not the runs' lengths; max is exact, in any order
+    length = reach - j - 1
+    ok = length > 0
+    if not ok.any():
+        return out
+    j, length, top = j[ok], length[ok], peak[j[ok]]
+    level = np.frexp(length.astype(float))[1] - 1          # floor(log2(length)), exact for integers
+    a, b = j + 1, j + 1 + length - (1 << level)
+    n, cur = out.size, None
+    for k in range(int(level.max()), -1, -1):
+        here = np.full(n, -np.inf)
+        if cur is not None:                                 # cur: the level above, blocks of 2 h
+            h = 1 << k
+            np.maximum(here, cur, out=here)
+            np.maximum(here[h:], cur[:-h], out=here[h:])
+        at = level == k
+        np.maximum.at(here, a[at], top[at])
+        np.maximum.at(here, b[at], top[at])
+        cur = here
+    return np.maximum(out, cur)
