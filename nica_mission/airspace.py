@@ -264,7 +264,7 @@ def _slab(ax, ay, dx, dy, ex0, ey0, ex1, ey1, r):
 
 
 def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None = None,
-                 extra_radius_m=None) -> list[ZoneBreach]:
+                 extra_radius_m=None, profile=None) -> list[ZoneBreach]:
     """Every breach of the flown ``legs`` (flight.legs.Legs) against ``airspace``: a 2-D zone by
     flight/geofence.fence_hits with each leg widened by the buffer (exact); a volume by the flown altitude
     over the part of the leg within the buffered footprint (flight.legs.evaluate, exact), which must stay
@@ -273,9 +273,11 @@ def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None 
     overshoot over that part (flight.legs.terrain_offset_bounds_m), as the clearance, ceiling and band are.
     ``extra_radius_m`` (per leg) widens legs further (a loiter circle: a zero-length leg of its radius), and
     such a leg breaches a volume wherever it meets its footprint, whatever its altitude (conservative: its
-    altitude over the circle is not modelled here)."""
+    altitude over the circle is not modelled here). ``profile``: the legs' flight.legs.offset_profile, if the
+    caller has it; else it is computed here, once, at the first volume a leg enters (it is the whole mission's
+    carried terrain offset, the same for every leg and volume)."""
     from .flight.geofence import BOUNDARY_TOLERANCE_M, fence_hits
-    from .flight.legs import Legs, evaluate, terrain_offset_bounds_m
+    from .flight.legs import Legs, evaluate, offset_profile, terrain_offset_bounds_m
 
     if airspace.empty or not len(legs):
         return []
@@ -307,7 +309,8 @@ def leg_breaches(terrain, legs, airspace: Airspace, local: LocalAirspace | None 
             t0, t1 = span
             sub = Legs(*(np.array([v]) for v in _sub_leg(legs, k, t0, t1)), ground_grid_m=legs.ground_grid_m)
             fig = evaluate(terrain, sub)
-            below, above = terrain_offset_bounds_m(terrain, legs, [k], [t0], [t1])
+            profile = offset_profile(terrain, legs) if profile is None else profile
+            below, above = terrain_offset_bounds_m(terrain, legs, [k], [t0], [t1], profile)
             lo, hi = float(fig.min_alt_m[0] - below[0]), float(fig.max_alt_m[0] + above[0])
             under = z.floor_amsl_m is not None and hi < z.floor_amsl_m
             over = z.ceiling_amsl_m is not None and lo > z.ceiling_amsl_m

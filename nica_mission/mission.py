@@ -45,7 +45,7 @@ import numpy as np
 from .errors import MissionError
 from .fence import NO_FENCE, Geofence, RallyPoint
 from .flight.checks import turn_angles
-from .flight.legs import Legs, evaluate, followed_ground_m
+from .flight.legs import Legs, evaluate, followed_ground_m, offset_profile
 from .flight.model import ground_grid_m as _ground_grid_m, terrain_follower
 from .mavlink import (FRAME_CODES, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, SPEED_TYPE_AIRSPEED,
@@ -259,12 +259,13 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
     for _ in range(200):
         legs = Legs.chain(lat[idx], lon[idx], alt[idx], alt[idx] - ground[idx], follow, ground_grid_m,
                           follower if follow else None, speeds_mps)
-        fig = evaluate(terrain, legs)
+        profile = offset_profile(terrain, legs)   # (once: the proof and the airspace proof read it)
+        fig = evaluate(terrain, legs, profile)
         turn = turn_angles(terrain, lat[idx], lon[idx], alt[idx], legs.follow)
         bad_turn = [k + 1 for k in np.flatnonzero(turn > max_turn_deg)]
         bad_leg = np.flatnonzero((fig.clearance_m < clearance_m) | (fig.max_alt_m > ceiling_amsl_m)
                                  | (fig.max_agl_m > band))
-        breaches = [] if local is None else leg_breaches(terrain, legs, airspace, local)
+        breaches = [] if local is None else leg_breaches(terrain, legs, airspace, local, profile=profile)
         if not bad_turn and bad_leg.size == 0 and not breaches:
             break
         new_idx = _split(idx, bad_turn) if bad_turn else list(idx)

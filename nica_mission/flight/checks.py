@@ -572,7 +572,8 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
         pts = [pts[0], pts[0]]
     pairs = list(zip(pts[:-1], pts[1:]))
     legs = legs_of(pairs, ground_grid_m, follower)
-    fig = lg.evaluate(terrain, legs)
+    profile = lg.offset_profile(terrain, legs)   # (once: the proof and every violation's altitude read it)
+    fig = lg.evaluate(terrain, legs, profile)
     horiz = lg.horizontal_lengths_m(terrain, legs)
     amsl = np.array([p.alt_amsl_m for p in pts])
     turn = turn_angles(terrain, [p.lat_deg for p in pts], [p.lon_deg for p in pts], np.nan_to_num(amsl),
@@ -609,7 +610,8 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
             msg = (f"{-clearance[k]:.1f} m into the conservative terrain" if clearance[k] < 0 else
                    f"{clearance[k]:.1f} m above the conservative terrain, below the {limits.clearance_m:g} m limit")
             viol.append(_at(terrain, legs, k, a, b, float(fig.t_clearance[k]), "clearance",
-                            clearance[k] - limits.clearance_m, "m", f"{msg} on the leg {a.seq}->{b.seq} ({how})", leg))
+                            clearance[k] - limits.clearance_m, "m", f"{msg} on the leg {a.seq}->{b.seq} ({how})", leg,
+                            profile=profile))
         if limits.ceiling_amsl_m is not None and fig.max_alt_m[k] > limits.ceiling_amsl_m + TOLERANCE.altitude_m:
             viol.append(_at(terrain, legs, k, a, b, float(fig.t_max_alt[k]), "ceiling",
                             limits.ceiling_amsl_m - fig.max_alt_m[k], "m",
@@ -629,7 +631,7 @@ def _check_path(path, terrain: Terrain, limits: Limits, vehicle: str, viol: list
                                        f"turns {ang:.1f} deg, more than the {limits.max_turn_deg:g} deg limit",
                                        (pts[k].seq, pts[k + 2].seq)))
     out["max_turn"] = float(turn.max()) if turn.size else 0.0
-    _check_gradients(pairs, legs, horiz, terrain, limits, vehicle, viol)
+    _check_gradients(pairs, legs, horiz, terrain, limits, vehicle, viol, profile)
     return out
 
 
@@ -661,20 +663,22 @@ def _grounded_clearance(terrain: Terrain, pairs) -> np.ndarray:
 
 
 def _at(terrain: Terrain, legs, k, a: FlownPoint, b: FlownPoint, t: float, kind, margin, unit, message,
-        leg, alt_m: float | None = None) -> Violation:
+        leg, alt_m: float | None = None, profile: lg.OffsetProfile | None = None) -> Violation:
     """A violation at fraction ``t`` of leg ``k``, at the flown altitude there (the lowest the vehicle may fly
-    there, less the terrain offset's lag), or ``alt_m`` (a limit from above: the highest, from the proof)."""
+    there, less the terrain offset's lag), or ``alt_m`` (a limit from above: the highest, from the proof);
+    ``profile``: the legs' :func:`legs.offset_profile`, if the caller has it."""
     lat = a.lat_deg + (b.lat_deg - a.lat_deg) * t
     lon = a.lon_deg + (b.lon_deg - a.lon_deg) * t
     z = legs.z0[k] + (legs.z1[k] - legs.z0[k]) * t
     alt = alt_m if alt_m is not None else float(lg.followed_ground_m(terrain, legs.ground_grid_m, lat, lon)) + z - \
-        float(lg.terrain_lag_m(terrain, legs, [k], [t])[0]) if legs.follow[k] else z
+        float(lg.terrain_lag_m(terrain, legs, [k], [t], profile=profile)[0]) if legs.follow[k] else z
     seq = a.seq if t < 0.5 else b.seq
     return Violation(kind, seq, float(lat), float(lon), float(alt) if math.isfinite(alt) else None, float(margin),
                      unit, message, leg)
 
 
-def _check_gradients(pairs, legs, horiz, terrain: Terrain, limits: Limits, vehicle: str, viol: list) -> None:
+def _check_gradients(pairs, legs, horiz, terrain: Terrain, limits: Limits, vehicle: str, viol: list,
+                     profile: lg.OffsetProfile | None = None) -> None:
     check = limits.check_gradients
     if check is None:
         check = vehicle == "fixed_wing"
@@ -696,7 +700,8 @@ def _check_gradients(pairs, legs, horiz, terrain: Terrain, limits: Limits, vehic
                 word = "climbs" if kind == "climb" else "descends"
                 viol.append(_at(terrain, legs, k, a, b, 0.5, kind, can - change, "m",
                                 f"{word} {change:.1f} m over {horiz[k]:.0f} m on the leg {a.seq}->{b.seq}; at "
-                                f"{speed:g} m/s and {rate:g} m/s the vehicle manages {can:.1f} m", (a.seq, b.seq)))
+                                f"{speed:g} m/s and {rate:g} m/s the vehicle manages {can:.1f} m", (a.seq, b.seq),
+                                profile=profile))
 
 
 def _check_loiter(loiter, terrain: Terrain, limits: Limits, viol: list,

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -229,8 +230,9 @@ def _first_per_leg(values: np.ndarray, leg: np.ndarray, n: int):
     return order[start]
 
 
-def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
-    """Exact clearance over the conservative terrain and highest flown altitude of every leg (module doc)."""
+def evaluate(terrain: Terrain, legs: Legs, profile: "OffsetProfile | None" = None) -> LegFigures:
+    """Exact clearance over the conservative terrain and highest flown altitude of every leg (module doc);
+    ``profile``: the legs' :func:`offset_profile`, when the caller has it (else it is computed here)."""
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
@@ -271,7 +273,7 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
             # ArduCopter holds the ground + AGL target less its terrain offset's lag (rising terrain) and more
             # its overshoot (falling), the largest of each over the stretches the piece overlaps: one number
             # per piece, so the piece's minimum and maximum stay exact under the bounds
-            lag[k], over[k] = terrain_offset_bounds_m(terrain, legs, lk, ta[k], tb[k])
+            lag[k], over[k] = terrain_offset_bounds_m(terrain, legs, lk, ta[k], tb[k], profile)
         low[k] = np.where(bad, -np.inf, lo_k - slack - lag[k])
         high[k] = np.where(bad, np.nan, hi_k + slack + over[k])
         s_low[k], s_high[k] = s_lo, s_hi
@@ -626,7 +628,8 @@ def _followed_stretches(terrain: Terrain, legs: Legs, length, straight_s, climb,
     return s, per, same, dx, slope, v, track
 
 
-def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.ndarray:
+def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None,
+                  profile: "OffsetProfile | None" = None) -> np.ndarray:
     """The most ArduCopter's terrain-following vehicle is below its target (the ground it holds + the AGL
     target) between fractions ``t_start`` and ``t_end`` (default: at ``t_start``) of legs ``leg``: the lag
     of AC_WPNav's terrain offset, a bound from :class:`TerrainFollower`'s law; 0 without ``legs.follower``
@@ -642,8 +645,11 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     lag is carried forward along the flown time over the following stretches and legs (while they follow the
     terrain, joined end to end), relaxing as :meth:`TerrainFollower.relaxed_m` bounds it over each stretch's
     own terrain rate; the bound of a stretch is the larger of its own steady lag and what is carried into it
-    (the chain is solved by iterating it, vectorised over all stretches). Falling terrain (the vehicle above
-    its target) is not credited here; :func:`terrain_offset_bounds_m` gives that side too.
+    (the chain is solved by iterating it, vectorised over the stretches whose entered lag changed in the pass
+    before: :func:`_carried_m`). Falling terrain (the vehicle above
+    its target) is not credited here; :func:`terrain_offset_bounds_m` gives that side too. ``profile``: the
+    legs' :func:`offset_profile`, when the caller has it (it is the whole mission's: computed once, it serves
+    every query on the same legs).
 
     Transients (the offset's rate and the track's speed do not change at once): bounded per stretch from the
     state it is entered with, :func:`terrain_offset_bounds_m` says how; the bound of a steeper stretch is
@@ -653,10 +659,11 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     (benchmarks/terrain_lag.py: the vehicle's deficit against its unshaped target, PSCD and PSOT, exceeded the
     lag bound without it by at most 0.14 m over damavand's 7,161 records, where the bound reached 8.05 m and
     the flown deficit 8.03 m). Unknown speeds (NaN): WPNAV_TER_MARGIN all along the leg."""
-    return terrain_offset_bounds_m(terrain, legs, leg, t_start, t_end)[0]
+    return terrain_offset_bounds_m(terrain, legs, leg, t_start, t_end, profile)[0]
 
 
-def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None):
+def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None,
+                            profile: "OffsetProfile | None" = None):
     """(below, above): the most ArduCopter's terrain-following vehicle is below its target
     (:func:`terrain_lag_m`) and the most it is *above* it, between fractions ``t_start`` and ``t_end`` of legs
     ``leg``; zeros without ``legs.follower`` and on legs that do not follow the terrain.
@@ -693,6 +700,7 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     bounds are looser for it (on the shipped specs the largest lag bound 8.3-12.0 m against the referee's
     7.1-9.0 m, the largest overshoot bound 11.6-17.3 m against its 7.8-12.1 m).
     A group of joined terrain legs is entered with the offset at rest and the track at its S-curve speed.
+    ``profile``: the legs' :func:`offset_profile`, as for :func:`terrain_lag_m`.
     """
     leg = np.asarray(leg, np.int64)
     t_start = np.asarray(t_start, float)
@@ -700,7 +708,7 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     below, above = np.zeros(leg.shape), np.zeros(leg.shape)
     if legs.follower is None or not leg.size:
         return below, above
-    k, first, count, bounds = _lag_profile(terrain, legs)
+    k, first, count, bounds = _lag_profile(terrain, legs) if profile is None else profile
     if not k.size:
         return below, above
     pos = np.minimum(np.searchsorted(k, leg), k.size - 1)
@@ -721,11 +729,33 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     return below, above
 
 
-def _lag_profile(terrain: Terrain, legs: Legs):
-    """The bounds of every stretch of the terrain-following legs: the legs ``k`` that follow, the first sample
-    of each and their counts, and (below, above): the lag bound (:func:`terrain_lag_m`) and the overshoot bound
-    (:func:`terrain_offset_bounds_m`: the same law over the mirrored terrain, the descent rate for the climb
-    rate) of the stretch starting at each sample (0 at a leg's last sample)."""
+class OffsetProfile(NamedTuple):
+    """The bounds of ArduCopter's terrain offset over every stretch of the terrain-following legs
+    (:func:`offset_profile`)."""
+
+    legs: np.ndarray        # the legs that follow the terrain (indices, ascending)
+    first: np.ndarray       # the first stretch of each of them
+    count: np.ndarray       # their counts of samples (stretches + 1)
+    #: (below, above): the lag bound (:func:`terrain_lag_m`) and the overshoot bound (:func:`terrain_offset_bounds_m`)
+    #: of the stretch starting at each sample (0 at a leg's last sample)
+    bounds: tuple[np.ndarray, np.ndarray]
+
+
+def offset_profile(terrain: Terrain, legs: Legs) -> OffsetProfile:
+    """The terrain offset's bounds over every stretch of ``legs`` (empty without a follower or a leg that
+    follows the terrain): what :func:`terrain_offset_bounds_m` reads its answers from. The whole mission's
+    carried state goes into it, so a caller with several queries on the same legs computes it once and passes
+    it to each (validate's violations, the airspace proof's volumes)."""
+    if legs.follower is None or not legs.follow.any():
+        none = np.zeros(0, np.int64)
+        return OffsetProfile(none, none, none, (np.zeros(0), np.zeros(0)))
+    return _lag_profile(terrain, legs)
+
+
+def _lag_profile(terrain: Terrain, legs: Legs) -> OffsetProfile:
+    """The bounds of every stretch of the terrain-following legs (:class:`OffsetProfile`): the lag bound
+    (:func:`terrain_lag_m`) and the overshoot bound (:func:`terrain_offset_bounds_m`: the same law over the
+    mirrored terrain, the descent rate for the climb rate) of the stretch starting at each sample."""
     f = legs.follower
     k = np.flatnonzero(legs.follow)
     sub = legs.take(k)
@@ -789,7 +819,7 @@ def _lag_profile(terrain: Terrain, legs: Legs):
         # (the sqrt law's linear tail never quite closes: below a millimetre the lag has)
         bounds.append(np.r_[np.where(same & (lag > LAG_CLOSED_M), lag + f.tracking_m, 0.0),
                             0.0])
-    return k, first, count, tuple(bounds)
+    return OffsetProfile(k, first, count, tuple(bounds))
 
 
 def _changed(new: np.ndarray, old: np.ndarray) -> np.ndarray:
