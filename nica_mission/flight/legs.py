@@ -900,25 +900,26 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
                 np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]])))
 
     # Solved by iterating (as :func:`_carried_m`, which says why a pass recomputes only the stretches whose
-    # entered state changed and still gives the full iteration's result bit for bit); the growth of the
-    # error is a running sum along the stretches, so it is kept for every stretch and summed whole each pass
-    # (a few cheap passes over the arrays), and a stretch is recomputed where it changed whether the track
-    # brakes, too.
+    # entered state changed and still gives the full iteration's result bit for bit). The error's growth is a
+    # running sum along all the stretches (one cumulative sum, as the full iteration takes it), so from the
+    # first stretch whose growth changed it is summed again to the end, and a stretch is recomputed where
+    # whether the track brakes changed, too.
     n = rate.size
-    lo0, hi0, vh0 = entered(lo, hi, vh)
+    state = np.stack([lo, hi, vh])                          # (lowest rate, highest rate, highest speed)
+    at_rest = np.stack([np.zeros(n), np.zeros(n), track])   # a group's first stretch is entered so
+    into = at_rest.copy()                                   # the state each stretch is entered with
     du, faster, braked = np.zeros(n), np.zeros(n), np.zeros(n)
-    growth = (np.zeros(n), np.zeros(n))
-    grown = np.zeros(n, bool)
-    sides = ((slope, climb, lambda i: hi0[i]), (-slope, descent, lambda i: -lo0[i]))
-    nans = [int(np.isnan(x).sum()) for x in (lo, hi, vh)]   # (a NaN state fails the test on every pass)
-    idx = np.arange(n)            # the stretches whose entered state is computed in this pass: all, in the first
+    sides = [(slope, climb, 1, np.zeros(n), np.zeros(n), np.zeros(n)),
+             (-slope, descent, 0, np.zeros(n), np.zeros(n), np.zeros(n))]   # (grade, limit, carried, growth,
+    grown = np.zeros(n, bool)                                               #  its sum, its resets' sums)
+    nan = int(np.isnan(state).sum())        # (a NaN state fails the full iteration's test on every pass)
+    idx = np.arange(n)     # the stretches whose entered state is computed in this pass: all, in the first
     for _ in range(n):
-        prev = idx - 1
         first = first_of_group[idx]
-        lo0[idx] = np.where(first, 0.0, lo[prev])
-        hi0[idx] = np.where(first, 0.0, hi[prev])
-        vh0[idx] = np.where(first, track[idx], np.minimum(track[idx], vh[prev]))
-        w, x = vh0[idx], dx[idx]
+        got = state[:, idx - 1]
+        got[2] = np.minimum(track[idx], got[2])
+        into[:, idx] = np.where(first, at_rest[:, idx], got)
+        w, x = into[2, idx], dx[idx]
         with np.errstate(divide="ignore", invalid="ignore"):
             d = a_z * np.maximum(np.where(w > 0, x / w, np.inf) - tz, 0.0)
         du[idx] = np.where(np.isfinite(d), d, np.where(x > 0, np.inf, 0.0))
@@ -927,33 +928,46 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
         # the track brakes only once the error has passed the scaler's start: at the least it grows by
         # (grade - the offset's fastest rate / speed) per metre, the speed at its highest and the offset's rate
         # at most its limit, the square-root controller's at e_b, or what it carries
-        was = grown
-        grown = np.zeros(n, bool)
-        for (g, lim, carried), grow in zip(sides, growth):
+        j0 = int(idx[0])
+        was = grown[j0 + 1:].copy()
+        grown[j0 + 1:] = False
+        for g, lim, row, grow, cs, base in sides:
+            carried = into[row, idx] if row else -into[row, idx]
             with np.errstate(divide="ignore", invalid="ignore"):
-                u_max = np.minimum(lim[idx], np.maximum(c_b[idx], carried(idx)))
+                u_max = np.minimum(lim[idx], np.maximum(c_b[idx], carried))
                 grow[idx] = np.where(w > 0, np.maximum(g[idx] - u_max / w, 0.0), 0.0) * x
-            cs = np.cumsum(grow)
-            run = cs - np.maximum.accumulate(np.where(first_of_group | (grow <= 0), cs - grow, -np.inf))
-            grown |= ~first_of_group & (np.r_[0.0, run[:-1]] >= e_b)
-        r = np.union1d(idx, np.flatnonzero(grown != was))   # (the stretches to recompute)
-        new = (np.minimum(steady_u[r], lo0[r] + du[r]), np.maximum(steady_u[r], hi0[r] - du[r]),
-               np.maximum(v[r], np.where(vh0[r] < v[r], np.where(slowed_before[r], v[r], faster[r]),
-                                         np.where(grown[r], braked[r], vh0[r]))))
-        olds = (lo[r], hi[r], vh[r])
-        if all(np.allclose(a, o, atol=1e-6, rtol=0.0) and m == int(np.isnan(o).sum())
-               for a, o, m in zip(new, olds, nans)):
+            # (np.cumsum and np.maximum.accumulate run from left to right: restarted at j0 from the sum and
+            # the maximum before it, they give the whole array's values bit for bit)
+            part = grow[j0:].copy()
+            if j0:
+                part[0] = cs[j0 - 1] + part[0]
+            cs[j0:] = np.cumsum(part)
+            part = np.where(first_of_group[j0:] | (grow[j0:] <= 0), cs[j0:] - grow[j0:], -np.inf)
+            if j0:
+                part[0] = np.maximum(base[j0 - 1], part[0])
+            base[j0:] = np.maximum.accumulate(part)
+            run = cs[j0:] - base[j0:]
+            grown[j0 + 1:] |= ~first_of_group[j0 + 1:] & (run[:-1] >= e_b[j0 + 1:])
+        flipped = np.flatnonzero(grown[j0 + 1:] != was) + j0 + 1
+        r = idx if not flipped.size else np.union1d(idx, flipped)   # (the stretches to recompute)
+        lo0, hi0, vh0 = into[:, r]
+        fresh = np.stack([np.minimum(steady_u[r], lo0 + du[r]), np.maximum(steady_u[r], hi0 - du[r]),
+                          np.maximum(v[r], np.where(vh0 < v[r], np.where(slowed_before[r], v[r], faster[r]),
+                                                    np.where(grown[r], braked[r], vh0)))])
+        old = state[:, r]
+        with np.errstate(invalid="ignore"):   # np.allclose(fresh, old, atol=1e-6, rtol=0), on every row
+            close = (np.abs(fresh - old) <= 1e-6) & np.isfinite(old) | (fresh == old)
+        gone = int(np.isnan(old).sum())
+        if close.all() and nan == gone:
             break
-        moved = np.zeros(r.size, bool)
-        for k, (state, a, o) in enumerate(zip((lo, hi, vh), new, olds)):
-            nans[k] += int(np.isnan(a).sum()) - int(np.isnan(o).sum())
-            moved |= _changed(a, o)
-            state[r] = a
-        idx = r[moved] + 1
+        nan += int(np.isnan(fresh).sum()) - gone
+        state[:, r] = fresh
+        idx = r[_changed(fresh, old).any(axis=0)] + 1
         idx = idx[idx < n]
         idx = idx[~first_of_group[idx]]
         if not idx.size:                     # a fixed point: every further pass gives the same
             break
+    lo, hi, vh = state
     return entered(lo, hi, vh)
 
 
