@@ -836,8 +836,13 @@ def _carried_m(f: TerrainFollower, steady, rate, dt, limit_s, first_of_group) ->
     entered lag from the previous pass, from the steady lags), until no end grows by more than 1e-6 m: at
     most one pass per stretch of the longest carry. A pass recomputes only the stretches whose entered lag
     changed (in any bit) in the pass before: the others would give what they gave (each stretch's end is an
-    elementwise function of its own entered lag), so the result is the full iteration's, bit for bit, and a
-    pass costs what changed, not the whole mission."""
+    elementwise function of its own entered lag, and numpy's ufuncs give an element the same bits whatever
+    array it is in), so the result is the full iteration's, bit for bit (tests/test_offset_profile.py against
+    the full iteration; every bound of the shipped specs' and make_mission(800)'s plans unchanged), and a pass
+    costs what changed, not the whole mission: validating the default mission, the 114 passes of both sides
+    over its 4,300 stretches compute 36,500 stretch-passes, against 490,000 for the full iteration. (A
+    Gauss-Seidel sweep would give the chain's exact fixed point instead, up to 1e-6 m above where this
+    iteration stops: not the same result.)"""
     n = steady.size
     end = steady.copy()
     idx = np.arange(n)                       # the stretches computed in this pass: all, in the first
