@@ -841,8 +841,8 @@ def _carried_m(f: TerrainFollower, steady, rate, dt, limit_s, first_of_group) ->
     the full iteration; every bound of the shipped specs' and make_mission(800)'s plans unchanged), and a pass
     costs what changed, not the whole mission: validating the default mission, the 114 passes of both sides
     over its 4,300 stretches compute 36,500 stretch-passes, against 490,000 for the full iteration. (A
-    Gauss-Seidel sweep would give the chain's exact fixed point instead, up to 1e-6 m above where this
-    iteration stops: not the same result.)"""
+    Gauss-Seidel sweep would give the chain's fixed point instead, slightly above where this iteration stops
+    (its last pass grew no end by more than 1e-6 m): not the same result.)"""
     n = steady.size
     end = steady.copy()
     idx = np.arange(n)                       # the stretches computed in this pass: all, in the first
