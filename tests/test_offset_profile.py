@@ -20,7 +20,8 @@ F = lg.ARDUCOPTER_TERRAIN
 
 
 def _same_bits(a, b) -> bool:
-    return a.shape == b.shape and bool(np.all(np.asarray(a, float).view(np.int64) == np.asarray(b, float).view(np.int64)))
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return a.shape == b.shape and bool(np.all(a.view(np.int64) == b.view(np.int64)))
 
 
 def _full_carried(f, steady, rate, dt, limit_s, first_of_group):
