@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -229,8 +230,9 @@ def _first_per_leg(values: np.ndarray, leg: np.ndarray, n: int):
     return order[start]
 
 
-def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
-    """Exact clearance over the conservative terrain and highest flown altitude of every leg (module doc)."""
+def evaluate(terrain: Terrain, legs: Legs, profile: "OffsetProfile | None" = None) -> LegFigures:
+    """Exact clearance over the conservative terrain and highest flown altitude of every leg (module doc);
+    ``profile``: the legs' :func:`offset_profile`, when the caller has it (else it is computed here)."""
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
@@ -271,7 +273,7 @@ def evaluate(terrain: Terrain, legs: Legs) -> LegFigures:
             # ArduCopter holds the ground + AGL target less its terrain offset's lag (rising terrain) and more
             # its overshoot (falling), the largest of each over the stretches the piece overlaps: one number
             # per piece, so the piece's minimum and maximum stay exact under the bounds
-            lag[k], over[k] = terrain_offset_bounds_m(terrain, legs, lk, ta[k], tb[k])
+            lag[k], over[k] = terrain_offset_bounds_m(terrain, legs, lk, ta[k], tb[k], profile)
         low[k] = np.where(bad, -np.inf, lo_k - slack - lag[k])
         high[k] = np.where(bad, np.nan, hi_k + slack + over[k])
         s_low[k], s_high[k] = s_lo, s_hi
@@ -626,7 +628,8 @@ def _followed_stretches(terrain: Terrain, legs: Legs, length, straight_s, climb,
     return s, per, same, dx, slope, v, track
 
 
-def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.ndarray:
+def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None,
+                  profile: "OffsetProfile | None" = None) -> np.ndarray:
     """The most ArduCopter's terrain-following vehicle is below its target (the ground it holds + the AGL
     target) between fractions ``t_start`` and ``t_end`` (default: at ``t_start``) of legs ``leg``: the lag
     of AC_WPNav's terrain offset, a bound from :class:`TerrainFollower`'s law; 0 without ``legs.follower``
@@ -642,8 +645,11 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     lag is carried forward along the flown time over the following stretches and legs (while they follow the
     terrain, joined end to end), relaxing as :meth:`TerrainFollower.relaxed_m` bounds it over each stretch's
     own terrain rate; the bound of a stretch is the larger of its own steady lag and what is carried into it
-    (the chain is solved by iterating it, vectorised over all stretches). Falling terrain (the vehicle above
-    its target) is not credited here; :func:`terrain_offset_bounds_m` gives that side too.
+    (the chain is solved by iterating it, vectorised over the stretches whose entered lag changed in the pass
+    before: :func:`_carried_m`). Falling terrain (the vehicle above
+    its target) is not credited here; :func:`terrain_offset_bounds_m` gives that side too. ``profile``: the
+    legs' :func:`offset_profile`, when the caller has it (it is the whole mission's: computed once, it serves
+    every query on the same legs).
 
     Transients (the offset's rate and the track's speed do not change at once): bounded per stretch from the
     state it is entered with, :func:`terrain_offset_bounds_m` says how; the bound of a steeper stretch is
@@ -653,10 +659,11 @@ def terrain_lag_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None) -> np.
     (benchmarks/terrain_lag.py: the vehicle's deficit against its unshaped target, PSCD and PSOT, exceeded the
     lag bound without it by at most 0.14 m over damavand's 7,161 records, where the bound reached 8.05 m and
     the flown deficit 8.03 m). Unknown speeds (NaN): WPNAV_TER_MARGIN all along the leg."""
-    return terrain_offset_bounds_m(terrain, legs, leg, t_start, t_end)[0]
+    return terrain_offset_bounds_m(terrain, legs, leg, t_start, t_end, profile)[0]
 
 
-def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None):
+def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=None,
+                            profile: "OffsetProfile | None" = None):
     """(below, above): the most ArduCopter's terrain-following vehicle is below its target
     (:func:`terrain_lag_m`) and the most it is *above* it, between fractions ``t_start`` and ``t_end`` of legs
     ``leg``; zeros without ``legs.follower`` and on legs that do not follow the terrain.
@@ -693,6 +700,7 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     bounds are looser for it (on the shipped specs the largest lag bound 8.3-12.0 m against the referee's
     7.1-9.0 m, the largest overshoot bound 11.6-17.3 m against its 7.8-12.1 m).
     A group of joined terrain legs is entered with the offset at rest and the track at its S-curve speed.
+    ``profile``: the legs' :func:`offset_profile`, as for :func:`terrain_lag_m`.
     """
     leg = np.asarray(leg, np.int64)
     t_start = np.asarray(t_start, float)
@@ -700,7 +708,7 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     below, above = np.zeros(leg.shape), np.zeros(leg.shape)
     if legs.follower is None or not leg.size:
         return below, above
-    k, first, count, bounds = _lag_profile(terrain, legs)
+    k, first, count, bounds = _lag_profile(terrain, legs) if profile is None else profile
     if not k.size:
         return below, above
     pos = np.minimum(np.searchsorted(k, leg), k.size - 1)
@@ -721,11 +729,33 @@ def terrain_offset_bounds_m(terrain: Terrain, legs: Legs, leg, t_start, t_end=No
     return below, above
 
 
-def _lag_profile(terrain: Terrain, legs: Legs):
-    """The bounds of every stretch of the terrain-following legs: the legs ``k`` that follow, the first sample
-    of each and their counts, and (below, above): the lag bound (:func:`terrain_lag_m`) and the overshoot bound
-    (:func:`terrain_offset_bounds_m`: the same law over the mirrored terrain, the descent rate for the climb
-    rate) of the stretch starting at each sample (0 at a leg's last sample)."""
+class OffsetProfile(NamedTuple):
+    """The bounds of ArduCopter's terrain offset over every stretch of the terrain-following legs
+    (:func:`offset_profile`)."""
+
+    legs: np.ndarray        # the legs that follow the terrain (indices, ascending)
+    first: np.ndarray       # the first stretch of each of them
+    count: np.ndarray       # their counts of samples (stretches + 1)
+    #: (below, above): the lag bound (:func:`terrain_lag_m`) and the overshoot bound (:func:`terrain_offset_bounds_m`)
+    #: of the stretch starting at each sample (0 at a leg's last sample)
+    bounds: tuple[np.ndarray, np.ndarray]
+
+
+def offset_profile(terrain: Terrain, legs: Legs) -> OffsetProfile:
+    """The terrain offset's bounds over every stretch of ``legs`` (empty without a follower or a leg that
+    follows the terrain): what :func:`terrain_offset_bounds_m` reads its answers from. The whole mission's
+    carried state goes into it, so a caller with several queries on the same legs computes it once and passes
+    it to each (validate's violations, the airspace proof's volumes)."""
+    if legs.follower is None or not legs.follow.any():
+        none = np.zeros(0, np.int64)
+        return OffsetProfile(none, none, none, (np.zeros(0), np.zeros(0)))
+    return _lag_profile(terrain, legs)
+
+
+def _lag_profile(terrain: Terrain, legs: Legs) -> OffsetProfile:
+    """The bounds of every stretch of the terrain-following legs (:class:`OffsetProfile`): the lag bound
+    (:func:`terrain_lag_m`) and the overshoot bound (:func:`terrain_offset_bounds_m`: the same law over the
+    mirrored terrain, the descent rate for the climb rate) of the stretch starting at each sample."""
     f = legs.follower
     k = np.flatnonzero(legs.follow)
     sub = legs.take(k)
@@ -782,21 +812,55 @@ def _lag_profile(terrain: Terrain, legs: Legs):
         peak = np.where(ahead, np.maximum(peak, np.r_[peak[1:], 0.0]), peak)
         steady = np.maximum(steady, _held(peak, lasts, start_s, dt, first_of_group))
         # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
-        # largest), carried along the group; solved by iterating the chain (vectorised over every stretch,
-        # until nothing changes: at most one pass per stretch of the longest carry).
-        end = steady.copy()
-        for _ in range(end.size):
-            entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
-            new = np.maximum(steady, f.relaxed_m(entered, rate, dt, limit_s))
-            if np.all(new <= end + 1e-6):
-                break
-            end = new
+        # largest), carried along the group (:func:`_carried_m`)
+        end = _carried_m(f, steady, rate, dt, limit_s, first_of_group)
         entered = np.where(first_of_group, 0.0, np.r_[0.0, end[:-1]])
         lag = np.maximum(steady, entered)
         # (the sqrt law's linear tail never quite closes: below a millimetre the lag has)
         bounds.append(np.r_[np.where(same & (lag > LAG_CLOSED_M), lag + f.tracking_m, 0.0),
                             0.0])
-    return k, first, count, tuple(bounds)
+    return OffsetProfile(k, first, count, tuple(bounds))
+
+
+def _changed(new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """Where ``new`` differs from ``old`` in any bit (NaN equal to the same NaN, 0.0 not to -0.0)."""
+    return new.view(np.int64) != old.view(np.int64)
+
+
+def _carried_m(f: TerrainFollower, steady, rate, dt, limit_s, first_of_group) -> np.ndarray:
+    """The lag at each stretch's end: the larger of its ``steady`` lag and what the lag it was entered with (0
+    at a group's first stretch, else the end of the stretch before) relaxes to over it
+    (:meth:`TerrainFollower.relaxed_m`), carried along each group.
+
+    Solved by iterating the chain, vectorised over the stretches (Jacobi: each pass takes every stretch's
+    entered lag from the previous pass, from the steady lags), until no end grows by more than 1e-6 m: at
+    most one pass per stretch of the longest carry. A pass recomputes only the stretches whose entered lag
+    changed (in any bit) in the pass before: the others would give what they gave (each stretch's end is an
+    elementwise function of its own entered lag, and numpy's ufuncs give an element the same bits whatever
+    array it is in), so the result is the full iteration's, bit for bit (tests/test_offset_profile.py against
+    the full iteration; every bound of the shipped specs' and make_mission(800)'s plans unchanged), and a pass
+    costs what changed, not the whole mission: validating the default mission, the 114 passes of both sides
+    over its 4,300 stretches compute 36,500 stretch-passes, against 490,000 for the full iteration. (A
+    Gauss-Seidel sweep would give the chain's fixed point instead, slightly above where this iteration stops
+    (its last pass grew no end by more than 1e-6 m): not the same result.)"""
+    n = steady.size
+    end = steady.copy()
+    idx = np.arange(n)                       # the stretches computed in this pass: all, in the first
+    nan = int(np.isnan(end).sum())           # (a NaN end fails the full iteration's test on every pass)
+    for _ in range(n):
+        old = end[idx]
+        entered = np.where(first_of_group[idx], 0.0, end[idx - 1])
+        new = np.maximum(steady[idx], f.relaxed_m(entered, rate[idx], dt[idx], limit_s[idx]))
+        if np.all(new <= old + 1e-6) and nan == int(np.isnan(old).sum()):
+            break
+        nan += int(np.isnan(new).sum()) - int(np.isnan(old).sum())
+        end[idx] = new
+        idx = idx[_changed(new, old)] + 1
+        idx = idx[idx < n]
+        idx = idx[~first_of_group[idx]]
+        if not idx.size:                     # a fixed point: every further pass gives the same
+            break
+    return end
 
 
 def _group_clock_s(dt, first_of_group) -> np.ndarray:
@@ -840,29 +904,75 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
         return (np.where(first_of_group, 0.0, np.r_[0.0, lo[:-1]]), np.where(first_of_group, 0.0, np.r_[0.0, hi[:-1]]),
                 np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]])))
 
-    for _ in range(rate.size):
-        lo0, hi0, vh0 = entered(lo, hi, vh)
+    # Solved by iterating (as :func:`_carried_m`, which says why a pass recomputes only the stretches whose
+    # entered state changed and still gives the full iteration's result bit for bit). The error's growth is a
+    # running sum along all the stretches (one cumulative sum, as the full iteration takes it), so from the
+    # first stretch whose growth changed it is summed again to the end, and a stretch is recomputed where
+    # whether the track brakes changed, too.
+    n = rate.size
+    state = np.stack([lo, hi, vh])                          # (lowest rate, highest rate, highest speed)
+    at_rest = np.stack([np.zeros(n), np.zeros(n), track])   # a group's first stretch is entered so
+    into = at_rest.copy()                                   # the state each stretch is entered with
+    du, faster, braked = np.zeros(n), np.zeros(n), np.zeros(n)
+    sides = [(slope, climb, 1, np.zeros(n), np.zeros(n), np.zeros(n)),
+             (-slope, descent, 0, np.zeros(n), np.zeros(n), np.zeros(n))]   # (grade, limit, carried, growth,
+    grown = np.zeros(n, bool)                                               #  its sum, its resets' sums)
+    nan = int(np.isnan(state).sum())        # (a NaN state fails the full iteration's test on every pass)
+    idx = np.arange(n)     # the stretches whose entered state is computed in this pass: all, in the first
+    for _ in range(n):
+        first = first_of_group[idx]
+        got = state[:, idx - 1]
+        got[2] = np.minimum(track[idx], got[2])
+        into[:, idx] = np.where(first, at_rest[:, idx], got)
+        w, x = into[2, idx], dx[idx]
         with np.errstate(divide="ignore", invalid="ignore"):
-            du = a_z * np.maximum(np.where(vh0 > 0, dx / vh0, np.inf) - tz, 0.0)
-        du = np.where(np.isfinite(du), du, np.where(dx > 0, np.inf, 0.0))
-        faster = np.sqrt(np.minimum(track * track, vh0 * vh0 + 2.0 * a_xy * dx))
-        braked = np.sqrt(np.maximum(vh0 * vh0 - 2.0 * a_xy * np.maximum(dx - vh0 * txy, 0.0), 0.0))
+            d = a_z * np.maximum(np.where(w > 0, x / w, np.inf) - tz, 0.0)
+        du[idx] = np.where(np.isfinite(d), d, np.where(x > 0, np.inf, 0.0))
+        faster[idx] = np.sqrt(np.minimum(track[idx] * track[idx], w * w + 2.0 * a_xy * x))
+        braked[idx] = np.sqrt(np.maximum(w * w - 2.0 * a_xy * np.maximum(x - w * txy, 0.0), 0.0))
         # the track brakes only once the error has passed the scaler's start: at the least it grows by
         # (grade - the offset's fastest rate / speed) per metre, the speed at its highest and the offset's rate
         # at most its limit, the square-root controller's at e_b, or what it carries
-        grown = np.zeros(rate.shape, bool)
-        for g, lim, carried in ((slope, climb, hi0), (-slope, descent, -lo0)):
+        j0 = int(idx[0])
+        was = grown[j0 + 1:].copy()
+        grown[j0 + 1:] = False
+        for g, lim, row, grow, cs, base in sides:
+            carried = into[row, idx] if row else -into[row, idx]
             with np.errstate(divide="ignore", invalid="ignore"):
-                u_max = np.minimum(lim, np.maximum(c_b, carried))
-                growth = np.where(vh0 > 0, np.maximum(g - u_max / vh0, 0.0), 0.0) * dx
-            cs = np.cumsum(growth)
-            run = cs - np.maximum.accumulate(np.where(first_of_group | (growth <= 0), cs - growth, -np.inf))
-            grown |= ~first_of_group & (np.r_[0.0, run[:-1]] >= e_b)
-        new = (np.minimum(steady_u, lo0 + du), np.maximum(steady_u, hi0 - du),
-               np.maximum(v, np.where(vh0 < v, np.where(slowed_before, v, faster), np.where(grown, braked, vh0))))
-        if all(np.allclose(n, o, atol=1e-6, rtol=0.0) for n, o in zip(new, (lo, hi, vh))):
+                u_max = np.minimum(lim[idx], np.maximum(c_b[idx], carried))
+                grow[idx] = np.where(w > 0, np.maximum(g[idx] - u_max / w, 0.0), 0.0) * x
+            # (np.cumsum and np.maximum.accumulate run from left to right: restarted at j0 from the sum and
+            # the maximum before it, they give the whole array's values bit for bit)
+            part = grow[j0:].copy()
+            if j0:
+                part[0] = cs[j0 - 1] + part[0]
+            cs[j0:] = np.cumsum(part)
+            part = np.where(first_of_group[j0:] | (grow[j0:] <= 0), cs[j0:] - grow[j0:], -np.inf)
+            if j0:
+                part[0] = np.maximum(base[j0 - 1], part[0])
+            base[j0:] = np.maximum.accumulate(part)
+            run = cs[j0:] - base[j0:]
+            grown[j0 + 1:] |= ~first_of_group[j0 + 1:] & (run[:-1] >= e_b[j0 + 1:])
+        flipped = np.flatnonzero(grown[j0 + 1:] != was) + j0 + 1
+        r = idx if not flipped.size else np.union1d(idx, flipped)   # (the stretches to recompute)
+        lo0, hi0, vh0 = into[:, r]
+        fresh = np.stack([np.minimum(steady_u[r], lo0 + du[r]), np.maximum(steady_u[r], hi0 - du[r]),
+                          np.maximum(v[r], np.where(vh0 < v[r], np.where(slowed_before[r], v[r], faster[r]),
+                                                    np.where(grown[r], braked[r], vh0)))])
+        old = state[:, r]
+        with np.errstate(invalid="ignore"):   # np.allclose(fresh, old, atol=1e-6, rtol=0), on every row
+            close = (np.abs(fresh - old) <= 1e-6) & np.isfinite(old) | (fresh == old)
+        gone = int(np.isnan(old).sum())
+        if close.all() and nan == gone:
             break
-        lo, hi, vh = new
+        nan += int(np.isnan(fresh).sum()) - gone
+        state[:, r] = fresh
+        idx = r[_changed(fresh, old).any(axis=0)] + 1
+        idx = idx[idx < n]
+        idx = idx[~first_of_group[idx]]
+        if not idx.size:                     # a fixed point: every further pass gives the same
+            break
+    lo, hi, vh = state
     return entered(lo, hi, vh)
 
 
@@ -951,9 +1061,25 @@ def _held(peak, lasts_s, start_s, dt, first_of_group) -> np.ndarray:
         return out
     group = np.cumsum(first_of_group)
     reach = np.searchsorted(start_s + 1e6 * group, start_s[j] + 1e6 * group[j] + lasts_s[j], side="right")
-    span = reach - j
-    for d in range(1, int(span.max())):
-        i = j + d
-        ok = d < span
-        np.maximum.at(out, i[ok], peak[j[ok]])
-    return out
+    # stretch j's peak over the stretches j + 1 .. reach - 1: each run of them is covered by two blocks of a
+    # power-of-two length, painted at that length's level and pushed down level by level (a block is two of
+    # the level below), so the cost is the levels', not the runs' lengths; max is exact, in any order
+    length = reach - j - 1
+    ok = length > 0
+    if not ok.any():
+        return out
+    j, length, top = j[ok], length[ok], peak[j[ok]]
+    level = np.frexp(length.astype(float))[1] - 1          # floor(log2(length)), exact for integers
+    a, b = j + 1, j + 1 + length - (1 << level)
+    n, cur = out.size, None
+    for k in range(int(level.max()), -1, -1):
+        here = np.full(n, -np.inf)
+        if cur is not None:                                 # cur: the level above, blocks of 2 h
+            h = 1 << k
+            np.maximum(here, cur, out=here)
+            np.maximum(here[h:], cur[:-h], out=here[h:])
+        at = level == k
+        np.maximum.at(here, a[at], top[at])
+        np.maximum.at(here, b[at], top[at])
+        cur = here
+    return np.maximum(out, cur)
