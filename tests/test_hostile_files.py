@@ -230,11 +230,14 @@ def test_validate_refuses_an_altitude_float32_cannot_hold(tmp_path, plan_file):
 
 
 def test_validate_notes_a_mission_bigger_than_a_pixhawk_stores(tmp_path, capsys, make_mission):
+    """The note counts items, whatever their frame (cli/validate.py: wire.capacity_notes after the proof), so
+    the mission is in the AMSL frame: 800 terrain-following legs proven against the DTM took 104 s of the
+    suite for the same note (the terrain-frame proof has its own tests)."""
     from nica_mission.cli import main
     from nica_mission.formats import write_mission
 
     path = tmp_path / "long.plan"
-    write_mission(path, make_mission(800))
+    write_mission(path, make_mission(800, frame="amsl"))
     report = tmp_path / "r.json"
     code = main(["validate", str(path), "--dtm", DEFAULT_DTM, "--json", str(report)])
     out = capsys.readouterr().out
@@ -242,7 +245,7 @@ def test_validate_notes_a_mission_bigger_than_a_pixhawk_stores(tmp_path, capsys,
     assert "note: 803 items: more than the 718 that ArduPilot on a Pixhawk" in out
     assert any("718" in n for n in json.loads(report.read_text())["files"][0]["notes"])
     small = tmp_path / "short.plan"
-    write_mission(small, make_mission(20))
+    write_mission(small, make_mission(20, frame="amsl"))
     main(["validate", str(small), "--dtm", DEFAULT_DTM])
     assert "718" not in capsys.readouterr().out
 
