@@ -8,7 +8,9 @@ Every mission comes from ``plan`` itself. The AMSL and relative frames pose the 
 (planner.py: only the terrain frame changes it, ``follows_terrain``), so the relative case's ``plan`` reuses the
 AMSL case's optimizer run of the same seed instead of repeating it; everything after the optimizer (the
 conversion into relative-frame items, the gate, the file) runs as usual, and seed 0 checks that the file is
-byte for byte the one a full ``plan --frame relative`` writes."""
+byte for byte the one a full ``plan --frame relative`` writes. The spec's own seed (0) takes its optimizer run
+from the session's ``planned`` fixture (tests/conftest.py: the same deterministic ``plan`` of the same spec on
+the same terrain window), which the SITL, mutation and PX4 modules then find planned."""
 
 import os
 from dataclasses import replace
@@ -41,12 +43,25 @@ def amsl_runs():
     return {}
 
 
-def _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch):
+def _session_plan(planned, spec_path, frame):
+    """A stand-in for ``planner.plan`` that returns the session's plan of the spec in ``frame`` (its own seed),
+    after checking that it is the spec ``plan`` was given (its seed and frame applied)."""
+    def plan(spec, terrain=None, **kwargs):
+        assert terrain is None
+        result = planned(spec_path, frame=frame)
+        assert result.spec == spec, "the session's plan is not of the spec plan was given"
+        return result
+
+    return plan
+
+
+def _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch, planned):
     """``plan argv`` through the CLI; for a spec planned in both AMSL and relative frames, the AMSL run's
-    optimizer result is kept and the relative run takes it (module docstring). Returns the exit code."""
+    optimizer result is kept and the relative run takes it (module docstring); at the spec's own seed the
+    optimizer run is the session's (``planned``). Returns the exit code."""
     from nica_mission import planner
 
-    real = planner.plan
+    real = _session_plan(planned, spec_path, frame) if seed == load_spec(spec_path).planner.seed else planner.plan
     if frame == "amsl" and {"amsl", "relative"} <= set(_frames(load_spec(spec_path))):
         def keep(spec, *args, **kwargs):
             result = real(spec, *args, **kwargs)
@@ -68,21 +83,29 @@ def _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch):
         with monkeypatch.context() as m:
             m.setattr(planner, "plan", reuse)
             return main(argv)
-    return main(argv)
+    if real is planner.plan:
+        return main(argv)
+    with monkeypatch.context() as m:
+        m.setattr(planner, "plan", real)
+        return main(argv)
 
 
 @pytest.mark.parametrize("spec_path,frame", CASES, ids=[f"{os.path.basename(p)}-{f}" for p, f in CASES])
-def test_every_seed_emits_a_safe_mission(spec_path, frame, tmp_path, capsys, monkeypatch, amsl_runs):
+def test_every_seed_emits_a_safe_mission(spec_path, frame, tmp_path, capsys, monkeypatch, amsl_runs, planned):
     spec = load_spec(spec_path)
     c = spec.constraints
     for seed in SEEDS:
         out = tmp_path / f"{seed}.plan"
         argv = ["plan", spec_path, "--seed", str(seed), "--frame", frame, "-o", str(out), "--json"]
         reused = frame == "relative" and (spec_path, seed) in amsl_runs
-        code = _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch)
+        code = _plan(argv, spec_path, frame, seed, amsl_runs, monkeypatch, planned)
         if reused and seed == 0:   # the reuse writes what the whole ``plan --frame relative`` writes
-            full = tmp_path / "full.plan"
-            assert main([*argv[:-3], "-o", str(full), "--json"]) == code == 0
+            full = tmp_path / "full.plan"   # its own optimizer run, the session's (relative frame)
+            with monkeypatch.context() as m:
+                from nica_mission import planner
+
+                m.setattr(planner, "plan", _session_plan(planned, spec_path, frame))
+                assert main([*argv[:-3], "-o", str(full), "--json"]) == code == 0
             assert full.read_bytes() == out.read_bytes(), "the AMSL optimizer run is not the relative one"
         captured = capsys.readouterr()
         err = captured.err
