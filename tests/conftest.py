@@ -46,11 +46,28 @@ def planned():
 
 
 @pytest.fixture(scope="session")
-def default_mission(planned):
-    """The shipped north Tehran mission, planned once per test session (about 1.5 s)."""
+def planned_mission(planned):
+    """``planned_mission(spec_path, **output)`` -> ``build_mission(planned(spec_path, **output))``, converted once
+    per test session: the conversion is deterministic and a Mission is frozen (a terrain-frame conversion of
+    north Tehran takes about 1 s, and five modules take that mission)."""
     from nica_mission.mission import build_mission
 
-    return build_mission(planned(DEFAULT_SPEC))
+    cache = {}
+
+    def get(spec_path: str, **output):
+        result = planned(spec_path, **output)
+        key = id(result)   # planned keeps every result for the session, so an id is never reused
+        if key not in cache:
+            cache[key] = build_mission(result)
+        return cache[key]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def default_mission(planned_mission):
+    """The shipped north Tehran mission, planned once per test session (about 1.5 s)."""
+    return planned_mission(DEFAULT_SPEC)
 
 
 def synthetic_mission(n_waypoints: int, *, autopilot: str = "ardupilot", frame: str = "terrain",

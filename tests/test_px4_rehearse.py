@@ -24,16 +24,14 @@ SPEEDUP = 5.0
 
 
 @pytest.fixture(scope="module")
-def short_px4_mission(planned):
+def short_px4_mission(planned, planned_mission):
     """The first 30 % of the shipped PX4 mission's first leg (a piece of a proven leg), landing below its end.
 
     Returns (mission, spec, terrain, planned_s, landing ground height).
     """
-    from nica_mission.mission import build_mission
-
     result = planned(os.path.join(MISSIONS, "white_mountains.toml"))
     spec = result.spec
-    full = build_mission(result)
+    full = planned_mission(os.path.join(MISSIONS, "white_mountains.toml"))
     a, b = full.metadata["waypoints"][:2]
     f = 0.3
     lat, lon = a.lat_deg + f * (b.lat_deg - a.lat_deg), a.lon_deg + f * (b.lon_deg - a.lon_deg)

@@ -26,11 +26,9 @@ OPTIONS = LinkOptions(heartbeat_timeout_s=20.0)
 
 
 @pytest.fixture(scope="module")
-def px4_missions(planned):
+def px4_missions(planned_mission):
     """{frame: Mission}: the shipped PX4 mission planned once (conftest.planned), built in the frames PX4 takes."""
-    from nica_mission.mission import build_mission
-
-    return {frame: build_mission(planned(WHITE_MOUNTAINS, frame=frame)) for frame in ("amsl", "relative")}
+    return {frame: planned_mission(WHITE_MOUNTAINS, frame=frame) for frame in ("amsl", "relative")}
 
 
 @pytest.fixture(scope="module")

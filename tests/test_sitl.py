@@ -38,7 +38,7 @@ def vehicle():
 
 
 @pytest.fixture(scope="module")
-def shipped_missions(planned):
+def shipped_missions(planned, planned_mission):
     """{(spec name, frame): Mission}: every shipped spec planned once, built in each frame for ArduPilot.
 
     The relative-frame mission is built from the AMSL plan: the planner's problem differs only between the
@@ -50,9 +50,9 @@ def shipped_missions(planned):
     out = {}
     for path in shipped_specs():
         name = load_spec(path).mission.name
-        out[(name, "terrain")] = build_mission(planned(path, frame="terrain", autopilot="ardupilot"))
+        out[(name, "terrain")] = planned_mission(path, frame="terrain", autopilot="ardupilot")
+        out[(name, "amsl")] = planned_mission(path, frame="amsl", autopilot="ardupilot")
         amsl = planned(path, frame="amsl", autopilot="ardupilot")
-        out[(name, "amsl")] = build_mission(amsl)
         out[(name, "relative")] = build_mission(replace(amsl, spec=amsl.spec.replace("output", frame="relative")))
     return out
 
@@ -90,14 +90,14 @@ class _Flight:
 
 
 @pytest.fixture(scope="module", autouse=True)
-def flights(tmp_path_factory, planned, default_mission):
+def flights(tmp_path_factory, planned_mission, default_mission):
     """The module's two flights, started with the module and flown while its transfer tests run, each on its
     own SITL; the tests at the end of the module judge them. Stopped by PID whatever happens."""
     started = {}
     try:
         folder = tmp_path_factory.mktemp("terrain_frame_flight")
         started["terrain"] = _Flight(
-            build_mission(planned(TERRAIN_FRAME_SPEC)).home,
+            planned_mission(TERRAIN_FRAME_SPEC).home,
             [TERRAIN_FRAME_SPEC, "--speedup", "20", "-o", str(folder / "track.csv"), "--plot",
              str(folder / "profile.png"), "--json"], folder, timeout_s=900)
         folder = tmp_path_factory.mktemp("speed_probe")

@@ -217,18 +217,17 @@ def test_a_mission_safe_only_without_the_lag_is_refused_by_the_gate_and_the_refe
     assert check_plan(path, dtm, clearance_m=limit, max_turn_deg=180.0, ceiling_amsl_m=1e4) == []
 
 
-def test_the_conversion_lifts_where_the_lag_eats_clearance():
+def test_the_conversion_lifts_where_the_lag_eats_clearance(planned, planned_mission):
     """damavand_band (S_d 30 m, 30-120 m band) planned in the terrain frame for ArduCopter: the lag makes
-    legs short that the lag-free proof passed, and the conversion lifts them; the mission is then proven."""
+    legs short that the lag-free proof passed, and the conversion lifts them; the mission is then proven
+    (the session's plan and conversion: conftest.planned, planned_mission)."""
     from conftest import MISSIONS
     from nica_mission.flight import Limits, validate
-    from nica_mission.mission import build_mission
-    from nica_mission.planner import plan
-    from nica_mission.spec import load_spec
 
-    spec = load_spec(f"{MISSIONS}/damavand_band.toml").replace("output", frame="terrain", autopilot="ardupilot")
-    result = plan(spec)
-    mission = build_mission(result)
+    spec_path = f"{MISSIONS}/damavand_band.toml"
+    result = planned(spec_path, frame="terrain", autopilot="ardupilot")
+    spec = result.spec
+    mission = planned_mission(spec_path, frame="terrain", autopilot="ardupilot")
     assert mission.metadata["lag_lifts"] > 0
     report = validate(mission, result.terrain, Limits.from_spec(spec))
     assert report.ok and report.min_clearance_m >= spec.constraints.clearance_m - 0.01

@@ -160,7 +160,7 @@ def test_the_entry_onto_a_steep_fall_is_bounded_past_the_margin(tmp_path):
 _MULTIROTOR = ["damavand", "damavand_band", "north_tehran", "north_tehran_nofly", "white_mountains",
                "white_mountains_inspection"]
 @pytest.mark.parametrize("name", _MULTIROTOR)
-def test_on_the_shipped_specs_the_overshoot_bound_is_never_below_the_referees(name, planned):
+def test_on_the_shipped_specs_the_overshoot_bound_is_never_below_the_referees(name, planned, planned_mission):
     """Every shipped multirotor spec (each has a ceiling; damavand_band a band) planned in the terrain frame
     for ArduCopter: at every 2 m the referee simulates, the product's overshoot bound within 3 m is not below
     the simulated overshoot less the referee's step tolerance; and the referee passes the plan (its ceiling
@@ -168,14 +168,13 @@ def test_on_the_shipped_specs_the_overshoot_bound_is_never_below_the_referees(na
     from independent import check_plan
     from nica_mission.flight import Limits, validate
     from nica_mission.formats import write_mission
-    from nica_mission.mission import build_mission
     from nica_mission.spec import load_spec
     from offset_referee import STEP_TOLERANCE_M, against_referee
 
     spec_path = f"{MISSIONS}/{name}.toml"
     result = planned(spec_path, frame="terrain", autopilot="ardupilot")
     spec = load_spec(spec_path)
-    mission = build_mission(result)
+    mission = planned_mission(spec_path, frame="terrain", autopilot="ardupilot")
     report = validate(mission, result.terrain, Limits.from_spec(spec))
     assert report.ok
     legs, _ = report.flown.legs()

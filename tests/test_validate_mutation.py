@@ -24,15 +24,13 @@ _COUNTS: dict = {}
 
 
 @pytest.fixture(scope="session")
-def shipped_plans(planned):
+def shipped_plans(planned, planned_mission):
     """{spec name: (spec, mission, terrain)} for every shipped spec, planned once (conftest.planned)."""
-    from nica_mission.mission import build_mission
-
     out = {}
     for path in shipped_specs():
         result = planned(path)
         assert result.feasible, f"{path}: the planner found no feasible mission"
-        out[os.path.basename(path)[:-5]] = (result.spec, build_mission(result), result.terrain)
+        out[os.path.basename(path)[:-5]] = (result.spec, planned_mission(path), result.terrain)
     return out
 
 
