@@ -12,6 +12,36 @@ DEFAULT_SPEC = os.path.join(REPO, "missions", "north_tehran.toml")
 DEFAULT_DTM = os.path.join(REPO, "dtm", "north_tehran_globe30s.tif")
 
 
+# ----- suite's: the test processes (pytest-xdist; pyproject.toml's addopts run two) --------------------------
+def pytest_configure(config):
+    config.addinivalue_line("markers", "xdist_group(name): the tests of one group run in one test process")
+
+
+#: seconds of the longest groups in one process (pytest --durations, 2-core machine): handed out first, so
+#: that no long group starts last while the other process idles (a hint: a group not named is short)
+GROUP_SECONDS = {"test_feasibility": 110, "test_validate_mutation": 80, "px4": 75, "test_sitl": 50,
+                 "test_link_faults": 45, "test_link": 40, "test_follow_routes": 30, "test_sitl_fence": 20}
+
+
+def _group(item) -> str:
+    name = item.path.stem
+    return "px4" if name.startswith("test_px4") else name
+
+
+def pytest_collection_modifyitems(config, items):
+    """Each module's tests run in one test process (``--dist loadgroup``), as under a plain ``pytest``: its
+    module fixtures (one SITL, the flights it judges, test_feasibility's AMSL runs that its relative cases take)
+    are made once. The PX4 modules share one group: every PX4 SITL talks to 127.0.0.1:14550, so they run one
+    at a time anyway (tests/px4_sitl.py's lock), and in one process none waits for another's. In the test
+    processes the longest groups come first (:data:`GROUP_SECONDS`; ``--no-loadscope-reorder`` keeps this
+    order); a single process keeps the files' order."""
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
+    if hasattr(config, "workerinput"):
+        order = {id(item): k for k, item in enumerate(items)}
+        items.sort(key=lambda item: (-GROUP_SECONDS.get(_group(item), 0), order[id(item)]))
+
+
 @pytest.fixture(scope="session")
 def planned():
     """``planned(spec_path, **output)`` -> :class:`nica_mission.planner.PlanResult` of the spec with its
