@@ -10,7 +10,9 @@ its :class:`Faults` say, deterministically from ``Faults.seed``:
 * ``request_loop``: during an upload it asks for item 0 again and again;
 * ``silent_after``: after this many mission messages received it answers no more of them (heartbeats go on);
 * ``close_after`` (TCP): after this many mission messages received it closes the connection;
-* ``legacy``: it asks with MISSION_REQUEST and answers with MISSION_ITEM (floats), as older ArduPilot does.
+* ``legacy``: it asks with MISSION_REQUEST and answers with MISSION_ITEM (floats), as older ArduPilot does;
+* ``late_clear``: it answers the first MISSION_CLEAR_ALL at once but carries out a second clear right after the
+  next completed upload (a CLEAR_ALL sent again while a loaded PX4 was slow to answer, done late).
 
 With ``home`` it sends HOME_POSITION with every heartbeat, as PX4 does. With ``terrain_requests`` it plays ArduPilot's terrain side: it accepts MAV_CMD_SET_MESSAGE_INTERVAL, sends
 those TERRAIN_REQUEST (lat_e7, lon_e7, grid_spacing, mask) once a ground station asked for them, counts the
@@ -48,6 +50,7 @@ class Faults:
     silent_after: int | None = None
     close_after: int | None = None
     legacy: bool = False
+    late_clear: bool = False
     seed: int = 0
 
 
@@ -132,6 +135,7 @@ class MisbehavingVehicle:
         self.mission_in = 0          # mission messages received
         self.sent = 0                # mission messages sent (drops not counted)
         self.uploads = []            # completed uploads: list of items
+        self._late_clear = False     # a clear still to carry out after the next upload (Faults.late_clear)
         self.closed = False
         self._held = None
         self._upload: _Upload | None = None
@@ -253,6 +257,8 @@ class MisbehavingVehicle:
             if up.next_seq >= up.count:
                 if up.mission_type == 0:
                     self.items = up.items
+                    if self._late_clear:
+                        self.items, self._late_clear = [], False
                 self.uploads.append(up.items)
                 self._upload = None
                 self._send(mav.mission_ack_encode(*src, ml.MAV_MISSION_ACCEPTED, up.mission_type))
@@ -271,6 +277,8 @@ class MisbehavingVehicle:
             self._send(self._item(self.items[seq], src))
         elif kind == "MISSION_CLEAR_ALL":
             self.items = []
+            if f.late_clear and not self.uploads:
+                self._late_clear = True
             self._send(mav.mission_ack_encode(*src, ml.MAV_MISSION_ACCEPTED, msg.mission_type))
 
     def _ask(self, seq: int) -> None:

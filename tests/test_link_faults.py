@@ -59,6 +59,21 @@ def upload_bound_s(n_items: int, options: LinkOptions = FAST) -> float:
     return options.heartbeat_timeout_s + p.transfer_bound_s(n_items) * 2 + 2.0
 
 
+def test_an_upload_a_late_clear_wiped_is_sent_again():
+    """A loaded PX4 SITL once carried out a MISSION_CLEAR_ALL after the upload that followed it (the clear sent
+    again while PX4 was slow to answer): the read-back found no mission. upload sends it once more and says so."""
+    m = mission(5, autopilot="px4")
+    with MisbehavingVehicle(Faults(late_clear=True), autopilot=12) as vehicle:
+        rep = upload(vehicle.url, m, FAST, clear=True)
+        assert rep.verified, rep.differences
+        assert len(vehicle.uploads) == 2 and len(vehicle.items) == len(rep.items)
+        assert any("late MISSION_CLEAR_ALL" in n for n in rep.notes)
+    with MisbehavingVehicle(Faults(), autopilot=12) as vehicle:   # no late clear: one upload, no note
+        rep = upload(vehicle.url, m, FAST, clear=True)
+        assert rep.verified and len(vehicle.uploads) == 1
+        assert not any("late MISSION_CLEAR_ALL" in n for n in rep.notes)
+
+
 # ----- hangs past the stated timeouts -----------------------------------------------------------------
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 def test_request_loop_upload_is_bounded(backend):

@@ -107,6 +107,15 @@ def upload(url: str, mission: Mission, options: LinkOptions | None = None, *, ba
         report = UploadReport(vehicle, autopilot, items, stats, notes=list(stats.notes))
         if verify:
             back = session.download_items(progress=progress)
+            if clear and items and not back:
+                # A MISSION_CLEAR_ALL the vehicle still held (sent again while it was slow to answer) can be
+                # carried out after the upload and wipe it: seen on a loaded PX4 SITL ("vehicle has 0"). The
+                # vehicle has answered everything by now: send the mission once more.
+                notify("the vehicle holds no mission after the upload (a late MISSION_CLEAR_ALL): sent again")
+                report.upload = _upload_retrying_no_space(session, items, autopilot, options, progress, notify)
+                report.notes += [*report.upload.notes,
+                                 "uploaded again: a late MISSION_CLEAR_ALL had wiped the first upload"]
+                back = session.download_items(progress=progress)
             report.differences = compare_items(items, back, autopilot)
             if autopilot == "ardupilot" and back:
                 report.vehicle_home = back[0]
