@@ -97,7 +97,7 @@ from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m, terr
 from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, LANDINGS, LOITERS, MAV_CMD_DO_CHANGE_SPEED,
                       MAV_CMD_DO_JUMP, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, STILL, TAKEOFFS, UNSUPPORTED, check_frame, command_name)
-from .mission import Mission, Waypoint, items_from_waypoints, renumber
+from .mission import LIFT_MARGIN_M, Mission, Waypoint, items_from_waypoints, renumber
 from .terrain import Terrain
 
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
@@ -107,9 +107,7 @@ _SAFETY_M = 0.001           # added to every requirement: float round-off never 
 #: sit on the 1e-7 degree grid, up to ~1 cm off the line a leg through them flies, where the held ground (slopes
 #: below 5 between 100 m grid points) differs
 _GRID_SLACK_M = 0.05
-#: a leg of the emitted mission short of S_d (over the ceiling) is lifted (lowered) by its shortfall and this,
-#: as the planner's conversion does (mission.py build_waypoints): float round-off never leaves it just short
-_LIFT_MARGIN_M = 0.01
+
 #: rounds of step 5 before giving up (each lifts by the whole shortfall it measures, so few are needed:
 #: measured, at most 2 on the shipped routes, 5 on franconia_to_washington without gradient limits)
 _MAX_LIFTS = 12
@@ -270,9 +268,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         for k in short:
             a, b = idx[k], idx[k + 1]
             lifted[a:b + 1] = np.maximum(lifted[a:b + 1],
-                                         flown_now[a:b + 1] + clearance_m - fig.clearance_m[k] + _LIFT_MARGIN_M)
+                                         flown_now[a:b + 1] + clearance_m - fig.clearance_m[k] + LIFT_MARGIN_M)
         for k in over:
-            top_raise[idx[k]:idx[k + 1] + 1] += fig.max_alt_m[k] - c_eff + _LIFT_MARGIN_M
+            top_raise[idx[k]:idx[k + 1] + 1] += fig.max_alt_m[k] - c_eff + LIFT_MARGIN_M
 
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,

@@ -186,6 +186,10 @@ def _lift(alt: np.ndarray, a: int, b: int, lift_m: float, spacing_m: float, max_
     return [i for i in (a, b, max(lo, 0), min(hi, n - 1)) if 0 <= i < n]
 
 
+#: what a leg short of S_d (over the ceiling or the band) is lifted (lowered) by beyond its shortfall, so that
+#: float round-off never leaves it just short; follow's lifts take the same
+LIFT_MARGIN_M = 0.01
+
 #: Legs shorter than this are merged away where the proof allows (:func:`_merge_short_legs`): ArduCopter 4.7
 #: flies every leg as its own S-curve from and to rest, blended into the next, and a leg too short to blend
 #: nearly stops the vehicle. Measured on ArduCopter 4.7 SITL (damavand_band, terrain frame): legs of 2-9 m
@@ -328,7 +332,7 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
                 # Terrain following carries the vehicle over the leg's terrain at the interpolated AGL: lower
                 # the higher AGL target so the flown altitude comes down by the drop, if that end keeps S_d.
                 end = a if alt[a] - ground[a] >= alt[b] - ground[b] else b
-                lowered = alt[end] - (drop + 0.01)
+                lowered = alt[end] - (drop + LIFT_MARGIN_M)
                 if held[end] + lowered - ground[end] - float(terrain.quad_max_at_pixel(u[end], v[end])) >= clearance_m:
                     alt[end] = lowered
                     adjusted += 1
@@ -336,7 +340,7 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
             if not high and short and fig.lag_m[leg] > 0 and fig.clearance_m[leg] + fig.lag_m[leg] >= clearance_m:
                 # Short only by the terrain offset's lag (rising terrain under a terrain-following leg): lift
                 # the AGL over the leg by the deficit; splitting would not help, the lag is the terrain's.
-                new_idx.extend(_lift(alt, a, b, clearance_m - fig.clearance_m[leg] + 0.01, spacing_m,
+                new_idx.extend(_lift(alt, a, b, clearance_m - fig.clearance_m[leg] + LIFT_MARGIN_M, spacing_m,
                                      max_turn_deg))
                 adjusted += 1
                 lag_lifted += 1
@@ -344,14 +348,14 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
                 new_idx.append((a + b) // 2)
             elif high and not short and fig.max_agl_m[leg] > band:
                 # Neighbouring curve points above the band: lower the curve over the leg with smooth ramps.
-                new_idx.extend(_lift(alt, a, b, -(fig.max_agl_m[leg] - band + 0.01), spacing_m, max_turn_deg))
+                new_idx.extend(_lift(alt, a, b, -(fig.max_agl_m[leg] - band + LIFT_MARGIN_M), spacing_m, max_turn_deg))
                 adjusted += 1
             elif not high:
                 # Neighbouring curve points and still short (the optimizer's samples straddle a ridge, or the
                 # curve descends into an end point whose neighbourhood is higher): lift the curve over the leg
                 # by the deficit, with smooth ramps either side so no turn is made sharp. Lifting never lowers
                 # a leg; next to an end the lift runs to the end, which the vertical takeoff or landing absorbs.
-                lift = clearance_m - fig.clearance_m[leg] + 0.01
+                lift = clearance_m - fig.clearance_m[leg] + LIFT_MARGIN_M
                 if not math.isfinite(lift):
                     raise MissionError(f"leg {leg + 1} leaves the DTM")
                 new_idx.extend(_lift(alt, a, b, lift, spacing_m, max_turn_deg))
