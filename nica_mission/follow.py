@@ -102,7 +102,9 @@ from .terrain import Terrain
 
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
 EXCESS_SAMPLE_CELLS = 1 / 32  # sampling of the excess figures: fine enough that floor and result compare
-_SAFETY_M = 0.001           # added to every requirement: float round-off never eats clearance
+#: added to every requirement: the vehicle's own deviation from the leg (flight/legs.py TRACKING_M, which the
+#: proof takes off every leg), and a millimetre so float round-off never eats clearance
+_SAFETY_M = fl.TRACKING_M + 0.001
 #: the lowest (highest) held ground over ArduPilot's grid on a node interval is lowered (raised) by this: nodes
 #: sit on the 1e-7 degree grid, up to ~1 cm off the line a leg through them flies, where the held ground (slopes
 #: below 5 between 100 m grid points) differs

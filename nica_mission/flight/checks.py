@@ -641,13 +641,16 @@ def _grounded_clearance(terrain: Terrain, pairs) -> np.ndarray:
     what is required is that it stays out of it -- from where the straight line rises above the conservative
     terrain at its ground end (the highest corner of the quad it starts or ends in: below that the vehicle is
     on its ground roll or in its flare, closer to the ground than the DTM resolves) to its airborne end, found
-    exactly by :func:`legs.evaluate` like every leg. +inf for a leg that never rises above that height."""
+    exactly by :func:`legs.evaluate` like every leg (from where the line is :data:`legs.TRACKING_M` above that
+    height, which evaluate takes off again: the vehicle's own deviation from the line). +inf for a leg that never
+    rises above that height."""
     out = np.full(len(pairs), np.inf)
     subs, which = [], []
     for k, (a, b) in enumerate(pairs):
         ground, air = (a, b) if a.role == "ground" else (b, a)
         top = float(terrain.quad_max_at_pixel(*terrain.pixel_from_latlon(ground.lat_deg, ground.lon_deg)))
         rise = air.alt_amsl_m - ground.alt_amsl_m
+        top += lg.TRACKING_M
         if not (math.isfinite(top) and math.isfinite(rise)) or rise <= 0 or air.alt_amsl_m <= top:
             continue
         t = max(0.0, (top - ground.alt_amsl_m) / rise)

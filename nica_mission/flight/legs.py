@@ -274,9 +274,12 @@ def evaluate(terrain: Terrain, legs: Legs, profile: "OffsetProfile | None" = Non
             # its overshoot (falling), the largest of each over the stretches the piece overlaps: one number
             # per piece, so the piece's minimum and maximum stay exact under the bounds
             lag[k], over[k] = terrain_offset_bounds_m(terrain, legs, lk, ta[k], tb[k], profile)
-        low[k] = np.where(bad, -np.inf, lo_k - slack - lag[k])
-        high[k] = np.where(bad, np.nan, hi_k + slack + over[k])
+        low[k] = np.where(bad, -np.inf, lo_k - slack - np.maximum(lag[k], TRACKING_M))
+        high[k] = np.where(bad, np.nan, hi_k + slack + np.maximum(over[k], TRACKING_M))
         s_low[k], s_high[k] = s_lo, s_hi
+    straight = ~follow
+    low[straight] -= TRACKING_M
+    high[straight] += TRACKING_M
     margin = np.where(np.isfinite(top) & np.isfinite(low), low - top, -np.inf)
     i = _first_per_leg(margin, leg, n)
     j = _first_per_leg(-np.nan_to_num(high, nan=np.inf), leg, n)
@@ -400,6 +403,15 @@ def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | No
     return rise, fall
 
 
+#: The vehicle's own deviation from the leg it is flying, up or down, which every proof covers: a leg's flown
+#: altitude is taken this much lower for its clearance and higher for the ceiling and the band (on a terrain-
+#: following ArduCopter: the larger of this and its offset's bound, which carries the same allowance where the
+#: offset lags: TerrainFollower.tracking_m). Measured on ArduCopter 4.7 SITL: at most 0.11 m under the shaped
+#: target (damavand, terrain frame, dataflash PSCD against PSOT); follow's AMSL mission of tochal_ridge, its
+#: legs exactly at S_d, was flown up to 0.09 m below S_d (933 track samples) before this allowance.
+TRACKING_M = 0.25
+
+
 @dataclass(frozen=True)
 class TerrainFollower:
     """ArduCopter's terrain following (AC_WPNav with terrain altitudes), the parameters its pace depends on.
@@ -432,7 +444,7 @@ class TerrainFollower:
     jerk_z_mps3: float = 5.0        # PSC_JERK_Z (AC_PosControl's default): the sqrt controller's linear part
     #: the vehicle's own vertical error under its shaped target, added wherever the offset lags: measured at
     #: most 0.11 m (PSCD against PSOT) on damavand's SITL flight, where the offset lagged by up to 8.0 m
-    tracking_m: float = 0.25
+    tracking_m: float = TRACKING_M
     accel_xy_mps2: float = 2.5      # WPNAV_ACCEL (250 cm/s/s): the track's speed changes at most at this
     jerk_xy_mps3: float = 5.0       # PSC_JERK_XY: the track's acceleration ramps at this
 
