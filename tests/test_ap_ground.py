@@ -48,11 +48,13 @@ def test_exact_proof_matches_dense_sampling_of_the_held_ground(dtm, lat_c, lon_c
             continue
         alt, top = _dense(terrain, legs, i)
         clear = alt - top
-        # sound: never above what the held ground gives anywhere; tight: within the sampling step's reach
-        assert fig.clearance_m[i] <= clear.min() + 1e-6
-        assert fig.clearance_m[i] >= clear.min() - 0.1
-        assert fig.max_alt_m[i] >= alt.max() - 1e-6
-        assert fig.max_alt_m[i] <= alt.max() + 0.1
+        # sound: never above what the held ground gives anywhere, less the vehicle's own deviation from the leg
+        # (lg.TRACKING_M, which the proof takes off every leg); tight: within the sampling step's reach
+        T = lg.TRACKING_M
+        assert fig.clearance_m[i] <= clear.min() - T + 1e-6
+        assert fig.clearance_m[i] >= clear.min() - T - 0.1
+        assert fig.max_alt_m[i] >= alt.max() + T - 1e-6
+        assert fig.max_alt_m[i] <= alt.max() + T + 0.1
         checked += 1
         differs += abs(fig.clearance_m[i] - dtm_fig.clearance_m[i]) > 0.5
     assert checked >= 30

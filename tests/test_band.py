@@ -48,8 +48,9 @@ def via_plan(tmp_path_factory):
 # ----- the flight model's exact figure ----------------------------------------------------------------------
 @pytest.mark.parametrize("follow", [False, True], ids=["straight", "terrain-following"])
 def test_height_above_the_lowest_quad_corner_is_exact_per_leg(follow):
-    """legs.evaluate's max_agl_m is the sampled maximum of (flown altitude - lowest quad corner), never below it."""
-    from nica_mission.flight.legs import Legs, evaluate
+    """legs.evaluate's max_agl_m is the sampled maximum of (flown altitude - lowest quad corner) plus the vehicle's
+    own deviation from the leg (TRACKING_M), never below it."""
+    from nica_mission.flight.legs import TRACKING_M, Legs, evaluate
     from nica_mission.terrain import open_terrain
 
     t = open_terrain(DAMAVAND_DTM)
@@ -66,8 +67,8 @@ def test_height_above_the_lowest_quad_corner_is_exact_per_leg(follow):
         z = z0[k] + (z1[k] - z0[k]) * s
         alt = t.height_at_pixel(u, v) + z if follow else z
         sampled = float((alt - t.quad_min_at_pixel(u, v)).max())
-        assert sampled <= fig.max_agl_m[k] + 1e-6
-        assert fig.max_agl_m[k] - sampled < 0.05     # 20,001 samples come within centimetres of the maximum
+        assert sampled + TRACKING_M <= fig.max_agl_m[k] + 1e-6
+        assert fig.max_agl_m[k] - TRACKING_M - sampled < 0.05   # 20,001 samples come within cm of the maximum
 
 
 # ----- spec keys ---------------------------------------------------------------------------------------------

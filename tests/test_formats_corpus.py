@@ -214,8 +214,9 @@ def test_follow_keeps_home_and_every_command(tmp_path, capsys):
     code, _, err = run(capsys, "follow", str(wpl), "--dtm", DEFAULT_DTM, "--clearance", "150", "--speed", "12",
                        "--vehicle", "vtol", "-o", str(tmp_path / "vtol.plan"))
     # flown as a fixed wing, NAV_LAND is a glide from the last waypoint (flight/model.py): from overhead it
-    # cannot be flown, and follow says so in one line
-    assert code == 2 and "glides to NAV_LAND from its last one" in err and "descends 163.4 m over 0 m" in err
+    # cannot be flown, and follow says so in one line (the last waypoint 0.25 m higher since the proof's
+    # tracking allowance, flight/legs.py TRACKING_M: 163.4 m before)
+    assert code == 2 and "glides to NAV_LAND from its last one" in err and "descends 163.6 m over 0 m" in err
     code, _, err = run(capsys, "follow", str(wpl), "--dtm", DEFAULT_DTM, "--clearance", "150", "--speed", "12",
                        "--vehicle", "vtol", "--no-land", "-o", str(tmp_path / "vtol.plan"))
     assert code == 0, err

@@ -77,9 +77,12 @@ def test_on_a_ramp_the_proof_subtracts_the_closed_form_lag(tmp_path, slope):
     t = float(held.t_clearance[0])
     lag_there = float(lg.terrain_lag_m(terrain, legs, [0], [t])[0])
     assert lag_there > 0.8 * want
-    assert float(target.clearance_m[0] - held.clearance_m[0]) <= float(held.lag_m[0]) + 1e-9
+    # (the target's figure carries the vehicle's own deviation, lg.TRACKING_M, as every leg's does; the held
+    # leg's lag bound carries the same allowance, so against the target's geometry the lag comes off)
+    nominal = float(target.clearance_m[0]) + lg.TRACKING_M
+    assert nominal - float(held.clearance_m[0]) <= float(held.lag_m[0]) + 1e-9
     # (the entry's transient lag is larger than the steady one, and the target's clearance not the same there)
-    assert float(target.clearance_m[0] - held.clearance_m[0]) >= min(lag_there, want) - 1e-6 - 0.02 * want
+    assert nominal - float(held.clearance_m[0]) >= min(lag_there, want) - 1e-6 - 0.02 * want
 
 
 def test_falling_terrain_is_not_credited_and_other_autopilots_are_unchanged(tmp_path):

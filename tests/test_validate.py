@@ -14,6 +14,7 @@ from nica_mission.errors import FormatError, TerrainError
 from nica_mission.formats.plan import loads_plan
 from nica_mission.flight import Limits, validate
 from nica_mission.flight.checks import disc_terrain_bounds
+from nica_mission.flight.legs import TRACKING_M
 
 HOME = [35.8, 51.5, 1601.75]   # Niavaran, north Tehran: the DTM's own height there
 
@@ -252,7 +253,8 @@ def test_ceiling_turn_and_outside(terrain):
     assert ("ceiling", 4) in got
     assert ("outside", 5) in got         # 34 N is south of the DTM
     ceiling = next(v for v in rep.violations if v.kind == "ceiling")
-    assert ceiling.margin == pytest.approx(4800 - 5200) and ceiling.unit == "m"
+    # (the leg at 5,200 m flown up to TRACKING_M higher: the vehicle's own deviation from it)
+    assert ceiling.margin == pytest.approx(4800 - 5200 - TRACKING_M) and ceiling.unit == "m"
     turn = next(v for v in rep.violations if v.kind == "turn")
     assert turn.unit == "deg" and turn.margin < -90
 
