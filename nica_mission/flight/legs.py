@@ -59,6 +59,15 @@ from ..trajectory import segment_times_s
 SLOPE_STEP_CELLS = 0.5
 
 
+#: The vehicle's own deviation from the leg it is flying, up or down, which every proof covers: a leg's flown
+#: altitude is taken this much lower for its clearance and higher for the ceiling and the band (on a terrain-
+#: following ArduCopter: the larger of this and its offset's bound, which carries the same allowance where the
+#: offset lags: TerrainFollower.tracking_m). Measured on ArduCopter 4.7 SITL: at most 0.11 m under the shaped
+#: target (damavand, terrain frame, dataflash PSCD against PSOT); follow's AMSL mission of tochal_ridge, its
+#: legs exactly at S_d, was flown up to 0.09 m below S_d (933 track samples) before this allowance.
+TRACKING_M = 0.25
+
+
 @dataclass(frozen=True, eq=False)
 class Legs:
     """Legs between consecutive points: ``z`` is AMSL for straight legs, AGL for terrain-following ones.
@@ -230,9 +239,12 @@ def _first_per_leg(values: np.ndarray, leg: np.ndarray, n: int):
     return order[start]
 
 
-def evaluate(terrain: Terrain, legs: Legs, profile: "OffsetProfile | None" = None) -> LegFigures:
+def evaluate(terrain: Terrain, legs: Legs, profile: "OffsetProfile | None" = None, *,
+             tracking_m: float = TRACKING_M) -> LegFigures:
     """Exact clearance over the conservative terrain and highest flown altitude of every leg (module doc);
-    ``profile``: the legs' :func:`offset_profile`, when the caller has it (else it is computed here)."""
+    ``profile``: the legs' :func:`offset_profile`, when the caller has it (else it is computed here);
+    ``tracking_m``: the vehicle's own deviation from its legs the figures cover (:data:`TRACKING_M`; 0 for a
+    track that was flown, whose positions are measured)."""
     n = len(legs)
     if n == 0:
         e = np.zeros(0)
@@ -274,12 +286,12 @@ def evaluate(terrain: Terrain, legs: Legs, profile: "OffsetProfile | None" = Non
             # its overshoot (falling), the largest of each over the stretches the piece overlaps: one number
             # per piece, so the piece's minimum and maximum stay exact under the bounds
             lag[k], over[k] = terrain_offset_bounds_m(terrain, legs, lk, ta[k], tb[k], profile)
-        low[k] = np.where(bad, -np.inf, lo_k - slack - np.maximum(lag[k], TRACKING_M))
-        high[k] = np.where(bad, np.nan, hi_k + slack + np.maximum(over[k], TRACKING_M))
+        low[k] = np.where(bad, -np.inf, lo_k - slack - np.maximum(lag[k], tracking_m))
+        high[k] = np.where(bad, np.nan, hi_k + slack + np.maximum(over[k], tracking_m))
         s_low[k], s_high[k] = s_lo, s_hi
     straight = ~follow
-    low[straight] -= TRACKING_M
-    high[straight] += TRACKING_M
+    low[straight] -= tracking_m
+    high[straight] += tracking_m
     margin = np.where(np.isfinite(top) & np.isfinite(low), low - top, -np.inf)
     i = _first_per_leg(margin, leg, n)
     j = _first_per_leg(-np.nan_to_num(high, nan=np.inf), leg, n)
@@ -403,13 +415,6 @@ def steepest_rise_fall_m(terrain: Terrain, legs: Legs, length_m: np.ndarray | No
     return rise, fall
 
 
-#: The vehicle's own deviation from the leg it is flying, up or down, which every proof covers: a leg's flown
-#: altitude is taken this much lower for its clearance and higher for the ceiling and the band (on a terrain-
-#: following ArduCopter: the larger of this and its offset's bound, which carries the same allowance where the
-#: offset lags: TerrainFollower.tracking_m). Measured on ArduCopter 4.7 SITL: at most 0.11 m under the shaped
-#: target (damavand, terrain frame, dataflash PSCD against PSOT); follow's AMSL mission of tochal_ridge, its
-#: legs exactly at S_d, was flown up to 0.09 m below S_d (933 track samples) before this allowance.
-TRACKING_M = 0.25
 
 
 @dataclass(frozen=True)

@@ -107,7 +107,7 @@ def figures(track: Track, terrain, *, clearance_m: float, takeoff_seq: int, land
 
         lat, lon, alt = track.lat_deg, track.lon_deg, track.alt_amsl_m
         legs = Legs(lat[seg], lon[seg], alt[seg], lat[seg + 1], lon[seg + 1], alt[seg + 1], np.zeros(seg.size, bool))
-        seg_clear[seg] = evaluate(terrain, legs).clearance_m
+        seg_clear[seg] = evaluate(terrain, legs, tracking_m=0.0).clearance_m   # measured: no allowance
     low = np.nan_to_num(seg_clear, nan=np.inf) < clearance_m
     t = track.seconds_from(start_ms)
     stretches = []
