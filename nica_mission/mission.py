@@ -288,7 +288,8 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
             alt = np.where(over, floor + max_agl_m + ground - held, alt)
     band = math.inf if max_agl_m is None else max_agl_m
     idx = _rdp_pieces(np.column_stack([dense[:, :2], alt]), tolerance_m, joins)
-    spacing_m = float(np.hypot(*np.diff(dense[:, :2], axis=0).T).mean())
+    steps_m = np.hypot(*np.diff(dense[:, :2], axis=0).T)
+    spacing_m = float(steps_m.mean())
     local = None
     if airspace is not None and not airspace.empty:
         from .airspace import LocalAirspace, leg_breaches
@@ -312,7 +313,7 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
     for _ in range(200):
         fig, bad_turn, bad_leg, breaches = judge(idx)
         if not bad_turn and bad_leg.size == 0 and not breaches:
-            idx = _merge_short_legs(idx, np.cumsum(np.r_[0.0, np.hypot(*np.diff(dense[:, :2], axis=0).T)]),
+            idx = _merge_short_legs(idx, np.cumsum(np.r_[0.0, steps_m]),
                                     set(int(j) for j in joins), lambda k: not any(map(len, judge(k)[1:])))
             break
         new_idx = _split(idx, bad_turn) if bad_turn else list(idx)

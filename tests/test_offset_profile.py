@@ -146,7 +146,7 @@ def test_held_peaks_are_the_stretch_by_stretch_spread(seed):
     start = lg._group_clock_s(dt, first)
     peak = np.where(rng.random(n) < 0.1, rng.uniform(0.0, 15.0, n), 0.0)
     lasts = rng.choice([0.0, 1.0, 10.0, 200.0], n) * rng.random(n)
-    got = lg._held(peak, lasts, start, dt, first)
+    got = lg._held(peak, lasts, start, first)
     assert _same_bits(got, _full_held(peak, lasts, start, dt, first))
     assert np.sum(got > peak) > 10                    # (peaks were spread)
 

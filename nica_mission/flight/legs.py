@@ -827,7 +827,7 @@ def _lag_profile(terrain: Terrain, legs: Legs) -> OffsetProfile:
         ahead = np.r_[~first_of_group[1:], False]
         lasts = np.where(ahead & (np.r_[peak[1:], 0.0] > peak), np.r_[lasts[1:], 0.0] + dt, lasts)
         peak = np.where(ahead, np.maximum(peak, np.r_[peak[1:], 0.0]), peak)
-        steady = np.maximum(steady, _held(peak, lasts, start_s, dt, first_of_group))
+        steady = np.maximum(steady, _held(peak, lasts, start_s, first_of_group))
         # The lag at each stretch's end: its steady lag, or what the lag it entered with has relaxed to (the
         # largest), carried along the group (:func:`_carried_m`)
         end = _carried_m(f, steady, rate, dt, limit_s, first_of_group)
@@ -1069,7 +1069,7 @@ def _entry_transient_m(f: TerrainFollower, rate, grade, v_in, track, u_in, limit
     return peak, lasts
 
 
-def _held(peak, lasts_s, start_s, dt, first_of_group) -> np.ndarray:
+def _held(peak, lasts_s, start_s, first_of_group) -> np.ndarray:
     """Each stretch's largest ``peak`` of the stretches of its group that started at most ``lasts_s`` before
     it (a transient bound holds until its transient is over; after, the chain relaxes it)."""
     out = peak.copy()
