@@ -101,7 +101,7 @@ def _ramp_down(tmp: Path, slope: float):
                          np.array([80.0]), np.array([True]), 100.0, F, None)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)   # (reproducible in CI)
 @given(st.floats(0.02, 0.6), st.floats(4.0, 15.0), st.floats(1.0, 4.0))
 def test_on_a_falling_ramp_the_bound_is_above_the_referees_overshoot_all_along(slope, cruise, descent):
     """The steady and carried law (flight/legs.py) against the referee's time-stepped offset at ArduCopter's
