@@ -304,85 +304,131 @@ class PlanningProblem:
         ends = [float(t.quad_min_at_pixel(*t.pixel_from_latlon(*ll))) for ll in self._end_latlon]
         self._fixed_lows = np.array([ends[0], *lows, ends[1]])
 
-    #: share of the first population seeded from the grid path around the zones (initial_points)
+    #: share of the first population seeded from the fastest grid path (initial_points)
     seed_fraction = 0.1
     #: nodes of the coarse grid along the search box's longer side
     seed_grid_nodes = 80
 
     def initial_points(self, n: int, rng: np.random.Generator) -> np.ndarray | None:
         """Decision vectors to put into the first population (the optimizers' hook, optimizers/base.py), or
-        None: without airspace none, so plans without zones are unchanged bit for bit.
+        None.
 
-        With airspace, ``seed_fraction`` of the population starts from the shortest path on a coarse grid
-        over the search box around the buffered zones (every grid node whose column meets a zone grown by
-        the buffer and one and a half grid steps is removed; Dijkstra on the 8-connected rest,
-        scipy.sparse.csgraph), fitted by the Bezier curve's free control points in least squares (arc-length
-        parameter), each control point raised by the clearance deficit of the samples it weighs most on
-        until the curve clears the terrain (capped at the ceiling), the first exactly and the others jittered
-        (2 % of the box). A random curve misses a zone only by chance, but the optimizers' uniform population
-        is never the straight line: it holds curves on either side of a zone.
+        ``seed_fraction`` of the population starts from the fastest path on a coarse grid over the search box
+        (:meth:`_grid_path`: every node at the conservative terrain of its cell plus S_d, an edge costs the
+        objective's own segment time), fitted by the Bezier curve's free control points (:meth:`
+        _fit_control_points`), the first exactly and the others jittered (2 % of the box). Without airspace
+        only a fitted curve that is feasible is put in; with airspace always (a way round the zones is worth
+        having even where the curve still breaks a constraint). Via points: the grid path fits one Bezier
+        piece, so plans with via points are not seeded.
 
-        Measured (``python benchmarks/airspace.py``, NICA, seeds 0-9, whole pipeline: missions emitted and
-        their median flight time, seeded / not seeded): the shipped north_tehran_nofly spec 10/10 at 4,062 s /
-        10/10 at 4,050 s (the same mission without zones: 4,067 s); its circle grown to 8 km 10/10 at 4,240 s
-        / 9/10 at 4,276 s; a barrier across the route with a 6 km gap 10/10 at 4,830 s / 10/10 at 4,864 s.
-        So the Bezier parameterisation finds the way round by itself while a zone is small next to the search
-        box; the seeds matter where the zones leave little room (the one lost run behind the 8 km circle,
-        about 1 % shorter missions behind it and the barrier) and cost nothing measurable elsewhere (the
-        4,062 / 4,050 s difference is the spread between seeds): a tenth of the population is seeded."""
-        if self.airspace is None or self.seed_fraction <= 0 or self.pieces > 1:
-            return None   # the grid path fits one Bezier piece; via points fix the route between zones
+        Why. A uniform population holds curves on both sides of a zone or a ridge but never the line the
+        terrain offers, so which route family a run ends in was the luck of its first generations: on
+        white_mountains every algorithm's runs split between the line over the high ground and a detour about
+        15 s slower, NICA's taking the line in 3 of 30. Measured (``python benchmarks/planner_routes.py
+        --shipped --runs 20 --workers 2``, medians of 20 runs at the spec's budget, unseeded -> seeded, the
+        seed before being the shortest path round the zones only, for plans with airspace): white_mountains
+        NICA 1,454.5 -> 1,441.5 s, ICA 1,448.2 -> 1,443.1, GA 1,455.4 -> 1,442.2; north_tehran_nofly NICA
+        3,904.7 -> 3,903.4; the other shipped specs are not seeded (their fitted curve is infeasible, or they
+        have via points) or unchanged. On the random pairs (the same without ``--shipped``) damavand #0 NICA
+        317.3 -> 324.3 s (every algorithm now ends in the seed's family at 324-325 s; unseeded NICA found one
+        7 s faster), the no-fly pairs 3,085.5 -> 3,074.3 and 2,760.7 -> 2,760.1 s (ICA's feasible runs on the
+        first 12 -> 8 of 20). Infeasible seeds cost the others feasible runs: seeded on damavand_band the GA
+        ended feasible in 18 of 20 runs (6 with the least-squares altitudes) against 20, PSO in 16 (17)
+        against 20, and on the first band pair the GA 9 -> 5 (2) and NICA 11 -> 11 (8). One seeded row instead of a tenth leaves NICA
+        in the detour on white_mountains (1,454.8 s, ICA 1,442.2, GA 1,441.6): its empires need the seed's
+        share of the population."""
+        if self.seed_fraction <= 0 or self.pieces > 1:
+            return None
         path = self._grid_path()
         if path is None:
             return None
         u = self._fit_control_points(path)
+        if self.airspace is None and self.details(u[None]).violations.total[0] > 0:
+            return None
         m = max(1, int(round(self.seed_fraction * n)))
         out = np.repeat(u[None, :], m, axis=0)
         out[1:] += rng.normal(0.0, 0.02, size=out[1:].shape)
         return np.clip(out, 0.0, 1.0)
 
-    def _grid_path(self) -> np.ndarray | None:
-        """The shortest 8-connected path (local x, y) from launch to landing on the coarse grid (see
-        :meth:`initial_points`), or None when the zones leave no way round."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import dijkstra
+    def _seed_grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The coarse grid of :meth:`_grid_path`: node positions X, Y (local metres), the altitude Z each node
+        is flown at (AMSL) and whether it may be flown at all."""
+        from scipy.ndimage import maximum_filter
 
         b = self.box
         step = max(b.x_max_m - b.x_min_m, b.y_max_m - b.y_min_m) / (self.seed_grid_nodes - 1)
         xs = np.arange(b.x_min_m, b.x_max_m + 0.5 * step, step)
         ys = np.arange(b.y_min_m, b.y_max_m + 0.5 * step, step)
         X, Y = np.meshgrid(xs, ys)
-        free = ~self.airspace.blocked_xy(X, Y, 1.5 * step)
+        # the terrain at four points per cell side, its maximum over the cell round each node
+        fine_x = np.arange(b.x_min_m - 0.5 * step, b.x_max_m + step, 0.25 * step)
+        fine_y = np.arange(b.y_min_m - 0.5 * step, b.y_max_m + step, 0.25 * step)
+        FX, FY = np.meshgrid(fine_x, fine_y)
+        top = self.envelope.at_local(FX, FY)
+        if self.follows_terrain:
+            top = top + self.terrain.height(FX, FY, exact=False)
+        top = maximum_filter(np.where(np.isfinite(top), top, np.inf), size=5, mode="nearest")
+        Z = top[2:2 + 4 * X.shape[0]:4, 2:2 + 4 * X.shape[1]:4][:X.shape[0], :X.shape[1]] + self.clearance_m
+        free = np.isfinite(Z) & (Z <= self.ceiling_amsl_m)
+        if self.airspace is not None:
+            free &= ~self.airspace.blocked_xy(X, Y, 1.5 * step)
+        return X, Y, np.where(free, Z, np.nan), free
+
+    def _grid_path(self) -> np.ndarray | None:
+        """The fastest 8-connected path (local x, y) from launch to landing on a coarse grid over the search
+        box, or None when there is none.
+
+        Each node flies at the highest conservative terrain of its grid cell (the planner's envelope, a
+        terrain-following vehicle's relief on the bilinear terrain) plus S_d; nodes above the ceiling, and
+        with airspace every node whose column meets a zone grown by the buffer and one and a half grid steps,
+        are removed. An edge costs the objective's segment time (``trajectory.segment_times_s``: cruise speed,
+        climb and descent rates), so climbs cost what they cost the mission; a fixed wing's edges steeper than
+        its gradients are removed. Dijkstra on the directed graph (scipy.sparse.csgraph)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        X, Y, Z, free = self._seed_grid()
+        v = self.spec.vehicle
         ny, nx = X.shape
         ids = np.arange(X.size).reshape(ny, nx)
+        pos = np.column_stack([X.ravel(), Y.ravel(), np.nan_to_num(Z).ravel()])
         rows, cols, w = [], [], []
         for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-            a = ids[max(0, -dy):ny - max(0, dy), max(0, -dx):nx - max(0, dx)]
-            c = ids[max(0, dy):ny + min(0, dy) or None, max(0, dx):nx + min(0, dx) or None]
-            ok = free.ravel()[a.ravel()] & free.ravel()[c.ravel()]
-            rows.append(a.ravel()[ok])
-            cols.append(c.ravel()[ok])
-            w.append(np.full(int(ok.sum()), step * math.hypot(dx, dy)))
+            a = ids[max(0, -dy):ny - max(0, dy), max(0, -dx):nx - max(0, dx)].ravel()
+            c = ids[max(0, dy):ny + min(0, dy) or None, max(0, dx):nx + min(0, dx) or None].ravel()
+            ok = free.ravel()[a] & free.ravel()[c]
+            a, c = a[ok], c[ok]
+            for one, two in ((a, c), (c, a)):
+                seg = np.stack([pos[one], pos[two]], axis=1)
+                t = tr.segment_times_s(seg, v.cruise_speed_mps, v.climb_rate_mps, v.descent_rate_mps)[:, 0]
+                keep = np.ones(t.size, dtype=bool)
+                if self.max_gradient_deg is not None:
+                    up, down = self.max_gradient_deg
+                    angle = tr.climb_angles_deg(seg)[:, 0]
+                    keep = (angle <= up) & (-angle <= down)
+                rows.append(one[keep])
+                cols.append(two[keep])
+                w.append(t[keep])
         graph = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(X.size, X.size)).tocsr()
-        pos = np.column_stack([X.ravel(), Y.ravel()])
 
         def nearest_free(p):
-            d = np.where(free.ravel(), np.hypot(*(pos - p[:2]).T), np.inf)
+            d = np.where(free.ravel(), np.hypot(*(pos[:, :2] - p[:2]).T), np.inf)
             return int(np.argmin(d))
 
         start, goal = nearest_free(self.launch_local), nearest_free(self.landing_local)
-        dist, pred = dijkstra(graph, directed=False, indices=start, return_predecessors=True)
+        dist, pred = dijkstra(graph, directed=True, indices=start, return_predecessors=True)
         if not math.isfinite(dist[goal]):
             return None
         chain = [goal]
         while chain[-1] != start:
             chain.append(int(pred[chain[-1]]))
-        return np.vstack([self.launch_local[:2], pos[chain[::-1]], self.landing_local[:2]])
+        return np.vstack([self.launch_local[:2], pos[chain[::-1], :2], self.landing_local[:2]])
 
     def _fit_control_points(self, path: np.ndarray) -> np.ndarray:
         """Decision vector of the Bezier curve whose free control points fit ``path`` (least squares at the
-        path's arc-length fractions), each raised until the curve clears the terrain by S_d."""
+        path's arc-length fractions), each raised until the curve clears the terrain by S_d; where that leaves
+        a violation of the clearance, the band or the ceiling, the altitudes that least break them."""
         seg = np.hypot(*np.diff(path, axis=0).T)
         s = np.concatenate([[0.0], np.cumsum(seg)]) / max(seg.sum(), 1e-9)
         t = np.linspace(0.0, 1.0, 4 * (self.k + 2))
@@ -408,6 +454,19 @@ class PlanningProblem:
             lift = np.zeros(self.k)
             np.maximum.at(lift, nearest, deficit)
             u[:, 2] = np.minimum(1.0, u[:, 2] + 1.5 * lift / span)
+        # Still short of S_d where the ceiling caps the lift, or with a band far above its top over the
+        # valleys (a lifted curve cannot hug the terrain): the altitudes that least break clearance, band and
+        # ceiling together (scipy's bounded least squares; it makes damavand's seed feasible, 1.9 -> 0).
+        from scipy.optimize import least_squares
+
+        def excess(z):
+            w = u.copy()
+            w[:, 2] = z
+            s = self.details(w.reshape(1, -1), per_sample=True).samples
+            return np.concatenate([s.clearance_deficit_m[0], s.max_agl_excess_m[0], s.ceiling_excess_m[0]])
+
+        if excess(u[:, 2]).max() > 0:
+            u[:, 2] = least_squares(excess, u[:, 2], bounds=(0.0, 1.0), diff_step=1e-3).x
         return u.ravel()
 
     # ----- decoding ------------------------------------------------------------------------------------

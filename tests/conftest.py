@@ -94,6 +94,16 @@ def planned_mission(planned):
     return get
 
 
+@pytest.fixture
+def random_start(monkeypatch):
+    """Plans in this test start from the optimizers' random population alone, without the planner's
+    terrain-aware seed route (PlanningProblem.initial_points): with it 2 generations of 10 countries already
+    clear the Presidential Range, and the tests of infeasible plans need a short run that does not."""
+    from nica_mission.planner import PlanningProblem
+
+    monkeypatch.setattr(PlanningProblem, "seed_fraction", 0.0)
+
+
 @pytest.fixture(scope="session")
 def default_mission(planned_mission):
     """The shipped north Tehran mission, planned once per test session (about 1.5 s)."""

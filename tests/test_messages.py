@@ -16,11 +16,14 @@ WHITE_SPEC = os.path.join(REPO, "missions", "white_mountains.toml")
 
 @pytest.fixture(scope="module")
 def infeasible():
-    from nica_mission.planner import plan
+    from nica_mission.planner import PlanningProblem, plan
     from nica_mission.spec import load_spec
 
-    # 2 generations of 10 countries (seed 0) do not clear the Presidential Range; 3 already do
-    result = plan(load_spec(WHITE_SPEC).replace("planner", iterations=2, population=10))
+    # 2 generations of 10 random countries (seed 0) do not clear the Presidential Range; 3 already do. The
+    # terrain-aware seed route clears it from the first generation, so it is left out here.
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(PlanningProblem, "seed_fraction", 0.0)
+        result = plan(load_spec(WHITE_SPEC).replace("planner", iterations=2, population=10))
     assert not result.feasible
     return result
 
@@ -62,7 +65,7 @@ def test_per_sample_details_agree_with_the_population_figures(infeasible):
                                full.violations.clearance_m)
 
 
-def test_plan_without_a_feasible_trajectory_says_where(tmp_path, capsys):
+def test_plan_without_a_feasible_trajectory_says_where(tmp_path, capsys, random_start):
     import json
 
     code = main(["plan", WHITE_SPEC, "--iterations", "2", "--population", "10", "-o", str(tmp_path / "m.plan"),

@@ -276,7 +276,7 @@ def test_plan_plot_checks_its_path_before_planning(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_infeasible_plan_plot_draws_the_best_curve(tmp_path, capsys):
+def test_infeasible_plan_plot_draws_the_best_curve(tmp_path, capsys, random_start):
     out_plan, out_png = tmp_path / "m.plan", tmp_path / "m.png"
     code = main(["plan", WHITE_SPEC, "--iterations", "2", "--population", "10", "-o", str(out_plan),
                  "--plot", str(out_png)])
@@ -287,7 +287,7 @@ def test_infeasible_plan_plot_draws_the_best_curve(tmp_path, capsys):
     assert "no feasible trajectory found: the best curve breaks the clearance" in err
 
 
-def test_curve_figure_layout_and_labels():
+def test_curve_figure_layout_and_labels(random_start):
     from nica_mission.infeasible import binding_constraints
     from nica_mission.planner import plan
     from nica_mission.plots import curve_figure
