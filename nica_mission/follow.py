@@ -92,12 +92,12 @@ import numpy as np
 from .errors import MissionError, SpecError, TerrainError
 from .wire import MAX_ITEMS, TYPICAL_CAPACITY, WireError
 from .flight import legs as fl
-from .flight.checks import Limits, validate
+from .flight.checks import TOLERANCE, Limits, validate
 from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m, terrain_follower
 from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, LANDINGS, LOITERS, MAV_CMD_DO_CHANGE_SPEED,
                       MAV_CMD_DO_JUMP, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, STILL, TAKEOFFS, UNSUPPORTED, check_frame, command_name)
-from .mission import LIFT_MARGIN_M, Mission, Waypoint, items_from_waypoints, renumber
+from .mission import LIFT_MARGIN_M, Mission, Waypoint, items_from_waypoints, merge_short_legs, renumber
 from .terrain import Terrain
 
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
@@ -201,6 +201,11 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
 
     g_up_plan, g_down_plan = g_up * (1 - _GRADIENT_MARGIN), g_down * (1 - _GRADIENT_MARGIN)
     c_eff = ceiling - _CEILING_SLACK_M
+    # A multirotor following the terrain slows to hold its vertical rates (flight/checks.py: gradients are a
+    # fixed wing's): its profile is the AGL target's, within the gradients, not the flown one's (module doc)
+    paced = frame == "terrain" and vehicle_type == "multirotor"
+    profile_base = base if paced else np.zeros_like(base)   # the profile's slopes are limited over this
+    slope_base = base - profile_base                        # and the legs' chord gradients over this
     chords = _Legs(nodes, terrain, grid_m)
     follower = terrain_follower(autopilot, vehicle_type) if frame == "terrain" else None
     speeds = (speed_mps, climb_rate_mps, descent_rate_mps)
@@ -208,22 +213,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     # terrain under a leg over the ceiling raised by its excess), and the rounds it took.
     lifted = np.full(len(nodes.s), -np.inf)
     top_raise = np.zeros(len(nodes.s))
-    for lifts in range(_MAX_LIFTS + 1):
-        need = np.maximum(required, lifted)
-        lower = slope_limited_lower(nodes.s, need, g_up_plan, g_down_plan, climb_slack_m=_CLIMB_ROUNDING_M)
-        if frame != "terrain" and lower.max() > c_eff:
-            k = int(np.argmax(lower))
-            raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
-                               f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
-        lo = lower - base
-        hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
-        idx, ell = _breakpoints(nodes, chords, lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
-                                terrain_frame=frame == "terrain",
-                                top=walk_top + top_raise if frame == "terrain" else None,
-                                ceiling=c_eff, where=where, clearance_m=clearance_m)
-        if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
-            raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
-                            "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
+    def emit(idx, ell):
+        """The mission of waypoints at nodes ``idx`` with values ``ell`` (AMSL, or AGL in the terrain frame),
+        and its flown waypoints decoded from its items."""
         amsl = ell + base[idx]
         wps = tuple(Waypoint(float(nodes.lat[i]), float(nodes.lon[i]), float(a), float(a - ground[i]))
                     for i, a in zip(idx, amsl))
@@ -244,12 +236,31 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
             mission = carry_commands(mission, route, nodes, idx, speed_mps=speed_mps,
                                      climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
                                      takeoff=takeoff)
+        return amsl, wps, mission, mission_waypoints(mission, terrain)
+
+    for lifts in range(_MAX_LIFTS + 1):
+        need = np.maximum(required, lifted)
+        lower = profile_base + slope_limited_lower(nodes.s, need - profile_base, g_up_plan, g_down_plan,
+                                                   climb_slack_m=_CLIMB_ROUNDING_M)
+        if frame != "terrain" and lower.max() > c_eff:
+            k = int(np.argmax(lower))
+            raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
+                               f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
+        lo = lower - base
+        hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
+        idx, ell = _breakpoints(nodes, chords, lo, hi, slope_base, g_up_plan, g_down_plan, max_leg_m,
+                                terrain_frame=frame == "terrain" and not paced,
+                                top=walk_top + top_raise if frame == "terrain" else None,
+                                ceiling=c_eff, where=where, clearance_m=clearance_m)
+        if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
+            raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
+                            "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
+        amsl, wps, mission, emitted = emit(idx, ell)
         # The emitted legs (decoded from the items) judged by the flight model, as validate and the planner's
         # conversion judge them (validate fixes the speeds at the limits': carried DO_CHANGE_SPEEDs do not
         # change them); a leg short of S_d is lifted by its deficit and one over the ceiling (terrain frame:
         # the offset's overshoot) lowered by its excess, over the nodes it spans, and the walk placed again,
         # until none is.
-        emitted = mission_waypoints(mission, terrain)
         if len(emitted[0]) != len(idx):   # (one positioned item per waypoint, always: else the proof says why)
             fig = None
             break
@@ -274,9 +285,19 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         for k in over:
             top_raise[idx[k]:idx[k + 1] + 1] += fig.max_alt_m[k] - c_eff + LIFT_MARGIN_M
 
+    if vehicle_type == "multirotor" and fig is not None and np.all(fig.clearance_m >= clearance_m):
+        # Step 6: the legs too short for ArduCopter to fly at speed merged away where the proof allows
+        merged = _merge(nodes, chords, idx, emitted, terrain, frame, grid_m, follower, speeds, clearance_m,
+                        c_eff if frame == "terrain" else ceiling + TOLERANCE.altitude_m, g_up, g_down,
+                        agl_chords=paced)
+        if len(merged) < len(idx):
+            idx, ell = idx[merged], ell[merged]
+            amsl, wps, mission, emitted = emit(idx, ell)
+            fig = fl.evaluate(terrain, fl.Legs.chain(*emitted[:4], frame == "terrain", grid_m, follower, speeds))
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
-                    vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source, emitted=(emitted, fig))
+                    vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source, emitted=(emitted, fig),
+                    check_gradients=not paced)
     required = need
     flown = _flown_at_nodes(idx, amsl, ell, base if grid_m else ground, frame)
     floor_excess = excess_along(terrain, nodes.lat, nodes.lon, lower, lower - ground, "amsl",
@@ -292,6 +313,34 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     profile = Profile(nodes.s, nodes.lat, nodes.lon, ground, conservative, required, lower, flown, idx)
     mission = replace(mission, metadata={"waypoints": list(wps), "figures": figures})
     return FollowResult(mission, wps, figures, profile, seconds=time.perf_counter() - t0)
+
+
+def _merge(nodes: _Nodes, chords: "_Legs", idx, emitted, terrain: Terrain, frame: str, grid_m, follower, speeds,
+           clearance_m: float, ceiling_m: float, g_up: float, g_down: float, *, agl_chords: bool) -> np.ndarray:
+    """Step 6: the positions in ``idx`` of the waypoints left once those ending legs shorter than
+    :data:`~nica_mission.mission.MIN_LEG_M` are merged away (:func:`~nica_mission.mission.merge_short_legs`,
+    the conversion's merge) wherever every leg of the mission without them still passes what step 5 proved:
+    the exact clearance and highest altitude of the flown legs (:func:`fl.evaluate`, the whole chain, so the
+    terrain offset's state carried along it counts) and each leg's chord gradient (of the AGL target,
+    ``agl_chords``, or of the altitude AMSL), the route's vertices kept. The waypoints left keep their values:
+    a merged leg interpolates between them."""
+    lat, lon, amsl, agl, _ = emitted
+    pos = {int(n): k for k, n in enumerate(idx)}
+    value = agl if agl_chords else amsl
+    follow = frame == "terrain"
+
+    def failing(trial):
+        k = np.fromiter((pos[int(n)] for n in trial), np.int64, len(trial))
+        f = fl.evaluate(terrain, fl.Legs.chain(lat[k], lon[k], amsl[k], agl[k], follow, grid_m, follower, speeds))
+        n = np.asarray(trial)
+        _, _, geo = chords.geod.inv(nodes.lon[n[:-1]], nodes.lat[n[:-1]], nodes.lon[n[1:]], nodes.lat[n[1:]])
+        h = np.minimum(np.asarray(geo, float), np.hypot(np.diff(nodes.x[n]), np.diff(nodes.y[n])))
+        dz = np.diff(value[k])
+        steep = (dz > g_up * h + TOLERANCE.altitude_m) | (-dz > g_down * h + TOLERANCE.altitude_m)
+        return np.flatnonzero((f.clearance_m < clearance_m) | (f.max_alt_m > ceiling_m) | steep)
+
+    kept = merge_short_legs([int(i) for i in idx], nodes.s, set(int(v) for v in nodes.vertex_index), failing)
+    return np.array([pos[n] for n in kept], np.int64)
 
 
 # ----- options ----------------------------------------------------------------------------------------------
@@ -860,13 +909,14 @@ def _source_seq(mission: Mission, seq: int) -> int:
 
 def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float, speed_mps: float,
           climb_rate_mps: float, descent_rate_mps: float, ceiling_amsl_m: float | None, vehicle_type: str,
-          starts_in_flight: bool = False, source: str = "the route", emitted=None) -> dict:
+          starts_in_flight: bool = False, source: str = "the route", emitted=None,
+          check_gradients: bool = True) -> dict:
     """The emitted mission through the one gate (:func:`nica_mission.flight.validate`, gradients checked at
     the route's rates); its figures, or :class:`MissionError` naming the failure. ``emitted``: its
     :func:`mission_waypoints` and their :func:`~nica_mission.flight.legs.evaluate`, when already at hand."""
     limits = Limits(clearance_m=clearance_m, ceiling_amsl_m=ceiling_amsl_m, climb_rate_mps=climb_rate_mps,
                     descent_rate_mps=descent_rate_mps, speed_mps=speed_mps, vehicle_type=vehicle_type,
-                    check_gradients=True)
+                    check_gradients=check_gradients)
     report = validate(mission, terrain, limits, starts_in_flight=starts_in_flight)
     jump_legs = {(src.seq, dst.seq): jseq for src, dst, _, jseq in report.flown.jumps if dst is not None}
     loiter_seqs = {lo.point.seq: lo.radius_m for lo in report.flown.loiters}

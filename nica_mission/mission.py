@@ -30,7 +30,7 @@ Conversion (:func:`build_mission`)
    mission is refused naming the zone (the optimiser's curve itself is too close: its samples are kept clear
    by the buffer plus half their spacing, so this is rare).
    Once every leg passes, waypoints that end legs shorter than :data:`MIN_LEG_M` are dropped, shortest leg
-   first, wherever the whole proof still passes without them (:func:`_merge_short_legs`): the lifts leave
+   first and in batches, wherever the whole proof still passes without them (:func:`merge_short_legs`): the lifts leave
    waypoints a few metres apart, and ArduCopter nearly stops at each (measured, see :data:`MIN_LEG_M`).
 
 4. Items: for ArduPilot a home item at seq 0 (replaced by the vehicle's own home, MAVLINK.md), then
@@ -190,7 +190,7 @@ def _lift(alt: np.ndarray, a: int, b: int, lift_m: float, spacing_m: float, max_
 #: float round-off never leaves it just short; follow's lifts take the same
 LIFT_MARGIN_M = 0.01
 
-#: Legs shorter than this are merged away where the proof allows (:func:`_merge_short_legs`): ArduCopter 4.7
+#: Legs shorter than this are merged away where the proof allows (:func:`merge_short_legs`): ArduCopter 4.7
 #: flies every leg as its own S-curve from and to rest, blended into the next, and a leg too short to blend
 #: nearly stops the vehicle. Measured on ArduCopter 4.7 SITL (damavand_band, terrain frame): legs of 2-9 m
 #: took 1.8-3.7 s against 0.3-1.6 s in the flight model, and the legs on either side of them 2.7-3.5 s more;
@@ -200,25 +200,65 @@ LIFT_MARGIN_M = 0.01
 MIN_LEG_M = 60.0
 
 
-def _merge_short_legs(idx: list[int], along_m: np.ndarray, keep: set[int], passes) -> list[int]:
-    """Drop waypoints that end legs shorter than :data:`MIN_LEG_M`, shortest leg first, wherever the mission
-    without them still ``passes`` (the conversion's whole proof, re-run on the waypoints left); the first and
-    last waypoints and those at ``keep`` (the via points) stay. ``along_m``: each dense curve point's distance
-    along the curve."""
-    idx, tried = list(idx), set()
+def merge_short_legs(idx, along_m: np.ndarray, keep, failing, min_leg_m: float = MIN_LEG_M) -> list[int]:
+    """Drop waypoints that end legs shorter than ``min_leg_m`` wherever the whole proof still passes without
+    them, in batches (the conversion's and ``follow``'s merge: each evaluation of the proof serves many).
+
+    ``idx``: the waypoints (indices into ``along_m``, each point's distance along the path); the first and last
+    and those in ``keep`` (the via points, the route's vertices) stay. ``failing(trial)``: the legs of the
+    waypoints ``trial`` that fail the proof (leg k from ``trial[k]`` to ``trial[k + 1]``), empty when it passes.
+
+    Each round takes the waypoints ending a short leg, shortest leg first (of a short leg, its end before its
+    start, as one at a time would), and of those a set with no two neighbours, so every merged leg spans one
+    dropped waypoint; drops them all, then puts back the one inside each failing leg (a failing leg with none
+    inside fails through what is carried along the path -- ArduCopter's terrain offset -- and takes back the
+    nearest dropped before it, else after it) and judges again, until the proof passes. A waypoint put back is
+    tried again only once its neighbours have changed. Rounds repeat until no waypoint is left to try: each
+    round drops or puts back all it took, so there are about log2 of the short legs' count of them."""
+    idx, keep = list(idx), set(keep)
+    held: dict[int, tuple[int, int]] = {}       # waypoint put back -> its neighbours then
     while True:
-        gaps = [(along_m[b] - along_m[a], k) for k, (a, b) in enumerate(zip(idx[:-1], idx[1:]))
-                if along_m[b] - along_m[a] < MIN_LEG_M and (a, b) not in tried]
-        if not gaps:
+        length = [along_m[b] - along_m[a] for a, b in zip(idx[:-1], idx[1:])]
+        cand = []
+        for k in range(1, len(idx) - 1):
+            if idx[k] in keep or held.get(idx[k]) == (idx[k - 1], idx[k + 1]):
+                continue
+            before, after = length[k - 1], length[k]
+            if min(before, after) < min_leg_m:
+                cand.append((before, 0, k) if before <= after else (after, 1, k))
+        if not cand:
             return idx
-        _, k = min(gaps)
-        tried.add((idx[k], idx[k + 1]))
-        for drop in (k + 1, k) if k + 1 < len(idx) - 1 else (k,):
-            if 0 < drop < len(idx) - 1 and idx[drop] not in keep:
-                trial = idx[:drop] + idx[drop + 1:]
-                if passes(trial):
-                    idx = trial
-                    break
+        picked: set[int] = set()
+        for _, _, k in sorted(cand):
+            if k - 1 not in picked and k + 1 not in picked:
+                picked.add(k)
+        dropped = sorted(idx[k] for k in picked)
+        trial = [w for k, w in enumerate(idx) if k not in picked]
+        while dropped:
+            bad = sorted(set(int(j) for j in failing(trial)))
+            if not bad:
+                break
+            back = set()
+            for j in bad:
+                a, b = trial[j], trial[j + 1]
+                inside = [w for w in dropped if a < w < b]
+                if not inside:
+                    before = [w for w in dropped if w <= a]
+                    inside = [before[-1]] if before else [dropped[0]]
+                back.update(inside)
+            dropped = [w for w in dropped if w not in back]
+            trial = sorted(set(trial) | back)
+            for w in back:
+                k = trial.index(w)
+                held[w] = (trial[k - 1], trial[k + 1])
+        idx = trial
+
+
+def _failing_legs(bad_turn, bad_leg, breaches) -> set[int]:
+    """The legs the conversion's verdict (``judge``) fails: the legs short of S_d or over the ceiling or band,
+    those breaching the airspace, and both legs at a waypoint turning too sharply."""
+    return ({int(j) for j in bad_leg} | {br.index for br in breaches} | {k - 1 for k in bad_turn}
+            | {k for k in bad_turn})
 
 
 def _split(idx: list[int], positions) -> list[int]:
@@ -313,8 +353,8 @@ def build_waypoints(trajectory, terrain: Terrain, *, frame: str, clearance_m: fl
     for _ in range(200):
         fig, bad_turn, bad_leg, breaches = judge(idx)
         if not bad_turn and bad_leg.size == 0 and not breaches:
-            idx = _merge_short_legs(idx, np.cumsum(np.r_[0.0, steps_m]),
-                                    set(int(j) for j in joins), lambda k: not any(map(len, judge(k)[1:])))
+            idx = merge_short_legs(idx, np.cumsum(np.r_[0.0, steps_m]), set(int(j) for j in joins),
+                                   lambda k: _failing_legs(*judge(k)[1:]))
             break
         new_idx = _split(idx, bad_turn) if bad_turn else list(idx)
         for br in breaches:

@@ -4,7 +4,7 @@ where the whole proof still passes without the waypoint."""
 import numpy as np
 
 from nica_mission.mavlink import MAV_CMD_NAV_WAYPOINT
-from nica_mission.mission import MIN_LEG_M, _merge_short_legs, build_mission
+from nica_mission.mission import MIN_LEG_M, build_mission, merge_short_legs
 from nica_mission.flight import Limits, validate
 
 from conftest import REPO
@@ -14,7 +14,10 @@ def test_merge_drops_short_legs_only_where_the_proof_passes():
     along = np.arange(0.0, 1000.0, 5.0)          # a dense curve point every 5 m
     idx = [0, 10, 11, 12, 40, 41, 100, 150, 199]
     needed = {40}                                 # the proof fails without waypoint 40
-    out = _merge_short_legs(idx, along, keep={41}, passes=lambda k: needed <= set(k))
+    def failing(k):   # the leg that spans a needed waypoint's place fails
+        return [j for j, (a, b) in enumerate(zip(k[:-1], k[1:])) if any(a < w < b for w in needed)]
+
+    out = merge_short_legs(idx, along, keep={41}, failing=failing)
     # 10, 11 and 12 end legs of 5-55 m and may go; the ends, the kept 41 and the needed 40 stay
     assert out == [0, 40, 41, 100, 150, 199]
     # what is left short is short only because the proof or a via point holds both of its ends
@@ -25,7 +28,7 @@ def test_merge_drops_short_legs_only_where_the_proof_passes():
 def test_merge_keeps_everything_when_nothing_may_go():
     along = np.arange(0.0, 100.0, 1.0)
     idx = [0, 3, 6, 9, 99]
-    assert _merge_short_legs(idx, along, keep=set(), passes=lambda k: k == idx) == idx
+    assert merge_short_legs(idx, along, keep=set(), failing=lambda k: range(len(k) - 1) if k != idx else ()) == idx
 
 
 def test_the_band_mission_has_no_leg_shorter_than_the_least_and_passes_validate(planned):
