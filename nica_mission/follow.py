@@ -206,6 +206,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     paced = frame == "terrain" and vehicle_type == "multirotor"
     profile_base = base if paced else np.zeros_like(base)   # the profile's slopes are limited over this
     slope_base = base - profile_base                        # and the legs' chord gradients over this
+    chord_limits = (math.inf, math.inf) if paced else (g_up_plan, g_down_plan)
     chords = _Legs(nodes, terrain, grid_m)
     follower = terrain_follower(autopilot, vehicle_type) if frame == "terrain" else None
     speeds = (speed_mps, climb_rate_mps, descent_rate_mps)
@@ -242,13 +243,18 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         need = np.maximum(required, lifted)
         lower = profile_base + slope_limited_lower(nodes.s, need - profile_base, g_up_plan, g_down_plan,
                                                    climb_slack_m=_CLIMB_ROUNDING_M)
+        if paced:   # (its slopes are a preference, not a limit: under the ceiling it comes down to what it needs;
+            # the walk bounds a leg's highest point by its highest end over its highest terrain)
+            t = walk_top + top_raise
+            t = np.maximum(t, np.maximum(np.r_[t[1:], -np.inf], np.r_[-np.inf, t[:-1]]))
+            lower = np.minimum(lower, np.maximum(need, c_eff - 2 * _CLIMB_ROUNDING_M - t + base))   # (mm rounding)
         if frame != "terrain" and lower.max() > c_eff:
             k = int(np.argmax(lower))
             raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
                                f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
         lo = lower - base
         hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
-        idx, ell = _breakpoints(nodes, chords, lo, hi, slope_base, g_up_plan, g_down_plan, max_leg_m,
+        idx, ell = _breakpoints(nodes, chords, lo, hi, slope_base, *chord_limits, max_leg_m,
                                 terrain_frame=frame == "terrain" and not paced,
                                 top=walk_top + top_raise if frame == "terrain" else None,
                                 ceiling=c_eff, where=where, clearance_m=clearance_m)
@@ -288,8 +294,8 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     if vehicle_type == "multirotor" and fig is not None and np.all(fig.clearance_m >= clearance_m):
         # Step 6: the legs too short for ArduCopter to fly at speed merged away where the proof allows
         merged = _merge(nodes, chords, idx, emitted, terrain, frame, grid_m, follower, speeds, clearance_m,
-                        c_eff if frame == "terrain" else ceiling + TOLERANCE.altitude_m, g_up, g_down,
-                        agl_chords=paced)
+                        c_eff if frame == "terrain" else ceiling + TOLERANCE.altitude_m,
+                        *((math.inf, math.inf) if paced else (g_up, g_down)), agl_chords=paced)
         if len(merged) < len(idx):
             idx, ell = idx[merged], ell[merged]
             amsl, wps, mission, emitted = emit(idx, ell)

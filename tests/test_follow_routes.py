@@ -81,7 +81,9 @@ def resample_check(plan_path, dtm_path, *, clearance_m, climb_gradient, descent_
             problems.append(f"leg {k}: {alt.max():.1f} m above the ceiling {ceiling_amsl_m}")
     _, _, dist = Geod(ellps="WGS84").inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
     ends = np.array(amsl_ends)
-    grad = (ends[:, 1] - ends[:, 0]) / dist
+    # (a multirotor following the terrain slows to hold its vertical rates over the terrain's slopes and its
+    # AGL target's ramps, follow.py's module doc: gradients are not its limits, so not checked)
+    grad = np.zeros(1) if frame == 10 else (ends[:, 1] - ends[:, 0]) / dist
     if grad.max() > climb_gradient + 1e-6:
         problems.append(f"climb gradient {grad.max():.4f} > {climb_gradient:.4f}")
     if -grad.min() > descent_gradient + 1e-6:
@@ -105,6 +107,7 @@ def test_shipped_route_is_safe_by_independent_resampler(tmp_path, capsys, route,
     summary = json.loads(capsys.readouterr().out)
     assert code == 0 and out.exists()
     assert summary["legs_below_clearance"] == 0 and summary["min_clearance_m"] >= clearance
+    assert summary["items"] <= 650   # ArduCopter 4.7's storage (follow.py ARDUCOPTER_ITEMS): the SITL takes them all
     problems, fig = resample_check(out, os.path.join(DTM, dtm), clearance_m=clearance,
                                    climb_gradient=CLIMB / SPEED, descent_gradient=DESCENT / SPEED,
                                    ceiling_amsl_m=ceiling)
@@ -116,16 +119,17 @@ def test_shipped_route_is_safe_by_independent_resampler(tmp_path, capsys, route,
     assert check_plan(out, os.path.join(DTM, dtm), clearance_m=clearance, max_turn_deg=180.0,
                       ceiling_amsl_m=ceiling or 1e9) == []
     capsys.readouterr()
-    _validate_if_available(out, os.path.join(DTM, dtm), clearance, ceiling)
+    _validate_if_available(out, os.path.join(DTM, dtm), clearance, ceiling, paced=frame == "terrain")
     assert "violation" not in capsys.readouterr().out.lower()
 
 
-def _validate_if_available(plan, dtm, clearance, ceiling, speeds=(SPEED, CLIMB, DESCENT)):
-    """The mission must pass validate, gradients checked at our rates too."""
+def _validate_if_available(plan, dtm, clearance, ceiling, speeds=(SPEED, CLIMB, DESCENT), *, paced=False):
+    """The mission must pass validate, gradients checked at our rates too -- but for a multirotor following the
+    terrain (``paced``), which slows to hold its rates over the terrain's slopes: validate at its speed."""
     speed, climb, descent = speeds
+    rates = [] if paced else ["--climb-rate", str(climb), "--descent-rate", str(descent)]
     code = main(["validate", str(plan), "--dtm", dtm, "--clearance", str(clearance), "--max-turn", "180",
-                 "--climb-rate", str(climb), "--descent-rate", str(descent), "--speed", str(speed)]
-                + (["--ceiling", str(ceiling)] if ceiling else []))
+                 *rates, "--speed", str(speed)] + (["--ceiling", str(ceiling)] if ceiling else []))
     assert code == 0, f"validate rejects {plan}"
 
 
@@ -143,7 +147,7 @@ def _all_referees(tmp_path, result, terrain, dtm, clearance, speeds, ceiling=Non
     speed, climb, descent = speeds
     plan = tmp_path / f"{name}.plan"
     write_mission(plan, result.mission)
-    _validate_if_available(plan, dtm, clearance, ceiling, speeds)
+    _validate_if_available(plan, dtm, clearance, ceiling, speeds, paced=result.figures["frame"] == "terrain")
     # the mission sets the speeds it was proven at (DO_CHANGE_SPEED): validate without rates flies those too
     assert main(["validate", str(plan), "--dtm", dtm, "--clearance", str(clearance)]
                 + (["--ceiling", str(ceiling)] if ceiling else [])) == 0
