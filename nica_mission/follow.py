@@ -97,7 +97,8 @@ from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m, terr
 from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, LANDINGS, LOITERS, MAV_CMD_DO_CHANGE_SPEED,
                       MAV_CMD_DO_JUMP, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, STILL, TAKEOFFS, UNSUPPORTED, check_frame, command_name)
-from .mission import LIFT_MARGIN_M, Mission, Waypoint, items_from_waypoints, merge_short_legs, renumber
+from .mission import (LIFT_MARGIN_M, MIN_LEG_M, Mission, Waypoint, items_from_waypoints, merge_short_legs,
+                      renumber)
 from .terrain import Terrain
 
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
@@ -118,7 +119,6 @@ _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs 
 _CEILING_SLACK_M = 0.01
 _MERGE_M = 0.1              # route points closer than this are one point
 _CHUNK = 64
-ARDUPILOT_ITEMS = TYPICAL_CAPACITY["ardupilot"][0]   # Pixhawk-class storage (nica_mission.wire)
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,17 +149,19 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
                  autopilot: str = "ardupilot", vehicle_type: str = "multirotor", speed_mps: float = 15.0,
                  climb_rate_mps: float = 5.0, descent_rate_mps: float = 3.0, ceiling_amsl_m: float | None = None,
                  max_leg_m: float | None = None, tolerance_m: float = 10.0, takeoff: bool = True,
-                 land: bool = True, keep_alt: bool = False, name: str = "") -> FollowResult:
+                 land: bool = True, keep_alt: bool = False, name: str = "",
+                 max_items: int | None = None) -> FollowResult:
     """Turn ``route`` (a :class:`~nica_mission.formats.route.Route`) into a proven-safe mission.
 
     See the module docstring for the method. Raises :class:`SpecError` for a bad option,
     :class:`TerrainError` for a route leaving the DTM, :class:`MissionError` when the clearance cannot be met
-    under the ceiling (or PX4 with the terrain frame).
+    under the ceiling (or PX4 with the terrain frame) or in ``max_items`` items (default: what the autopilot's
+    common boards store, :data:`nica_mission.wire.TYPICAL_CAPACITY`).
     """
     t0 = time.perf_counter()
     _check_options(clearance_m=clearance_m, frame=frame, autopilot=autopilot, speed_mps=speed_mps,
                    climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
-                   ceiling_amsl_m=ceiling_amsl_m, max_leg_m=max_leg_m, tolerance_m=tolerance_m)
+                   ceiling_amsl_m=ceiling_amsl_m, max_leg_m=max_leg_m, tolerance_m=tolerance_m, max_items=max_items)
     check_frame(autopilot, frame)
     g_up = climb_rate_mps / speed_mps
     g_down = descent_rate_mps / speed_mps
@@ -291,15 +293,26 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         for k in over:
             top_raise[idx[k]:idx[k + 1] + 1] += fig.max_alt_m[k] - c_eff + LIFT_MARGIN_M
 
-    if vehicle_type == "multirotor" and fig is not None and np.all(fig.clearance_m >= clearance_m):
-        # Step 6: the legs too short for ArduCopter to fly at speed merged away where the proof allows
+    limit = TYPICAL_CAPACITY[autopilot][0] if max_items is None else int(max_items)
+    min_leg_m = MIN_LEG_M
+    while vehicle_type == "multirotor" and fig is not None and np.all(fig.clearance_m >= clearance_m):
+        # Step 6: the legs too short for ArduCopter to fly at speed merged away where the proof allows; on a
+        # mission still over the item limit, with twice the shortest leg asked, until it fits
         merged = _merge(nodes, chords, idx, emitted, terrain, frame, grid_m, follower, speeds, clearance_m,
                         c_eff if frame == "terrain" else ceiling + TOLERANCE.altitude_m,
-                        *((math.inf, math.inf) if paced else (g_up, g_down)), agl_chords=paced)
+                        *((math.inf, math.inf) if paced else (g_up, g_down)), agl_chords=paced, min_leg_m=min_leg_m)
         if len(merged) < len(idx):
             idx, ell = idx[merged], ell[merged]
             amsl, wps, mission, emitted = emit(idx, ell)
             fig = fl.evaluate(terrain, fl.Legs.chain(*emitted[:4], frame == "terrain", grid_m, follower, speeds))
+        if len(mission.items) <= limit or min_leg_m > nodes.s[-1]:
+            break
+        min_leg_m *= 2.0
+    if len(mission.items) > limit:
+        raise MissionError(f"{source}: the mission needs {len(mission.items):,} items, more than the {limit:,} "
+                           + (f"that {TYPICAL_CAPACITY[autopilot][1]} stores" if max_items is None else "of --max-items")
+                           + ": split the route, raise --tolerance" + (" or use --frame amsl" if frame != "amsl" else "")
+                           + (", or give --max-items for a board that stores more" if max_items is None else ""))
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
                     vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source, emitted=(emitted, fig),
@@ -312,19 +325,16 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
                    nodes=len(nodes.s), tolerance_m=tolerance_m, climb_gradient_limit=round(g_up, 4),
                    descent_gradient_limit=round(g_down, 4), frame=frame, autopilot=autopilot,
                    items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m)
-    if autopilot == "ardupilot" and len(mission.items) > ARDUPILOT_ITEMS:
-        figures["note"] = (f"{len(mission.items)} items: more than the ~{ARDUPILOT_ITEMS} a Pixhawk-class "
-                           "ArduPilot board stores without BRD_SD_MISSION; raise --tolerance"
-                           + (" or use --frame amsl" if frame != "amsl" else " (or --max-leg-m if it is set)"))
     profile = Profile(nodes.s, nodes.lat, nodes.lon, ground, conservative, required, lower, flown, idx)
     mission = replace(mission, metadata={"waypoints": list(wps), "figures": figures})
     return FollowResult(mission, wps, figures, profile, seconds=time.perf_counter() - t0)
 
 
 def _merge(nodes: _Nodes, chords: "_Legs", idx, emitted, terrain: Terrain, frame: str, grid_m, follower, speeds,
-           clearance_m: float, ceiling_m: float, g_up: float, g_down: float, *, agl_chords: bool) -> np.ndarray:
+           clearance_m: float, ceiling_m: float, g_up: float, g_down: float, *, agl_chords: bool,
+           min_leg_m: float = MIN_LEG_M) -> np.ndarray:
     """Step 6: the positions in ``idx`` of the waypoints left once those ending legs shorter than
-    :data:`~nica_mission.mission.MIN_LEG_M` are merged away (:func:`~nica_mission.mission.merge_short_legs`,
+    ``min_leg_m`` (:data:`~nica_mission.mission.MIN_LEG_M`) are merged away (:func:`~nica_mission.mission.merge_short_legs`,
     the conversion's merge) wherever every leg of the mission without them still passes what step 5 proved:
     the exact clearance and highest altitude of the flown legs (:func:`fl.evaluate`, the whole chain, so the
     terrain offset's state carried along it counts) and each leg's chord gradient (of the AGL target,
@@ -345,7 +355,8 @@ def _merge(nodes: _Nodes, chords: "_Legs", idx, emitted, terrain: Terrain, frame
         steep = (dz > g_up * h + TOLERANCE.altitude_m) | (-dz > g_down * h + TOLERANCE.altitude_m)
         return np.flatnonzero((f.clearance_m < clearance_m) | (f.max_alt_m > ceiling_m) | steep)
 
-    kept = merge_short_legs([int(i) for i in idx], nodes.s, set(int(v) for v in nodes.vertex_index), failing)
+    kept = merge_short_legs([int(i) for i in idx], nodes.s, set(int(v) for v in nodes.vertex_index), failing,
+                            min_leg_m)
     return np.array([pos[n] for n in kept], np.int64)
 
 
@@ -369,6 +380,9 @@ def _check_options(**kw) -> None:
         raise SpecError(f"--frame: expected one of {', '.join(FRAME_CODES)}, got {kw['frame']!r}")
     if kw["autopilot"] not in AUTOPILOT_CODES:
         raise SpecError(f"--autopilot: expected one of {', '.join(AUTOPILOT_CODES)}, got {kw['autopilot']!r}")
+    n = kw.get("max_items")
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 8 <= n <= MAX_ITEMS):
+        raise SpecError(f"--max-items: must be a whole number of items from 8 to {MAX_ITEMS}, got {n!r}")
     if kw["max_leg_m"] is not None and kw["max_leg_m"] < 1.0:
         raise SpecError(f"--max-leg-m: must be at least 1 m, got {kw['max_leg_m']!r}")
 

@@ -200,6 +200,10 @@ LIFT_MARGIN_M = 0.01
 MIN_LEG_M = 60.0
 
 
+#: how often :func:`merge_short_legs` tries a waypoint between the same neighbours
+_MERGE_TRIES = 2
+
+
 def merge_short_legs(idx, along_m: np.ndarray, keep, failing, min_leg_m: float = MIN_LEG_M) -> list[int]:
     """Drop waypoints that end legs shorter than ``min_leg_m`` wherever the whole proof still passes without
     them, in batches (the conversion's and ``follow``'s merge: each evaluation of the proof serves many).
@@ -209,27 +213,33 @@ def merge_short_legs(idx, along_m: np.ndarray, keep, failing, min_leg_m: float =
     waypoints ``trial`` that fail the proof (leg k from ``trial[k]`` to ``trial[k + 1]``), empty when it passes.
 
     Each round takes the waypoints ending a short leg, shortest leg first (of a short leg, its end before its
-    start, as one at a time would), and of those a set with no two neighbours, so every merged leg spans one
-    dropped waypoint; drops them all, then puts back the one inside each failing leg (a failing leg with none
-    inside fails through what is carried along the path -- ArduCopter's terrain offset -- and takes back the
-    nearest dropped before it, else after it) and judges again, until the proof passes. A waypoint put back is
-    tried again only once its neighbours have changed. Rounds repeat until no waypoint is left to try: each
-    round drops or puts back all it took, so there are about log2 of the short legs' count of them."""
+    start, as one at a time would; those already put back between the same neighbours last), and of those a
+    set with no two neighbours, so every merged leg spans one
+    dropped waypoint; drops them all, then puts back the one inside the first leg of each run of failing legs
+    (what a dropped waypoint changes is carried along the path -- ArduCopter's terrain offset -- so the legs
+    after it may fail for it: a first failing leg with none inside takes back the nearest dropped before it)
+    and judges again, until the proof passes. A waypoint put back between the same neighbours
+    :data:`_MERGE_TRIES` times is not tried there again (once may have been for a neighbour's sake: a failure
+    shared by two legs, or carried). Rounds repeat until no waypoint is left to try: each round drops or puts
+    back all it took, so there are a few times log2 of the short legs' count of them. What they leave short is
+    then tried one waypoint at a time (:func:`_merge_one_by_one`), so a short leg is left only where dropping
+    either of its ends fails the proof."""
     idx, keep = list(idx), set(keep)
-    held: dict[int, tuple[int, int]] = {}       # waypoint put back -> its neighbours then
+    held: dict[tuple[int, int, int], int] = {}   # (waypoint, its neighbours) -> times put back there
     while True:
         length = [along_m[b] - along_m[a] for a, b in zip(idx[:-1], idx[1:])]
         cand = []
         for k in range(1, len(idx) - 1):
-            if idx[k] in keep or held.get(idx[k]) == (idx[k - 1], idx[k + 1]):
+            tries = held.get((idx[k], idx[k - 1], idx[k + 1]), 0)
+            if idx[k] in keep or tries >= _MERGE_TRIES:
                 continue
             before, after = length[k - 1], length[k]
             if min(before, after) < min_leg_m:
-                cand.append((before, 0, k) if before <= after else (after, 1, k))
+                cand.append((tries, before, 0, k) if before <= after else (tries, after, 1, k))
         if not cand:
-            return idx
+            return _merge_one_by_one(idx, along_m, keep, failing, min_leg_m)
         picked: set[int] = set()
-        for _, _, k in sorted(cand):
+        for *_, k in sorted(cand):
             if k - 1 not in picked and k + 1 not in picked:
                 picked.add(k)
         dropped = sorted(idx[k] for k in picked)
@@ -242,16 +252,38 @@ def merge_short_legs(idx, along_m: np.ndarray, keep, failing, min_leg_m: float =
             for j in bad:
                 a, b = trial[j], trial[j + 1]
                 inside = [w for w in dropped if a < w < b]
-                if not inside:
+                if not inside and j - 1 not in bad:   # (the first of a run of failing legs: the cause is before)
                     before = [w for w in dropped if w <= a]
-                    inside = [before[-1]] if before else [dropped[0]]
+                    inside = [before[-1] if before else dropped[0]]
                 back.update(inside)
             dropped = [w for w in dropped if w not in back]
             trial = sorted(set(trial) | back)
             for w in back:
                 k = trial.index(w)
-                held[w] = (trial[k - 1], trial[k + 1])
+                key = (w, trial[k - 1], trial[k + 1])
+                held[key] = held.get(key, 0) + 1
         idx = trial
+
+
+def _merge_one_by_one(idx: list[int], along_m, keep: set, failing, min_leg_m: float) -> list[int]:
+    """What the batches left: each waypoint still ending a short leg tried alone, shortest leg first, until
+    none can go (and tried again once its neighbours change), so that a short leg is left only where dropping
+    either end fails the proof (a batch may put one back for a neighbour's sake)."""
+    tried: set[tuple[int, int, int]] = set()
+    while True:
+        cand = sorted((min(along_m[idx[k]] - along_m[idx[k - 1]], along_m[idx[k + 1]] - along_m[idx[k]]), k)
+                      for k in range(1, len(idx) - 1)
+                      if idx[k] not in keep and (idx[k], idx[k - 1], idx[k + 1]) not in tried)
+        for length, k in cand:
+            if length >= min_leg_m:
+                continue
+            trial = idx[:k] + idx[k + 1:]
+            if not len(failing(trial)):
+                idx = trial
+                break
+            tried.add((idx[k], idx[k - 1], idx[k + 1]))
+        else:
+            return idx
 
 
 def _failing_legs(bad_turn, bad_leg, breaches) -> set[int]:

@@ -33,13 +33,17 @@ INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
 UINT8_MAX, UINT16_MAX = 255, 65535
 
 #: Items the autopilot's common flight controllers store (including ArduPilot's home at seq 0):
-#: * ArduPilot on a Pixhawk with 16 KB of FRAM (fmuv2/fmuv3): 718 -- StorageManager.cpp's copter layout
-#:   ("On Pixhawk this gives 718 waypoints, 46 rally points and 70 fence points"; AP_Mission stores 15-byte
-#:   commands). Boards with more storage, or BRD_SD_MISSION (the mission on the SD card), hold more.
+#: * ArduCopter on a board with 16 KB of storage (fmuv2/fmuv3, and SITL): 650 -- StorageManager.cpp's copter
+#:   layout gives the mission 2422 + 2132 + 5204 bytes (STORAGE_NUM_AREAS >= 13, the CAN DNA area taking the
+#:   rest of the first 16 KB; 6228 before it, whence the 718 its comment still names), AP_Mission::
+#:   num_commands_max() = (size - 4 version bytes) / 15 bytes a command = 650, and MissionItemProtocol::
+#:   handle_mission_count refuses a larger MISSION_COUNT (MAV_MISSION_NO_SPACE, "Only 650 items are supported",
+#:   seen on ArduCopter 4.7 SITL). Boards with 32 KB (STORAGE_NUM_AREAS >= 19: 9842 bytes more) hold 1306;
+#:   BRD_SD_MISSION (the mission on the SD card) more.
 #: * PX4 on NuttX boards: 2000 -- NUM_MISSIONS_SUPPORTED in src/modules/navigator/navigation.h (UINT16_MAX - 1
 #:   on POSIX, i.e. SITL: 65,534 were measured, README "PX4 rules").
-TYPICAL_CAPACITY = {"ardupilot": (718, "ArduPilot on a Pixhawk with 16 KB of storage (StorageManager.cpp); "
-                                       "more with a bigger board or BRD_SD_MISSION"),
+TYPICAL_CAPACITY = {"ardupilot": (650, "ArduCopter on a board with 16 KB of storage (StorageManager.cpp, "
+                                       "AP_Mission::num_commands_max; more with a bigger board or BRD_SD_MISSION)"),
                     "px4": (2000, "PX4 on a NuttX flight controller (NUM_MISSIONS_SUPPORTED, navigator/navigation.h)")}
 
 

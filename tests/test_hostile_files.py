@@ -242,12 +242,12 @@ def test_validate_notes_a_mission_bigger_than_a_pixhawk_stores(tmp_path, capsys,
     code = main(["validate", str(path), "--dtm", DEFAULT_DTM, "--json", str(report)])
     out = capsys.readouterr().out
     assert code in (0, 1)
-    assert "note: 803 items: more than the 718 that ArduPilot on a Pixhawk" in out
-    assert any("718" in n for n in json.loads(report.read_text())["files"][0]["notes"])
+    assert "note: 803 items: more than the 650 that ArduCopter on a board with 16 KB" in out
+    assert any("650" in n for n in json.loads(report.read_text())["files"][0]["notes"])
     small = tmp_path / "short.plan"
     write_mission(small, make_mission(20, frame="amsl"))
     main(["validate", str(small), "--dtm", DEFAULT_DTM])
-    assert "718" not in capsys.readouterr().out
+    assert "650" not in capsys.readouterr().out
 
 
 def _big_plan(path, n_items: int, plan_file):

@@ -24,6 +24,9 @@ def register(sub) -> None:
                         "gets its loiter radii checked")
     p.add_argument("--max-leg-m", type=float, dest="max_leg_m", metavar="M",
                    help="longest leg between waypoints, metres (default: no limit)")
+    p.add_argument("--max-items", type=int, dest="max_items", metavar="N",
+                   help="most mission items the vehicle stores (default: ArduCopter 650 on a 16 KB board, "
+                        "PX4 2000: nica_mission.wire.TYPICAL_CAPACITY); a route needing more is refused")
     p.add_argument("--climb-rate", type=float, default=5.0, dest="climb_rate", metavar="M/S")
     p.add_argument("--descent-rate", type=float, default=3.0, dest="descent_rate", metavar="M/S")
     p.add_argument("--speed", type=float, default=15.0, metavar="M/S",
@@ -72,7 +75,7 @@ def run(args) -> int:
     result = follow_route(route, terrain, clearance_m=args.clearance, frame=args.frame, autopilot=args.autopilot,
                           speed_mps=args.speed, climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
                           ceiling_amsl_m=args.ceiling, max_leg_m=args.max_leg_m, tolerance_m=args.tolerance,
-                          takeoff=args.takeoff, land=args.land, keep_alt=args.keep_alt,
+                          takeoff=args.takeoff, land=args.land, keep_alt=args.keep_alt, max_items=args.max_items,
                           vehicle_type=vehicle_type, name=os.path.splitext(os.path.basename(args.route))[0])
     # the result remembers the DTM it was proven on (formats/plan.py's nicaMission record)
     write_mission(args.output, replace(result.mission, mav_type=mav_type,

@@ -1,0 +1,135 @@
+"""``follow``'s terrain-frame missions as ArduCopter 4.7 takes and flies them: within the items it stores, without
+the legs it nearly stops at, and proven by a terrain-offset bound the independent referee's simulation does not
+exceed on what follow emits; the batch short-leg merge (mission.merge_short_legs) that serves follow and the
+planner's conversion keeps whatever proof it is given passing."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import REPO
+from nica_mission.cli import main
+from nica_mission.flight import Limits, validate
+from nica_mission.flight import legs as lg
+from nica_mission.follow import follow_route
+from nica_mission.formats.route import read_route
+from nica_mission.mission import MIN_LEG_M, merge_short_legs
+from nica_mission.terrain import open_terrain
+from nica_mission.wire import TYPICAL_CAPACITY
+
+ROUTES = os.path.join(REPO, "tests", "data", "routes")
+DTM = os.path.join(REPO, "dtm")
+SPEED, CLIMB, DESCENT = 15.0, 5.0, 3.0
+
+#: The shortest leg follow may leave where the proof holds both of its ends (the merge drops every other one
+#: shorter than MIN_LEG_M, 60 m). Measured on ArduCopter 4.7 SITL: legs of 2-9 m nearly stop the vehicle
+#: (1.8-3.7 s against 0.3-1.6 s modelled; mission.MIN_LEG_M); follow's mt_washington terrain mission, whose
+#: shortest legs are 38-60 m, flew every leg of 20-60 m within ... of the model (README, "Make your own route
+#: terrain-safe"). Before the merge and the AGL profile, its shortest leg was 8.3 m (743 legs of median 9.8 m).
+SHORTEST_LEG_FLOOR_M = 30.0
+
+FLYABLE = [("mt_washington.kml", "white_mountains_nh_srtm3.tif", 100.0),
+           ("franconia_to_washington.geojson", "n44w072_srtm3.tif", 100.0)]
+
+
+def _follow(route_file, dtm, clearance, **kw):
+    route = read_route(os.path.join(ROUTES, route_file))
+    terrain = open_terrain(os.path.join(DTM, dtm), center_latlon=(float(route.lat_deg[0]), float(route.lon_deg[0])))
+    res = follow_route(route, terrain, clearance_m=clearance, frame="terrain", speed_mps=SPEED,
+                       climb_rate_mps=CLIMB, descent_rate_mps=DESCENT, **kw)
+    report = validate(res.mission, terrain, Limits(clearance_m=clearance, speed_mps=SPEED, climb_rate_mps=CLIMB,
+                                                    descent_rate_mps=DESCENT))
+    legs, _ = report.flown.legs()
+    return res, terrain, report, legs
+
+
+@pytest.mark.parametrize("route_file,dtm,clearance", FLYABLE, ids=[f[0].split(".")[0] for f in FLYABLE])
+def test_terrain_mission_fits_arducopter_and_has_no_leg_it_stops_at(route_file, dtm, clearance):
+    """Before: mt_washington 749 items (ArduCopter 4.7 SITL refused them: "Only 650 items are supported"),
+    franconia_to_washington 2,568, both of ~9 m legs."""
+    res, terrain, report, legs = _follow(route_file, dtm, clearance)
+    assert report.ok and res.figures["min_clearance_m"] >= clearance
+    assert len(res.mission.items) <= TYPICAL_CAPACITY["ardupilot"][0] == 650
+    h = lg.horizontal_lengths_m(terrain, legs)
+    flown = h[h > 1.0]   # (the vertical takeoff and landing are no legs along the route)
+    assert flown.min() >= SHORTEST_LEG_FLOOR_M, np.sort(flown)[:5]
+    assert np.median(flown) >= 2 * MIN_LEG_M
+
+
+@pytest.mark.parametrize("route_file,dtm,clearance", FLYABLE, ids=[f[0].split(".")[0] for f in FLYABLE])
+def test_lag_bound_is_not_below_the_referee_on_follow_missions(route_file, dtm, clearance):
+    """The offset referee (tests/offset_referee.py: ArduCopter's terrain offset simulated from its sources at
+    0.05 s) against the lag bound the proof subtracted, on follow's own mission: within the referee's step
+    tolerance. Before: 1.48 m (mt_washington) and 3.17 m (franconia_to_washington) above the bound, on legs
+    of ~9 m the bound's transient rules were never checked on."""
+    from offset_referee import STEP_TOLERANCE_M, against_referee
+
+    res, terrain, _, legs = _follow(route_file, dtm, clearance)
+    row = against_referee(terrain, legs, res.mission, os.path.join(DTM, dtm))
+    assert row["referee_samples"] > 1000 and row["referee_max_lag_m"] > 5.0   # the lag is there to be bounded
+    assert row["referee_lag_over_bound_max_m"] <= STEP_TOLERANCE_M, row
+
+
+def test_a_route_that_cannot_fit_is_refused_in_one_line(tmp_path, capsys):
+    out = tmp_path / "x.plan"
+    code = main(["follow", os.path.join(ROUTES, "mt_washington.kml"), "--dtm",
+                 os.path.join(DTM, "white_mountains_nh_srtm3.tif"), "--clearance", "100", "--frame", "terrain",
+                 "--max-items", "12", "-o", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and not out.exists()
+    assert "\n" not in err and "mt_washington.kml: the mission needs" in err and "more than the 12 of --max-items" in err
+
+
+def test_a_mission_over_the_limit_is_merged_until_it_fits():
+    """The limit is met by asking for longer legs (twice the shortest, again), still proven, not by refusing."""
+    res, _, report, _ = _follow(*FLYABLE[0], max_items=40)
+    assert len(res.mission.items) <= 40 and report.ok
+
+
+# ----- the batch merge, on any proof ------------------------------------------------------------------------
+def _chain_proof(needed, carry):
+    """A proof over waypoint lists: a leg spanning a needed waypoint's place fails, and so do the ``carry`` legs
+    after it (as ArduCopter's terrain offset carries a lag past the leg that caused it)."""
+    def failing(k):
+        bad = set()
+        for j, (a, b) in enumerate(zip(k[:-1], k[1:])):
+            if any(a < w < b for w in needed):
+                bad.update(range(j, min(j + 1 + carry, len(k) - 1)))
+        return sorted(bad)
+    return failing
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(n=st.integers(5, 80), step=st.floats(1.0, 40.0), seed=st.integers(0, 2**31), carry=st.integers(0, 3))
+def test_batch_merge_keeps_the_proof_passing(n, step, seed, carry):
+    rng = np.random.default_rng(seed)
+    along = np.cumsum(rng.uniform(0.2, 2.0, 4000)) * step / 2.0
+    idx = sorted(set(rng.choice(np.arange(1, 3999), n, replace=False).tolist()) | {0, 3999})
+    keep = set(rng.choice(idx, max(1, len(idx) // 10)).tolist())
+    needed = set(rng.choice(idx[1:-1], max(1, len(idx) // 5)).tolist())
+    failing = _chain_proof(needed, carry)
+    calls = []
+    out = merge_short_legs(idx, along, keep, lambda k: calls.append(1) or failing(k))
+    assert failing(out) == []
+    assert out[0] == idx[0] and out[-1] == idx[-1] and keep & set(idx) <= set(out) and needed <= set(out)
+    assert set(out) <= set(idx)
+    # what is left short is short only because dropping either end fails the proof or is not allowed
+    for k in range(1, len(out) - 1):
+        short = min(along[out[k]] - along[out[k - 1]], along[out[k + 1]] - along[out[k]]) < MIN_LEG_M
+        if short and out[k] not in keep:
+            assert failing(out[:k] + out[k + 1:]) != []
+
+
+def test_batch_merge_judges_the_proof_far_fewer_times_than_it_drops_waypoints():
+    """One at a time, the merge ran the whole proof per waypoint tried: fine for 40 legs, not for thousands."""
+    along = np.arange(0.0, 40000.0, 1.0)
+    idx = list(range(0, 40000, 10))          # 4,000 legs of 10 m
+    calls = []
+    out = merge_short_legs(idx, along, set(), lambda k: calls.append(1) or [])
+    assert all(b - a >= MIN_LEG_M for a, b in zip(out[:-1], out[1:]))
+    assert len(out) < len(idx) / 5 and len(calls) < 40
