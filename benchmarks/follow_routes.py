@@ -6,12 +6,15 @@ Both are measured the same way: waypoints, mean excess altitude over S_d above t
 (quad maxima, sampled every 1/32 cell along the legs), the conservative minimum clearance of the flown legs
 (:func:`nica_mission.flight.legs.evaluate`, the check ``validate`` runs) and how many legs fall below S_d,
 the steepest climb gradient, and the seconds taken (route reading + planning + proof; DTM loading apart); for
-follow also the mission's items and its flight time (``validate``'s).
+follow also the mission's items, its legs' median and shortest length and its flight time (``validate``'s), and
+with ``--referee`` in the terrain frame the offset referee's largest simulated lag and how far it is above the
+lag bound the proof used (tests/offset_referee.py; negative or 0: the bound holds).
 
 Run from the repository root::
 
     python benchmarks/follow_routes.py                 # AMSL frame, tolerance 10 m
     python benchmarks/follow_routes.py --frame terrain
+    python benchmarks/follow_routes.py --frame terrain --referee
     python benchmarks/follow_routes.py --tolerance 2 10 30 --json
 """
 
@@ -28,6 +31,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, REPO)
+sys.path.insert(0, os.path.join(REPO, "tests"))   # (offset_referee, for --referee)
 
 ROUTES = [  # name, route file, DTM, clearance S_d (m)
     ("mt_washington", "mt_washington.kml", "white_mountains_nh_srtm3.tif", 100.0),
@@ -61,7 +65,7 @@ def naive(route, terrain, clearance_m, *, conservative=False):
     return leg_figures(terrain, plat, plon, amsl, amsl - ground, "amsl", clearance_m)
 
 
-def run(frame: str, tolerances, repeat: int = 3):
+def run(frame: str, tolerances, repeat: int = 3, referee: bool = False):
     from nica_mission.follow import follow_route
     from nica_mission.formats.route import read_route
     from nica_mission.terrain import open_terrain
@@ -98,8 +102,23 @@ def run(frame: str, tolerances, repeat: int = 3):
                 continue
             row["ours"][tol] = {**_pick(res.figures), "floor_mean_excess_m": res.figures["floor_mean_excess_m"],
                                 "seconds": round(best, 3)}
+            if referee and frame == "terrain":
+                row["ours"][tol].update(_referee(res, terrain, os.path.join(REPO, "dtm", dtm), clearance))
         rows.append(row)
     return rows
+
+
+def _referee(res, terrain, dtm_path, clearance):
+    """The offset referee's largest lag on the mission's terrain legs and its largest excess over the bound."""
+    from nica_mission.flight import Limits, validate
+    from offset_referee import against_referee
+
+    report = validate(res.mission, terrain, Limits(clearance_m=clearance, speed_mps=SPEED, climb_rate_mps=CLIMB,
+                                                    descent_rate_mps=DESCENT))
+    legs, _ = report.flown.legs()
+    row = against_referee(terrain, legs, res.mission, dtm_path)
+    return {"referee_max_lag_m": row.get("referee_max_lag_m"),
+            "referee_lag_over_bound_m": row.get("referee_lag_over_bound_max_m")}
 
 
 def _follow(follow_route, *args, **kw):
@@ -115,41 +134,48 @@ def _follow(follow_route, *args, **kw):
 def _pick(f):
     # (items and flight time: follow's own figures, from validate; the naive baseline has no mission items)
     return {k: (round(f[k], 3) if isinstance(f[k], float) else f[k])
-            for k in ("waypoints", "items", "flight_time_s", "mean_excess_m", "min_clearance_m",
-                      "legs_below_clearance", "max_climb_gradient", "max_descent_gradient") if k in f}
+            for k in ("waypoints", "items", "median_leg_m", "min_leg_m", "flight_time_s", "mean_excess_m",
+                      "min_clearance_m", "legs_below_clearance", "max_climb_gradient", "max_descent_gradient")
+            if k in f}
 
 
 def table(rows, frame) -> str:
     out = [f"frame {frame}; vehicle {SPEED:g} m/s, climb {CLIMB:g} m/s, descent {DESCENT:g} m/s "
            f"(gradient limits {CLIMB / SPEED:.3f} up, {DESCENT / SPEED:.3f} down)", "",
-           "| route (DTM, S_d) | method | waypoints | items | flight time (s) | mean excess over S_d (m) "
-           "| min clearance (m) | legs < S_d | max climb grad. | seconds |",
-           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "| route (DTM, S_d) | method | waypoints | items | leg median / min (m) | flight time (s) "
+           "| mean excess over S_d (m) | min clearance (m) | legs < S_d | max climb grad. | seconds |",
+           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         label = f"{r['route']} ({r['dtm'].split('.')[0]}, {r['clearance_m']:g} m, {r['length_km']} km)"
         n = r["naive"]
-        out.append(f"| {label} | naive (every cell at terrain + S_d) | {n['waypoints']} | | | {n['mean_excess_m']:.1f} "
+        out.append(f"| {label} | naive (every cell at terrain + S_d) | {n['waypoints']} | | {_legs(n)} | | {n['mean_excess_m']:.1f} "
                    f"| {n['min_clearance_m']:.1f} | {n['legs_below_clearance']} | {n['max_climb_gradient']:.2f} "
                    f"| {n['seconds']:.3f} |")
         c = r["naive_conservative"]
-        out.append(f"| | naive, at the cell's quad max + S_d | {c['waypoints']} | | | {c['mean_excess_m']:.1f} "
+        out.append(f"| | naive, at the cell's quad max + S_d | {c['waypoints']} | | {_legs(c)} | | {c['mean_excess_m']:.1f} "
                    f"| {c['min_clearance_m']:.1f} | {c['legs_below_clearance']} | {c['max_climb_gradient']:.2f} | |")
         f = r["ours_no_gradient_limit"]
         if "fails" in f:
-            out.append(f"| | follow, no gradient limits: fails: {f['fails'][:300]} | | | | | | | | |")
+            out.append(f"| | follow, no gradient limits: fails: {f['fails'][:300]} | | | | | | | | | |")
         else:
             out.append(f"| | follow, no gradient limits, tolerance {f['tolerance_m']:g} m | {f['waypoints']} "
-                       f"| {f['items']} | {f['flight_time_s']:.1f} | {f['mean_excess_m']:.1f} "
+                       f"| {f['items']} | {_legs(f)} | {f['flight_time_s']:.1f} | {f['mean_excess_m']:.1f} "
                        f"| {f['min_clearance_m']:.1f} | {f['legs_below_clearance']} | {f['max_climb_gradient']:.2f} "
                        f"| {f['seconds']:.3f} |")
         for tol, o in r["ours"].items():
             if "fails" in o:
-                out.append(f"| | follow, tolerance {tol:g} m: fails: {o['fails'][:300]} | | | | | | | | |")
+                out.append(f"| | follow, tolerance {tol:g} m: fails: {o['fails'][:300]} | | | | | | | | | |")
                 continue
-            out.append(f"| | follow, tolerance {tol:g} m (floor {o['floor_mean_excess_m']:.1f}) | {o['waypoints']} "
-                       f"| {o['items']} | {o['flight_time_s']:.1f} | {o['mean_excess_m']:.1f} | {o['min_clearance_m']:.1f} | {o['legs_below_clearance']} "
+            ref = (f"; referee lag {o['referee_max_lag_m']:.2f} m, {o['referee_lag_over_bound_m']:+.2f} m over "
+                   "the bound" if "referee_max_lag_m" in o else "")
+            out.append(f"| | follow, tolerance {tol:g} m (floor {o['floor_mean_excess_m']:.1f}{ref}) | {o['waypoints']} "
+                       f"| {o['items']} | {_legs(o)} | {o['flight_time_s']:.1f} | {o['mean_excess_m']:.1f} | {o['min_clearance_m']:.1f} | {o['legs_below_clearance']} "
                        f"| {o['max_climb_gradient']:.3f} | {o['seconds']:.3f} |")
     return "\n".join(out)
+
+
+def _legs(f) -> str:
+    return f"{f['median_leg_m']:.1f} / {f['min_leg_m']:.1f}"
 
 
 def main(argv=None) -> int:
@@ -158,8 +184,10 @@ def main(argv=None) -> int:
     p.add_argument("--tolerance", type=float, nargs="+", default=[10.0])
     p.add_argument("--repeat", type=int, default=3, help="best of N timings (default 3)")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--referee", action="store_true",
+                   help="terrain frame: the offset referee's lag against the proof's bound (tests/offset_referee.py)")
     args = p.parse_args(argv)
-    rows = run(args.frame, args.tolerance, args.repeat)
+    rows = run(args.frame, args.tolerance, args.repeat, args.referee)
     print(json.dumps(rows, indent=2) if args.json else table(rows, args.frame))
     return 0
 

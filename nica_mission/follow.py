@@ -101,6 +101,11 @@ from .mission import (LIFT_MARGIN_M, MIN_LEG_M, Mission, Waypoint, items_from_wa
                       renumber)
 from .terrain import Terrain
 
+#: ``--speed``'s default: what ArduCopter 4.7 SITL's quad holds at 2-4 km AMSL (ANGLE_MAX 30 deg), and the
+#: shipped specs' cruise speed. Asked for 15 m/s on tochal_ridge it held 11.8 (median), so the flight model
+#: timed the mission 22.5 % short (AMSL frame; 12.9 % in the terrain frame) while it flew only 5 % (3 %)
+#: faster than asked for 12, which it timed within 6.2 % (5.3 %): README, "Make your own route terrain-safe"
+DEFAULT_SPEED_MPS = 12.0
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
 EXCESS_SAMPLE_CELLS = 1 / 32  # sampling of the excess figures: fine enough that floor and result compare
 #: added to every requirement: the vehicle's own deviation from the leg (flight/legs.py TRACKING_M, which the
@@ -146,7 +151,7 @@ class FollowResult:
 
 
 def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "amsl",
-                 autopilot: str = "ardupilot", vehicle_type: str = "multirotor", speed_mps: float = 15.0,
+                 autopilot: str = "ardupilot", vehicle_type: str = "multirotor", speed_mps: float = DEFAULT_SPEED_MPS,
                  climb_rate_mps: float = 5.0, descent_rate_mps: float = 3.0, ceiling_amsl_m: float | None = None,
                  max_leg_m: float | None = None, tolerance_m: float = 10.0, takeoff: bool = True,
                  land: bool = True, keep_alt: bool = False, name: str = "",
@@ -1004,6 +1009,8 @@ def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: 
         "max_descent_gradient": float(max(descent.max(initial=0.0), 0.0)),
         "max_alt_amsl_m": float(np.nanmax(fig.max_alt_m)),
         "max_leg_m": round(float(dist.max()), 1),
+        # (ArduCopter nearly stops at a leg of a few metres: mission.MIN_LEG_M)
+        "min_leg_m": round(float(dist.min()), 1), "median_leg_m": round(float(np.median(dist)), 1),
         "clearance_m": clearance_m,
     }
 

@@ -220,10 +220,10 @@ def test_cli_json_items_and_flags(tmp_path, capsys):
         assert key in s
     doc = json.loads(out.read_text())
     items = doc["mission"]["items"]
-    # the speeds the proof assumed (the defaults, 15 m/s, climb 5, descent 3), set before the takeoff as the
+    # the speeds the proof assumed (the defaults, 12 m/s, climb 5, descent 3), set before the takeoff as the
     # planner's missions set them: the vehicle flies what was proven, not its parameters' defaults
     speeds = [(it["params"][0], it["params"][1]) for it in items if it["command"] == 178]
-    assert speeds == [(1, 15.0), (2, 5.0), (3, 3.0)] and [it["command"] for it in items[:4]] == [178] * 3 + [22]
+    assert speeds == [(1, 12.0), (2, 5.0), (3, 3.0)] and [it["command"] for it in items[:4]] == [178] * 3 + [22]
     items = [it for it in items if it["command"] != 178]
     assert items[0]["command"] == 22 and items[-1]["command"] == 21 and {it["frame"] for it in items} == {3}
     assert len(items) == s["waypoints"] + 1

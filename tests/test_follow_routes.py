@@ -253,7 +253,7 @@ def test_random_routes_emit_missions_every_referee_passes(tmp_path_factory, dtm,
     if frame != "terrain":
         assert res.figures["lifts"] == 0
     _all_referees(tmp_path_factory.mktemp("random"), res, terrain, os.path.join(DTM, dtm), clearance,
-                  (speed, climb, descent), bounds=False)
+                  (speed, climb, descent))
 
 
 def test_naive_method_fails_the_resampler(tmp_path):

@@ -29,8 +29,9 @@ def register(sub) -> None:
                         "PX4 2000: nica_mission.wire.TYPICAL_CAPACITY); a route needing more is refused")
     p.add_argument("--climb-rate", type=float, default=5.0, dest="climb_rate", metavar="M/S")
     p.add_argument("--descent-rate", type=float, default=3.0, dest="descent_rate", metavar="M/S")
-    p.add_argument("--speed", type=float, default=15.0, metavar="M/S",
-                   help="horizontal speed; gradient limits are rate / speed (default 15)")
+    p.add_argument("--speed", type=float, default=None, metavar="M/S",
+                   help="horizontal speed; gradient limits are rate / speed (default 12: what a quad holds at "
+                        "altitude, nica_mission.follow.DEFAULT_SPEED_MPS)")
     p.add_argument("--ceiling", type=float, metavar="M", help="ceiling, metres AMSL (default: none)")
     p.add_argument("--tolerance", type=float, default=10.0, metavar="M",
                    help="altitude slack above the least safe profile: more means fewer waypoints (default 10)")
@@ -49,7 +50,7 @@ def run(args) -> int:
 
     check_mission_target(args.output, flag="-o")   # before the route is read and proven
 
-    from ..follow import follow_route
+    from ..follow import DEFAULT_SPEED_MPS, follow_route
     from ..formats import write_mission
     from ..formats.route import read_route
     from ..terrain import frame_centre, open_terrain
@@ -73,7 +74,8 @@ def run(args) -> int:
     terrain = open_terrain(dtm, center_latlon=frame_centre((route.lat_deg[0], route.lon_deg[0]),
                                                            (route.lat_deg[-1], route.lon_deg[-1])))
     result = follow_route(route, terrain, clearance_m=args.clearance, frame=args.frame, autopilot=args.autopilot,
-                          speed_mps=args.speed, climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
+                          speed_mps=DEFAULT_SPEED_MPS if args.speed is None else args.speed,
+                          climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
                           ceiling_amsl_m=args.ceiling, max_leg_m=args.max_leg_m, tolerance_m=args.tolerance,
                           takeoff=args.takeoff, land=args.land, keep_alt=args.keep_alt, max_items=args.max_items,
                           vehicle_type=vehicle_type, name=os.path.splitext(os.path.basename(args.route))[0])
