@@ -8,8 +8,14 @@ segments and the altitude of each, so that
 * every flown leg clears the conservative terrain by at least S_d, proven by the one gate ``validate`` runs
   (:func:`nica_mission.flight.validate`, through the flight model :mod:`nica_mission.flight`);
 * each leg's climb gradient is at most climb_rate / speed and its descent gradient at most descent_rate / speed
-  (horizontal distance: the shorter of the WGS84 ellipsoid's and the local UTM frame's);
+  (horizontal distance: the shorter of the WGS84 ellipsoid's and the local UTM frame's) -- but for a multirotor
+  following the terrain, which slows its track to hold its vertical rates (flight/checks.py: gradients are a
+  fixed wing's limits; the flight model times the slowing, flight/legs.py ``TerrainFollower``): its AGL target
+  is kept as gently sloped as the gradients where the ceiling allows, the flown slopes are the terrain's;
 * nothing flies above the ceiling;
+* the mission fits in the items the autopilot stores (``max_items``, :data:`nica_mission.wire.TYPICAL_CAPACITY`),
+  and a multirotor's has no leg shorter than :data:`~nica_mission.mission.MIN_LEG_M` that the proof can do
+  without (ArduCopter nearly stops at a leg of a few metres);
 
 and, among such missions, the mean excess altitude over S_d along the route is small first, the number of
 waypoints second.
@@ -34,7 +40,9 @@ Method
      quad minimum). R = terrain + that AGL.
 
    With ``keep_alt`` the route's own altitude profile is a floor: R = max(R, route altitude).
-3. **Least gradient-feasible profile P** above R: the pointwise lowest profile whose slope between nodes stays
+3. **Least gradient-feasible profile P** above R (for a multirotor in the terrain frame: of the AGL target, R
+   less the ground held, and P then lowered under the ceiling where it needs less, down to R; below, "profile"
+   means that one's AGL for it): the pointwise lowest profile whose slope between nodes stays
    within [-descent gradient, +climb gradient]. It is a max-plus convolution of R with the asymmetric slope
    cone, computed exactly by one forward pass (how low can it be, coming down from earlier nodes) and one
    backward pass (how low, climbing to later ones), each a cumulative maximum in numpy. No profile above R
@@ -48,9 +56,12 @@ Method
    gradient is within the limits over the shorter of the ellipsoid and local-frame (UTM) distance (validate
    measures the latter), the ceiling holds (terrain frame: the highest terrain under the leg plus the higher
    AGL, which bounds what the flight model flies) and no route vertex or ``max_leg_m`` is passed. In the terrain frame
-   the vehicle's climb is the terrain's slope plus the AGL ramp, so a leg must also keep every slope of the
+   a fixed wing's climb is the terrain's slope plus the AGL ramp, so its leg must also keep every slope of the
    flown profile, differenced every half cell as ``validate`` does, within the limits (a binary search
-   over the candidate ends). The end value is the lowest the slope interval allows (least excess), rounded
+   over the candidate ends); a multirotor's legs have no gradient limit there (the corridor's shape keeps
+   them gentle). Keeping a multirotor's flown slopes within the limits too, as before, made its AGL target
+   mirror the terrain and took legs of about 9 m over rough ground (README, "Make your own route
+   terrain-safe"). The end value is the lowest the slope interval allows (least excess), rounded
    up to the millimetre the item stores. The tolerance is the knob between the two objectives: the mean
    excess stays within the floor + tolerance, and the greedy takes the fewest waypoints it finds within it.
 5. **Lift and proof.** The emitted legs are judged by the flight model as ``validate`` and the planner's
@@ -70,14 +81,20 @@ Method
    climb 5, descent 3; 5 on franconia_to_washington without gradient limits; 4 over 40 random short
    routes; :data:`_MAX_LIFTS` bounds them). The mission sets the speeds all this assumed
    (DO_CHANGE_SPEED before the takeoff, as the planner's missions do), so the vehicle flies the pace the
-   lag was proven at, not its parameters' defaults. Then the emitted mission goes through
+   lag was proven at, not its parameters' defaults.
+6. **Merge** (a multirotor): the waypoints ending legs shorter than :data:`~nica_mission.mission.MIN_LEG_M`
+   are dropped wherever every emitted leg still passes what step 5 proved (:func:`_merge`, by the planner's
+   conversion's batch merge :func:`~nica_mission.mission.merge_short_legs`), the route's vertices kept; over
+   ``max_items``, again with twice the shortest leg asked until it fits. A mission (of any vehicle) still
+   over ``max_items`` raises :class:`MissionError` naming the count. Then the emitted mission goes through
    :func:`nica_mission.flight.validate` with the route's limits and gradients checked: the items flown by
    the flight model, every leg's exact clearance over the conservative terrain, the ceiling and the flown
-   gradients. Any failure raises :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
+   gradients (but a multirotor's in the terrain frame). Any failure raises
+   :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
 
 Terrain frame caveats: its clearance holds over the terrain model the vehicle flies (assumed to be this DTM,
-bilinear); ArduPilot's terrain database (100 m grid by default) smooths a finer DTM. Keeping the flown slopes
-within the limits over rough ground takes many short legs (figures in the README). The AMSL frame
+bilinear); ArduPilot's terrain database (100 m grid by default) smooths a finer DTM. Keeping a fixed wing's flown
+slopes within the limits over rough ground takes many short legs (figures in the README). The AMSL frame
 needs no trust in the vehicle's terrain data and few waypoints, which is why it is the default.
 """
 
