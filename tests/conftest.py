@@ -20,7 +20,8 @@ def pytest_configure(config):
 #: seconds of the longest groups in one process (pytest --durations, 2-core machine): handed out first, so
 #: that no long group starts last while the other process idles (a hint: a group not named is short)
 GROUP_SECONDS = {"test_feasibility": 110, "test_validate_mutation": 80, "px4": 75, "test_sitl": 50,
-                 "test_link_faults": 45, "test_link": 40, "test_follow_routes": 30, "test_sitl_fence": 20}
+                 "test_link_faults": 45, "test_link": 40, "test_follow_flyable": 32, "test_follow_routes": 30,
+                 "test_sitl_fence": 20}
 
 
 def _group(item) -> str:

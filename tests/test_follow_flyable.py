@@ -92,6 +92,26 @@ def test_a_mission_over_the_limit_is_merged_until_it_fits():
     assert len(res.mission.items) <= 40 and report.ok
 
 
+#: 2.2 km of franconia_to_washington across the ridge at 44.187 N (tests/test_follow_routes.py's CUT)
+CUT = [(44.1837083, -71.6024017, None), (44.1907917, -71.5796183, None)]
+
+
+def test_a_terrain_mission_flies_on_arducopter_never_below_the_clearance(arducopter_sitl):
+    """follow's terrain-frame mission of a steep ridge crossing, at its defaults, on ArduCopter 4.7 SITL (about
+    20 s of wall time at 20x): taken, flown to its landing, and no track segment below S_d over the
+    conservative terrain (rehearse's measurement). Measured: 25 items, at least 103.1 m above the terrain
+    (S_d 100), 333.5 s flown against 281.2 s planned."""
+    from nica_mission.formats.route import make_route
+    from nica_mission.rehearse import rehearse
+
+    terrain = open_terrain(os.path.join(DTM, "n44w072_srtm3.tif"))
+    res = follow_route(make_route(CUT, alt_ref=None, source="cut"), terrain, clearance_m=100.0, frame="terrain")
+    assert res.figures["min_leg_m"] >= SHORTEST_LEG_FLOOR_M
+    flight = rehearse(arducopter_sitl(res.mission.home).url, res.mission, terrain, clearance_m=100.0)
+    assert flight.completed and flight.upload is not None
+    assert flight.figures.below == 0 and flight.figures.min_clearance_m >= 100.0, flight.figures.stretches
+
+
 # ----- the batch merge, on any proof ------------------------------------------------------------------------
 def _chain_proof(needed, carry):
     """A proof over waypoint lists: a leg spanning a needed waypoint's place fails, and so do the ``carry`` legs
