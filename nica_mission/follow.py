@@ -230,7 +230,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     paced = frame == "terrain" and vehicle_type == "multirotor"
     profile_base = base if paced else np.zeros_like(base)   # the profile's slopes are limited over this
     slope_base = base - profile_base                        # and the legs' chord gradients over this
-    chord_limits = (math.inf, math.inf) if paced else (g_up_plan, g_down_plan)
+    chord_limits = (g_up_plan, g_down_plan)
     chords = _Legs(nodes, terrain, grid_m)
     follower = terrain_follower(autopilot, vehicle_type) if frame == "terrain" else None
     speeds = (speed_mps, climb_rate_mps, descent_rate_mps)
@@ -267,11 +267,16 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         need = np.maximum(required, lifted)
         lower = profile_base + slope_limited_lower(nodes.s, need - profile_base, g_up_plan, g_down_plan,
                                                    climb_slack_m=_CLIMB_ROUNDING_M)
-        if paced:   # (its slopes are a preference, not a limit: under the ceiling it comes down to what it needs;
-            # the walk bounds a leg's highest point by its highest end over its highest terrain)
+        if paced:
+            # Under the ceiling: at most the highest profile within the gradients under the room the walk
+            # allows (its estimate of a leg's highest point: the highest end over the highest terrain beside
+            # it; less the items' mm rounding), and where even that is short of what it needs, steeper (its
+            # gradients are a preference, not a limit: the walk steps there one node at a time)
             t = walk_top + top_raise
             t = np.maximum(t, np.maximum(np.r_[t[1:], -np.inf], np.r_[-np.inf, t[:-1]]))
-            lower = np.minimum(lower, np.maximum(need, c_eff - 2 * _CLIMB_ROUNDING_M - t + base))   # (mm rounding)
+            room = -slope_limited_lower(nodes.s, -(c_eff - 2 * _CLIMB_ROUNDING_M - t), g_down_plan, g_up_plan)
+            free = need - base > room
+            lower = np.maximum(need, np.minimum(lower, room + base))
         if frame != "terrain" and lower.max() > c_eff:
             k = int(np.argmax(lower))
             raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
@@ -281,7 +286,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         idx, ell = _breakpoints(nodes, chords, lo, hi, slope_base, *chord_limits, max_leg_m,
                                 terrain_frame=frame == "terrain" and not paced,
                                 top=walk_top + top_raise if frame == "terrain" else None,
-                                ceiling=c_eff, where=where, clearance_m=clearance_m)
+                                ceiling=c_eff, where=where, clearance_m=clearance_m, free=free if paced else None)
         if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
             raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
                             "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
@@ -322,7 +327,7 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         # mission still over the item limit, with twice the shortest leg asked, until it fits
         merged = _merge(nodes, chords, idx, emitted, terrain, frame, grid_m, follower, speeds, clearance_m,
                         c_eff if frame == "terrain" else ceiling + TOLERANCE.altitude_m,
-                        *((math.inf, math.inf) if paced else (g_up, g_down)), agl_chords=paced, min_leg_m=min_leg_m)
+                        g_up, g_down, agl_chords=paced, min_leg_m=min_leg_m)
         if len(merged) < len(idx):
             idx, ell = idx[merged], ell[merged]
             amsl, wps, mission, emitted = emit(idx, ell)
@@ -694,7 +699,7 @@ class _Legs:
 
 
 def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, *, terrain_frame, top, ceiling,
-                 where, clearance_m):
+                 where, clearance_m, free=None):
     """Greedy corridor walk (step 4). Returns node indices and the emitted values (AMSL or AGL) there.
 
     Values are interpolated linearly in node index between breakpoints: nodes are evenly spaced in pixel
@@ -722,8 +727,12 @@ def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, 
             dt = base[js] - base[a]
             # Change of the emitted value over the leg, so the chord stays within both gradient limits
             # (the climb limit less the millimetre the item's rounding may add).
-            d_lo = np.maximum(cone_lo * dq, -g_down * h - dt)
-            d_hi = np.minimum(cone_hi * dq, np.maximum(g_up * h - _CLIMB_ROUNDING_M, 0.0) - dt)
+            # (no limit on a leg touching a ``free`` node: a vehicle that slows for its rates, where the profile
+            # it needs is steeper than they allow)
+            unlimited = np.zeros(js.size, bool) if free is None else free[a] | np.logical_or.accumulate(free[js])
+            d_lo = np.where(unlimited, cone_lo * dq, np.maximum(cone_lo * dq, -g_down * h - dt))
+            d_hi = np.where(unlimited, cone_hi * dq,
+                            np.minimum(cone_hi * dq, np.maximum(g_up * h - _CLIMB_ROUNDING_M, 0.0) - dt))
             ok = d_lo <= d_hi
             if top is not None:
                 t_run = np.maximum.accumulate(np.maximum(top[js], t_max))
@@ -746,7 +755,9 @@ def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, 
         elif cand_j.size:
             pick = _farthest_flyable(legs, a, cand_j, cand_lo, cand_hi, g_up, g_down)
         if pick is None:
-            pick = _single_step(n, legs, a, la, lo, base, g_up, g_down, top, ceiling, where, clearance_m)
+            steep = free is not None and (free[a] or free[a + 1])
+            pick = _single_step(n, legs, a, la, lo, base, *((math.inf,) * 2 if steep else (g_up, g_down)), top,
+                                ceiling, where, clearance_m)
         b, change = pick
         lb = _ceil_mm(la + change)
         idx.append(b)

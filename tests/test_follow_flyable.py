@@ -28,11 +28,11 @@ SPEED, CLIMB, DESCENT = 15.0, 5.0, 3.0
 
 #: The shortest leg follow may leave where the proof holds both of its ends (the merge drops every other one
 #: shorter than MIN_LEG_M, 60 m). Measured on ArduCopter 4.7 SITL: legs of 2-9 m nearly stop the vehicle
-#: (1.8-3.7 s against 0.3-1.6 s modelled; mission.MIN_LEG_M), while follow's mt_washington terrain mission flew
-#: its one leg under 60 m, of 38 m, in 10.2 s against 9.7 s modelled (README, "Make your own route
-#: terrain-safe"): the floor lies between, at half of MIN_LEG_M, 2 s at 15 m/s. Before the merge and the AGL
-#: profile, that mission's shortest leg was 8.3 m (743 legs of median 9.8 m).
-SHORTEST_LEG_FLOOR_M = 30.0
+#: (1.8-3.7 s against 0.3-1.6 s modelled, their neighbours 2.7-3.5 s more; mission.MIN_LEG_M), while follow's
+#: mt_washington terrain mission flew its two legs under 60 m, of 26 and 38 m, in 15.5 s against 11.9 s
+#: modelled (README, "Make your own route terrain-safe"): the floor lies between, 1.3 s at 15 m/s. Before the
+#: merge and the AGL profile, that mission's shortest leg was 8.3 m (743 legs of median 9.8 m).
+SHORTEST_LEG_FLOOR_M = 20.0
 
 FLYABLE = [("mt_washington.kml", "white_mountains_nh_srtm3.tif", 100.0),
            ("franconia_to_washington.geojson", "n44w072_srtm3.tif", 100.0)]
