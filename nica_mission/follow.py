@@ -10,8 +10,9 @@ segments and the altitude of each, so that
 * each leg's climb gradient is at most climb_rate / speed and its descent gradient at most descent_rate / speed
   (horizontal distance: the shorter of the WGS84 ellipsoid's and the local UTM frame's) -- but for a multirotor
   following the terrain, which slows its track to hold its vertical rates (flight/checks.py: gradients are a
-  fixed wing's limits; the flight model times the slowing, flight/legs.py ``TerrainFollower``): its AGL target
-  is kept as gently sloped as the gradients where the ceiling allows, the flown slopes are the terrain's;
+  fixed wing's limits; the flight model times the slowing, flight/legs.py ``TerrainFollower``): its AGL target's
+  ramps keep the gradients (steeper only where what it needs under the ceiling asks for it), the flown slopes
+  are the terrain's;
 * nothing flies above the ceiling;
 * the mission fits in the items the autopilot stores (``max_items``, :data:`nica_mission.wire.TYPICAL_CAPACITY`),
   and a multirotor's has no leg shorter than :data:`~nica_mission.mission.MIN_LEG_M` that the proof can do
@@ -41,8 +42,9 @@ Method
 
    With ``keep_alt`` the route's own altitude profile is a floor: R = max(R, route altitude).
 3. **Least gradient-feasible profile P** above R (for a multirotor in the terrain frame: of the AGL target, R
-   less the ground held, and P then lowered under the ceiling where it needs less, down to R; below, "profile"
-   means that one's AGL for it): the pointwise lowest profile whose slope between nodes stays
+   less the ground held, and under the ceiling at most the highest gradient-feasible AGL under the room the
+   walk allows, or R where even that is short of it, those nodes then free of the gradients in step 4; below,
+   "profile" means that one's AGL for it): the pointwise lowest profile whose slope between nodes stays
    within [-descent gradient, +climb gradient]. It is a max-plus convolution of R with the asymmetric slope
    cone, computed exactly by one forward pass (how low can it be, coming down from earlier nodes) and one
    backward pass (how low, climbing to later ones), each a cumulative maximum in numpy. No profile above R
@@ -58,10 +60,11 @@ Method
    AGL, which bounds what the flight model flies) and no route vertex or ``max_leg_m`` is passed. In the terrain frame
    a fixed wing's climb is the terrain's slope plus the AGL ramp, so its leg must also keep every slope of the
    flown profile, differenced every half cell as ``validate`` does, within the limits (a binary search
-   over the candidate ends); a multirotor's legs have no gradient limit there (the corridor's shape keeps
-   them gentle). Keeping a multirotor's flown slopes within the limits too, as before, made its AGL target
-   mirror the terrain and took legs of about 9 m over rough ground (README, "Make your own route
-   terrain-safe"). The end value is the lowest the slope interval allows (least excess), rounded
+   over the candidate ends); a multirotor's AGL ramps keep the chord limits (but at step 3's free nodes), so
+   every leg's S-curve is flown at the cruise speed, not slowed by its vertical rate. Keeping a multirotor's
+   flown slopes within the limits too, as before, made its AGL target mirror the terrain and took legs of
+   about 9 m over rough ground, each slowed by its AGL change, on which the terrain offset's lag bound was
+   below the referee's simulation (README, "Make your own route terrain-safe"). The end value is the lowest the slope interval allows (least excess), rounded
    up to the millimetre the item stores. The tolerance is the knob between the two objectives: the mean
    excess stays within the floor + tolerance, and the greedy takes the fewest waypoints it finds within it.
 5. **Lift and proof.** The emitted legs are judged by the flight model as ``validate`` and the planner's
@@ -270,8 +273,8 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         if paced:
             # Under the ceiling: at most the highest profile within the gradients under the room the walk
             # allows (its estimate of a leg's highest point: the highest end over the highest terrain beside
-            # it; less the items' mm rounding), and where even that is short of what it needs, steeper (its
-            # gradients are a preference, not a limit: the walk steps there one node at a time)
+            # it; less the items' mm rounding), and where even that is short of what it needs, steeper (a
+            # vehicle that slows for its rates: the walk's legs touching those nodes are free of the gradients)
             t = walk_top + top_raise
             t = np.maximum(t, np.maximum(np.r_[t[1:], -np.inf], np.r_[-np.inf, t[:-1]]))
             room = -slope_limited_lower(nodes.s, -(c_eff - 2 * _CLIMB_ROUNDING_M - t), g_down_plan, g_up_plan)
