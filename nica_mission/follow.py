@@ -354,7 +354,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     figures.update(floor_mean_excess_m=round(floor_excess, 2), lifts=lifts, route_points=len(nodes.vertex_index),
                    nodes=len(nodes.s), tolerance_m=tolerance_m, climb_gradient_limit=round(g_up, 4),
                    descent_gradient_limit=round(g_down, 4), frame=frame, autopilot=autopilot,
-                   items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m)
+                   items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m,
+                   # (its flown gradients are the terrain's, which it slows for: not limited)
+                   gradients_flown_slowly=paced)
     profile = Profile(nodes.s, nodes.lat, nodes.lon, ground, conservative, required, lower, flown, idx)
     mission = replace(mission, metadata={"waypoints": list(wps), "figures": figures})
     return FollowResult(mission, wps, figures, profile, seconds=time.perf_counter() - t0)

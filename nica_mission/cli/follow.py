@@ -108,7 +108,9 @@ def summary_dict(result, *, route: str, dtm: str, output: str | None) -> dict:
         "max_descent_gradient": round(f["max_descent_gradient"], 4),
         "descent_gradient_limit": f["descent_gradient_limit"],
         "max_alt_amsl_m": round(f["max_alt_amsl_m"], 1), "ceiling_amsl_m": f["ceiling_amsl_m"],
-        "max_leg_m": f["max_leg_m"], "seconds": round(result.seconds, 3), "note": f.get("note"),
+        "max_leg_m": f["max_leg_m"], "min_leg_m": f["min_leg_m"], "median_leg_m": f["median_leg_m"],
+        "gradients_flown_slowly": f["gradients_flown_slowly"], "seconds": round(result.seconds, 3),
+        "note": f.get("note"),
     }
 
 
@@ -124,10 +126,13 @@ def format_follow(s: dict) -> str:
         ("mean excess", f"{s['mean_excess_m']:.1f} m over S_d (floor {s['floor_mean_excess_m']:.1f} m, "
                         f"tolerance {s['tolerance_m']:g} m)"),
         ("max gradient", f"climb {s['max_climb_gradient']:.3f} (limit {s['climb_gradient_limit']:.3f}), "
-                         f"descent {s['max_descent_gradient']:.3f} (limit {s['descent_gradient_limit']:.3f})"),
+                         f"descent {s['max_descent_gradient']:.3f} (limit {s['descent_gradient_limit']:.3f})"
+                         + (": flown over the terrain's slopes, which a multirotor slows for (the limits hold its "
+                            "AGL ramps)" if s["gradients_flown_slowly"] else "")),
         ("max altitude", f"{s['max_alt_amsl_m']:,.0f} m AMSL"
                          + (f" (ceiling {s['ceiling_amsl_m']:,.0f})" if s["ceiling_amsl_m"] is not None else "")),
-        ("longest leg", f"{s['max_leg_m']:,.0f} m"),
+        ("legs", f"longest {s['max_leg_m']:,.0f} m, median {s['median_leg_m']:,.0f} m, shortest "
+                 f"{s['min_leg_m']:,.1f} m"),
         ("seconds", f"{s['seconds']:.2f}"),
         ("note", s["note"]),
     ]
