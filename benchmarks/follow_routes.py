@@ -16,6 +16,14 @@ Run from the repository root::
     python benchmarks/follow_routes.py --frame terrain
     python benchmarks/follow_routes.py --frame terrain --referee
     python benchmarks/follow_routes.py --tolerance 2 10 30 --json
+    python benchmarks/follow_routes.py --frame terrain --fly mt_washington tochal_ridge --speed 12
+
+``--fly ROUTE...`` flies follow's mission of each named route (``--speed``, tolerance the first given) on
+ArduCopter 4.7 SITL instead (tests/sitl.py boots it at the mission's home, one flight at a time, speed-up 20;
+``nica_mission.rehearse`` flies it and measures the track against the DTM): one JSON line each with the
+items, the legs' median and shortest length, the planned and flown time, the smallest clearance over the
+conservative terrain flown, the track samples and segments below S_d, the median ground speed, and the
+modelled against the flown time of its legs by length (under 20 m, 20-60 m, 60 m and more).
 """
 
 from __future__ import annotations
@@ -108,6 +116,59 @@ def run(frame: str, tolerances, repeat: int = 3, referee: bool = False):
     return rows
 
 
+def fly(frame: str, names, tolerance: float):
+    """Each named route's follow mission flown on ArduCopter SITL (module doc); yields one dict per route."""
+    import sitl
+
+    from nica_mission.flight import Limits, validate
+    from nica_mission.flight import legs as lg
+    from nica_mission.follow import follow_route
+    from nica_mission.formats.route import read_route
+    from nica_mission.rehearse import rehearse
+    from nica_mission.terrain import open_terrain
+
+    if sitl.arducopter_binary() is None:
+        raise SystemExit(sitl.MISSING)
+    for name, route_file, dtm, clearance in ROUTES:
+        if name not in names:
+            continue
+        route = read_route(os.path.join(REPO, "tests", "data", "routes", route_file))
+        terrain = open_terrain(os.path.join(REPO, "dtm", dtm),
+                               center_latlon=(float(route.lat_deg[0]), float(route.lon_deg[0])))
+        res = follow_route(route, terrain, clearance_m=clearance, frame=frame, speed_mps=SPEED, climb_rate_mps=CLIMB,
+                           descent_rate_mps=DESCENT, tolerance_m=tolerance)
+        report = validate(res.mission, terrain, Limits(clearance_m=clearance, speed_mps=SPEED, climb_rate_mps=CLIMB,
+                                                        descent_rate_mps=DESCENT))
+        legs, pairs = report.flown.legs()
+        rates = np.array([(b.speed_mps, b.climb_rate_mps, b.descent_rate_mps) for _, b in pairs], float)
+        modelled = lg.flight_times_s(terrain, legs, *rates.T, follower=report.flown.follower)
+        length = lg.horizontal_lengths_m(terrain, legs)
+        vehicle = sitl.start_arducopter(res.mission.home, speedup=20)
+        try:
+            flight = rehearse(vehicle.url, res.mission, terrain, clearance_m=clearance)
+        finally:
+            vehicle.stop()
+        track, t_s = flight.track, flight.track.time_boot_ms / 1000.0
+        bins = {}
+        for (_, b), m_s, h in zip(pairs, modelled, length):
+            at = np.flatnonzero(track.seq == b.seq)
+            if h > 1.0 and at.size:   # (a leg along the route, not the vertical takeoff or landing)
+                key = "under 20 m" if h < 20 else "20-60 m" if h < 60 else "60 m and more"
+                n, m_sum, f_sum = bins.get(key, (0, 0.0, 0.0))
+                bins[key] = (n + 1, m_sum + float(m_s), f_sum + float(t_s[at[-1]] - t_s[at[0]]))
+        f = flight.figures
+        yield {"route": name, "frame": frame, "speed_mps": SPEED, "items": len(res.mission.items),
+               "median_leg_m": res.figures["median_leg_m"], "min_leg_m": res.figures["min_leg_m"],
+               "proven_min_clearance_m": round(res.figures["min_clearance_m"], 2),
+               "planned_s": round(flight.planned_time_s, 1), "flown_s": round(flight.flown_time_s, 1),
+               "time_error": round(flight.time_error, 4), "completed": flight.completed,
+               "flown_min_clearance_m": round(f.min_clearance_m, 2), "track_samples": int(len(track.seq)),
+               "segments_below": int(f.below),
+               "ground_speed_median_mps": round(f.ground_speed_median_mps, 2),
+               "legs_modelled_vs_flown_s": {k: {"legs": n, "modelled_s": round(m, 1), "flown_s": round(x, 1)}
+                                            for k, (n, m, x) in bins.items()}}
+
+
 def _referee(res, terrain, dtm_path, clearance):
     """The offset referee's largest lag on the mission's terrain legs and its largest excess over the bound."""
     from nica_mission.flight import Limits, validate
@@ -179,6 +240,7 @@ def _legs(f) -> str:
 
 
 def main(argv=None) -> int:
+    global SPEED
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frame", choices=["amsl", "relative", "terrain"], default="amsl")
     p.add_argument("--tolerance", type=float, nargs="+", default=[10.0])
@@ -186,7 +248,15 @@ def main(argv=None) -> int:
     p.add_argument("--json", action="store_true")
     p.add_argument("--referee", action="store_true",
                    help="terrain frame: the offset referee's lag against the proof's bound (tests/offset_referee.py)")
+    p.add_argument("--speed", type=float, default=SPEED, help=f"cruise speed, m/s (default {SPEED:g})")
+    p.add_argument("--fly", nargs="+", metavar="ROUTE", choices=[r[0] for r in ROUTES],
+                   help="fly these routes' missions on ArduCopter SITL instead (module doc)")
     args = p.parse_args(argv)
+    SPEED = args.speed
+    if args.fly:
+        for row in fly(args.frame, args.fly, args.tolerance[0]):
+            print(json.dumps(row), flush=True)
+        return 0
     rows = run(args.frame, args.tolerance, args.repeat, args.referee)
     print(json.dumps(rows, indent=2) if args.json else table(rows, args.frame))
     return 0
