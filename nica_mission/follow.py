@@ -124,7 +124,7 @@ from .terrain import Terrain
 #: ``--speed``'s default: what ArduCopter 4.7 SITL's quad holds at 2-4 km AMSL (ANGLE_MAX 30 deg), and the
 #: shipped specs' cruise speed. Asked for 15 m/s on tochal_ridge it held 11.8 (median), so the flight model
 #: timed the mission 22.5 % short (AMSL frame; 12.9 % in the terrain frame) while it flew only 5 % (3 %)
-#: faster than asked for 12, which it timed within 6.2 % (5.4 %): README, "Make your own route terrain-safe"
+#: faster than asked for 12, which it timed within 6.1 % (5.4 %): README, "Make your own route terrain-safe"
 DEFAULT_SPEED_MPS = 12.0
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
 EXCESS_SAMPLE_CELLS = 1 / 32  # sampling of the excess figures: fine enough that floor and result compare
