@@ -214,11 +214,11 @@ def merge_short_legs(idx, along_m: np.ndarray, keep, failing, min_leg_m: float =
 
     Each round takes the waypoints ending a short leg, shortest leg first (of a short leg, its end before its
     start, as one at a time would; those already put back between the same neighbours last), and of those a
-    set with no two neighbours, so every merged leg spans one
-    dropped waypoint; drops them all, then puts back the one inside the first leg of each run of failing legs
-    (what a dropped waypoint changes is carried along the path -- ArduCopter's terrain offset -- so the legs
-    after it may fail for it: a first failing leg with none inside takes back the nearest dropped before it)
-    and judges again, until the proof passes. A waypoint put back between the same neighbours
+    set with no two neighbours, so every merged leg spans one dropped waypoint; drops them all, then puts back
+    the one inside each failing leg (what a dropped waypoint changes is carried along the path --
+    ArduCopter's terrain offset -- so the legs after it may fail for it: the first of a run of failing legs
+    with none inside takes back the nearest dropped before it) and judges again, until the proof passes. A
+    waypoint put back between the same neighbours
     :data:`_MERGE_TRIES` times is not tried there again (once may have been for a neighbour's sake: a failure
     shared by two legs, or carried). Rounds repeat until no waypoint is left to try: each round drops or puts
     back all it took, so there are a few times log2 of the short legs' count of them. What they leave short is
