@@ -370,12 +370,13 @@ def _merge(nodes: _Nodes, chords: "_Legs", idx, emitted, terrain: Terrain, frame
     the conversion's merge) wherever every leg of the mission without them still passes what step 5 proved:
     the exact clearance and highest altitude of the flown legs (:func:`fl.evaluate`, the whole chain, so the
     terrain offset's state carried along it counts) and each leg's chord gradient (of the AGL target,
-    ``agl_chords``, or of the altitude AMSL), the route's vertices kept. The waypoints left keep their values:
-    a merged leg interpolates between them."""
+    ``agl_chords``, or of the altitude AMSL; a leg step 4 let be steeper may stay so), the route's vertices
+    kept. The waypoints left keep their values: a merged leg interpolates between them."""
     lat, lon, amsl, agl, _ = emitted
     pos = {int(n): k for k, n in enumerate(idx)}
     value = agl if agl_chords else amsl
     follow = frame == "terrain"
+    emitted_legs = set(zip((int(i) for i in idx[:-1]), (int(i) for i in idx[1:])))   # (steeper ones may stay)
 
     def failing(trial):
         k = np.fromiter((pos[int(n)] for n in trial), np.int64, len(trial))
@@ -385,6 +386,7 @@ def _merge(nodes: _Nodes, chords: "_Legs", idx, emitted, terrain: Terrain, frame
         h = np.minimum(np.asarray(geo, float), np.hypot(np.diff(nodes.x[n]), np.diff(nodes.y[n])))
         dz = np.diff(value[k])
         steep = (dz > g_up * h + TOLERANCE.altitude_m) | (-dz > g_down * h + TOLERANCE.altitude_m)
+        steep &= np.fromiter(((int(a), int(b)) not in emitted_legs for a, b in zip(n[:-1], n[1:])), bool, len(dz))
         return np.flatnonzero((f.clearance_m < clearance_m) | (f.max_alt_m > ceiling_m) | steep)
 
     kept = merge_short_legs([int(i) for i in idx], nodes.s, set(int(v) for v in nodes.vertex_index), failing,
