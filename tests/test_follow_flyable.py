@@ -112,6 +112,85 @@ def test_a_terrain_mission_flies_on_arducopter_never_below_the_clearance(arducop
     assert flight.figures.below == 0 and flight.figures.min_clearance_m >= 100.0, flight.figures.stretches
 
 
+#: 45 waypoints of follow's old mt_washington terrain mission (commit 4895793) around 44.2757 N, -71.2906 E:
+#: legs of about 12.7 m whose AGL target mirrored the terrain (falling 5-10 m a leg, so each leg's S-curve
+#: was slowed to ~4.5 m/s by its descent), then a 114 m one at full speed (lat, lon, AGL m)
+OLD_SHORT_LEGS = [
+    (44.2748276, -71.2900345, 241.978),
+    (44.2748448, -71.289931, 248.783),
+    (44.2748621, -71.2898276, 255.635),
+    (44.2748793, -71.2897241, 262.554),
+    (44.2748966, -71.2896207, 269.361),
+    (44.2749138, -71.2895172, 276.018),
+    (44.274931, -71.2894138, 282.583),
+    (44.2749483, -71.2893103, 289.065),
+    (44.2749655, -71.2892069, 295.459),
+    (44.2749828, -71.2891034, 301.77),
+    (44.275, -71.289, 307.808),
+    (44.2751038, -71.289066, 295.492),
+    (44.2752075, -71.2891321, 283.32),
+    (44.2753113, -71.2891981, 271.483),
+    (44.2754151, -71.2892642, 262.339),
+    (44.2755189, -71.2893302, 257.921),
+    (44.2756226, -71.2893962, 253.836),
+    (44.2757264, -71.2894623, 250.076),
+    (44.2758302, -71.2895283, 245.731),
+    (44.275934, -71.2895943, 240.37),
+    (44.2760377, -71.2896604, 235.091),
+    (44.2761415, -71.2897264, 229.903),
+    (44.2762453, -71.2897925, 224.795),
+    (44.2763491, -71.2898585, 219.778),
+    (44.2764528, -71.2899245, 214.85),
+    (44.2765566, -71.2899906, 210.0),
+    (44.2766604, -71.2900566, 205.242),
+    (44.2767642, -71.2901226, 195.694),
+    (44.2768679, -71.2901887, 186.666),
+    (44.2769717, -71.2902547, 178.131),
+    (44.2770755, -71.2903208, 175.597),
+    (44.2771792, -71.2903868, 167.805),
+    (44.277283, -71.2904528, 160.081),
+    (44.278217, -71.2910472, 151.02),
+    (44.2783208, -71.2911132, 145.184),
+    (44.2784245, -71.2911792, 139.364),
+    (44.2791509, -71.2916415, 123.379),
+    (44.2805, -71.2925, 141.837),
+    (44.2812264, -71.2929623, 153.507),
+    (44.2819528, -71.2934245, 171.592),
+    (44.2821604, -71.2935566, 177.173),
+    (44.282783, -71.2939528, 195.295),
+    (44.2828868, -71.2940189, 198.52),
+    (44.2829906, -71.2940849, 202.165),
+    (44.2830943, -71.2941509, 206.687)
+]
+
+
+@pytest.mark.xfail(strict=True, reason="known gap, measured: on the ~12.7 m legs follow used to emit, each slowed by its "
+                   "AGL change, the offset referee's lag is 1.47 m above flight/legs.py's bound (its overshoot 0.77 m "
+                   "above), past its 0.37 m step tolerance (likely: the referee switches the track's speed at once between "
+                   "a slowed leg and a fast one, where the bound accelerates it at WPNAV_ACCEL); follow no longer "
+                   "emits such legs")
+def test_known_gap_on_short_legs_slowed_by_their_agl_change():
+    from offset_referee import STEP_TOLERANCE_M, against_referee
+
+    from nica_mission.mission import Waypoint, items_from_waypoints
+
+    dtm = os.path.join(DTM, "white_mountains_nh_srtm3.tif")
+    terrain = open_terrain(dtm)
+    lat, lon, agl = (np.array(c) for c in zip(*OLD_SHORT_LEGS))
+    ground = terrain.height_at_latlon(lat, lon)
+    wps = [Waypoint(a, o, float(g) + z, z) for a, o, z, g in zip(lat, lon, agl, ground)]
+    mission = items_from_waypoints(wps, frame="terrain", autopilot="ardupilot", vehicle_type="multirotor",
+                                   home=(lat[0], lon[0], round(float(ground[0]), 3)),
+                                   landing=(lat[-1], lon[-1], float(ground[-1])), cruise_speed_mps=SPEED,
+                                   climb_rate_mps=CLIMB, descent_rate_mps=DESCENT)
+    report = validate(mission, terrain, Limits(clearance_m=100.0, speed_mps=SPEED, climb_rate_mps=CLIMB,
+                                               descent_rate_mps=DESCENT))
+    assert report.ok   # the proof passes it ...
+    legs, _ = report.flown.legs()
+    row = against_referee(terrain, legs, mission, dtm)
+    assert row["referee_lag_over_bound_max_m"] <= STEP_TOLERANCE_M, row   # ... on a bound below the referee
+
+
 # ----- the batch merge, on any proof ------------------------------------------------------------------------
 def _chain_proof(needed, carry):
     """A proof over waypoint lists: a leg spanning a needed waypoint's place fails, and so do the ``carry`` legs
