@@ -164,12 +164,11 @@ OLD_SHORT_LEGS = [
 ]
 
 
-@pytest.mark.xfail(strict=True, reason="known gap, measured: on the ~12.7 m legs follow used to emit, each slowed by its "
-                   "AGL change, the offset referee's lag is 1.47 m above flight/legs.py's bound (its overshoot 0.77 m "
-                   "above), past its 0.37 m step tolerance (likely: the referee switches the track's speed at once between "
-                   "a slowed leg and a fast one, where the bound accelerates it at WPNAV_ACCEL); follow no longer "
-                   "emits such legs")
-def test_known_gap_on_short_legs_slowed_by_their_agl_change():
+def test_lag_bound_is_not_below_the_referee_on_short_legs_slowed_by_their_agl_change():
+    """Into a leg whose S-curve is faster than the one before, the bound scales the track's speed up by their
+    ratio, as the referee flies it (flight/legs.py ``_entry_states``). Before, it carried the speed over and
+    accelerated it at WPNAV_ACCEL: the referee's lag was 1.47 m above the bound here (1.48 m and 3.17 m on
+    the whole old missions of mt_washington and franconia_to_washington), past its 0.37 m step tolerance."""
     from offset_referee import STEP_TOLERANCE_M, against_referee
 
     from nica_mission.mission import Waypoint, items_from_waypoints
@@ -185,10 +184,10 @@ def test_known_gap_on_short_legs_slowed_by_their_agl_change():
                                    climb_rate_mps=CLIMB, descent_rate_mps=DESCENT)
     report = validate(mission, terrain, Limits(clearance_m=100.0, speed_mps=SPEED, climb_rate_mps=CLIMB,
                                                descent_rate_mps=DESCENT))
-    assert report.ok   # the proof passes it ...
     legs, _ = report.flown.legs()
     row = against_referee(terrain, legs, mission, dtm)
-    assert row["referee_lag_over_bound_max_m"] <= STEP_TOLERANCE_M, row   # ... on a bound below the referee
+    assert row["referee_max_lag_m"] > 10.0   # the lag is there to be bounded
+    assert row["referee_lag_over_bound_max_m"] <= STEP_TOLERANCE_M, row
 
 
 # ----- the batch merge, on any proof ------------------------------------------------------------------------

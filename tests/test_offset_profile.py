@@ -48,10 +48,11 @@ def _full_entry_states(f, slope, v, track, dx, climb, descent, first_of_group):
     lo, hi, vh = steady_u.copy(), steady_u.copy(), np.maximum(v, track)
     slowed_before = ~first_of_group & np.r_[False, (v < track)[:-1]]
     e_b, c_b = lg._braking_error_m(f, track)
+    faster_leg = lg._faster_leg_ratio(track)
 
     def entered(lo, hi, vh):
         return (np.where(first_of_group, 0.0, np.r_[0.0, lo[:-1]]), np.where(first_of_group, 0.0, np.r_[0.0, hi[:-1]]),
-                np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]])))
+                np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]] * faster_leg)))
 
     for _ in range(rate.size):
         lo0, hi0, vh0 = entered(lo, hi, vh)

@@ -901,7 +901,12 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
     controller's within the climb and descent rates at WPNAV_ACCEL_Z, slewed at PSC_JERK_Z) closes onto the
     stretch's steady rate (the terrain's, within those rates) at WPNAV_ACCEL_Z once its acceleration has
     turned round (``2 accel / jerk``). A group of joined terrain legs starts with the offset at rest and the
-    track at most at its S-curve speed."""
+    track at most at its S-curve speed. Into a leg whose S-curve is faster than the one before (the one
+    before slowed by its vertical rate), the track's speed is scaled up by their ratio: pos_offset_z_scaler's
+    shaped speed (``_offset_vel``) scales each leg's own S-curve, which the independent referee
+    (tests/independent.py ``TerrainOffset``) flies at once from one leg to the next; before, carried over and
+    accelerated at WPNAV_ACCEL, the lag bound was 1.48 m and 3.17 m below it on follow's old legs of ~9 m each
+    slowed by its AGL change (tests/test_follow_flyable.py)."""
     a_z, tz = f.accel_z_mps2, 2.0 * f.accel_z_mps2 / f.jerk_z_mps3
     a_xy, txy = f.accel_xy_mps2, f.accel_xy_mps2 / f.jerk_xy_mps3
     rate = v * slope
@@ -916,10 +921,11 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
     # the steady speed; past one it did not (or from rest), as far as WPNAV_ACCEL takes it
     slowed_before = ~first_of_group & np.r_[False, (v < track)[:-1]]
     e_b, c_b = _braking_error_m(f, track)
+    faster_leg = _faster_leg_ratio(track)
 
     def entered(lo, hi, vh):
         return (np.where(first_of_group, 0.0, np.r_[0.0, lo[:-1]]), np.where(first_of_group, 0.0, np.r_[0.0, hi[:-1]]),
-                np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]])))
+                np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]] * faster_leg)))
 
     # Solved by iterating (as :func:`_carried_m`, which says why a pass recomputes only the stretches whose
     # entered state changed and still gives the full iteration's result bit for bit). The error's growth is a
@@ -939,7 +945,7 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
     for _ in range(n):
         first = first_of_group[idx]
         got = state[:, idx - 1]
-        got[2] = np.minimum(track[idx], got[2])
+        got[2] = np.minimum(track[idx], got[2] * faster_leg[idx])
         into[:, idx] = np.where(first, at_rest[:, idx], got)
         w, x = into[2, idx], dx[idx]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -991,6 +997,15 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
             break
     lo, hi, vh = state
     return entered(lo, hi, vh)
+
+
+def _faster_leg_ratio(track) -> np.ndarray:
+    """Per stretch, how many times faster its leg's S-curve speed ``track`` is than the stretch's before (1
+    within a leg, and where it is not faster): what the track's speed is scaled by entering it
+    (:func:`_entry_states`)."""
+    before = np.r_[track[:1], track[:-1]]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where((before > 0) & (track > before), track / before, 1.0)
 
 
 def _braking_error_m(f: TerrainFollower, track):
