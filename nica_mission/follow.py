@@ -64,7 +64,8 @@ Method
    every leg's S-curve is flown at the cruise speed, not slowed by its vertical rate. Keeping a multirotor's
    flown slopes within the limits too, as before, made its AGL target mirror the terrain and took legs of
    about 9 m over rough ground, each slowed by its AGL change, on which the terrain offset's lag bound was
-   below the referee's simulation (README, "Make your own route terrain-safe"). The end value is the lowest the slope interval allows (least excess), rounded
+   below the referee's simulation (since mended: flight/legs.py ``_entry_states``; README, "Make your own
+   route terrain-safe"). The end value is the lowest the slope interval allows (least excess), rounded
    up to the millimetre the item stores. The tolerance is the knob between the two objectives: the mean
    excess stays within the floor + tolerance, and the greedy takes the fewest waypoints it finds within it.
 5. **Lift and proof.** The emitted legs are judged by the flight model as ``validate`` and the planner's
