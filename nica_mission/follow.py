@@ -8,8 +8,15 @@ segments and the altitude of each, so that
 * every flown leg clears the conservative terrain by at least S_d, proven by the one gate ``validate`` runs
   (:func:`nica_mission.flight.validate`, through the flight model :mod:`nica_mission.flight`);
 * each leg's climb gradient is at most climb_rate / speed and its descent gradient at most descent_rate / speed
-  (horizontal distance: the shorter of the WGS84 ellipsoid's and the local UTM frame's);
+  (horizontal distance: the shorter of the WGS84 ellipsoid's and the local UTM frame's) -- but for a multirotor
+  following the terrain, which slows its track to hold its vertical rates (flight/checks.py: gradients are a
+  fixed wing's limits; the flight model times the slowing, flight/legs.py ``TerrainFollower``): its AGL target's
+  ramps keep the gradients (steeper only where what it needs under the ceiling asks for it), the flown slopes
+  are the terrain's;
 * nothing flies above the ceiling;
+* the mission fits in the items the autopilot stores (``max_items``, :data:`nica_mission.wire.TYPICAL_CAPACITY`),
+  and a multirotor's has no leg shorter than :data:`~nica_mission.mission.MIN_LEG_M` that the proof can do
+  without (ArduCopter nearly stops at a leg of a few metres);
 
 and, among such missions, the mean excess altitude over S_d along the route is small first, the number of
 waypoints second.
@@ -34,7 +41,10 @@ Method
      quad minimum). R = terrain + that AGL.
 
    With ``keep_alt`` the route's own altitude profile is a floor: R = max(R, route altitude).
-3. **Least gradient-feasible profile P** above R: the pointwise lowest profile whose slope between nodes stays
+3. **Least gradient-feasible profile P** above R (for a multirotor in the terrain frame: of the AGL target, R
+   less the ground held, and under the ceiling at most the highest gradient-feasible AGL under the room the
+   walk allows, or R where even that is short of it, those nodes then free of the gradients in step 4; below,
+   "profile" means that one's AGL for it): the pointwise lowest profile whose slope between nodes stays
    within [-descent gradient, +climb gradient]. It is a max-plus convolution of R with the asymmetric slope
    cone, computed exactly by one forward pass (how low can it be, coming down from earlier nodes) and one
    backward pass (how low, climbing to later ones), each a cumulative maximum in numpy. No profile above R
@@ -48,9 +58,14 @@ Method
    gradient is within the limits over the shorter of the ellipsoid and local-frame (UTM) distance (validate
    measures the latter), the ceiling holds (terrain frame: the highest terrain under the leg plus the higher
    AGL, which bounds what the flight model flies) and no route vertex or ``max_leg_m`` is passed. In the terrain frame
-   the vehicle's climb is the terrain's slope plus the AGL ramp, so a leg must also keep every slope of the
+   a fixed wing's climb is the terrain's slope plus the AGL ramp, so its leg must also keep every slope of the
    flown profile, differenced every half cell as ``validate`` does, within the limits (a binary search
-   over the candidate ends). The end value is the lowest the slope interval allows (least excess), rounded
+   over the candidate ends); a multirotor's AGL ramps keep the chord limits (but at step 3's free nodes), so
+   every leg's S-curve is flown at the cruise speed, not slowed by its vertical rate. Keeping a multirotor's
+   flown slopes within the limits too, as before, made its AGL target mirror the terrain and took legs of
+   about 9 m over rough ground, each slowed by its AGL change, on which the terrain offset's lag bound was
+   below the referee's simulation (since mended: flight/legs.py ``_entry_states``; README, "Make your own
+   route terrain-safe"). The end value is the lowest the slope interval allows (least excess), rounded
    up to the millimetre the item stores. The tolerance is the knob between the two objectives: the mean
    excess stays within the floor + tolerance, and the greedy takes the fewest waypoints it finds within it.
 5. **Lift and proof.** The emitted legs are judged by the flight model as ``validate`` and the planner's
@@ -70,14 +85,20 @@ Method
    climb 5, descent 3; 5 on franconia_to_washington without gradient limits; 4 over 40 random short
    routes; :data:`_MAX_LIFTS` bounds them). The mission sets the speeds all this assumed
    (DO_CHANGE_SPEED before the takeoff, as the planner's missions do), so the vehicle flies the pace the
-   lag was proven at, not its parameters' defaults. Then the emitted mission goes through
+   lag was proven at, not its parameters' defaults.
+6. **Merge** (a multirotor): the waypoints ending legs shorter than :data:`~nica_mission.mission.MIN_LEG_M`
+   are dropped wherever every emitted leg still passes what step 5 proved (:func:`_merge`, by the planner's
+   conversion's batch merge :func:`~nica_mission.mission.merge_short_legs`), the route's vertices kept; over
+   ``max_items``, again with twice the shortest leg asked until it fits. A mission (of any vehicle) still
+   over ``max_items`` raises :class:`MissionError` naming the count. Then the emitted mission goes through
    :func:`nica_mission.flight.validate` with the route's limits and gradients checked: the items flown by
    the flight model, every leg's exact clearance over the conservative terrain, the ceiling and the flown
-   gradients. Any failure raises :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
+   gradients (but a multirotor's in the terrain frame). Any failure raises
+   :class:`~nica_mission.errors.MissionError`: nothing unproven is returned.
 
 Terrain frame caveats: its clearance holds over the terrain model the vehicle flies (assumed to be this DTM,
-bilinear); ArduPilot's terrain database (100 m grid by default) smooths a finer DTM. Keeping the flown slopes
-within the limits over rough ground takes many short legs (figures in the README). The AMSL frame
+bilinear); ArduPilot's terrain database (100 m grid by default) smooths a finer DTM. Keeping a fixed wing's flown
+slopes within the limits over rough ground takes many short legs (figures in the README). The AMSL frame
 needs no trust in the vehicle's terrain data and few waypoints, which is why it is the default.
 """
 
@@ -92,14 +113,20 @@ import numpy as np
 from .errors import MissionError, SpecError, TerrainError
 from .wire import MAX_ITEMS, TYPICAL_CAPACITY, WireError
 from .flight import legs as fl
-from .flight.checks import Limits, validate
+from .flight.checks import TOLERANCE, Limits, validate
 from .flight.model import decode_altitude, ground_grid_m as _ground_grid_m, terrain_follower
 from .mavlink import (AUTOPILOT_CODES, FRAME_CODES, FRAME_NAMES, LANDINGS, LOITERS, MAV_CMD_DO_CHANGE_SPEED,
                       MAV_CMD_DO_JUMP, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF,
                       MAV_CMD_NAV_WAYPOINT, STILL, TAKEOFFS, UNSUPPORTED, check_frame, command_name)
-from .mission import LIFT_MARGIN_M, Mission, Waypoint, items_from_waypoints, renumber
+from .mission import (LIFT_MARGIN_M, MIN_LEG_M, Mission, Waypoint, items_from_waypoints, merge_short_legs,
+                      renumber)
 from .terrain import Terrain
 
+#: ``--speed``'s default: what ArduCopter 4.7 SITL's quad holds at 2-4 km AMSL (ANGLE_MAX 30 deg), and the
+#: shipped specs' cruise speed. Asked for 15 m/s on tochal_ridge it held 11.8 (median), so the flight model
+#: timed the mission 22.5 % short (AMSL frame; 12.9 % in the terrain frame) while it flew only 5 % (3 %)
+#: faster than asked for 12, which it timed within 6.1 % (5.4 %): README, "Make your own route terrain-safe"
+DEFAULT_SPEED_MPS = 12.0
 NODE_CELLS = 0.125          # node spacing along the route, in DTM cells (max-norm of the pixel step)
 EXCESS_SAMPLE_CELLS = 1 / 32  # sampling of the excess figures: fine enough that floor and result compare
 #: added to every requirement: the vehicle's own deviation from the leg (flight/legs.py TRACKING_M, which the
@@ -118,7 +145,6 @@ _GRADIENT_MARGIN = 1e-3     # relative: the profile's node-by-node distances vs 
 _CEILING_SLACK_M = 0.01
 _MERGE_M = 0.1              # route points closer than this are one point
 _CHUNK = 64
-ARDUPILOT_ITEMS = TYPICAL_CAPACITY["ardupilot"][0]   # Pixhawk-class storage (nica_mission.wire)
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,20 +172,22 @@ class FollowResult:
 
 
 def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "amsl",
-                 autopilot: str = "ardupilot", vehicle_type: str = "multirotor", speed_mps: float = 15.0,
+                 autopilot: str = "ardupilot", vehicle_type: str = "multirotor", speed_mps: float = DEFAULT_SPEED_MPS,
                  climb_rate_mps: float = 5.0, descent_rate_mps: float = 3.0, ceiling_amsl_m: float | None = None,
                  max_leg_m: float | None = None, tolerance_m: float = 10.0, takeoff: bool = True,
-                 land: bool = True, keep_alt: bool = False, name: str = "") -> FollowResult:
+                 land: bool = True, keep_alt: bool = False, name: str = "",
+                 max_items: int | None = None) -> FollowResult:
     """Turn ``route`` (a :class:`~nica_mission.formats.route.Route`) into a proven-safe mission.
 
     See the module docstring for the method. Raises :class:`SpecError` for a bad option,
     :class:`TerrainError` for a route leaving the DTM, :class:`MissionError` when the clearance cannot be met
-    under the ceiling (or PX4 with the terrain frame).
+    under the ceiling (or PX4 with the terrain frame) or in ``max_items`` items (default: what the autopilot's
+    common boards store, :data:`nica_mission.wire.TYPICAL_CAPACITY`).
     """
     t0 = time.perf_counter()
     _check_options(clearance_m=clearance_m, frame=frame, autopilot=autopilot, speed_mps=speed_mps,
                    climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
-                   ceiling_amsl_m=ceiling_amsl_m, max_leg_m=max_leg_m, tolerance_m=tolerance_m)
+                   ceiling_amsl_m=ceiling_amsl_m, max_leg_m=max_leg_m, tolerance_m=tolerance_m, max_items=max_items)
     check_frame(autopilot, frame)
     g_up = climb_rate_mps / speed_mps
     g_down = descent_rate_mps / speed_mps
@@ -201,6 +229,12 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
 
     g_up_plan, g_down_plan = g_up * (1 - _GRADIENT_MARGIN), g_down * (1 - _GRADIENT_MARGIN)
     c_eff = ceiling - _CEILING_SLACK_M
+    # A multirotor following the terrain slows to hold its vertical rates (flight/checks.py: gradients are a
+    # fixed wing's): its profile is the AGL target's, within the gradients, not the flown one's (module doc)
+    paced = frame == "terrain" and vehicle_type == "multirotor"
+    profile_base = base if paced else np.zeros_like(base)   # the profile's slopes are limited over this
+    slope_base = base - profile_base                        # and the legs' chord gradients over this
+    chord_limits = (g_up_plan, g_down_plan)
     chords = _Legs(nodes, terrain, grid_m)
     follower = terrain_follower(autopilot, vehicle_type) if frame == "terrain" else None
     speeds = (speed_mps, climb_rate_mps, descent_rate_mps)
@@ -208,22 +242,9 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     # terrain under a leg over the ceiling raised by its excess), and the rounds it took.
     lifted = np.full(len(nodes.s), -np.inf)
     top_raise = np.zeros(len(nodes.s))
-    for lifts in range(_MAX_LIFTS + 1):
-        need = np.maximum(required, lifted)
-        lower = slope_limited_lower(nodes.s, need, g_up_plan, g_down_plan, climb_slack_m=_CLIMB_ROUNDING_M)
-        if frame != "terrain" and lower.max() > c_eff:
-            k = int(np.argmax(lower))
-            raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
-                               f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
-        lo = lower - base
-        hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
-        idx, ell = _breakpoints(nodes, chords, lo, hi, base, g_up_plan, g_down_plan, max_leg_m,
-                                terrain_frame=frame == "terrain",
-                                top=walk_top + top_raise if frame == "terrain" else None,
-                                ceiling=c_eff, where=where, clearance_m=clearance_m)
-        if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
-            raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
-                            "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
+    def emit(idx, ell):
+        """The mission of waypoints at nodes ``idx`` with values ``ell`` (AMSL, or AGL in the terrain frame),
+        and its flown waypoints decoded from its items."""
         amsl = ell + base[idx]
         wps = tuple(Waypoint(float(nodes.lat[i]), float(nodes.lon[i]), float(a), float(a - ground[i]))
                     for i, a in zip(idx, amsl))
@@ -244,12 +265,41 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
             mission = carry_commands(mission, route, nodes, idx, speed_mps=speed_mps,
                                      climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps,
                                      takeoff=takeoff)
+        return amsl, wps, mission, mission_waypoints(mission, terrain)
+
+    for lifts in range(_MAX_LIFTS + 1):
+        need = np.maximum(required, lifted)
+        lower = profile_base + slope_limited_lower(nodes.s, need - profile_base, g_up_plan, g_down_plan,
+                                                   climb_slack_m=_CLIMB_ROUNDING_M)
+        if paced:
+            # Under the ceiling: at most the highest profile within the gradients under the room the walk
+            # allows (its estimate of a leg's highest point: the highest end over the highest terrain beside
+            # it; less the items' mm rounding), and where even that is short of what it needs, steeper (a
+            # vehicle that slows for its rates: the walk's legs touching those nodes are free of the gradients)
+            t = walk_top + top_raise
+            t = np.maximum(t, np.maximum(np.r_[t[1:], -np.inf], np.r_[-np.inf, t[:-1]]))
+            room = -slope_limited_lower(nodes.s, -(c_eff - 2 * _CLIMB_ROUNDING_M - t), g_down_plan, g_up_plan)
+            free = need - base > room
+            lower = np.maximum(need, np.minimum(lower, room + base))
+        if frame != "terrain" and lower.max() > c_eff:
+            k = int(np.argmax(lower))
+            raise MissionError(f"{source}: clearance {clearance_m:g} m cannot be met under the ceiling "
+                               f"{ceiling:g} m AMSL: the route needs {lower[k]:.0f} m AMSL {where.at(k)}")
+        lo = lower - base
+        hi = np.minimum(lower + tolerance_m, c_eff) - base if frame != "terrain" else lo + tolerance_m
+        idx, ell = _breakpoints(nodes, chords, lo, hi, slope_base, *chord_limits, max_leg_m,
+                                terrain_frame=frame == "terrain" and not paced,
+                                top=walk_top + top_raise if frame == "terrain" else None,
+                                ceiling=c_eff, where=where, clearance_m=clearance_m, free=free if paced else None)
+        if len(idx) > MAX_ITEMS:   # refused before the proof (half the work on a huge route); the writer checks the rest
+            raise WireError(f"{source}: the route needs {len(idx):,} waypoints, more than the {MAX_ITEMS:,} items "
+                            "MAVLink's MISSION_COUNT (a uint16) announces: simplify the route or split it")
+        amsl, wps, mission, emitted = emit(idx, ell)
         # The emitted legs (decoded from the items) judged by the flight model, as validate and the planner's
         # conversion judge them (validate fixes the speeds at the limits': carried DO_CHANGE_SPEEDs do not
         # change them); a leg short of S_d is lifted by its deficit and one over the ceiling (terrain frame:
         # the offset's overshoot) lowered by its excess, over the nodes it spans, and the walk placed again,
         # until none is.
-        emitted = mission_waypoints(mission, terrain)
         if len(emitted[0]) != len(idx):   # (one positioned item per waypoint, always: else the proof says why)
             fig = None
             break
@@ -274,9 +324,30 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
         for k in over:
             top_raise[idx[k]:idx[k + 1] + 1] += fig.max_alt_m[k] - c_eff + LIFT_MARGIN_M
 
+    limit = TYPICAL_CAPACITY[autopilot][0] if max_items is None else int(max_items)
+    min_leg_m = MIN_LEG_M
+    while vehicle_type == "multirotor" and fig is not None and np.all(fig.clearance_m >= clearance_m):
+        # Step 6: the legs too short for ArduCopter to fly at speed merged away where the proof allows; on a
+        # mission still over the item limit, with twice the shortest leg asked, until it fits
+        merged = _merge(nodes, chords, idx, emitted, terrain, frame, grid_m, follower, speeds, clearance_m,
+                        c_eff if frame == "terrain" else ceiling + TOLERANCE.altitude_m,
+                        g_up, g_down, agl_chords=paced, min_leg_m=min_leg_m)
+        if len(merged) < len(idx):
+            idx, ell = idx[merged], ell[merged]
+            amsl, wps, mission, emitted = emit(idx, ell)
+            fig = fl.evaluate(terrain, fl.Legs.chain(*emitted[:4], frame == "terrain", grid_m, follower, speeds))
+        if len(mission.items) <= limit or min_leg_m > nodes.s[-1]:
+            break
+        min_leg_m *= 2.0
+    if len(mission.items) > limit:
+        raise MissionError(f"{source}: the mission needs {len(mission.items):,} items, more than the {limit:,} "
+                           + (f"that {TYPICAL_CAPACITY[autopilot][1]} stores" if max_items is None else "of --max-items")
+                           + ": split the route, raise --tolerance" + (" or use --frame amsl" if frame != "amsl" else "")
+                           + (", or give --max-items for a board that stores more" if max_items is None else ""))
     figures = prove(mission, terrain, frame=frame, clearance_m=clearance_m, speed_mps=speed_mps,
                     climb_rate_mps=climb_rate_mps, descent_rate_mps=descent_rate_mps, ceiling_amsl_m=ceiling_amsl_m,
-                    vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source, emitted=(emitted, fig))
+                    vehicle_type=vehicle_type, starts_in_flight=not takeoff, source=source, emitted=(emitted, fig),
+                    check_gradients=not paced)
     required = need
     flown = _flown_at_nodes(idx, amsl, ell, base if grid_m else ground, frame)
     floor_excess = excess_along(terrain, nodes.lat, nodes.lon, lower, lower - ground, "amsl",
@@ -284,14 +355,44 @@ def follow_route(route, terrain: Terrain, *, clearance_m: float, frame: str = "a
     figures.update(floor_mean_excess_m=round(floor_excess, 2), lifts=lifts, route_points=len(nodes.vertex_index),
                    nodes=len(nodes.s), tolerance_m=tolerance_m, climb_gradient_limit=round(g_up, 4),
                    descent_gradient_limit=round(g_down, 4), frame=frame, autopilot=autopilot,
-                   items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m)
-    if autopilot == "ardupilot" and len(mission.items) > ARDUPILOT_ITEMS:
-        figures["note"] = (f"{len(mission.items)} items: more than the ~{ARDUPILOT_ITEMS} a Pixhawk-class "
-                           "ArduPilot board stores without BRD_SD_MISSION; raise --tolerance"
-                           + (" or use --frame amsl" if frame != "amsl" else " (or --max-leg-m if it is set)"))
+                   items=len(mission.items), ceiling_amsl_m=ceiling_amsl_m,
+                   # (its flown gradients are the terrain's, which it slows for: not limited)
+                   gradients_flown_slowly=paced)
     profile = Profile(nodes.s, nodes.lat, nodes.lon, ground, conservative, required, lower, flown, idx)
     mission = replace(mission, metadata={"waypoints": list(wps), "figures": figures})
     return FollowResult(mission, wps, figures, profile, seconds=time.perf_counter() - t0)
+
+
+def _merge(nodes: _Nodes, chords: "_Legs", idx, emitted, terrain: Terrain, frame: str, grid_m, follower, speeds,
+           clearance_m: float, ceiling_m: float, g_up: float, g_down: float, *, agl_chords: bool,
+           min_leg_m: float = MIN_LEG_M) -> np.ndarray:
+    """Step 6: the positions in ``idx`` of the waypoints left once those ending legs shorter than
+    ``min_leg_m`` (:data:`~nica_mission.mission.MIN_LEG_M`) are merged away (:func:`~nica_mission.mission.merge_short_legs`,
+    the conversion's merge) wherever every leg of the mission without them still passes what step 5 proved:
+    the exact clearance and highest altitude of the flown legs (:func:`fl.evaluate`, the whole chain, so the
+    terrain offset's state carried along it counts) and each leg's chord gradient (of the AGL target,
+    ``agl_chords``, or of the altitude AMSL; a leg step 4 let be steeper may stay so), the route's vertices
+    kept. The waypoints left keep their values: a merged leg interpolates between them."""
+    lat, lon, amsl, agl, _ = emitted
+    pos = {int(n): k for k, n in enumerate(idx)}
+    value = agl if agl_chords else amsl
+    follow = frame == "terrain"
+    emitted_legs = set(zip((int(i) for i in idx[:-1]), (int(i) for i in idx[1:])))   # (steeper ones may stay)
+
+    def failing(trial):
+        k = np.fromiter((pos[int(n)] for n in trial), np.int64, len(trial))
+        f = fl.evaluate(terrain, fl.Legs.chain(lat[k], lon[k], amsl[k], agl[k], follow, grid_m, follower, speeds))
+        n = np.asarray(trial)
+        _, _, geo = chords.geod.inv(nodes.lon[n[:-1]], nodes.lat[n[:-1]], nodes.lon[n[1:]], nodes.lat[n[1:]])
+        h = np.minimum(np.asarray(geo, float), np.hypot(np.diff(nodes.x[n]), np.diff(nodes.y[n])))
+        dz = np.diff(value[k])
+        steep = (dz > g_up * h + TOLERANCE.altitude_m) | (-dz > g_down * h + TOLERANCE.altitude_m)
+        steep &= np.fromiter(((int(a), int(b)) not in emitted_legs for a, b in zip(n[:-1], n[1:])), bool, len(dz))
+        return np.flatnonzero((f.clearance_m < clearance_m) | (f.max_alt_m > ceiling_m) | steep)
+
+    kept = merge_short_legs([int(i) for i in idx], nodes.s, set(int(v) for v in nodes.vertex_index), failing,
+                            min_leg_m)
+    return np.array([pos[n] for n in kept], np.int64)
 
 
 # ----- options ----------------------------------------------------------------------------------------------
@@ -314,6 +415,9 @@ def _check_options(**kw) -> None:
         raise SpecError(f"--frame: expected one of {', '.join(FRAME_CODES)}, got {kw['frame']!r}")
     if kw["autopilot"] not in AUTOPILOT_CODES:
         raise SpecError(f"--autopilot: expected one of {', '.join(AUTOPILOT_CODES)}, got {kw['autopilot']!r}")
+    n = kw.get("max_items")
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 8 <= n <= MAX_ITEMS):
+        raise SpecError(f"--max-items: must be a whole number of items from 8 to {MAX_ITEMS}, got {n!r}")
     if kw["max_leg_m"] is not None and kw["max_leg_m"] < 1.0:
         raise SpecError(f"--max-leg-m: must be at least 1 m, got {kw['max_leg_m']!r}")
 
@@ -603,7 +707,7 @@ class _Legs:
 
 
 def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, *, terrain_frame, top, ceiling,
-                 where, clearance_m):
+                 where, clearance_m, free=None):
     """Greedy corridor walk (step 4). Returns node indices and the emitted values (AMSL or AGL) there.
 
     Values are interpolated linearly in node index between breakpoints: nodes are evenly spaced in pixel
@@ -631,8 +735,12 @@ def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, 
             dt = base[js] - base[a]
             # Change of the emitted value over the leg, so the chord stays within both gradient limits
             # (the climb limit less the millimetre the item's rounding may add).
-            d_lo = np.maximum(cone_lo * dq, -g_down * h - dt)
-            d_hi = np.minimum(cone_hi * dq, np.maximum(g_up * h - _CLIMB_ROUNDING_M, 0.0) - dt)
+            # (no limit on a leg touching a ``free`` node: a vehicle that slows for its rates, where the profile
+            # it needs is steeper than they allow)
+            unlimited = np.zeros(js.size, bool) if free is None else free[a] | np.logical_or.accumulate(free[js])
+            d_lo = np.where(unlimited, cone_lo * dq, np.maximum(cone_lo * dq, -g_down * h - dt))
+            d_hi = np.where(unlimited, cone_hi * dq,
+                            np.minimum(cone_hi * dq, np.maximum(g_up * h - _CLIMB_ROUNDING_M, 0.0) - dt))
             ok = d_lo <= d_hi
             if top is not None:
                 t_run = np.maximum.accumulate(np.maximum(top[js], t_max))
@@ -655,7 +763,9 @@ def _breakpoints(n: _Nodes, legs: _Legs, lo, hi, base, g_up, g_down, max_leg_m, 
         elif cand_j.size:
             pick = _farthest_flyable(legs, a, cand_j, cand_lo, cand_hi, g_up, g_down)
         if pick is None:
-            pick = _single_step(n, legs, a, la, lo, base, g_up, g_down, top, ceiling, where, clearance_m)
+            steep = free is not None and (free[a] or free[a + 1])
+            pick = _single_step(n, legs, a, la, lo, base, *((math.inf,) * 2 if steep else (g_up, g_down)), top,
+                                ceiling, where, clearance_m)
         b, change = pick
         lb = _ceil_mm(la + change)
         idx.append(b)
@@ -860,13 +970,14 @@ def _source_seq(mission: Mission, seq: int) -> int:
 
 def prove(mission: Mission, terrain: Terrain, *, frame: str, clearance_m: float, speed_mps: float,
           climb_rate_mps: float, descent_rate_mps: float, ceiling_amsl_m: float | None, vehicle_type: str,
-          starts_in_flight: bool = False, source: str = "the route", emitted=None) -> dict:
+          starts_in_flight: bool = False, source: str = "the route", emitted=None,
+          check_gradients: bool = True) -> dict:
     """The emitted mission through the one gate (:func:`nica_mission.flight.validate`, gradients checked at
     the route's rates); its figures, or :class:`MissionError` naming the failure. ``emitted``: its
     :func:`mission_waypoints` and their :func:`~nica_mission.flight.legs.evaluate`, when already at hand."""
     limits = Limits(clearance_m=clearance_m, ceiling_amsl_m=ceiling_amsl_m, climb_rate_mps=climb_rate_mps,
                     descent_rate_mps=descent_rate_mps, speed_mps=speed_mps, vehicle_type=vehicle_type,
-                    check_gradients=True)
+                    check_gradients=check_gradients)
     report = validate(mission, terrain, limits, starts_in_flight=starts_in_flight)
     jump_legs = {(src.seq, dst.seq): jseq for src, dst, _, jseq in report.flown.jumps if dst is not None}
     loiter_seqs = {lo.point.seq: lo.radius_m for lo in report.flown.loiters}
@@ -934,6 +1045,8 @@ def leg_figures(terrain: Terrain, lat, lon, amsl, agl, frame: str, clearance_m: 
         "max_descent_gradient": float(max(descent.max(initial=0.0), 0.0)),
         "max_alt_amsl_m": float(np.nanmax(fig.max_alt_m)),
         "max_leg_m": round(float(dist.max()), 1),
+        # (ArduCopter nearly stops at a leg of a few metres: mission.MIN_LEG_M)
+        "min_leg_m": round(float(dist.min()), 1), "median_leg_m": round(float(np.median(dist)), 1),
         "clearance_m": clearance_m,
     }
 

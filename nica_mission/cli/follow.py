@@ -24,10 +24,14 @@ def register(sub) -> None:
                         "gets its loiter radii checked")
     p.add_argument("--max-leg-m", type=float, dest="max_leg_m", metavar="M",
                    help="longest leg between waypoints, metres (default: no limit)")
+    p.add_argument("--max-items", type=int, dest="max_items", metavar="N",
+                   help="most mission items the vehicle stores (default: ArduCopter 650 on a 16 KB board, "
+                        "PX4 2000: nica_mission.wire.TYPICAL_CAPACITY); a route needing more is refused")
     p.add_argument("--climb-rate", type=float, default=5.0, dest="climb_rate", metavar="M/S")
     p.add_argument("--descent-rate", type=float, default=3.0, dest="descent_rate", metavar="M/S")
-    p.add_argument("--speed", type=float, default=15.0, metavar="M/S",
-                   help="horizontal speed; gradient limits are rate / speed (default 15)")
+    p.add_argument("--speed", type=float, default=None, metavar="M/S",
+                   help="horizontal speed; gradient limits are rate / speed (default 12: what a quad holds at "
+                        "altitude, nica_mission.follow.DEFAULT_SPEED_MPS)")
     p.add_argument("--ceiling", type=float, metavar="M", help="ceiling, metres AMSL (default: none)")
     p.add_argument("--tolerance", type=float, default=10.0, metavar="M",
                    help="altitude slack above the least safe profile: more means fewer waypoints (default 10)")
@@ -46,7 +50,7 @@ def run(args) -> int:
 
     check_mission_target(args.output, flag="-o")   # before the route is read and proven
 
-    from ..follow import follow_route
+    from ..follow import DEFAULT_SPEED_MPS, follow_route
     from ..formats import write_mission
     from ..formats.route import read_route
     from ..terrain import frame_centre, open_terrain
@@ -70,9 +74,10 @@ def run(args) -> int:
     terrain = open_terrain(dtm, center_latlon=frame_centre((route.lat_deg[0], route.lon_deg[0]),
                                                            (route.lat_deg[-1], route.lon_deg[-1])))
     result = follow_route(route, terrain, clearance_m=args.clearance, frame=args.frame, autopilot=args.autopilot,
-                          speed_mps=args.speed, climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
+                          speed_mps=DEFAULT_SPEED_MPS if args.speed is None else args.speed,
+                          climb_rate_mps=args.climb_rate, descent_rate_mps=args.descent_rate,
                           ceiling_amsl_m=args.ceiling, max_leg_m=args.max_leg_m, tolerance_m=args.tolerance,
-                          takeoff=args.takeoff, land=args.land, keep_alt=args.keep_alt,
+                          takeoff=args.takeoff, land=args.land, keep_alt=args.keep_alt, max_items=args.max_items,
                           vehicle_type=vehicle_type, name=os.path.splitext(os.path.basename(args.route))[0])
     # the result remembers the DTM it was proven on (formats/plan.py's nicaMission record)
     write_mission(args.output, replace(result.mission, mav_type=mav_type,
@@ -103,7 +108,9 @@ def summary_dict(result, *, route: str, dtm: str, output: str | None) -> dict:
         "max_descent_gradient": round(f["max_descent_gradient"], 4),
         "descent_gradient_limit": f["descent_gradient_limit"],
         "max_alt_amsl_m": round(f["max_alt_amsl_m"], 1), "ceiling_amsl_m": f["ceiling_amsl_m"],
-        "max_leg_m": f["max_leg_m"], "seconds": round(result.seconds, 3), "note": f.get("note"),
+        "max_leg_m": f["max_leg_m"], "min_leg_m": f["min_leg_m"], "median_leg_m": f["median_leg_m"],
+        "gradients_flown_slowly": f["gradients_flown_slowly"], "seconds": round(result.seconds, 3),
+        "note": f.get("note"),
     }
 
 
@@ -119,10 +126,13 @@ def format_follow(s: dict) -> str:
         ("mean excess", f"{s['mean_excess_m']:.1f} m over S_d (floor {s['floor_mean_excess_m']:.1f} m, "
                         f"tolerance {s['tolerance_m']:g} m)"),
         ("max gradient", f"climb {s['max_climb_gradient']:.3f} (limit {s['climb_gradient_limit']:.3f}), "
-                         f"descent {s['max_descent_gradient']:.3f} (limit {s['descent_gradient_limit']:.3f})"),
+                         f"descent {s['max_descent_gradient']:.3f} (limit {s['descent_gradient_limit']:.3f})"
+                         + (": flown over the terrain's slopes, which a multirotor slows for (the limits hold its "
+                            "AGL ramps)" if s["gradients_flown_slowly"] else "")),
         ("max altitude", f"{s['max_alt_amsl_m']:,.0f} m AMSL"
                          + (f" (ceiling {s['ceiling_amsl_m']:,.0f})" if s["ceiling_amsl_m"] is not None else "")),
-        ("longest leg", f"{s['max_leg_m']:,.0f} m"),
+        ("legs", f"longest {s['max_leg_m']:,.0f} m, median {s['median_leg_m']:,.0f} m, shortest "
+                 f"{s['min_leg_m']:,.1f} m"),
         ("seconds", f"{s['seconds']:.2f}"),
         ("note", s["note"]),
     ]
