@@ -353,8 +353,6 @@ class PlanningProblem:
     def _seed_grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The coarse grid of :meth:`_grid_path`: node positions X, Y (local metres), the altitude Z each node
         is flown at (AMSL) and whether it may be flown at all."""
-        from scipy.ndimage import maximum_filter
-
         b = self.box
         step = max(b.x_max_m - b.x_min_m, b.y_max_m - b.y_min_m) / (self.seed_grid_nodes - 1)
         xs = np.arange(b.x_min_m, b.x_max_m + 0.5 * step, step)
@@ -367,8 +365,9 @@ class PlanningProblem:
         top = self.envelope.at_local(FX, FY)
         if self.follows_terrain:
             top = top + self.terrain.height(FX, FY, exact=False)
-        top = maximum_filter(np.where(np.isfinite(top), top, np.inf), size=5, mode="nearest")
-        Z = top[2:2 + 4 * X.shape[0]:4, 2:2 + 4 * X.shape[1]:4][:X.shape[0], :X.shape[1]] + self.clearance_m
+        top = np.where(np.isfinite(top), top, np.inf)
+        cells = np.lib.stride_tricks.sliding_window_view(top, (5, 5))[::4, ::4]
+        Z = cells.max(axis=(2, 3))[:X.shape[0], :X.shape[1]] + self.clearance_m
         free = np.isfinite(Z) & (Z <= self.ceiling_amsl_m)
         if self.airspace is not None:
             free &= ~self.airspace.blocked_xy(X, Y, 1.5 * step)
@@ -457,8 +456,6 @@ class PlanningProblem:
         # Still short of S_d where the ceiling caps the lift, or with a band far above its top over the
         # valleys (a lifted curve cannot hug the terrain): the altitudes that least break clearance, band and
         # ceiling together (scipy's bounded least squares; it makes damavand's seed feasible, 1.9 -> 0).
-        from scipy.optimize import least_squares
-
         def excess(z):
             w = u.copy()
             w[:, 2] = z
@@ -466,6 +463,8 @@ class PlanningProblem:
             return np.concatenate([s.clearance_deficit_m[0], s.max_agl_excess_m[0], s.ceiling_excess_m[0]])
 
         if excess(u[:, 2]).max() > 0:
+            from scipy.optimize import least_squares
+
             u[:, 2] = least_squares(excess, u[:, 2], bounds=(0.0, 1.0), diff_step=1e-3).x
         return u.ravel()
 
