@@ -334,9 +334,10 @@ class PlanningProblem:
         7 s faster), the no-fly pairs 3,085.5 -> 3,074.3 and 2,760.7 -> 2,760.1 s (ICA's feasible runs on the
         first 12 -> 8 of 20). Infeasible seeds cost the others feasible runs: seeded on damavand_band the GA
         ended feasible in 18 of 20 runs (6 with the least-squares altitudes) against 20, PSO in 16 (17)
-        against 20, and on the first band pair the GA 9 -> 5 (2) and NICA 11 -> 11 (8). One seeded row instead of a tenth leaves NICA
-        in the detour on white_mountains (1,454.8 s, ICA 1,442.2, GA 1,441.6): its empires need the seed's
-        share of the population."""
+        against 20, and on the first band pair the GA 9 -> 5 (2) and NICA 11 -> 11 (8). One seeded row
+        instead of a tenth leaves NICA in the detour on white_mountains (1,454.8 s, ICA 1,442.2, GA 1,441.6):
+        its empires need the seed's share of the population. The line is then likely, not certain: ``plan``
+        at the spec's seeds 0-19 takes it in 8 of 20 runs."""
         if self.seed_fraction <= 0 or self.pieces > 1:
             return None
         path = self._grid_path()

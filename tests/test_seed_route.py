@@ -13,10 +13,8 @@ from nica_mission.spec import load_spec
 MISSIONS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "missions")
 
 
-def _problem(name, **mission):
+def _problem(name):
     spec = load_spec(os.path.join(MISSIONS, f"{name}.toml"))
-    if mission:
-        spec = spec.replace("mission", **mission)
     return PlanningProblem(spec, load_terrain_for(spec))
 
 
