@@ -38,21 +38,11 @@ def _full_carried(f, steady, rate, dt, limit_s, first_of_group):
 
 def _full_entry_states(f, slope, v, track, dx, climb, descent, first_of_group):
     """_entry_states as it was solved before: every stretch on every pass."""
-    a_z, tz = f.accel_z_mps2, 2.0 * f.accel_z_mps2 / f.jerk_z_mps3
-    a_xy, txy = f.accel_xy_mps2, f.accel_xy_mps2 / f.jerk_xy_mps3
-    rate = v * slope
-    steady_u = np.clip(rate, -descent, climb)
-    n = track.size
-    nxt = np.minimum.accumulate(np.where(track > 0, np.arange(n), n)[::-1])[::-1]
-    track = np.where(track > 0, track, np.r_[track, 0.0][nxt])
-    lo, hi, vh = steady_u.copy(), steady_u.copy(), np.maximum(v, track)
-    slowed_before = ~first_of_group & np.r_[False, (v < track)[:-1]]
-    e_b, c_b = lg._braking_error_m(f, track)
-    faster_leg = lg._faster_leg_ratio(track)
-
-    def entered(lo, hi, vh):
-        return (np.where(first_of_group, 0.0, np.r_[0.0, lo[:-1]]), np.where(first_of_group, 0.0, np.r_[0.0, hi[:-1]]),
-                np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]] * faster_leg)))
+    e = lg._EntryStart.of(f, slope, v, track, climb, descent, first_of_group)
+    a_z, tz, a_xy, txy = e.a_z, e.tz, e.a_xy, e.txy
+    rate, steady_u, track, slowed_before = e.rate, e.steady_u, e.track, e.slowed_before
+    e_b, c_b, entered = e.e_b, e.c_b, e.entered
+    lo, hi, vh = e.start()
 
     for _ in range(rate.size):
         lo0, hi0, vh0 = entered(lo, hi, vh)

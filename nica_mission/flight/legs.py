@@ -907,25 +907,11 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
     (tests/independent.py ``TerrainOffset``) flies at once from one leg to the next; before, carried over and
     accelerated at WPNAV_ACCEL, the lag bound was 1.48 m and 3.17 m below it on follow's old legs of ~9 m each
     slowed by its AGL change (tests/test_follow_flyable.py)."""
-    a_z, tz = f.accel_z_mps2, 2.0 * f.accel_z_mps2 / f.jerk_z_mps3
-    a_xy, txy = f.accel_xy_mps2, f.accel_xy_mps2 / f.jerk_xy_mps3
-    rate = v * slope
-    steady_u = np.clip(rate, -descent, climb)
-    # a leg of no length (a repeated waypoint) is not a stop: the track's bound passes on to the next leg's, as
-    # validate's path (which drops repeats) flies it
-    n = track.size
-    nxt = np.minimum.accumulate(np.where(track > 0, np.arange(n), n)[::-1])[::-1]
-    track = np.where(track > 0, track, np.r_[track, 0.0][nxt])
-    lo, hi, vh = steady_u.copy(), steady_u.copy(), np.maximum(v, track)
-    # past a stretch the scaler slowed, the error is beyond the scaler's start: the track speeds up as far as
-    # the steady speed; past one it did not (or from rest), as far as WPNAV_ACCEL takes it
-    slowed_before = ~first_of_group & np.r_[False, (v < track)[:-1]]
-    e_b, c_b = _braking_error_m(f, track)
-    faster_leg = _faster_leg_ratio(track)
-
-    def entered(lo, hi, vh):
-        return (np.where(first_of_group, 0.0, np.r_[0.0, lo[:-1]]), np.where(first_of_group, 0.0, np.r_[0.0, hi[:-1]]),
-                np.where(first_of_group, track, np.minimum(track, np.r_[0.0, vh[:-1]] * faster_leg)))
+    e = _EntryStart.of(f, slope, v, track, climb, descent, first_of_group)
+    a_z, tz, a_xy, txy = e.a_z, e.tz, e.a_xy, e.txy
+    rate, steady_u, track, slowed_before = e.rate, e.steady_u, e.track, e.slowed_before
+    e_b, c_b, faster_leg = e.e_b, e.c_b, e.faster_leg
+    lo, hi, vh = e.start()
 
     # Solved by iterating (as :func:`_carried_m`, which says why a pass recomputes only the stretches whose
     # entered state changed and still gives the full iteration's result bit for bit). The error's growth is a
@@ -995,8 +981,52 @@ def _entry_states(f: TerrainFollower, slope, v, track, dx, climb, descent, first
         idx = idx[~first_of_group[idx]]
         if not idx.size:                     # a fixed point: every further pass gives the same
             break
-    lo, hi, vh = state
-    return entered(lo, hi, vh)
+    return e.entered(*state)
+
+
+class _EntryStart(NamedTuple):
+    """What :func:`_entry_states` starts from, and how a stretch is entered from the one before (shared with
+    the full iteration the tests keep as its reference)."""
+
+    a_z: float
+    tz: float
+    a_xy: float
+    txy: float
+    rate: np.ndarray
+    steady_u: np.ndarray
+    track: np.ndarray
+    slowed_before: np.ndarray
+    e_b: np.ndarray
+    c_b: np.ndarray
+    faster_leg: np.ndarray
+    v: np.ndarray
+    first_of_group: np.ndarray
+
+    @classmethod
+    def of(cls, f: TerrainFollower, slope, v, track, climb, descent, first_of_group) -> "_EntryStart":
+        rate = v * slope
+        # a leg of no length (a repeated waypoint) is not a stop: the track's bound passes on to the next
+        # leg's, as validate's path (which drops repeats) flies it
+        n = track.size
+        nxt = np.minimum.accumulate(np.where(track > 0, np.arange(n), n)[::-1])[::-1]
+        track = np.where(track > 0, track, np.r_[track, 0.0][nxt])
+        # past a stretch the scaler slowed, the error is beyond the scaler's start: the track speeds up as far
+        # as the steady speed; past one it did not (or from rest), as far as WPNAV_ACCEL takes it
+        slowed_before = ~first_of_group & np.r_[False, (v < track)[:-1]]
+        e_b, c_b = _braking_error_m(f, track)
+        return cls(f.accel_z_mps2, 2.0 * f.accel_z_mps2 / f.jerk_z_mps3, f.accel_xy_mps2,
+                   f.accel_xy_mps2 / f.jerk_xy_mps3, rate, np.clip(rate, -descent, climb), track, slowed_before,
+                   e_b, c_b, _faster_leg_ratio(track), v, first_of_group)
+
+    def start(self):
+        """The iteration's first state (lowest rate, highest rate, highest speed): the steady one."""
+        return self.steady_u.copy(), self.steady_u.copy(), np.maximum(self.v, self.track)
+
+    def entered(self, lo, hi, vh):
+        """The state each stretch is entered with, from each stretch's own: a group's first at rest."""
+        first, track = self.first_of_group, self.track
+        return (np.where(first, 0.0, np.r_[0.0, lo[:-1]]), np.where(first, 0.0, np.r_[0.0, hi[:-1]]),
+                np.where(first, track, np.minimum(track, np.r_[0.0, vh[:-1]] * self.faster_leg)))
 
 
 def _faster_leg_ratio(track) -> np.ndarray:
